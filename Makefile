@@ -1,0 +1,54 @@
+# lumirig: `make test` and `make demo` work from a clean clone on a fresh Debian machine.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+# Headless OpenGL for pyrender: Mesa's llvmpipe through EGL.
+SYS_PKGS := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libopengl0
+export PYOPENGL_PLATFORM := egl
+
+.PHONY: test test-slow demo lint venv system-deps bench wheel-check clean
+
+system-deps:
+	@missing=$$(for p in $(SYS_PKGS); do dpkg -s $$p >/dev/null 2>&1 || echo $$p; done); \
+	if [ -n "$$missing" ]; then \
+	  echo "installing system packages: $$missing"; \
+	  sudo=$$([ "$$(id -u)" = 0 ] || echo sudo); \
+	  $$sudo apt-get update -q && \
+	  DEBIAN_FRONTEND=noninteractive $$sudo apt-get install -y -q --no-install-recommends $$missing; \
+	fi
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -e '.[dev]'
+	touch $@
+
+venv: system-deps $(STAMP)
+
+lint: venv
+	$(BIN)/ruff check .
+	$(BIN)/lint-imports
+
+test: lint
+	$(BIN)/pytest
+
+test-slow: venv
+	$(BIN)/pytest -m slow
+
+demo: venv
+	$(BIN)/lumirig demo
+
+bench: venv
+	@for b in bench/*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+
+wheel-check: venv
+	$(BIN)/python -m build --wheel --outdir /tmp/lumirig-wheel . >/dev/null
+	$(BIN)/python -c "import sys, zipfile, glob; \
+	  w = sorted(glob.glob('/tmp/lumirig-wheel/lumirig-*.whl'))[-1]; \
+	  tops = {n.split('/')[0] for n in zipfile.ZipFile(w).namelist() if '.dist-info' not in n}; \
+	  print(w, sorted(tops)); sys.exit(tops != {'rig', 'calibration', 'reconstruct', 'sim'})"
+
+clean:
+	rm -rf $(VENV) build *.egg-info .pytest_cache .ruff_cache .import_linter_cache

@@ -1,0 +1,1 @@
+"""Calibration: target layouts, detection, intrinsics, turntable bundle adjustment, lights."""

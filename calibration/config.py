@@ -1,0 +1,48 @@
+"""The calibration config: detection, solver and acceptance settings."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field
+
+from rig.configfile import StrictModel
+
+
+class Detection(StrictModel):
+    """AprilTag and ChArUco detection settings."""
+
+    dictionary: Literal["DICT_APRILTAG_36h11"] = Field(
+        "DICT_APRILTAG_36h11", description="OpenCV aruco dictionary"
+    )
+    corner_refinement: Literal["subpix", "apriltag", "none"] = Field(
+        "subpix", description="corner refinement; apriltag corners are shifted by 0.5 px"
+    )
+    min_tags_per_view: int = Field(4, ge=1, le=500, description="views with fewer are dropped")
+
+
+class Solver(StrictModel):
+    """Bundle adjustment settings."""
+
+    loss: Literal["huber", "cauchy", "none"] = Field("huber", description="robust loss")
+    loss_scale_px: float = Field(1.0, gt=0, le=50, description="robust loss scale, px")
+    max_iterations: int = Field(100, ge=1, le=10000, description="solver iterations")
+    refine_distortion: bool = Field(True, description="estimate k1 k2 p1 p2 k3")
+    colmap_refinement: bool = Field(False, description="refine poses with pycolmap features")
+
+
+class Acceptance(StrictModel):
+    """Limits a calibration check compares against."""
+
+    max_rms_px: float = Field(0.5, gt=0, le=20, description="largest RMS reprojection error, px")
+    max_axis_tilt_deg: float = Field(0.5, gt=0, le=45, description="axis change vs stored, deg")
+    max_light_shift_m: float = Field(0.01, gt=0, le=1, description="light move vs stored, m")
+
+
+class CalibrationConfig(StrictModel):
+    """Calibration parameters."""
+
+    name: str = Field(description="name written into calibration.json")
+    detection: Detection = Field(default_factory=Detection)
+    solver: Solver = Field(default_factory=Solver)
+    acceptance: Acceptance = Field(default_factory=Acceptance)

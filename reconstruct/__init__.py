@@ -1,0 +1,1 @@
+"""Reconstruction after Lensch et al.: BRDF models, rasterization, lumitexels, fitting."""

@@ -1,0 +1,55 @@
+"""The reconstruction config: lumitexels, fitting, clustering, projection, outputs."""
+
+from __future__ import annotations
+
+from pydantic import Field
+
+from rig.configfile import StrictModel
+
+
+class Lumitexels(StrictModel):
+    """Resampling of radiance samples onto surface points."""
+
+    min_samples: int = Field(6, ge=3, le=10000, description="drop lumitexels with fewer samples")
+    grazing_limit_deg: float = Field(
+        80.0, gt=0, le=90, description="drop samples with light or view beyond this angle, deg"
+    )
+    depth_tolerance_m: float = Field(0.002, gt=0, le=0.1, description="visibility test slack, m")
+
+
+class Fitting(StrictModel):
+    """Lafortune fitting with Levenberg-Marquardt."""
+
+    lobes: int = Field(1, ge=1, le=3, description="Lafortune lobes per BRDF")
+    max_iterations: int = Field(50, ge=1, le=10000, description="LM iterations")
+    intensity_weight: float = Field(1.0, ge=0, description="weight s of intensity error")
+
+
+class Clustering(StrictModel):
+    """Split clustering after Lensch et al."""
+
+    materials: int = Field(2, ge=1, le=64, description="number of materials M; 2M-1 clusters")
+    subset_fraction: float = Field(
+        0.1, gt=0, le=1, description="fraction of lumitexels used for clustering"
+    )
+    split_tau: float = Field(0.5, gt=0, le=10, description="split step along the eigenvector")
+    max_split_iterations: int = Field(20, ge=1, le=1000, description="reassignments per split")
+
+
+class Projection(StrictModel):
+    """Projection of each lumitexel onto its cluster's BRDF basis."""
+
+    basis_size: int = Field(4, ge=1, le=16, description="BRDFs per cluster basis")
+    pfa: bool = Field(False, description="refine the basis with principal function analysis")
+
+
+class ReconstructConfig(StrictModel):
+    """Reconstruction parameters."""
+
+    name: str = Field(description="name written into every output")
+    seed: int = Field(0, ge=0, description="seed of random subset choices")
+    texture_size: int = Field(512, ge=16, le=8192, description="texture map edge, px")
+    lumitexels: Lumitexels = Field(default_factory=Lumitexels)
+    fitting: Fitting = Field(default_factory=Fitting)
+    clustering: Clustering = Field(default_factory=Clustering)
+    projection: Projection = Field(default_factory=Projection)

@@ -1,0 +1,234 @@
+"""The capture directory: config snapshot, journal of completed shots, raw files, brackets.
+
+Layout (``docs/formats.md`` has the full description)::
+
+    DIR/capture.json                      resolved configs, software version, format version
+    DIR/journal.jsonl                     one JSON line per completed shot
+    DIR/raw/<part>/a<AAA>_l<LL>_e<EE>.dng raw files (angle, light, exposure index)
+    DIR/log/                              session logs
+"""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from dataclasses import asdict, dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from rig import __version__
+from rig.atomic import adopt_atomic, sha256_file, temp_path, write_atomic
+from rig.errors import CaptureDirError
+from rig.journal import JournalWriter, scan
+
+FORMAT_VERSION = 1
+CAPTURE_FILE = "capture.json"
+JOURNAL_FILE = "journal.jsonl"
+PARTS = ("intrinsics", "lights", "object")
+
+
+@dataclass(frozen=True, order=True)
+class ShotKey:
+    """Identity of one shot: plan part, angle (or board pose) index, light index, exposure index."""
+
+    part: str
+    angle: int
+    light: int
+    exposure: int
+
+    def __post_init__(self) -> None:
+        if self.part not in PARTS:
+            raise ValueError(f"part must be one of {PARTS}, got {self.part!r}")
+        for name in ("angle", "light", "exposure"):
+            value = getattr(self, name)
+            if not 0 <= value < 1000:
+                raise ValueError(f"{name} index must be in [0, 1000), got {value}")
+
+    @property
+    def view(self) -> ViewKey:
+        """The (part, angle, light) view this shot belongs to."""
+        return ViewKey(self.part, self.angle, self.light)
+
+    def relpath(self, suffix: str = ".dng") -> str:
+        """File path of the shot relative to the capture directory."""
+        return f"raw/{self.part}/a{self.angle:03d}_l{self.light:02d}_e{self.exposure:02d}{suffix}"
+
+
+@dataclass(frozen=True, order=True)
+class ViewKey:
+    """Identity of one view: the shots of one bracket share it."""
+
+    part: str
+    angle: int
+    light: int
+
+
+@dataclass(frozen=True)
+class ShotRecord:
+    """A completed shot as journaled: its file, hash and the device states read back.
+
+    ``exposure_s`` is the exposure the camera reports having used, ``angle_deg`` the turntable
+    position the firmware reported, ``led_current_a`` the current read back per lit channel.
+    """
+
+    key: ShotKey
+    file: str
+    sha256: str
+    size_bytes: int
+    exposure_s: float
+    exposure_nominal_s: float
+    angle_deg: float
+    led_current_a: dict[str, float]
+    t_start: str
+    t_end: str
+    camera: dict[str, Any] = field(default_factory=dict)
+
+    def to_entry(self) -> dict[str, Any]:
+        """The journal entry (a JSON object) for this record."""
+        entry = asdict(self)
+        entry["format_version"] = FORMAT_VERSION
+        return entry
+
+    @classmethod
+    def from_entry(cls, entry: dict[str, Any]) -> ShotRecord:
+        """Rebuild a record from a journal entry."""
+        data = {k: v for k, v in entry.items() if k != "format_version"}
+        data["key"] = ShotKey(**data["key"])
+        return cls(**data)
+
+
+def _entry_key(entry: dict[str, Any]) -> ShotKey:
+    return ShotKey(**entry["key"])
+
+
+def now_iso() -> str:
+    """Current UTC time, ISO 8601 with microseconds."""
+    return datetime.now(UTC).isoformat(timespec="microseconds")
+
+
+class CaptureDir:
+    """Reader and writer of one capture directory."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = Path(root)
+        self._writer: JournalWriter | None = None
+
+    @property
+    def journal_path(self) -> Path:
+        """The journal file."""
+        return self.root / JOURNAL_FILE
+
+    @classmethod
+    def create(cls, root: Path | str, configs: dict[str, Any]) -> CaptureDir:
+        """Start a new capture directory holding the resolved ``configs`` (name -> dict).
+
+        An existing directory with the same configs is reopened; one with different configs
+        is refused, so nothing captured under other settings gets mixed in.
+        """
+        root = Path(root)
+        snapshot = {
+            "format_version": FORMAT_VERSION,
+            "software": {"lumirig": __version__},
+            "created": now_iso(),
+            "configs": configs,
+        }
+        path = root / CAPTURE_FILE
+        if path.exists():
+            found = cls.open(root).metadata()
+            if found["configs"] != json.loads(json.dumps(configs)):
+                changed = sorted(
+                    k
+                    for k in set(found["configs"]) | set(configs)
+                    if found["configs"].get(k) != json.loads(json.dumps(configs.get(k)))
+                )
+                raise CaptureDirError(
+                    f"{path}: the capture was started with other settings ({', '.join(changed)} "
+                    "differ); use a new --out directory or the original configs"
+                )
+            return cls(root)
+        root.mkdir(parents=True, exist_ok=True)
+        write_atomic(path, json.dumps(snapshot, indent=2, sort_keys=True).encode() + b"\n")
+        return cls(root)
+
+    @classmethod
+    def open(cls, root: Path | str) -> CaptureDir:
+        """Open an existing capture directory for reading (or resuming)."""
+        root = Path(root)
+        if not (root / CAPTURE_FILE).is_file():
+            raise CaptureDirError(f"{root}: not a capture directory (no {CAPTURE_FILE})")
+        return cls(root)
+
+    def metadata(self) -> dict[str, Any]:
+        """The contents of ``capture.json``."""
+        path = self.root / CAPTURE_FILE
+        try:
+            data = json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise CaptureDirError(f"{path}: not valid JSON: {exc}") from None
+        version = data.get("format_version")
+        if version != FORMAT_VERSION:
+            raise CaptureDirError(
+                f"{path}: format_version {version!r} is not supported (expected {FORMAT_VERSION})"
+            )
+        return data
+
+    def shots(self) -> dict[ShotKey, ShotRecord]:
+        """Every journaled shot, in journal order."""
+        found = scan(self.journal_path, _entry_key)
+        return {ShotKey(**e["key"]): ShotRecord.from_entry(e) for e in found.entries}
+
+    def brackets(self) -> dict[ViewKey, list[ShotRecord]]:
+        """Journaled shots grouped per view, each bracket sorted by exposure index."""
+        groups: dict[ViewKey, list[ShotRecord]] = defaultdict(list)
+        for key, record in sorted(self.shots().items()):
+            groups[key.view].append(record)
+        return dict(groups)
+
+    def verify(self, records: list[ShotRecord] | None = None) -> list[str]:
+        """Check files against their journaled size and hash; returns one problem per line."""
+        problems = []
+        for record in records if records is not None else list(self.shots().values()):
+            path = self.root / record.file
+            if not path.is_file():
+                problems.append(f"{path}: missing (journaled for {record.key})")
+            elif path.stat().st_size != record.size_bytes:
+                problems.append(
+                    f"{path}: size {path.stat().st_size} bytes, journal says {record.size_bytes}"
+                )
+            elif sha256_file(path) != record.sha256:
+                problems.append(f"{path}: content hash differs from the journal")
+        return problems
+
+    def staging_path(self, key: ShotKey, suffix: str = ".dng") -> Path:
+        """Where a driver writes a shot's file before it is adopted by :meth:`store`."""
+        final = self.root / key.relpath(suffix)
+        final.parent.mkdir(parents=True, exist_ok=True)
+        return temp_path(final)
+
+    def store(self, key: ShotKey, staged: Path, suffix: str = ".dng") -> tuple[str, str, int]:
+        """Move a staged file into place atomically; returns (relative path, sha256, size).
+
+        A file already journaled under ``key`` is never replaced.
+        """
+        if key in self._journal():
+            raise CaptureDirError(f"{self.root}: {key} is already journaled; not overwriting it")
+        rel = key.relpath(suffix)
+        final = self.root / rel
+        digest = adopt_atomic(staged, final)
+        return rel, digest, final.stat().st_size
+
+    def record(self, record: ShotRecord) -> None:
+        """Journal a completed shot durably (after its file is stored)."""
+        self._journal().append(record.to_entry())
+
+    def _journal(self) -> JournalWriter:
+        if self._writer is None:
+            self._writer = JournalWriter(self.journal_path, _entry_key)
+        return self._writer
+
+    def close(self) -> None:
+        """Close the journal."""
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None

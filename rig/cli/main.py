@@ -1,0 +1,68 @@
+"""Entry point of the ``lumirig`` command."""
+
+from __future__ import annotations
+
+import sys
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.text import Text
+
+from rig import __version__
+from rig.cli import config_cmd, demo_cmd
+from rig.errors import LumirigError
+
+app = typer.Typer(
+    name="lumirig",
+    help="Capture, calibrate and reconstruct spatially varying materials.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+app.add_typer(config_cmd.app, name="config")
+app.command("demo")(demo_cmd.demo)
+
+EXIT_BAD_INPUT = 2
+EXIT_INTERRUPTED = 130
+
+
+def _version(value: bool) -> None:
+    if value:
+        print(f"lumirig {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def root(
+    version: Annotated[
+        bool,
+        typer.Option("--version", callback=_version, is_eager=True, help="print the version"),
+    ] = False,
+    debug: Annotated[bool, typer.Option("--debug", help="show tracebacks on errors")] = False,
+) -> None:
+    """lumirig: a capture rig for spatially varying materials (SVBRDFs)."""
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the CLI; bad input is one message on stderr and exit code 2."""
+    args = sys.argv[1:] if argv is None else argv
+    err = Console(stderr=True, highlight=False, soft_wrap=True)
+    try:
+        app(args=args, prog_name="lumirig")
+    except LumirigError as exc:
+        if "--debug" in args:
+            raise
+        err.print(Text("error: ", style="bold red") + Text(str(exc)))
+        return EXIT_BAD_INPUT
+    except SystemExit as exc:
+        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    except KeyboardInterrupt:
+        err.print("interrupted")
+        return EXIT_INTERRUPTED
+    return 0
+
+
+def entry() -> None:
+    """Console-script entry point."""
+    sys.exit(main())

@@ -1,0 +1,101 @@
+"""The capture-plan config: which parts to shoot, at which angles, lights and exposures."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import Field, model_validator
+
+from rig.configfile import StrictModel
+
+Part = Literal["intrinsics", "lights", "object"]
+
+
+class Angles(StrictModel):
+    """Turntable angles: an explicit list or a count spread evenly over a full turn."""
+
+    angles_deg: list[float] | None = Field(
+        None, min_length=1, description="explicit turntable angles, deg, in [0, 360)"
+    )
+    count: int | None = Field(None, ge=1, le=3600, description="evenly spaced angles from 0 deg")
+
+    @model_validator(mode="after")
+    def _one_of(self) -> Angles:
+        if (self.angles_deg is None) == (self.count is None):
+            raise ValueError("give exactly one of angles_deg and count")
+        for a in self.angles_deg or []:
+            if not 0 <= a < 360:
+                raise ValueError(f"angles must be in [0, 360) deg, found {a}")
+        return self
+
+    def resolved_deg(self) -> list[float]:
+        """The angles in degrees, in plan order."""
+        if self.angles_deg is not None:
+            return list(self.angles_deg)
+        assert self.count is not None
+        return [360.0 * i / self.count for i in range(self.count)]
+
+
+class Lights(StrictModel):
+    """Which LED channels to light, one at a time, and at what current."""
+
+    channels: list[Annotated[int, Field(ge=1, le=64)]] = Field(
+        min_length=1, description="SCPI channel numbers, 1-based, lit one at a time"
+    )
+    current_a: float = Field(gt=0, le=10, description="drive current of the lit channel, A")
+
+
+class Bracket(StrictModel):
+    """The exposure bracket shot per view and light; only the shutter varies."""
+
+    exposures_s: list[Annotated[float, Field(gt=0, le=3600)]] = Field(
+        min_length=1, description="nominal shutter times, s, increasing"
+    )
+
+    @model_validator(mode="after")
+    def _increasing(self) -> Bracket:
+        if sorted(self.exposures_s) != list(self.exposures_s):
+            raise ValueError(f"exposures_s must be increasing, got {self.exposures_s}")
+        return self
+
+
+class Metering(StrictModel):
+    """Optional metering shots that choose the bracket per view."""
+
+    enabled: bool = Field(False, description="meter before each view and replace the bracket")
+    target_snr: float = Field(20.0, gt=0, le=1000, description="SNR dark regions must reach")
+    max_exposure_s: float = Field(2.0, gt=0, le=60, description="longest allowed shutter, s")
+    ev_step: float = Field(1.5, gt=0, le=4, description="spacing of bracket frames, EV")
+
+
+class IntrinsicsPart(StrictModel):
+    """The intrinsics part: a board shown to the camera in several poses."""
+
+    poses: int = Field(12, ge=3, le=200, description="number of board poses")
+    exposure_s: float = Field(0.02, gt=0, le=30, description="shutter for board shots, s")
+    light_channels: list[int] = Field(
+        min_length=1, description="channels lit together for board shots"
+    )
+    current_a: float = Field(0.5, gt=0, le=10, description="current of each lit channel, A")
+
+
+class PlanConfig(StrictModel):
+    """A capture plan: the parts of a session and their angles, lights and brackets."""
+
+    name: str = Field(description="plan name written into every output")
+    parts: list[Part] = Field(
+        min_length=1, description="parts to shoot, in order: intrinsics, lights, object"
+    )
+    turntable: Angles
+    lights: Lights
+    bracket: Bracket
+    metering: Metering = Field(default_factory=Metering)
+    intrinsics: IntrinsicsPart | None = Field(None, description="required if parts has intrinsics")
+
+    @model_validator(mode="after")
+    def _parts(self) -> PlanConfig:
+        if len(set(self.parts)) != len(self.parts):
+            raise ValueError(f"parts must not repeat, got {self.parts}")
+        if "intrinsics" in self.parts and self.intrinsics is None:
+            raise ValueError("parts includes 'intrinsics' but the [intrinsics] table is missing")
+        return self

@@ -1,0 +1,131 @@
+"""The rig config: each device (kind, port, baud, timeouts), the camera, and geometry priors."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field, model_validator
+
+from rig.configfile import StrictModel
+
+
+class SerialPort(StrictModel):
+    """Where and how a serial device is reached."""
+
+    port: str = Field(
+        description="pyserial URL or device path: /dev/ttyUSB0, a pty path, socket://host:port, "
+        "loop://"
+    )
+    baudrate: int = Field(115200, gt=0, description="line speed in bit/s")
+    timeout_s: float = Field(
+        1.0, gt=0, le=60, description="reply timeout for a query that takes no device time, s"
+    )
+    connect_timeout_s: float = Field(
+        5.0, gt=0, le=120, description="time allowed for the device to answer after opening, s"
+    )
+    reconnect_attempts: int = Field(
+        5, ge=0, le=100, description="reopen attempts after the port vanishes"
+    )
+    reconnect_delay_s: float = Field(0.5, ge=0, le=30, description="delay between reopens, s")
+
+
+class Turntable(SerialPort):
+    """A turntable driven by GRBL 1.1 with the plate on one axis configured in degrees."""
+
+    driver: Literal["grbl"] = Field("grbl", description="firmware protocol")
+    axis: Literal["X", "Y", "Z"] = Field("X", description="GRBL axis that turns the plate")
+    homing: bool = Field(True, description="home ($H) on connect; the firmware boots in alarm")
+    approach: Literal["positive", "negative"] = Field(
+        "positive", description="direction every target is approached from, to cancel backlash"
+    )
+    backlash_deg: float = Field(
+        2.0, ge=0, le=45, description="overshoot before a final approach against backlash, deg"
+    )
+    feed_deg_min: float = Field(
+        3600.0, gt=0, description="feed rate of moves, deg/min (GRBL caps it at $110)"
+    )
+    position_tolerance_deg: float = Field(
+        0.01, gt=0, le=1, description="largest accepted difference of reported and target angle"
+    )
+    settle_s: float = Field(0.2, ge=0, le=10, description="wait after motion stops, s")
+
+
+class LedChannel(StrictModel):
+    """One LED channel of the light: its limits and where it is believed to be."""
+
+    index: int = Field(ge=1, le=64, description="SCPI channel number, 1-based")
+    name: str = Field(description="label used in logs and file names")
+    max_current_a: float = Field(gt=0, le=10, description="largest current the LED takes, A")
+    position_m: list[float] | None = Field(
+        None, min_length=3, max_length=3, description="prior LED position in world frame, m"
+    )
+
+
+class Light(SerialPort):
+    """A multi-channel LED driver speaking SCPI."""
+
+    driver: Literal["scpi"] = Field("scpi", description="command protocol")
+    baudrate: int = Field(115200, gt=0, description="line speed in bit/s")
+    identity: str = Field(
+        description="substring that *IDN? must contain, e.g. the maker and model"
+    )
+    settle_s: float = Field(0.05, ge=0, le=10, description="wait after switching before a shot, s")
+    channels: list[LedChannel] = Field(min_length=1, description="the channels in use")
+
+    @model_validator(mode="after")
+    def _unique_channels(self) -> Light:
+        seen = [c.index for c in self.channels]
+        if len(seen) != len(set(seen)):
+            raise ValueError(f"channel indices must be unique, got {seen}")
+        return self
+
+
+class Camera(StrictModel):
+    """The camera and its fixed settings; only the shutter varies within a bracket."""
+
+    backend: Literal["gphoto2", "simulated"] = Field(description="camera driver")
+    model: str | None = Field(None, description="substring the camera's model name must contain")
+    port: str | None = Field(None, description="gphoto2 port such as usb:001,004; None: autodetect")
+    iso: int = Field(100, gt=0, le=409600, description="ISO sensitivity")
+    aperture: str | None = Field(None, description="aperture choice string, e.g. '8'")
+    image_format: str = Field("RAW", description="gphoto2 imageformat choice for raw capture")
+    capture_target: Literal["sdram", "card"] = Field(
+        "sdram", description="where the camera stores the shot before download"
+    )
+    delete_from_card: bool = Field(
+        True, description="delete each file on the camera after download"
+    )
+    timeout_s: float = Field(30.0, gt=0, le=600, description="capture-and-download timeout, s")
+    busy_retries: int = Field(5, ge=0, le=50, description="retries on gphoto2 error -110 (busy)")
+    busy_backoff_s: float = Field(0.2, gt=0, le=10, description="first retry delay, doubled, s")
+
+
+class Geometry(StrictModel):
+    """Priors on the rig's geometry, used to initialise calibration."""
+
+    camera_distance_m: float = Field(0.6, gt=0, le=10, description="camera to plate centre, m")
+    camera_elevation_deg: float = Field(
+        30.0, ge=0, le=90, description="camera height angle above the plate, deg"
+    )
+    plate_diameter_m: float = Field(0.3, gt=0, le=5, description="turntable plate diameter, m")
+
+
+class Simulation(StrictModel):
+    """How `lumirig sim serve` builds the virtual rig behind the ports above."""
+
+    scene: str = Field(description="scene config file, relative to the rig config or absolute")
+    time_scale: float = Field(
+        1.0, gt=0, le=1000, description="simulated seconds per wall-clock second"
+    )
+    seed: int = Field(0, ge=0, description="seed of every random choice in the simulator")
+
+
+class RigConfig(StrictModel):
+    """A complete rig: turntable, light, camera, geometry priors, and optionally a simulator."""
+
+    name: str = Field(description="rig name written into every output")
+    turntable: Turntable
+    light: Light
+    camera: Camera
+    geometry: Geometry = Field(default_factory=Geometry)
+    simulation: Simulation | None = Field(None, description="present for a simulated rig")

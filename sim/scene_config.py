@@ -1,0 +1,198 @@
+"""The simulated scene config: camera, plate pattern, LEDs, spheres, board, object, sensor."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import Field, model_validator
+
+from rig.configfile import StrictModel
+
+Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+Rgb = Annotated[list[Annotated[float, Field(ge=0)]], Field(min_length=3, max_length=3)]
+
+
+class SceneCamera(StrictModel):
+    """The fixed camera: OpenCV intrinsics and distortion, and where it looks from."""
+
+    width: int = Field(640, ge=16, le=8192, description="image width, px")
+    height: int = Field(480, ge=16, le=8192, description="image height, px")
+    fx: float = Field(1100.0, gt=0, description="focal length along x, px")
+    fy: float = Field(1100.0, gt=0, description="focal length along y, px")
+    cx: float | None = Field(None, description="principal point x, px (OpenCV); None: centre")
+    cy: float | None = Field(None, description="principal point y, px (OpenCV); None: centre")
+    distortion: list[float] = Field(
+        [-0.05, 0.02, 0.0005, -0.0003, 0.0],
+        min_length=5,
+        max_length=5,
+        description="OpenCV distortion k1, k2, p1, p2, k3 (dimensionless)",
+    )
+    distance_m: float = Field(0.6, gt=0.05, le=10, description="camera to look-at point, m")
+    elevation_deg: float = Field(30.0, ge=-10, le=89, description="height angle above plate, deg")
+    azimuth_deg: float = Field(-90.0, description="azimuth of the camera around +z, deg")
+    look_at_m: Vec3 = Field([0.0, 0.0, 0.03], description="point the optical axis passes, m")
+
+
+class PlatePattern(StrictModel):
+    """The printed AprilTag grid on the plate's top (world z = 0)."""
+
+    dictionary: Literal["DICT_APRILTAG_36h11"] = Field(
+        "DICT_APRILTAG_36h11", description="OpenCV aruco dictionary of the tags"
+    )
+    tag_size_m: float = Field(0.022, gt=0, le=0.2, description="black square edge of a tag, m")
+    pitch_m: float = Field(0.032, gt=0, le=0.3, description="centre-to-centre tag spacing, m")
+    keep_out_radius_m: float = Field(
+        0.075, ge=0, description="no tags within this radius of the axis (object footprint), m"
+    )
+    first_id: int = Field(0, ge=0, le=586, description="id of the first tag")
+
+    @model_validator(mode="after")
+    def _fits(self) -> PlatePattern:
+        if self.tag_size_m * 10 / 8 >= self.pitch_m:
+            raise ValueError(
+                f"tags with their white border (10/8 of {self.tag_size_m} m) overlap at "
+                f"pitch {self.pitch_m} m"
+            )
+        return self
+
+
+class Plate(StrictModel):
+    """The turntable plate: a disc whose top surface is the world z = 0 plane."""
+
+    diameter_m: float = Field(0.3, gt=0, le=2, description="plate diameter, m")
+    thickness_m: float = Field(0.012, gt=0, le=0.2, description="plate thickness, m")
+    paper_albedo: float = Field(0.8, gt=0, le=1, description="diffuse albedo of white print")
+    ink_albedo: float = Field(0.04, ge=0, le=1, description="diffuse albedo of black print")
+    pattern: PlatePattern = Field(default_factory=PlatePattern)
+
+
+class Leds(StrictModel):
+    """The LEDs, fixed in the world frame; by default on an arc around and above the object."""
+
+    count: int = Field(8, ge=1, le=64, description="number of LEDs (ignored if positions_m set)")
+    distance_min_m: float = Field(0.4, gt=0.05, description="nearest LED distance from axis, m")
+    distance_max_m: float = Field(0.8, gt=0.05, description="farthest LED distance, m")
+    elevation_min_deg: float = Field(15.0, ge=-10, le=89, description="lowest LED elevation, deg")
+    elevation_max_deg: float = Field(70.0, ge=-10, le=89, description="highest elevation, deg")
+    azimuth_start_deg: float = Field(-150.0, description="azimuth of the first LED, deg")
+    azimuth_span_deg: float = Field(300.0, ge=0, le=360, description="arc the LEDs span, deg")
+    positions_m: list[Vec3] | None = Field(None, description="explicit LED positions, m")
+    intensity_w_sr: float = Field(
+        0.5, gt=0, description="radiant intensity of an LED driven at nominal_current_a, W/sr"
+    )
+    nominal_current_a: float = Field(0.5, gt=0, le=10, description="current of that rating, A")
+    emitter_radius_m: float = Field(0.004, gt=0, le=0.05, description="radius of the disc, m")
+
+    @model_validator(mode="after")
+    def _ranges(self) -> Leds:
+        if self.distance_min_m > self.distance_max_m:
+            raise ValueError("distance_min_m must not exceed distance_max_m")
+        if self.elevation_min_deg > self.elevation_max_deg:
+            raise ValueError("elevation_min_deg must not exceed elevation_max_deg")
+        return self
+
+
+class Sphere(StrictModel):
+    """A chrome sphere resting on the plate, for light calibration."""
+
+    position_m: list[float] = Field(
+        min_length=2, max_length=2, description="x, y of the contact point on the plate, m"
+    )
+    radius_m: float = Field(0.0125, gt=0, le=0.1, description="sphere radius, m")
+    reflectance: float = Field(0.9, gt=0, le=1, description="mirror reflectance")
+
+
+class Board(StrictModel):
+    """A ChArUco board shown to the camera in several poses for intrinsics sessions."""
+
+    squares_x: int = Field(7, ge=3, le=40, description="squares along x")
+    squares_y: int = Field(5, ge=3, le=40, description="squares along y")
+    square_m: float = Field(0.03, gt=0, le=0.5, description="square edge, m")
+    marker_m: float = Field(0.022, gt=0, le=0.5, description="marker edge, m")
+    poses: int = Field(12, ge=1, le=200, description="number of random board poses")
+    tilt_max_deg: float = Field(40.0, ge=0, le=80, description="largest tilt from the camera, deg")
+
+    @model_validator(mode="after")
+    def _marker_fits(self) -> Board:
+        if self.marker_m >= self.square_m:
+            raise ValueError(f"marker_m {self.marker_m} must be smaller than square_m")
+        return self
+
+
+class LafortuneLobe(StrictModel):
+    """One isotropic Lafortune lobe, [Cxy (ux vx + uy vy) + Cz uz vz]^N, per RGB channel."""
+
+    cxy: list[float] = Field(min_length=3, max_length=3, description="Cx = Cy per channel")
+    cz: list[float] = Field(min_length=3, max_length=3, description="Cz per channel")
+    n: float = Field(gt=0, le=10000, description="specular exponent N (dimensionless)")
+
+
+class Material(StrictModel):
+    """One ground-truth material; its parameters vary smoothly within its region."""
+
+    family: Literal["lafortune", "ggx"] = Field(description="BRDF model of the material")
+    diffuse: Rgb = Field(description="diffuse albedo per RGB channel (rho_d * pi for Lafortune)")
+    lobes: list[LafortuneLobe] = Field([], description="Lafortune lobes (lafortune only)")
+    specular: Rgb = Field([0.04, 0.04, 0.04], description="GGX F0 per channel (ggx only)")
+    roughness: float = Field(0.3, gt=0, le=1, description="GGX alpha (ggx only)")
+    variation: float = Field(
+        0.1, ge=0, le=0.5, description="relative amplitude of spatial variation of parameters"
+    )
+
+    @model_validator(mode="after")
+    def _family_fields(self) -> Material:
+        if self.family == "lafortune" and not self.lobes:
+            raise ValueError("a lafortune material needs at least one entry in lobes")
+        return self
+
+
+class SceneObject(StrictModel):
+    """The object on the plate: a mesh and its materials."""
+
+    mesh: str = Field("procedural", description="'procedural' or a mesh file trimesh reads")
+    height_m: float = Field(0.1, gt=0, le=1, description="object height after scaling, m")
+    subdivisions: int = Field(4, ge=1, le=6, description="detail of the procedural mesh")
+    materials: list[Material] = Field(min_length=1, description="materials, one region each")
+
+
+class Sensor(StrictModel):
+    """The simulated camera sensor: Bayer RGGB, noise, levels, quantisation."""
+
+    bits: Literal[12, 14] = Field(14, description="ADC bits")
+    black_level: int = Field(512, ge=0, le=4096, description="black level, DN")
+    full_well_e: float = Field(30000.0, gt=0, description="full-well capacity, electrons")
+    read_noise_e: float = Field(3.0, ge=0, description="read noise, electrons RMS")
+    base_iso: int = Field(100, gt=0, description="ISO at which full well maps to white level")
+    electrons_per_radiance_s: float = Field(
+        4.0e6, gt=0, description="electrons per (W/(sr m^2) * s) of scene radiance at the pixel"
+    )
+    shutter_jitter: float = Field(
+        0.002, ge=0, le=0.1, description="relative random error of the actual exposure"
+    )
+    quantum_colour: Rgb = Field(
+        [0.9, 1.0, 0.8], description="relative response of the R, G, B filters"
+    )
+
+
+class Render(StrictModel):
+    """Rendering quality settings."""
+
+    supersample: int = Field(2, ge=1, le=4, description="samples per pixel along each axis")
+    shadow_map_px: int = Field(1024, ge=64, le=8192, description="shadow depth map size, px")
+    shadow_bias_m: float = Field(0.0015, ge=0, le=0.05, description="depth bias of shadows, m")
+    ambient: float = Field(0.0, ge=0, description="ambient radiance, W/(sr m^2)")
+
+
+class SceneConfig(StrictModel):
+    """A complete simulated scene, the ground truth of every simulated capture."""
+
+    name: str = Field(description="scene name written into every output")
+    seed: int = Field(0, ge=0, description="seed of every random choice in the scene")
+    camera: SceneCamera = Field(default_factory=SceneCamera)
+    plate: Plate = Field(default_factory=Plate)
+    leds: Leds = Field(default_factory=Leds)
+    spheres: list[Sphere] = Field([], description="chrome spheres on the plate")
+    board: Board | None = Field(None, description="ChArUco board for intrinsics sessions")
+    object: SceneObject
+    sensor: Sensor = Field(default_factory=Sensor)
+    render: Render = Field(default_factory=Render)

@@ -1,0 +1,103 @@
+"""The shot journal: durable appends, torn last lines, damage and duplicate detection."""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from rig.errors import JournalError
+from rig.journal import JournalWriter, encode_line, scan
+from tests.conftest import ROOT
+
+
+def key(entry: dict) -> int:
+    return entry["i"]
+
+
+def test_roundtrip(tmp_path: Path) -> None:
+    path = tmp_path / "j.jsonl"
+    with JournalWriter(path, key) as j:
+        for i in range(5):
+            j.append({"i": i, "v": [i, 2.5]})
+    assert [e["i"] for e in scan(path, key).entries] == list(range(5))
+    assert scan(path, key).entries[3] == {"i": 3, "v": [3, 2.5]}
+
+
+@pytest.mark.parametrize("cut", [1, 10, -1])
+def test_torn_last_line_is_ignored_and_cut_before_the_next_append(tmp_path: Path, cut: int) -> None:
+    path = tmp_path / "j.jsonl"
+    good = encode_line({"i": 0}) + encode_line({"i": 1})
+    torn = encode_line({"i": 2})[:cut]
+    path.write_bytes(good + torn)
+    found = scan(path, key)
+    assert [e["i"] for e in found.entries] == [0, 1]
+    assert found.torn_bytes == len(torn)
+    with JournalWriter(path, key) as j:
+        j.append({"i": 2})
+    assert path.read_bytes() == good + encode_line({"i": 2})
+
+
+def test_damaged_interior_line_is_an_error(tmp_path: Path) -> None:
+    path = tmp_path / "j.jsonl"
+    lines = [encode_line({"i": i}) for i in range(3)]
+    lines[1] = lines[1].replace(b'"i":1', b'"i":7')
+    path.write_bytes(b"".join(lines))
+    with pytest.raises(JournalError, match="line 2: damaged entry"):
+        scan(path, key)
+
+
+def test_duplicate_entry_is_detected(tmp_path: Path) -> None:
+    path = tmp_path / "j.jsonl"
+    path.write_bytes(encode_line({"i": 0}) + encode_line({"i": 1}) + encode_line({"i": 0}))
+    with pytest.raises(JournalError, match="line 3: duplicate entry for 0, first written on line 1"):
+        scan(path, key)
+
+
+def test_writer_refuses_a_second_entry_for_a_key(tmp_path: Path) -> None:
+    path = tmp_path / "j.jsonl"
+    with JournalWriter(path, key) as j:
+        j.append({"i": 0})
+        with pytest.raises(JournalError, match="refusing a second entry"):
+            j.append({"i": 0, "other": True})
+    assert len(scan(path, key).entries) == 1
+
+
+def run_child(path: Path, start: int, stop: int) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "tests.journal_child", str(path), str(start), str(stop)],
+        stdout=subprocess.PIPE, cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)), text=True,
+    )
+
+
+def test_sigkill_while_appending_never_loses_or_tears_an_entry(tmp_path: Path) -> None:
+    """Kill the writer at random moments; acknowledged entries survive, resume appends cleanly."""
+    path = tmp_path / "j.jsonl"
+    rng = random.Random(1234)
+    acknowledged: set[int] = set()
+    for _ in range(20):
+        start = len(scan(path, key).entries)
+        child = run_child(path, start, 10**9)
+        time.sleep(rng.uniform(0.08, 0.3))
+        child.send_signal(signal.SIGKILL)
+        out, _ = child.communicate(timeout=60)
+        assert child.returncode == -signal.SIGKILL
+        acknowledged |= {int(x) for x in out.split()}
+        entries = scan(path, key).entries
+        indices = [e["i"] for e in entries]
+        assert indices == list(range(len(indices))), "entries must be a gap-free prefix"
+        assert acknowledged <= set(indices), "an acknowledged entry was lost"
+        assert all(e == {"i": e["i"], "payload": "x" * 300, "sq": e["i"] ** 2} for e in entries)
+    done = len(scan(path, key).entries)
+    assert done > 0
+    child = run_child(path, done, done + 50)
+    child.communicate(timeout=60)
+    assert child.returncode == 0
+    assert [e["i"] for e in scan(path, key).entries] == list(range(done + 50))
+    assert path.read_bytes().endswith(b"\n")
