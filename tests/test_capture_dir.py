@@ -28,7 +28,7 @@ def shoot(cap: CaptureDir, key: ShotKey, payload: bytes) -> ShotRecord:
 
 def test_layout_records_and_brackets(tmp_path: Path) -> None:
     cap = CaptureDir.create(tmp_path / "cap", CONFIGS)
-    keys = [ShotKey("object", a, l, e) for a in range(2) for l in range(2) for e in (1, 0)]
+    keys = [ShotKey("object", a, li, e) for a in range(2) for li in range(2) for e in (1, 0)]
     for k in keys:
         shoot(cap, k, f"raw {k}".encode())
     cap.close()
@@ -40,7 +40,7 @@ def test_layout_records_and_brackets(tmp_path: Path) -> None:
     )
     reread = CaptureDir.open(tmp_path / "cap")
     brackets = reread.brackets()
-    assert list(brackets) == [ViewKey("object", a, l) for a in range(2) for l in range(2)]
+    assert list(brackets) == [ViewKey("object", a, li) for a in range(2) for li in range(2)]
     assert [r.key.exposure for r in brackets[ViewKey("object", 1, 1)]] == [0, 1]
     assert reread.shots()[keys[0]].led_current_a == {"1": 0.5}
     assert reread.verify() == []

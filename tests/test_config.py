@@ -42,7 +42,7 @@ QUICK = (CONFIGS / "session" / "quick.toml").read_text()
 
 def test_out_of_range_value_names_file_and_key_path(cli, tmp_path: Path) -> None:
     path = write(tmp_path, QUICK.replace("[0.002, 0.008, 0.032]", "[0.002, 0.008, -0.01]"))
-    code, out, err = cli("config", "check", str(path))
+    code, _, err = cli("config", "check", str(path))
     assert code == 2
     assert f"{path}: bracket.exposures_s[2]: must be > 0, got -0.01" in err
     assert "Traceback" not in err
@@ -116,3 +116,4 @@ def test_debug_shows_the_traceback(tmp_path: Path) -> None:
 def test_bad_option_exits_2(cli) -> None:
     code, _, err = cli("config", "check", "--no-such-option")
     assert code == 2
+    assert "No such option" in err

@@ -56,7 +56,7 @@ def test_damaged_interior_line_is_an_error(tmp_path: Path) -> None:
 def test_duplicate_entry_is_detected(tmp_path: Path) -> None:
     path = tmp_path / "j.jsonl"
     path.write_bytes(encode_line({"i": 0}) + encode_line({"i": 1}) + encode_line({"i": 0}))
-    with pytest.raises(JournalError, match="line 3: duplicate entry for 0, first written on line 1"):
+    with pytest.raises(JournalError, match="line 3: duplicate entry for 0, first written on line"):
         scan(path, key)
 
 

@@ -44,7 +44,9 @@ def test_contracts_hold(tree: Path) -> None:
         ("sim/bad.py", "import calibration.config\n", "sim imports only rig and reconstruct"),
     ],
 )
-def test_forbidden_import_breaks_a_contract(tree: Path, module: str, line: str, contract: str) -> None:
+def test_forbidden_import_breaks_a_contract(
+    tree: Path, module: str, line: str, contract: str
+) -> None:
     (tree / module).write_text(line)
     result = lint_imports(tree)
     assert result.returncode != 0
