@@ -42,7 +42,7 @@ class PlatePattern(StrictModel):
     tag_size_m: float = Field(0.022, gt=0, le=0.2, description="black square edge of a tag, m")
     pitch_m: float = Field(0.032, gt=0, le=0.3, description="centre-to-centre tag spacing, m")
     keep_out_radius_m: float = Field(
-        0.075, ge=0, description="no tags within this radius of the axis (object footprint), m"
+        0.055, ge=0, description="no tags within this radius of the axis (object footprint), m"
     )
     first_id: int = Field(0, ge=0, le=586, description="id of the first tag")
 

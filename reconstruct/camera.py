@@ -1,0 +1,68 @@
+"""The OpenCV pinhole camera with k1 k2 p1 p2 k3 distortion; pixel centres at integers."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Camera:
+    """Intrinsics and distortion of one camera in OpenCV's convention.
+
+    ``K`` is the 3x3 matrix in pixels, ``dist`` the 5 coefficients (k1, k2, p1, p2, k3),
+    ``width`` and ``height`` the image size in pixels.
+    """
+
+    K: np.ndarray
+    dist: np.ndarray
+    width: int
+    height: int
+
+    def project(self, points_cam: np.ndarray) -> np.ndarray:
+        """Project camera-frame points (N, 3) in metres to distorted pixels (N, 2)."""
+        uv, _ = cv2.projectPoints(
+            np.ascontiguousarray(points_cam, dtype=np.float64).reshape(-1, 1, 3),
+            np.zeros(3), np.zeros(3), self.K, self.dist,
+        )
+        return uv.reshape(-1, 2)
+
+    def rays(self, uv: np.ndarray) -> np.ndarray:
+        """Undistorted ray directions (N, 3), z = 1, of distorted pixel positions (N, 2).
+
+        The iteration runs to 1e-12 of a normalized coordinate, so ``project`` of a point on
+        the ray returns ``uv`` to well below a thousandth of a pixel.
+        """
+        criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
+        xy = cv2.undistortPoints(
+            np.ascontiguousarray(uv, dtype=np.float64).reshape(-1, 1, 2),
+            self.K, self.dist, R=None, P=None, criteria=criteria,
+        ).reshape(-1, 2)
+        return np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
+
+
+def transform(pose: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Apply a 4x4 rigid transform to points (N, 3)."""
+    return points @ pose[:3, :3].T + pose[:3, 3]
+
+
+def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """``cam_from_world`` (4x4) of an OpenCV camera at ``eye`` looking at ``target``."""
+    forward = (target - eye) / np.linalg.norm(target - eye)
+    right = np.cross(forward, up)
+    right /= np.linalg.norm(right)
+    down = np.cross(forward, right)
+    pose = np.eye(4)
+    pose[:3, :3] = np.stack([right, down, forward])
+    pose[:3, 3] = -pose[:3, :3] @ eye
+    return pose
+
+
+def rot_z(angle_rad: float) -> np.ndarray:
+    """4x4 rotation about +z by ``angle_rad`` (counter-clockwise seen from above)."""
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    pose = np.eye(4)
+    pose[:2, :2] = [[c, -s], [s, c]]
+    return pose

@@ -1,0 +1,194 @@
+"""G-buffers: per-sample surface hits of a camera's supersampled pixels, exact in position.
+
+The rasterizer finds which face each sample sees (on an undistorted id image at the
+supersampled resolution); the hit point, barycentrics and interpolated normal are then computed
+exactly by ray-triangle intersection, so positions carry no rasterization error, and lens
+distortion follows OpenCV's model exactly (each sample's ray is OpenCV's undistortion of its
+distorted pixel position).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from reconstruct.camera import Camera, transform
+from reconstruct.rasterize import Part, Rasterizer
+from reconstruct.raycast import intersect, vertex_neighbours
+
+_NEIGHBOURS = [(dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1) if (dy, dx) != (0, 0)]
+
+
+@dataclass(frozen=True)
+class SampleRays:
+    """The supersampled rays of a camera, shared by every view of that camera.
+
+    ``pixel`` (S,) flat pixel index (row * width + col) of each sample, ``dirs`` (S, 3)
+    undistorted ray directions in the camera frame (z = 1), ``id_K`` the pinhole matrix of the
+    id image, ``id_size`` its (width, height) and ``texel`` (S,) the flat id-image index of
+    each sample.
+    """
+
+    camera: Camera
+    supersample: int
+    pixel: np.ndarray
+    dirs: np.ndarray
+    id_K: np.ndarray
+    id_size: tuple[int, int]
+    texel: np.ndarray
+
+    @classmethod
+    def build(cls, camera: Camera, supersample: int) -> SampleRays:
+        """Rays through a ``supersample`` x ``supersample`` grid inside every pixel."""
+        ss = supersample
+        offsets = (np.arange(ss) + 0.5) / ss - 0.5
+        vv, uu = np.meshgrid(np.arange(camera.height), np.arange(camera.width), indexing="ij")
+        su = (uu[:, :, None, None] + offsets[None, None, None, :]).repeat(ss, axis=2)
+        sv = (vv[:, :, None, None] + offsets[None, None, :, None]).repeat(ss, axis=3)
+        uv = np.stack([su.ravel(), sv.ravel()], axis=1)
+        pixel = np.repeat(np.arange(camera.width * camera.height), ss * ss).astype(np.int64)
+        dirs = camera.rays(uv)
+        scale_x, scale_y = camera.K[0, 0] * ss, camera.K[1, 1] * ss
+        lo, hi = dirs[:, :2].min(axis=0), dirs[:, :2].max(axis=0)
+        margin = 2.0
+        cx, cy = -lo[0] * scale_x + margin, -lo[1] * scale_y + margin
+        width = int(np.ceil((hi[0] - lo[0]) * scale_x + 2 * margin)) + 1
+        height = int(np.ceil((hi[1] - lo[1]) * scale_y + 2 * margin)) + 1
+        id_K = np.array([[scale_x, 0, cx], [0, scale_y, cy], [0, 0, 1.0]])
+        col = np.rint(dirs[:, 0] * scale_x + cx).astype(np.int64)
+        row = np.rint(dirs[:, 1] * scale_y + cy).astype(np.int64)
+        return cls(camera, ss, pixel, dirs, id_K, (width, height), row * width + col)
+
+
+@dataclass(frozen=True)
+class GBuffer:
+    """Surface hits of the samples that see a face, for one view.
+
+    ``index`` (H,) indices into the camera's :class:`SampleRays` of the samples that hit,
+    ``face`` (H,) global face ids, ``bary`` (H, 3) barycentrics, ``point`` (H, 3) world
+    position in metres, ``normal`` (H, 3) unit interpolated normal in world frame, ``depth``
+    (H,) camera z in metres.
+    """
+
+    index: np.ndarray
+    face: np.ndarray
+    bary: np.ndarray
+    point: np.ndarray
+    normal: np.ndarray
+    depth: np.ndarray
+
+
+@dataclass
+class WorldMesh:
+    """Every part's triangles in world coordinates for one view.
+
+    ``triangles`` (F, 3, 3) corner positions and ``corner_normals`` (F, 3, 3) corner normals,
+    faces numbered as in the :class:`Rasterizer`; ``neighbours`` (F, N) the faces sharing a
+    vertex with each face (-1 padded).
+    """
+
+    triangles: np.ndarray
+    corner_normals: np.ndarray
+    neighbours: np.ndarray
+
+    @classmethod
+    def build(cls, parts: list[Part], normals: list[np.ndarray], poses: list[np.ndarray]):
+        """Move ``parts`` (with per-vertex ``normals``) by their world-from-part ``poses``."""
+        tris, cns, faces = [], [], []
+        offset = 0
+        for part, vn, pose in zip(parts, normals, poses, strict=True):
+            v = transform(pose, part.vertices)
+            n = vn @ pose[:3, :3].T
+            tris.append(v[part.faces])
+            cns.append(n[part.faces])
+            faces.append(part.faces + offset)
+            offset += len(part.vertices)
+        return cls(np.concatenate(tris), np.concatenate(cns),
+                   vertex_neighbours(np.concatenate(faces)))
+
+
+def _dilate(mask: np.ndarray) -> np.ndarray:
+    """3x3 dilation of a boolean image."""
+    out = mask.copy()
+    out[1:] |= mask[:-1]
+    out[:-1] |= mask[1:]
+    grown = out.copy()
+    grown[:, 1:] |= out[:, :-1]
+    grown[:, :-1] |= out[:, 1:]
+    return grown
+
+
+def _search_neighbours(
+    origin: np.ndarray, dirs: np.ndarray, mesh: WorldMesh, face: np.ndarray,
+    t: np.ndarray, bary: np.ndarray, ok: np.ndarray,
+) -> None:
+    """For rays still without a hit, try the faces around their candidate (in place)."""
+    miss = np.nonzero(~ok & (face >= 0))[0]
+    for slot in range(mesh.neighbours.shape[1]):
+        if len(miss) == 0:
+            return
+        alt = mesh.neighbours[face[miss], slot]
+        valid = alt >= 0
+        cand, alt = miss[valid], alt[valid]
+        t2, bary2, ok2 = intersect(origin, dirs[cand], mesh.triangles, alt)
+        hit = cand[ok2]
+        if len(hit):
+            prev = ok[hit]
+            closer = ~prev | (t2[ok2] < t[hit])
+            hit = hit[closer]
+            face[hit] = alt[ok2][closer]
+            t[hit], bary[hit], ok[hit] = t2[ok2][closer], bary2[ok2][closer], True
+        miss = miss[~ok[miss]]
+
+
+def render_gbuffer(
+    rays: SampleRays,
+    rasterizer: Rasterizer,
+    mesh: WorldMesh,
+    cam_from_world: np.ndarray,
+    chunk: int = 1 << 20,
+) -> GBuffer:
+    """The G-buffer of one view: which face each sample sees and where exactly it hits it."""
+    width, height = rays.id_size
+    id_image = rasterizer.face_ids(rays.id_K, cam_from_world, width, height)
+    ids = id_image.ravel()
+    near_face = _dilate(id_image >= 0).ravel()
+    world_from_cam = np.linalg.inv(cam_from_world)
+    origin = world_from_cam[:3, 3]
+    out: dict[str, list[np.ndarray]] = {k: [] for k in ("index", "face", "t", "bary")}
+    for start in range(0, len(rays.texel), chunk):
+        texel = rays.texel[start : start + chunk]
+        index = np.nonzero(near_face[texel])[0]
+        face = ids[texel[index]]
+        dirs = rays.dirs[start + index] @ world_from_cam[:3, :3].T
+        t, bary, ok = intersect(origin, dirs, mesh.triangles, np.maximum(face, 0))
+        ok &= face >= 0
+        for dy, dx in _NEIGHBOURS:
+            miss = np.nonzero(~ok)[0]
+            if len(miss) == 0:
+                break
+            row, col = np.divmod(texel[index[miss]], width)
+            row, col = np.clip(row + dy, 0, height - 1), np.clip(col + dx, 0, width - 1)
+            alt = ids[row * width + col]
+            valid = alt >= 0
+            miss, alt = miss[valid], alt[valid]
+            t2, bary2, ok2 = intersect(origin, dirs[miss], mesh.triangles, alt)
+            better = ok2
+            face[miss[better]] = alt[better]
+            t[miss[better]], bary[miss[better]] = t2[better], bary2[better]
+            ok[miss[better]] = True
+        _search_neighbours(origin, dirs, mesh, face, t, bary, ok)
+        out["index"].append(start + index[ok])
+        out["face"].append(face[ok])
+        out["t"].append(t[ok])
+        out["bary"].append(bary[ok])
+    index = np.concatenate(out["index"])
+    face = np.concatenate(out["face"])
+    bary = np.concatenate(out["bary"])
+    t = np.concatenate(out["t"])
+    dirs_world = rays.dirs[index] @ world_from_cam[:3, :3].T
+    point = origin + t[:, None] * dirs_world
+    normal = np.einsum("sk,skj->sj", bary, mesh.corner_normals[face])
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    return GBuffer(index, face, bary, point, normal, t)

@@ -1,0 +1,58 @@
+"""Exact ray-triangle intersection with given candidate faces (Moeller-Trumbore, vectorized)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+EDGE_TOLERANCE = 1e-7
+
+
+def intersect(
+    origin: np.ndarray, dirs: np.ndarray, triangles: np.ndarray, faces: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Intersect rays from ``origin`` (3,) along ``dirs`` (S, 3) with faces ``faces`` (S,).
+
+    ``triangles`` (F, 3, 3) holds the corner positions of every face. Returns the ray
+    parameter ``t`` (S,) (hit = origin + t * dir), barycentric weights (S, 3) of the corners
+    and a mask (S,) of rays that really pass inside their candidate face (t > 0).
+    """
+    tri = triangles[faces]
+    e1 = tri[:, 1] - tri[:, 0]
+    e2 = tri[:, 2] - tri[:, 0]
+    p = np.cross(dirs, e2)
+    det = np.einsum("ij,ij->i", e1, p)
+    safe = np.where(np.abs(det) < 1e-300, 1e-300, det)
+    s = origin - tri[:, 0]
+    b1 = np.einsum("ij,ij->i", s, p) / safe
+    q = np.cross(s, e1)
+    b2 = np.einsum("ij,ij->i", dirs, q) / safe
+    t = np.einsum("ij,ij->i", e2, q) / safe
+    bary = np.stack([1.0 - b1 - b2, b1, b2], axis=1)
+    ok = (np.abs(det) > 1e-300) & (bary.min(axis=1) >= -EDGE_TOLERANCE) & (t > 0)
+    return t, bary, ok
+
+
+def vertex_neighbours(faces: np.ndarray, width: int = 24) -> np.ndarray:
+    """Faces sharing a vertex with each face, (F, width) face ids padded with -1.
+
+    Used to find the face a ray really hits when the rasterizer showed a neighbour: thin
+    faces seen edge-on may cover no pixel centre at all.
+    """
+    n_faces = len(faces)
+    vert = faces.ravel()
+    owner = np.repeat(np.arange(n_faces), 3)
+    order = np.argsort(vert, kind="stable")
+    vert, owner = vert[order], owner[order]
+    starts = np.searchsorted(vert, np.arange(vert.max() + 2))
+    per_vertex = np.full((vert.max() + 1, width // 3 + 4), -1, dtype=np.int64)
+    rank = np.arange(len(vert)) - starts[vert]
+    keep = rank < per_vertex.shape[1]
+    per_vertex[vert[keep], rank[keep]] = owner[keep]
+    table = per_vertex[faces].reshape(n_faces, -1)
+    table = np.where(table == np.arange(n_faces)[:, None], -1, table)
+    table.sort(axis=1)
+    dup = np.zeros_like(table, dtype=bool)
+    dup[:, 1:] = table[:, 1:] == table[:, :-1]
+    table[dup] = -1
+    table = -np.sort(-table, axis=1)
+    return table[:, :width]

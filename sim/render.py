@@ -1,0 +1,218 @@
+"""Radiance images of the simulated scene: G-buffers per angle, shading per LED, in numpy.
+
+pyrender (through ``reconstruct.rasterize``) only decides visibility; every radiance value is
+computed here: point lights with inverse-square falloff, the cosine term, cast shadows from a
+depth map rendered at each LED, the ground-truth SVBRDF on the object, the printed albedo on
+the plate, and mirror highlights of the LEDs' emitter spheres on the chrome spheres.
+Interreflections are not simulated (a dark lab with one LED lit at a time).
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from reconstruct.camera import transform
+from reconstruct.gbuffer import GBuffer, SampleRays, WorldMesh, render_gbuffer
+from reconstruct.rasterize import Rasterizer
+from reconstruct.shading import LightGeometry
+from reconstruct.shadow import ShadowMap
+from sim.scene import Scene, Surface
+
+CACHED_VIEWS = 4
+SPECULAR_ITERATIONS = 30
+
+
+@dataclass
+class View:
+    """Everything about one turntable angle that does not depend on the lights.
+
+    ``label`` (H,) surface label per hit sample, ``obj_point`` (H, 3) hit points in the object
+    frame, ``shadows`` the shadow maps of the LEDs used so far.
+    """
+
+    angle_deg: float
+    poses: list[np.ndarray]
+    gbuffer: GBuffer
+    label: np.ndarray
+    obj_point: np.ndarray
+    shadows: dict[int, ShadowMap] = field(default_factory=dict)
+
+
+class SceneRenderer:
+    """Renders radiance images of a :class:`Scene`; caches G-buffers per turntable angle.
+
+    Use as a context manager, or call :meth:`close`, to drop the caches.
+    """
+
+    def __init__(self, scene: Scene) -> None:
+        self.scene = scene
+        self.rays = SampleRays.build(scene.camera, scene.config.render.supersample)
+        self.rasterizer = Rasterizer(scene.parts)
+        self._views: OrderedDict[float, View] = OrderedDict()
+
+    def close(self) -> None:
+        """Drop the cached views."""
+        self._views.clear()
+
+    def __enter__(self) -> SceneRenderer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def view(self, angle_deg: float) -> View:
+        """The light-independent part of a view (cached for the last few angles)."""
+        key = round(float(angle_deg), 9)
+        if key in self._views:
+            self._views.move_to_end(key)
+            return self._views[key]
+        poses = self.scene.poses(angle_deg)
+        mesh = WorldMesh.build(self.scene.parts, self.scene.normals, poses)
+        gb = render_gbuffer(self.rays, self.rasterizer, mesh, self.scene.cam_from_world)
+        obj_point = transform(np.linalg.inv(poses[0]), gb.point)
+        view = View(angle_deg, poses, gb, self.scene.labels[gb.face], obj_point)
+        self._views[key] = view
+        while len(self._views) > CACHED_VIEWS:
+            self._views.popitem(last=False)
+        return view
+
+    def shadow_map(self, view: View, led: int) -> ShadowMap:
+        """Depth map from LED ``led`` (0-based) at this view's angle (cached with the view)."""
+        if led not in view.shadows:
+            centre, radius = self.scene.bounding_sphere()
+            cfg = self.scene.config.render
+            view.shadows[led] = ShadowMap.render(
+                self.rasterizer, self.scene.led_positions[led], centre, radius,
+                cfg.shadow_map_px, cfg.shadow_bias_m, view.poses,
+            )
+        return view.shadows[led]
+
+    def _brdf(self, view: View, geom: LightGeometry) -> np.ndarray:
+        """BRDF values (H, 3) of every hit sample; 0 on the mirrors (handled separately)."""
+        out = np.zeros((len(view.label), 3))
+        obj = np.nonzero(view.label == Surface.OBJECT)[0]
+        if len(obj):
+            out[obj] = self.scene.field.brdf(
+                view.obj_point[obj], geom.cos_i[obj], geom.cos_o[obj], geom.cos_io[obj]
+            )
+        top = np.nonzero(view.label == Surface.PLATE_TOP)[0]
+        out[top] = (self.scene.pattern.albedo(view.obj_point[top, :2]) / np.pi)[:, None]
+        side = view.label == Surface.PLATE_SIDE
+        out[side] = self.scene.config.plate.paper_albedo / np.pi
+        return out
+
+    def sample_radiance(self, angle_deg: float, currents: dict[int, float]) -> np.ndarray:
+        """Radiance (H, 3) in W/(sr m^2) of every hit sample, lit by LEDs ``{index: A}``."""
+        view = self.view(angle_deg)
+        gb = view.gbuffer
+        total = np.zeros((len(gb.index), 3))
+        for led, current in currents.items():
+            if current <= 0:
+                continue
+            geom = LightGeometry.of(gb.point, gb.normal, self.scene.eye,
+                                    self.scene.led_positions[led])
+            lit = geom.irradiance_factor()
+            on = np.nonzero(lit > 0)[0]
+            vis = np.zeros(len(lit))
+            vis[on] = self.shadow_map(view, led).visibility(gb.point[on], gb.normal[on])
+            scale = self.scene.led_intensity(current) * lit * vis
+            total += self._brdf(view, geom) * scale[:, None]
+        ambient = self.scene.config.render.ambient
+        if ambient > 0:
+            total += ambient * np.pi * self._brdf_diffuse(view)
+        return total
+
+    def _brdf_diffuse(self, view: View) -> np.ndarray:
+        """Diffuse BRDF (H, 3) of every sample, for ambient light."""
+        n = len(view.label)
+        geom = LightGeometry(np.ones(n), np.ones(n), -np.ones(n), np.ones(n),
+                             np.zeros((n, 3)), np.zeros((n, 3)))
+        return self._brdf(view, geom)
+
+    def radiance(self, angle_deg: float, currents: dict[int, float]) -> np.ndarray:
+        """Pixel radiance image (height, width, 3) in W/(sr m^2), linear camera RGB.
+
+        Each pixel is the mean over its supersamples, plus the chrome spheres' highlights.
+        """
+        cam = self.scene.camera
+        view = self.view(angle_deg)
+        values = self.sample_radiance(angle_deg, currents)
+        pixel = self.rays.pixel[view.gbuffer.index]
+        n_pix = cam.width * cam.height
+        image = np.stack(
+            [np.bincount(pixel, weights=values[:, c], minlength=n_pix) for c in range(3)], axis=1
+        ) / self.rays.supersample**2
+        image = image.reshape(cam.height, cam.width, 3)
+        for led, current in currents.items():
+            if current > 0:
+                self._add_highlights(image, view, led, current)
+        return image
+
+    def _add_highlights(self, image: np.ndarray, view: View, led: int, current: float) -> None:
+        """Add each chrome sphere's mirror image of LED ``led`` (energy-conserving splat)."""
+        scene = self.scene
+        if len(scene.sphere_radii) == 0:
+            return
+        centres = transform(view.poses[0], scene.sphere_centres)
+        light = scene.led_positions[led]
+        eye = scene.eye
+        p, n = specular_points(centres, scene.sphere_radii, light, eye)
+        r_e = scene.config.leds.emitter_radius_m
+        to_light = (light - p) / np.linalg.norm(light - p, axis=1, keepdims=True)
+        e1 = np.cross(to_light, [0.0, 0.0, 1.0])
+        e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+        e2 = np.cross(to_light, e1)
+        uv = []
+        for offset in (np.zeros_like(e1), r_e * e1, r_e * e2):
+            q, _ = specular_points(centres, scene.sphere_radii, light + offset, eye)
+            uv.append(scene.camera.project(transform(scene.cam_from_world, q)))
+        a, b = uv[1] - uv[0], uv[2] - uv[0]
+        area_px = np.pi * np.abs(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
+        radiance_e = scene.led_intensity(current) / (np.pi * r_e**2)
+        vis = self.shadow_map(view, led).visibility(p, n)
+        for k in range(len(centres)):
+            if vis[k] <= 0 or not self._sees(view, p[k], Surface.SPHERE + k):
+                continue
+            reflectance = scene.config.spheres[k].reflectance
+            energy = reflectance * radiance_e * area_px[k] * vis[k]
+            splat(image, uv[0][k], energy * np.ones(3))
+
+    def _sees(self, view: View, point: np.ndarray, label: int) -> bool:
+        """Whether the camera sees ``point`` on surface ``label`` (not hidden behind others)."""
+        gb = view.gbuffer
+        near = np.nonzero(view.label == label)[0]
+        if len(near) == 0:
+            return False
+        d = np.linalg.norm(gb.point[near] - point, axis=1)
+        return bool(d.min() < 2e-3)
+
+
+def specular_points(
+    centres: np.ndarray, radii: np.ndarray, light: np.ndarray, eye: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Mirror-reflection points (K, 3) and normals (K, 3) of ``light`` seen from ``eye`` on
+    spheres (``centres`` (K, 3), ``radii`` (K,)), by fixed-point iteration on the normal."""
+    n = (light - centres) / np.linalg.norm(light - centres, axis=1, keepdims=True)
+    n += (eye - centres) / np.linalg.norm(eye - centres, axis=1, keepdims=True)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    for _ in range(SPECULAR_ITERATIONS):
+        p = centres + radii[:, None] * n
+        h = (light - p) / np.linalg.norm(light - p, axis=1, keepdims=True)
+        h += (eye - p) / np.linalg.norm(eye - p, axis=1, keepdims=True)
+        n = h / np.linalg.norm(h, axis=1, keepdims=True)
+    return centres + radii[:, None] * n, n
+
+
+def splat(image: np.ndarray, uv: np.ndarray, energy: np.ndarray) -> None:
+    """Add ``energy`` (3,) (radiance x pixel area) at sub-pixel ``uv`` bilinearly."""
+    h, w = image.shape[:2]
+    u0, v0 = int(np.floor(uv[0])), int(np.floor(uv[1]))
+    fu, fv = uv[0] - u0, uv[1] - v0
+    for du, dv, wgt in ((0, 0, (1 - fu) * (1 - fv)), (1, 0, fu * (1 - fv)),
+                        (0, 1, (1 - fu) * fv), (1, 1, fu * fv)):
+        x, y = u0 + du, v0 + dv
+        if 0 <= x < w and 0 <= y < h:
+            image[y, x] += wgt * energy

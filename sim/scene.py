@@ -1,0 +1,175 @@
+"""The simulated scene built from its config: camera, LEDs, plate, spheres and the object.
+
+Frames (DESIGN.md): ``world`` is the turntable frame, origin on the axis at the plate's top,
++z up. The plate, the spheres and the object turn with the turntable: a point ``p_obj`` of the
+object frame is at ``rot_z(angle) @ p_obj`` in the world. The camera and the LEDs are fixed in
+the world.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from reconstruct.camera import Camera, look_at, rot_z
+from reconstruct.rasterize import Part
+from sim.plate_pattern import PlatePattern
+from sim.procedural_mesh import load_object, procedural_object
+from sim.scene_config import SceneConfig
+from sim.svbrdf import MaterialField
+
+PLATE_SEGMENTS = 180
+SPHERE_SUBDIVISIONS = 4
+
+
+class Surface(IntEnum):
+    """What a face belongs to; sphere k has label ``SPHERE + k``."""
+
+    OBJECT = 0
+    PLATE_TOP = 1
+    PLATE_SIDE = 2
+    SPHERE = 3
+
+
+def plate_mesh(
+    diameter_m: float, thickness_m: float
+) -> tuple[trimesh.Trimesh, np.ndarray, np.ndarray]:
+    """A disc with its top at z = 0 and its side down to -thickness.
+
+    Returns (mesh, vertex normals (V, 3), face labels (F,)). Top and side have their own
+    vertices, so the top's normals are exactly +z and the side's exactly radial.
+    """
+    r = diameter_m / 2
+    a = np.linspace(0, 2 * np.pi, PLATE_SEGMENTS, endpoint=False)
+    ring = np.stack([r * np.cos(a), r * np.sin(a)], axis=1)
+    radial = np.c_[np.cos(a), np.sin(a), np.zeros(len(a))]
+    n = len(a)
+    vertices = np.concatenate([
+        [[0.0, 0.0, 0.0]],
+        np.c_[ring, np.zeros(n)],
+        np.c_[ring, np.zeros(n)],
+        np.c_[ring, np.full(n, -thickness_m)],
+    ])
+    normals = np.concatenate([np.tile([0.0, 0.0, 1.0], (1 + n, 1)), radial, radial])
+    i = np.arange(n)
+    j = (i + 1) % n
+    top = np.stack([np.zeros_like(i), 1 + i, 1 + j], axis=1)
+    t0, t1, b0, b1 = 1 + n + i, 1 + n + j, 1 + 2 * n + i, 1 + 2 * n + j
+    side = np.concatenate([np.stack([t0, b0, b1], 1), np.stack([t0, b1, t1], 1)])
+    labels = np.r_[np.full(len(top), Surface.PLATE_TOP), np.full(len(side), Surface.PLATE_SIDE)]
+    mesh = trimesh.Trimesh(vertices, np.concatenate([top, side]), process=False)
+    return mesh, normals, labels
+
+
+@dataclass
+class Scene:
+    """The simulated world's fixed geometry and materials."""
+
+    config: SceneConfig
+    camera: Camera
+    cam_from_world: np.ndarray
+    led_positions: np.ndarray
+    object_mesh: trimesh.Trimesh
+    parts: list[Part]
+    normals: list[np.ndarray]
+    labels: np.ndarray
+    sphere_centres: np.ndarray
+    sphere_radii: np.ndarray
+    pattern: PlatePattern
+    field: MaterialField
+
+    @property
+    def eye(self) -> np.ndarray:
+        """Camera centre (3,) in the world frame, metres."""
+        return -self.cam_from_world[:3, :3].T @ self.cam_from_world[:3, 3]
+
+    def led_intensity(self, current_a: float) -> float:
+        """Radiant intensity in W/sr of an LED driven at ``current_a`` (linear in current)."""
+        leds = self.config.leds
+        return leds.intensity_w_sr * current_a / leds.nominal_current_a
+
+    def poses(self, angle_deg: float) -> list[np.ndarray]:
+        """World-from-part transforms of every part at a turntable angle."""
+        return [rot_z(np.radians(angle_deg))]
+
+    def bounding_sphere(self) -> tuple[np.ndarray, float]:
+        """Centre (3,) and radius in metres of a sphere holding plate, spheres and object."""
+        v = self.parts[0].vertices
+        centre = np.array([0.0, 0.0, v[:, 2].max() / 2])
+        return centre, float(np.linalg.norm(v - centre, axis=1).max())
+
+
+def led_positions(config: SceneConfig) -> np.ndarray:
+    """LED positions (L, 3) in metres: explicit, or spread on the configured arc."""
+    leds = config.leds
+    if leds.positions_m is not None:
+        return np.asarray(leds.positions_m, dtype=np.float64)
+    t = np.linspace(0, 1, leds.count) if leds.count > 1 else np.zeros(1)
+    az = np.radians(leds.azimuth_start_deg + leds.azimuth_span_deg * t)
+    el = np.radians(leds.elevation_min_deg + (leds.elevation_max_deg - leds.elevation_min_deg) * t)
+    d = leds.distance_min_m + (leds.distance_max_m - leds.distance_min_m) * t[::-1]
+    return np.stack([d * np.cos(el) * np.cos(az), d * np.cos(el) * np.sin(az), d * np.sin(el)], 1)
+
+
+def build_scene(config: SceneConfig, base: Path | None = None) -> Scene:
+    """Build the scene; a relative mesh path is resolved against ``base``."""
+    cam = config.camera
+    K = np.array([
+        [cam.fx, 0, (cam.width - 1) / 2 if cam.cx is None else cam.cx],
+        [0, cam.fy, (cam.height - 1) / 2 if cam.cy is None else cam.cy],
+        [0, 0, 1.0],
+    ])
+    camera = Camera(K, np.asarray(cam.distortion, dtype=np.float64), cam.width, cam.height)
+    target = np.asarray(cam.look_at_m)
+    el, az = np.radians(cam.elevation_deg), np.radians(cam.azimuth_deg)
+    eye = target + cam.distance_m * np.array(
+        [np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)]
+    )
+    cam_from_world = look_at(eye, target, np.array([0.0, 0.0, 1.0]))
+
+    obj_cfg = config.object
+    if obj_cfg.mesh == "procedural":
+        obj = procedural_object(obj_cfg.height_m, obj_cfg.subdivisions)
+    else:
+        path = Path(obj_cfg.mesh)
+        if not path.is_absolute() and base is not None:
+            path = base / path
+        obj = load_object(str(path), obj_cfg.height_m)
+    plate, plate_vn, plate_labels = plate_mesh(config.plate.diameter_m, config.plate.thickness_m)
+
+    meshes = [obj, plate]
+    normals = [np.asarray(obj.vertex_normals), plate_vn]
+    labels = [np.full(len(obj.faces), Surface.OBJECT), plate_labels]
+    centres, radii = [], []
+    for k, sph in enumerate(config.spheres):
+        centre = np.array([*sph.position_m, sph.radius_m])
+        s = trimesh.creation.icosphere(SPHERE_SUBDIVISIONS, radius=sph.radius_m)
+        s.apply_translation(centre)
+        meshes.append(s)
+        normals.append((s.vertices - centre) / sph.radius_m)
+        labels.append(np.full(len(s.faces), Surface.SPHERE + k))
+        centres.append(centre)
+        radii.append(sph.radius_m)
+
+    offsets = np.cumsum([0] + [len(m.vertices) for m in meshes])
+    vertices = np.concatenate([m.vertices for m in meshes])
+    faces = np.concatenate([m.faces + o for m, o in zip(meshes, offsets, strict=False)])
+    size = float(np.ptp(obj.vertices, axis=0).max())
+    return Scene(
+        config=config,
+        camera=camera,
+        cam_from_world=cam_from_world,
+        led_positions=led_positions(config),
+        object_mesh=obj,
+        parts=[Part(vertices, faces)],
+        normals=[np.concatenate(normals)],
+        labels=np.concatenate(labels).astype(np.int64),
+        sphere_centres=np.asarray(centres).reshape(-1, 3),
+        sphere_radii=np.asarray(radii),
+        pattern=PlatePattern.layout(config.plate, config.spheres),
+        field=MaterialField(obj_cfg.materials, size, config.seed),
+    )

@@ -1,0 +1,89 @@
+"""Simulator radiometry against closed forms: Lambertian sphere, cast shadows."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sim.render import SceneRenderer
+from tests.scenes import scene, sphere_file
+
+RADIUS = 0.05
+CENTRE = np.array([0.0, 0.0, RADIUS])
+LIGHT = np.array([0.25, -0.3, 0.45])
+
+
+def ray_sphere(origin: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest hit distance along unit ``dirs`` (nan for a miss) and the hit points."""
+    oc = origin - CENTRE
+    b = dirs @ oc
+    disc = b**2 - (oc @ oc - RADIUS**2)
+    t = -b - np.sqrt(np.where(disc >= 0, disc, np.nan))
+    return t, origin + t[:, None] * dirs
+
+
+@pytest.fixture(scope="module")
+def lambert_render(tmp_path_factory: pytest.TempPathFactory):
+    tmp = tmp_path_factory.mktemp("sphere")
+    sc = scene(
+        object={"mesh": str(sphere_file(tmp, RADIUS)), "height_m": 2 * RADIUS},
+        leds={"positions_m": [LIGHT.tolist()], "intensity_w_sr": 0.8, "nominal_current_a": 0.5},
+        plate={"diameter_m": 0.3},
+    )
+    with SceneRenderer(sc) as renderer:
+        image = renderer.radiance(0.0, {0: 0.5})
+        yield sc, renderer, image
+
+
+def test_lambertian_sphere_matches_closed_form(lambert_render) -> None:
+    """rho/pi * I * cos(theta) / d^2 per pixel within 0.5%, away from silhouette and terminator."""
+    sc, renderer, image = lambert_render
+    rays = renderer.rays
+    world_from_cam = np.linalg.inv(sc.cam_from_world)
+    dirs = rays.dirs @ world_from_cam[:3, :3].T
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    t, hit = ray_sphere(sc.eye, dirs)
+    normal = (hit - CENTRE) / RADIUS
+    to_light = LIGHT - hit
+    d2 = np.einsum("ij,ij->i", to_light, to_light)
+    cos_i = np.einsum("ij,ij->i", normal, to_light) / np.sqrt(d2)
+    rho = np.array([0.6, 0.5, 0.4])
+    expected_sample = rho[None] / np.pi * 0.8 * (np.maximum(cos_i, 0) / d2)[:, None]
+    n_pix = sc.camera.width * sc.camera.height
+    ss2 = rays.supersample**2
+    per_pixel_hits = np.bincount(rays.pixel, weights=np.isfinite(t), minlength=n_pix)
+    min_cos = np.full(n_pix, np.inf)
+    np.minimum.at(min_cos, rays.pixel, np.where(np.isfinite(cos_i), cos_i, -1))
+    expected = np.stack([
+        np.bincount(rays.pixel, weights=np.nan_to_num(expected_sample[:, c]), minlength=n_pix)
+        for c in range(3)
+    ], axis=1) / ss2
+    # Full pixels well inside the disc, lit at more than 0.15 of normal incidence.
+    interior = (per_pixel_hits == ss2) & (min_cos > 0.15)
+    grid = interior.reshape(sc.camera.height, sc.camera.width)
+    for _ in range(2):  # two pixels away from the silhouette, where mesh and sphere differ
+        grid[1:-1, 1:-1] &= grid[:-2, 1:-1] & grid[2:, 1:-1] & grid[1:-1, :-2] & grid[1:-1, 2:]
+    mask = grid.ravel()
+    assert mask.sum() > 1500
+    got = image.reshape(-1, 3)[mask]
+    rel = np.abs(got / expected[mask] - 1)
+    assert rel.max() < 0.005, f"worst relative error {rel.max():.4f}"
+
+
+def test_point_in_cast_shadow_receives_no_direct_light(lambert_render) -> None:
+    """Plate samples whose path to the LED crosses the sphere are dark; clear ones are lit."""
+    _, renderer, _ = lambert_render
+    view = renderer.view(0.0)
+    values = renderer.sample_radiance(0.0, {0: 0.5})
+    on_plate = np.nonzero(view.label == 1)[0]
+    p = view.gbuffer.point[on_plate]
+    to_light = LIGHT - p
+    length = np.linalg.norm(to_light, axis=1)
+    u = to_light / length[:, None]
+    s = np.clip(np.einsum("ij,ij->i", CENTRE - p, u), 0, length)
+    miss = np.linalg.norm(p + s[:, None] * u - CENTRE, axis=1)
+    umbra = miss < RADIUS - 0.003
+    clear = miss > RADIUS + 0.003
+    assert umbra.sum() > 200 and clear.sum() > 1000
+    assert np.all(values[on_plate[umbra]] == 0.0)
+    assert np.all(values[on_plate[clear]].min(axis=1) > 0.0)
