@@ -40,14 +40,20 @@ class SampleRays:
 
     @classmethod
     def build(cls, camera: Camera, supersample: int) -> SampleRays:
-        """Rays through a ``supersample`` x ``supersample`` grid inside every pixel."""
+        """Rays through ``supersample``**2 points inside every pixel, one per stratum.
+
+        The points form a sheared lattice whose x and y coordinates each take supersample**2
+        distinct values, so an edge parallel to the pixel grid is resolved to 1/ss**2 of a
+        pixel rather than 1/ss as with a regular grid.
+        """
         ss = supersample
-        offsets = (np.arange(ss) + 0.5) / ss - 0.5
-        vv, uu = np.meshgrid(np.arange(camera.height), np.arange(camera.width), indexing="ij")
-        su = (uu[:, :, None, None] + offsets[None, None, None, :]).repeat(ss, axis=2)
-        sv = (vv[:, :, None, None] + offsets[None, None, :, None]).repeat(ss, axis=3)
-        uv = np.stack([su.ravel(), sv.ravel()], axis=1)
-        pixel = np.repeat(np.arange(camera.width * camera.height), ss * ss).astype(np.int64)
+        n_pix = camera.width * camera.height
+        i, j = np.divmod(np.arange(ss * ss), ss)
+        off_u = (i * ss + j + 0.5) / ss**2 - 0.5
+        off_v = (j * ss + i + 0.5) / ss**2 - 0.5
+        vv, uu = np.divmod(np.arange(n_pix), camera.width)
+        uv = np.stack([(uu[:, None] + off_u).ravel(), (vv[:, None] + off_v).ravel()], axis=1)
+        pixel = np.repeat(np.arange(n_pix), ss * ss).astype(np.int64)
         dirs = camera.rays(uv)
         scale_x, scale_y = camera.K[0, 0] * ss, camera.K[1, 1] * ss
         lo, hi = dirs[:, :2].min(axis=0), dirs[:, :2].max(axis=0)
@@ -147,11 +153,15 @@ def render_gbuffer(
     rasterizer: Rasterizer,
     mesh: WorldMesh,
     cam_from_world: np.ndarray,
+    poses: list[np.ndarray],
     chunk: int = 1 << 20,
 ) -> GBuffer:
-    """The G-buffer of one view: which face each sample sees and where exactly it hits it."""
+    """The G-buffer of one view: which face each sample sees and where exactly it hits it.
+
+    ``mesh`` must hold the parts moved by the same world-from-part ``poses``.
+    """
     width, height = rays.id_size
-    id_image = rasterizer.face_ids(rays.id_K, cam_from_world, width, height)
+    id_image = rasterizer.face_ids(rays.id_K, cam_from_world, width, height, poses)
     ids = id_image.ravel()
     near_face = _dilate(id_image >= 0).ravel()
     world_from_cam = np.linalg.inv(cam_from_world)

@@ -71,7 +71,7 @@ class SceneRenderer:
             return self._views[key]
         poses = self.scene.poses(angle_deg)
         mesh = WorldMesh.build(self.scene.parts, self.scene.normals, poses)
-        gb = render_gbuffer(self.rays, self.rasterizer, mesh, self.scene.cam_from_world)
+        gb = render_gbuffer(self.rays, self.rasterizer, mesh, self.scene.cam_from_world, poses)
         obj_point = transform(np.linalg.inv(poses[0]), gb.point)
         view = View(angle_deg, poses, gb, self.scene.labels[gb.face], obj_point)
         self._views[key] = view

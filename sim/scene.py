@@ -170,6 +170,6 @@ def build_scene(config: SceneConfig, base: Path | None = None) -> Scene:
         labels=np.concatenate(labels).astype(np.int64),
         sphere_centres=np.asarray(centres).reshape(-1, 3),
         sphere_radii=np.asarray(radii),
-        pattern=PlatePattern.layout(config.plate, config.spheres),
+        pattern=PlatePattern.layout(config.plate),
         field=MaterialField(obj_cfg.materials, size, config.seed),
     )

@@ -34,24 +34,23 @@ class SceneCamera(StrictModel):
 
 
 class PlatePattern(StrictModel):
-    """The printed AprilTag grid on the plate's top (world z = 0)."""
+    """The ChArUco board printed on the plate's top (world z = 0), markers from 36h11.
+
+    The board is centred on the axis, covers the whole plate and is clipped by its edge.
+    """
 
     dictionary: Literal["DICT_APRILTAG_36h11"] = Field(
-        "DICT_APRILTAG_36h11", description="OpenCV aruco dictionary of the tags"
+        "DICT_APRILTAG_36h11", description="OpenCV aruco dictionary of the markers"
     )
-    tag_size_m: float = Field(0.022, gt=0, le=0.2, description="black square edge of a tag, m")
-    pitch_m: float = Field(0.032, gt=0, le=0.3, description="centre-to-centre tag spacing, m")
-    keep_out_radius_m: float = Field(
-        0.055, ge=0, description="no tags within this radius of the axis (object footprint), m"
-    )
-    first_id: int = Field(0, ge=0, le=586, description="id of the first tag")
+    square_m: float = Field(0.04, gt=0, le=0.2, description="chessboard square edge, m")
+    marker_m: float = Field(0.026, gt=0, le=0.2, description="marker edge (black border), m")
+    first_id: int = Field(0, ge=0, le=586, description="id of the first marker")
 
     @model_validator(mode="after")
     def _fits(self) -> PlatePattern:
-        if self.tag_size_m * 10 / 8 >= self.pitch_m:
+        if self.marker_m >= self.square_m:
             raise ValueError(
-                f"tags with their white border (10/8 of {self.tag_size_m} m) overlap at "
-                f"pitch {self.pitch_m} m"
+                f"marker_m ({self.marker_m} m) must be smaller than square_m ({self.square_m} m)"
             )
         return self
 
@@ -177,7 +176,7 @@ class Sensor(StrictModel):
 class Render(StrictModel):
     """Rendering quality settings."""
 
-    supersample: int = Field(2, ge=1, le=4, description="samples per pixel along each axis")
+    supersample: int = Field(2, ge=1, le=8, description="samples per pixel along each axis")
     shadow_map_px: int = Field(1024, ge=64, le=8192, description="shadow depth map size, px")
     shadow_bias_m: float = Field(0.0015, ge=0, le=0.05, description="depth bias of shadows, m")
     ambient: float = Field(0.0, ge=0, description="ambient radiance, W/(sr m^2)")

@@ -1,0 +1,73 @@
+"""Simulator geometry: plate corners found in a render agree with the truth projection."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from reconstruct.camera import rot_z, transform
+from sim.plate_pattern import PlatePattern
+from sim.render import SceneRenderer
+from tests.scenes import scene
+
+SMALL_OBJECT = {
+    "mesh": "procedural", "height_m": 0.01, "subdivisions": 2,
+    "materials": [{"family": "ggx", "diffuse": [0.5, 0.5, 0.5]}],
+}
+
+
+def find_corners(image: np.ndarray, board: cv2.aruco.CharucoBoard) -> tuple[np.ndarray, np.ndarray]:
+    """ChArUco corner ids (N,) and positions (N, 2) in a float image, refined to sub-pixel.
+
+    CharucoDetector finds and labels the corners; cornerSubPix on the float image with a
+    15 x 15 px window (the markers are farther than that from every corner) refines them.
+    The detector's own refinement on 8-bit input was off by up to 0.7 px on some corners.
+    """
+    gray8 = np.clip(image / np.percentile(image, 99.5) * 230, 0, 255).astype(np.uint8)
+    corners, ids, _, _ = cv2.aruco.CharucoDetector(board).detectBoard(gray8)
+    if ids is None:
+        return np.zeros(0, int), np.zeros((0, 2))
+    refined = cv2.cornerSubPix(
+        (image / image.max()).astype(np.float32), corners.astype(np.float32), (7, 7), (-1, -1),
+        (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 200, 1e-6),
+    )
+    return ids.ravel(), refined.reshape(-1, 2)
+
+
+def test_samples_reproject_exactly_onto_their_pixels() -> None:
+    """Every G-buffer hit projects (OpenCV, with distortion) back into its own pixel."""
+    sc = scene(render={"supersample": 2})
+    with SceneRenderer(sc) as renderer:
+        gb = renderer.view(20.0).gbuffer
+        rays = renderer.rays
+    uv = sc.camera.project(transform(sc.cam_from_world, gb.point))
+    pixel = rays.pixel[gb.index]
+    centre = np.stack([pixel % sc.camera.width, pixel // sc.camera.width], axis=1)
+    offset = uv - centre
+    assert np.abs(offset).max() < 0.5
+    expected = sc.camera.project(rays.dirs[gb.index])
+    assert np.abs(uv - expected).max() < 1e-6
+
+
+@pytest.mark.parametrize("angle", [0.0, 37.5])
+def test_plate_corners_in_a_render_match_truth_projection(angle: float) -> None:
+    sc = scene(
+        camera={"width": 640, "height": 480, "fx": 1100.0, "fy": 1100.0},
+        leds={"positions_m": [[0.0, -0.1, 0.7]]},
+        render={"supersample": 4},
+        object=SMALL_OBJECT,
+    )
+    with SceneRenderer(sc) as renderer:
+        radiance = renderer.radiance(angle, {0: 0.5})
+    ids, found = find_corners(radiance.mean(axis=2), PlatePattern.opencv_board(sc.config.plate))
+    pattern = sc.pattern
+    clear = pattern.on_plate[ids] & (np.linalg.norm(pattern.chessboard_corners[ids], axis=1) > 0.05)
+    ids, found = ids[clear], found[clear]
+    assert len(ids) >= 12
+    pose = sc.cam_from_world @ rot_z(np.radians(angle))
+    truth = sc.camera.project(transform(pose, np.c_[pattern.chessboard_corners[ids],
+                                                     np.zeros(len(ids))]))
+    errors = np.linalg.norm(found - truth, axis=1)
+    assert np.median(errors) < 0.07
+    assert errors.max() < 0.1, f"worst corner error {errors.max():.3f} px"
