@@ -158,7 +158,6 @@ def build_scene(config: SceneConfig, base: Path | None = None) -> Scene:
     offsets = np.cumsum([0] + [len(m.vertices) for m in meshes])
     vertices = np.concatenate([m.vertices for m in meshes])
     faces = np.concatenate([m.faces + o for m, o in zip(meshes, offsets, strict=False)])
-    size = float(np.ptp(obj.vertices, axis=0).max())
     return Scene(
         config=config,
         camera=camera,
@@ -171,5 +170,5 @@ def build_scene(config: SceneConfig, base: Path | None = None) -> Scene:
         sphere_centres=np.asarray(centres).reshape(-1, 3),
         sphere_radii=np.asarray(radii),
         pattern=PlatePattern.layout(config.plate),
-        field=MaterialField(obj_cfg.materials, size, config.seed),
+        field=MaterialField.random(obj_cfg.materials, obj.vertices, config.seed),
     )

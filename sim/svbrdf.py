@@ -4,7 +4,9 @@ Everything is a closed-form function of the object-frame position ``p`` (metres)
 the truth so that other tools can evaluate it (``docs/formats.md``, "materials"):
 
 - wave field ``w(p) = mean_k sin(omega_k . p + phi_k)`` with ``omega_k`` in rad/m, in [-1, 1];
-- region of ``p``: ``argmax_m w_region[m](p)`` (material 0 everywhere when M = 1);
+- region of ``p``: the number of ``region_thresholds`` below ``w_region(p)`` (the thresholds
+  are quantiles of ``w_region`` over the mesh vertices, so the M regions are bands of similar
+  area; material 0 everywhere when M = 1);
 - diffuse albedo ``rho(p) = clip(rho * (1 + v * w_diffuse[m](p)), 0, 1)``;
 - Lafortune exponents ``N(p) = N * (1 + v * w_specular[m](p))``, GGX roughness
   ``alpha(p) = alpha * (1 + v * w_specular[m](p))``; other parameters are constant,
@@ -49,21 +51,53 @@ class Waves:
         return {"omega_rad_per_m": self.omega.tolist(), "phase_rad": self.phase.tolist()}
 
 
+@dataclass(frozen=True)
 class MaterialField:
-    """Material regions and parameters at any point of the object."""
+    """Material regions and parameters at any point of the object: one wave field that cuts
+    the surface into regions at ``region_thresholds``, and per material one field for its
+    diffuse and one for its specular variation."""
 
-    def __init__(self, materials: list[Material], size_m: float, seed: int) -> None:
+    materials: list[Material]
+    region_waves: Waves
+    region_thresholds: list[float]
+    diffuse_waves: list[Waves]
+    specular_waves: list[Waves]
+
+    @classmethod
+    def random(cls, materials: list[Material], vertices: np.ndarray, seed: int) -> MaterialField:
+        """Seeded fields with features about the size of the object (``vertices`` (V, 3))."""
         rng = np.random.default_rng(seed)
-        self.materials = materials
-        self.region_waves = [Waves.random(rng, size_m * 0.9) for _ in materials]
-        self.diffuse_waves = [Waves.random(rng, size_m * 0.6) for _ in materials]
-        self.specular_waves = [Waves.random(rng, size_m * 0.6) for _ in materials]
+        size = float(np.ptp(vertices, axis=0).max())
+        region = Waves.random(rng, size * 1.2)
+        quantiles = np.arange(1, len(materials)) / len(materials)
+        thresholds = np.quantile(region(vertices), quantiles).tolist()
+        return cls(
+            materials,
+            region,
+            thresholds,
+            [Waves.random(rng, size * 0.6) for _ in materials],
+            [Waves.random(rng, size * 0.6) for _ in materials],
+        )
+
+    @classmethod
+    def from_json(cls, data: dict) -> MaterialField:
+        """Inverse of :meth:`to_json`."""
+
+        def waves(items: list[dict]) -> list[Waves]:
+            return [Waves(np.array(w["omega_rad_per_m"]), np.array(w["phase_rad"]))
+                    for w in items]
+
+        return cls(
+            [Material.model_validate(m) for m in data["materials"]],
+            waves([data["region_waves"]])[0],
+            list(data["region_thresholds"]),
+            waves(data["diffuse_waves"]),
+            waves(data["specular_waves"]),
+        )
 
     def region(self, p: np.ndarray) -> np.ndarray:
         """Material index (S,) of object-frame points (S, 3)."""
-        if len(self.materials) == 1:
-            return np.zeros(len(p), dtype=np.int64)
-        return np.argmax(np.stack([w(p) for w in self.region_waves], axis=1), axis=1)
+        return np.searchsorted(np.asarray(self.region_thresholds), self.region_waves(p))
 
     def params(self, m: int, p: np.ndarray) -> Lafortune | Ggx:
         """The BRDF parameters of material ``m`` at points (S, 3)."""
@@ -104,7 +138,8 @@ class MaterialField:
         """Everything needed to evaluate the field, as in the module docstring."""
         return {
             "materials": [m.model_dump(mode="json") for m in self.materials],
-            "region_waves": [w.to_json() for w in self.region_waves],
+            "region_waves": self.region_waves.to_json(),
+            "region_thresholds": list(self.region_thresholds),
             "diffuse_waves": [w.to_json() for w in self.diffuse_waves],
             "specular_waves": [w.to_json() for w in self.specular_waves],
         }

@@ -21,7 +21,7 @@ def check(
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="print only errors")] = False,
 ) -> None:
     """Validate each FILE and print its resolved config (defaults filled in) as JSON."""
-    out = Console()
+    out = Console(soft_wrap=True)
     problems = []
     for path in files:
         try:

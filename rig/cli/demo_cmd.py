@@ -27,7 +27,7 @@ def demo(
     configs: Annotated[Path, typer.Option(help="folder of configs to use")] = CONFIGS,
 ) -> None:
     """Run the pipeline on the simulated rig as far as it is built."""
-    out = Console()
+    out = Console(soft_wrap=True)
     files = sorted(configs.glob("**/*.toml"))
     for path in files:
         kind, _ = load_any(path)

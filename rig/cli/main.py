@@ -10,7 +10,7 @@ from rich.console import Console
 from rich.text import Text
 
 from rig import __version__
-from rig.cli import config_cmd, demo_cmd
+from rig.cli import config_cmd, demo_cmd, sim_cmd
 from rig.errors import LumirigError
 
 app = typer.Typer(
@@ -21,6 +21,7 @@ app = typer.Typer(
     add_completion=False,
 )
 app.add_typer(config_cmd.app, name="config")
+app.add_typer(sim_cmd.app, name="sim")
 app.command("demo")(demo_cmd.demo)
 
 EXIT_BAD_INPUT = 2

@@ -1,0 +1,92 @@
+"""``lumirig sim``: the simulated rig (render single shots, write ground truth)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+from rich.console import Console
+
+from rig import __version__
+from rig.cli.config_kinds import load_any
+from rig.errors import ConfigError
+
+app = typer.Typer(help="The simulated rig.", no_args_is_help=True)
+
+
+def _scene(path: Path):
+    from sim.scene import build_scene
+
+    _, config = load_any(path, expect="scene")
+    return build_scene(config, base=path.parent)
+
+
+@app.command("render")
+def render(
+    scene_file: Annotated[Path, typer.Argument(help="scene config (TOML)")],
+    out: Annotated[Path, typer.Option("--out", help="DNG file to write")],
+    angle: Annotated[float, typer.Option(help="turntable angle, deg")] = 0.0,
+    led: Annotated[int, typer.Option(help="LED to light, 1-based (the SCPI channel)")] = 1,
+    current: Annotated[float, typer.Option(help="LED current, A")] = 0.5,
+    exposure: Annotated[float, typer.Option(help="nominal exposure time, s")] = 0.01,
+    iso: Annotated[int, typer.Option(help="ISO sensitivity")] = 100,
+    seed: Annotated[int, typer.Option(help="noise seed")] = 0,
+    noise: Annotated[bool, typer.Option(help="shot and read noise, shutter error")] = True,
+    radiance: Annotated[
+        Path | None, typer.Option(help="also write the noise-free radiance as EXR")
+    ] = None,
+) -> None:
+    """Render one shot of SCENE_FILE as a raw DNG."""
+    from rig.exr import write_exr
+    from sim.render import SceneRenderer
+    from sim.shot import take_shot
+
+    scene = _scene(scene_file)
+    n_leds = len(scene.led_positions)
+    if not 1 <= led <= n_leds:
+        raise ConfigError(f"--led: expected 1..{n_leds} (the scene has {n_leds} LEDs), got {led}")
+    if exposure <= 0 or current < 0 or iso <= 0:
+        raise ConfigError("--exposure and --iso must be > 0 and --current >= 0")
+    if out.suffix.lower() != ".dng":
+        raise ConfigError(f"--out: expected a .dng file name, got {out}")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed) if noise else None
+    with SceneRenderer(scene) as renderer:
+        shot = take_shot(renderer, angle, {led - 1: current}, exposure, iso, rng, out)
+    console = Console(soft_wrap=True)
+    console.print(f"wrote {out} (exposure used {shot.exposure_s:.6g} s)")
+    if radiance is not None:
+        meta = {
+            "software": {"lumirig": __version__},
+            "scene": scene.config.model_dump(mode="json"),
+            "angle_deg": angle, "led": led, "current_a": current,
+            "units": "W/(sr m^2)", "colour_space": "linear camera RGB",
+        }
+        write_exr(radiance, {"RGB": shot.radiance}, meta)
+        console.print(f"wrote {radiance} (noise-free radiance)")
+
+
+@app.command("truth")
+def truth(
+    scene_file: Annotated[Path, typer.Argument(help="scene config (TOML)")],
+    out: Annotated[Path, typer.Option("--out", help="folder to write the truth into")],
+    angles: Annotated[
+        str, typer.Option(help="comma-separated turntable angles of the views, deg")
+    ] = "0",
+) -> None:
+    """Write the ground truth of SCENE_FILE (camera, poses, LEDs, spheres, board, materials)."""
+    from sim.truth import write_truth
+
+    try:
+        angle_list = [float(a) for a in angles.split(",") if a.strip()]
+    except ValueError:
+        raise ConfigError(f"--angles: expected numbers separated by commas, got {angles!r}") from None
+    path = write_truth(_scene(scene_file), out, angle_list)
+    data = json.loads(path.read_text())
+    Console(soft_wrap=True).print(
+        f"wrote {path.parent}: {len(data['views'])} views, {len(data['leds'])} LEDs, "
+        f"{len(data['spheres'])} spheres, {len(data['plate']['marker_ids'])} markers"
+    )

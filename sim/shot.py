@@ -1,0 +1,40 @@
+"""One simulated exposure: radiance of the world at that moment, sensor, DNG file."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from sim.dng import write_dng
+from sim.render import SceneRenderer
+from sim.sensor import SensorModel
+
+CAMERA_MODEL = "lumirig simulated camera"
+
+
+@dataclass(frozen=True)
+class Shot:
+    """What a simulated capture produced: the raw file, the exposure actually used (s), the
+    noise-free radiance image (H, W, 3) in W/(sr m^2) and the raw mosaic (H, W) in DN."""
+
+    path: Path
+    exposure_s: float
+    radiance: np.ndarray
+    mosaic: np.ndarray
+
+
+def take_shot(
+    renderer: SceneRenderer, angle_deg: float, currents: dict[int, float], exposure_s: float,
+    iso: int, rng: np.random.Generator | None, out: Path,
+) -> Shot:
+    """Render the scene at ``angle_deg`` lit by LEDs ``{index (0-based): current A}``, expose
+    for (about) ``exposure_s`` and write a DNG to ``out``; ``rng`` None: noise-free."""
+    sensor = SensorModel(renderer.scene.config.sensor)
+    radiance = renderer.radiance(angle_deg, currents)
+    actual = sensor.actual_exposure(exposure_s, rng)
+    mosaic = sensor.expose(radiance, actual, iso, rng)
+    write_dng(out, mosaic, black_level=sensor.config.black_level, white_level=sensor.white_level,
+              exposure_s=actual, iso=iso, camera_model=CAMERA_MODEL)
+    return Shot(Path(out), actual, radiance, mosaic)
