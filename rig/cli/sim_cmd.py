@@ -83,7 +83,9 @@ def truth(
     try:
         angle_list = [float(a) for a in angles.split(",") if a.strip()]
     except ValueError:
-        raise ConfigError(f"--angles: expected numbers separated by commas, got {angles!r}") from None
+        raise ConfigError(
+            f"--angles: expected numbers separated by commas, got {angles!r}"
+        ) from None
     path = write_truth(_scene(scene_file), out, angle_list)
     data = json.loads(path.read_text())
     Console(soft_wrap=True).print(
