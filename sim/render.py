@@ -16,6 +16,7 @@ import numpy as np
 
 from reconstruct.camera import transform
 from reconstruct.gbuffer import GBuffer, SampleRays, WorldMesh, render_gbuffer
+from reconstruct.lafortune import Lafortune
 from reconstruct.rasterize import Rasterizer
 from reconstruct.shading import LightGeometry
 from reconstruct.shadow import ShadowMap
@@ -30,7 +31,8 @@ class View:
     """Everything about one turntable angle that does not depend on the lights.
 
     ``label`` (H,) surface label per hit sample, ``obj_point`` (H, 3) hit points in the object
-    frame, ``shadows`` the shadow maps of the LEDs used so far.
+    frame, ``shadows`` the shadow maps of the LEDs used so far, ``unit_images`` their pixel
+    radiance images (height, width, 3) for a radiant intensity of 1 W/sr.
     """
 
     angle_deg: float
@@ -39,6 +41,7 @@ class View:
     label: np.ndarray
     obj_point: np.ndarray
     shadows: dict[int, ShadowMap] = field(default_factory=dict)
+    unit_images: dict[int, np.ndarray] = field(default_factory=dict)
 
 
 class SceneRenderer:
@@ -104,55 +107,69 @@ class SceneRenderer:
         out[side] = self.scene.config.plate.paper_albedo / np.pi
         return out
 
-    def sample_radiance(self, angle_deg: float, currents: dict[int, float]) -> np.ndarray:
-        """Radiance (H, 3) in W/(sr m^2) of every hit sample, lit by LEDs ``{index: A}``."""
+    def sample_radiance(self, angle_deg: float, led: int) -> np.ndarray:
+        """Radiance (H, 3) of every hit sample in W/(sr m^2) per W/sr of LED ``led``."""
         view = self.view(angle_deg)
         gb = view.gbuffer
-        total = np.zeros((len(gb.index), 3))
-        for led, current in currents.items():
-            if current <= 0:
-                continue
-            geom = LightGeometry.of(gb.point, gb.normal, self.scene.eye,
-                                    self.scene.led_positions[led])
-            lit = geom.irradiance_factor()
-            on = np.nonzero(lit > 0)[0]
-            vis = np.zeros(len(lit))
-            vis[on] = self.shadow_map(view, led).visibility(gb.point[on], gb.normal[on])
-            scale = self.scene.led_intensity(current) * lit * vis
-            total += self._brdf(view, geom) * scale[:, None]
-        ambient = self.scene.config.render.ambient
-        if ambient > 0:
-            total += ambient * np.pi * self._brdf_diffuse(view)
-        return total
+        geom = LightGeometry.of(gb.point, gb.normal, self.scene.eye, self.scene.led_positions[led])
+        lit = geom.irradiance_factor()
+        on = np.nonzero(lit > 0)[0]
+        vis = np.zeros(len(lit))
+        vis[on] = self.shadow_map(view, led).visibility(gb.point[on], gb.normal[on])
+        return self._brdf(view, geom) * (lit * vis)[:, None]
 
-    def _brdf_diffuse(self, view: View) -> np.ndarray:
-        """Diffuse BRDF (H, 3) of every sample, for ambient light."""
-        n = len(view.label)
-        geom = LightGeometry(np.ones(n), np.ones(n), -np.ones(n), np.ones(n),
-                             np.zeros((n, 3)), np.zeros((n, 3)))
-        return self._brdf(view, geom)
+    def _albedo(self, view: View) -> np.ndarray:
+        """Diffuse albedo (H, 3) of every sample: what a uniform ambient radiance reflects."""
+        out = np.zeros((len(view.label), 3))
+        field = self.scene.field
+        obj = np.nonzero(view.label == Surface.OBJECT)[0]
+        region = field.region(view.obj_point[obj])
+        for m in range(len(field.materials)):
+            idx = obj[region == m]
+            params = field.params(m, view.obj_point[idx])
+            out[idx] = params.rho_d if isinstance(params, Lafortune) else params.diffuse
+        top = np.nonzero(view.label == Surface.PLATE_TOP)[0]
+        out[top] = self.scene.pattern.albedo(view.obj_point[top, :2])[:, None]
+        out[view.label == Surface.PLATE_SIDE] = self.scene.config.plate.paper_albedo
+        return out
 
-    def radiance(self, angle_deg: float, currents: dict[int, float]) -> np.ndarray:
-        """Pixel radiance image (height, width, 3) in W/(sr m^2), linear camera RGB.
-
-        Each pixel is the mean over its supersamples, plus the chrome spheres' highlights.
-        """
+    def _pixels(self, view: View, values: np.ndarray) -> np.ndarray:
+        """Mean over each pixel's supersamples of per-sample ``values`` (H, 3)."""
         cam = self.scene.camera
-        view = self.view(angle_deg)
-        values = self.sample_radiance(angle_deg, currents)
         pixel = self.rays.pixel[view.gbuffer.index]
         n_pix = cam.width * cam.height
         image = np.stack(
             [np.bincount(pixel, weights=values[:, c], minlength=n_pix) for c in range(3)], axis=1
         ) / self.rays.supersample**2
-        image = image.reshape(cam.height, cam.width, 3)
+        return image.reshape(cam.height, cam.width, 3)
+
+    def unit_image(self, angle_deg: float, led: int) -> np.ndarray:
+        """Pixel radiance (height, width, 3) lit by LED ``led`` at 1 W/sr, highlights included
+        (cached with the view: radiance is linear in the LEDs' intensities)."""
+        view = self.view(angle_deg)
+        if led not in view.unit_images:
+            image = self._pixels(view, self.sample_radiance(angle_deg, led))
+            self._add_highlights(image, view, led)
+            view.unit_images[led] = image.astype(np.float32)
+        return view.unit_images[led]
+
+    def radiance(self, angle_deg: float, currents: dict[int, float]) -> np.ndarray:
+        """Pixel radiance image (height, width, 3) in W/(sr m^2), linear camera RGB, lit by
+        LEDs ``{index (0-based): current A}``; each pixel is the mean over its supersamples."""
+        cam = self.scene.camera
+        image = np.zeros((cam.height, cam.width, 3))
         for led, current in currents.items():
             if current > 0:
-                self._add_highlights(image, view, led, current)
+                image += self.scene.led_intensity(current) * self.unit_image(angle_deg, led)
+        ambient = self.scene.config.render.ambient
+        if ambient > 0:
+            view = self.view(angle_deg)
+            image += ambient * self._pixels(view, self._albedo(view))
         return image
 
-    def _add_highlights(self, image: np.ndarray, view: View, led: int, current: float) -> None:
-        """Add each chrome sphere's mirror image of LED ``led`` (energy-conserving splat)."""
+    def _add_highlights(self, image: np.ndarray, view: View, led: int) -> None:
+        """Add each chrome sphere's mirror image of LED ``led`` at 1 W/sr (energy-conserving
+        splat of the emitter sphere's reflection, whose image is below a pixel)."""
         scene = self.scene
         if len(scene.sphere_radii) == 0:
             return
@@ -171,7 +188,7 @@ class SceneRenderer:
             uv.append(scene.camera.project(transform(scene.cam_from_world, q)))
         a, b = uv[1] - uv[0], uv[2] - uv[0]
         area_px = np.pi * np.abs(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
-        radiance_e = scene.led_intensity(current) / (np.pi * r_e**2)
+        radiance_e = 1.0 / (np.pi * r_e**2)
         vis = self.shadow_map(view, led).visibility(p, n)
         for k in range(len(centres)):
             if vis[k] <= 0 or not self._sees(view, p[k], Surface.SPHERE + k):

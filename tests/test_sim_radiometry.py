@@ -74,7 +74,7 @@ def test_point_in_cast_shadow_receives_no_direct_light(lambert_render) -> None:
     """Plate samples whose path to the LED crosses the sphere are dark; clear ones are lit."""
     _, renderer, _ = lambert_render
     view = renderer.view(0.0)
-    values = renderer.sample_radiance(0.0, {0: 0.5})
+    values = renderer.sample_radiance(0.0, 0)
     on_plate = np.nonzero(view.label == 1)[0]
     p = view.gbuffer.point[on_plate]
     to_light = LIGHT - p
@@ -87,3 +87,15 @@ def test_point_in_cast_shadow_receives_no_direct_light(lambert_render) -> None:
     assert umbra.sum() > 200 and clear.sum() > 1000
     assert np.all(values[on_plate[umbra]] == 0.0)
     assert np.all(values[on_plate[clear]].min(axis=1) > 0.0)
+
+
+def test_ambient_light_adds_albedo_times_radiance(lambert_render) -> None:
+    """With no LED lit, a uniform ambient radiance A gives rho * A on a Lambertian surface."""
+    sc, _, _ = lambert_render
+    lit = scene(object=sc.config.object.model_dump(), render={"supersample": 1, "ambient": 2.0})
+    with SceneRenderer(lit) as renderer:
+        image = renderer.radiance(0.0, {})
+        view = renderer.view(0.0)
+    on_object = renderer.rays.pixel[view.gbuffer.index[view.label == 0]]
+    values = image.reshape(-1, 3)[on_object]
+    np.testing.assert_allclose(values, np.tile([1.2, 1.0, 0.8], (len(values), 1)), rtol=1e-6)
