@@ -24,10 +24,10 @@ _NEIGHBOURS = [(dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1) if (dy, dx) !=
 class SampleRays:
     """The supersampled rays of a camera, shared by every view of that camera.
 
-    ``pixel`` (S,) flat pixel index (row * width + col) of each sample, ``dirs`` (S, 3)
-    undistorted ray directions in the camera frame (z = 1), ``id_K`` the pinhole matrix of the
-    id image, ``id_size`` its (width, height) and ``texel`` (S,) the flat id-image index of
-    each sample.
+    ``pixel`` (S,) int32 flat pixel index (row * width + col) of each sample, ``dirs``
+    (S, 3) float32 undistorted ray directions in the camera frame (z = 1), ``id_K`` the
+    pinhole matrix of the id image, ``id_size`` its (width, height) and ``texel`` (S,) the
+    flat id-image index of each sample.
     """
 
     camera: Camera
@@ -53,7 +53,7 @@ class SampleRays:
         off_v = (j * ss + i + 0.5) / ss**2 - 0.5
         vv, uu = np.divmod(np.arange(n_pix), camera.width)
         uv = np.stack([(uu[:, None] + off_u).ravel(), (vv[:, None] + off_v).ravel()], axis=1)
-        pixel = np.repeat(np.arange(n_pix), ss * ss).astype(np.int64)
+        pixel = np.repeat(np.arange(n_pix, dtype=np.int32), ss * ss)
         dirs = camera.rays(uv)
         scale_x, scale_y = camera.K[0, 0] * ss, camera.K[1, 1] * ss
         lo, hi = dirs[:, :2].min(axis=0), dirs[:, :2].max(axis=0)
@@ -62,19 +62,20 @@ class SampleRays:
         width = int(np.ceil((hi[0] - lo[0]) * scale_x + 2 * margin)) + 1
         height = int(np.ceil((hi[1] - lo[1]) * scale_y + 2 * margin)) + 1
         id_K = np.array([[scale_x, 0, cx], [0, scale_y, cy], [0, 0, 1.0]])
-        col = np.rint(dirs[:, 0] * scale_x + cx).astype(np.int64)
-        row = np.rint(dirs[:, 1] * scale_y + cy).astype(np.int64)
-        return cls(camera, ss, pixel, dirs, id_K, (width, height), row * width + col)
+        col = np.rint(dirs[:, 0] * scale_x + cx).astype(np.int32)
+        row = np.rint(dirs[:, 1] * scale_y + cy).astype(np.int32)
+        texel = row * np.int32(width) + col
+        return cls(camera, ss, pixel, dirs.astype(np.float32), id_K, (width, height), texel)
 
 
 @dataclass(frozen=True)
 class GBuffer:
     """Surface hits of the samples that see a face, for one view.
 
-    ``index`` (H,) indices into the camera's :class:`SampleRays` of the samples that hit,
-    ``face`` (H,) global face ids, ``bary`` (H, 3) barycentrics, ``point`` (H, 3) world
-    position in metres, ``normal`` (H, 3) unit interpolated normal in world frame, ``depth``
-    (H,) camera z in metres.
+    ``index`` (H,) int32 indices into the camera's :class:`SampleRays` of the samples that
+    hit, ``face`` (H,) int32 global face ids, ``bary`` (H, 3) float32 barycentrics, ``point``
+    (H, 3) float64 world position in metres, ``normal`` (H, 3) float32 unit interpolated
+    normal in world frame, ``depth`` (H,) float32 camera z in metres.
     """
 
     index: np.ndarray
@@ -171,7 +172,7 @@ def render_gbuffer(
         texel = rays.texel[start : start + chunk]
         index = np.nonzero(near_face[texel])[0]
         face = ids[texel[index]]
-        dirs = rays.dirs[start + index] @ world_from_cam[:3, :3].T
+        dirs = rays.dirs[start + index].astype(np.float64) @ world_from_cam[:3, :3].T
         t, bary, ok = intersect(origin, dirs, mesh.triangles, np.maximum(face, 0))
         ok &= face >= 0
         for dy, dx in _NEIGHBOURS:
@@ -189,16 +190,20 @@ def render_gbuffer(
             t[miss[better]], bary[miss[better]] = t2[better], bary2[better]
             ok[miss[better]] = True
         _search_neighbours(origin, dirs, mesh, face, t, bary, ok)
-        out["index"].append(start + index[ok])
-        out["face"].append(face[ok])
+        out["index"].append((start + index[ok]).astype(np.int32))
+        out["face"].append(face[ok].astype(np.int32))
         out["t"].append(t[ok])
-        out["bary"].append(bary[ok])
+        out["bary"].append(bary[ok].astype(np.float32))
     index = np.concatenate(out["index"])
     face = np.concatenate(out["face"])
     bary = np.concatenate(out["bary"])
     t = np.concatenate(out["t"])
-    dirs_world = rays.dirs[index] @ world_from_cam[:3, :3].T
-    point = origin + t[:, None] * dirs_world
-    normal = np.einsum("sk,skj->sj", bary, mesh.corner_normals[face])
-    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
-    return GBuffer(index, face, bary, point, normal, t)
+    point = np.empty((len(index), 3))
+    normal = np.empty((len(index), 3), dtype=np.float32)
+    for start in range(0, len(index), chunk):
+        sl = slice(start, start + chunk)
+        dirs_world = rays.dirs[index[sl]].astype(np.float64) @ world_from_cam[:3, :3].T
+        point[sl] = origin + t[sl, None] * dirs_world
+        n = np.einsum("sk,skj->sj", bary[sl], mesh.corner_normals[face[sl]])
+        normal[sl] = n / np.linalg.norm(n, axis=1, keepdims=True)
+    return GBuffer(index, face, bary, point, normal, t.astype(np.float32))

@@ -22,7 +22,8 @@ from reconstruct.shading import LightGeometry
 from reconstruct.shadow import ShadowMap
 from sim.scene import Scene, Surface
 
-CACHED_VIEWS = 4
+CACHED_VIEWS = 2
+CHUNK = 1 << 20
 SPECULAR_ITERATIONS = 30
 
 
@@ -76,7 +77,8 @@ class SceneRenderer:
         mesh = WorldMesh.build(self.scene.parts, self.scene.normals, poses)
         gb = render_gbuffer(self.rays, self.rasterizer, mesh, self.scene.cam_from_world, poses)
         obj_point = transform(np.linalg.inv(poses[0]), gb.point)
-        view = View(angle_deg, poses, gb, self.scene.labels[gb.face], obj_point)
+        label = self.scene.labels[gb.face].astype(np.int8)
+        view = View(angle_deg, poses, gb, label, obj_point.astype(np.float32))
         self._views[key] = view
         while len(self._views) > CACHED_VIEWS:
             self._views.popitem(last=False)
@@ -93,43 +95,51 @@ class SceneRenderer:
             )
         return view.shadows[led]
 
-    def _brdf(self, view: View, geom: LightGeometry) -> np.ndarray:
-        """BRDF values (H, 3) of every hit sample; 0 on the mirrors (handled separately)."""
-        out = np.zeros((len(view.label), 3))
-        obj = np.nonzero(view.label == Surface.OBJECT)[0]
+    def _brdf(self, view: View, geom: LightGeometry, sl: slice) -> np.ndarray:
+        """BRDF values of the hit samples ``sl``; 0 on the mirrors (handled separately)."""
+        label, obj_point = view.label[sl], view.obj_point[sl].astype(np.float64)
+        out = np.zeros((len(label), 3))
+        obj = np.nonzero(label == Surface.OBJECT)[0]
         if len(obj):
             out[obj] = self.scene.field.brdf(
-                view.obj_point[obj], geom.cos_i[obj], geom.cos_o[obj], geom.cos_io[obj]
+                obj_point[obj], geom.cos_i[obj], geom.cos_o[obj], geom.cos_io[obj]
             )
-        top = np.nonzero(view.label == Surface.PLATE_TOP)[0]
-        out[top] = (self.scene.pattern.albedo(view.obj_point[top, :2]) / np.pi)[:, None]
-        side = view.label == Surface.PLATE_SIDE
-        out[side] = self.scene.config.plate.paper_albedo / np.pi
+        top = np.nonzero(label == Surface.PLATE_TOP)[0]
+        out[top] = (self.scene.pattern.albedo(obj_point[top, :2]) / np.pi)[:, None]
+        out[label == Surface.PLATE_SIDE] = self.scene.config.plate.paper_albedo / np.pi
         return out
 
     def sample_radiance(self, angle_deg: float, led: int) -> np.ndarray:
-        """Radiance (H, 3) of every hit sample in W/(sr m^2) per W/sr of LED ``led``."""
+        """Radiance (H, 3) float32 of every hit sample in W/(sr m^2) per W/sr of LED ``led``."""
         view = self.view(angle_deg)
         gb = view.gbuffer
-        geom = LightGeometry.of(gb.point, gb.normal, self.scene.eye, self.scene.led_positions[led])
-        lit = geom.irradiance_factor()
-        on = np.nonzero(lit > 0)[0]
-        vis = np.zeros(len(lit))
-        vis[on] = self.shadow_map(view, led).visibility(gb.point[on], gb.normal[on])
-        return self._brdf(view, geom) * (lit * vis)[:, None]
+        light = self.scene.led_positions[led]
+        shadow = self.shadow_map(view, led)
+        out = np.zeros((len(gb.index), 3), dtype=np.float32)
+        for start in range(0, len(gb.index), CHUNK):
+            sl = slice(start, start + CHUNK)
+            point, normal = gb.point[sl], gb.normal[sl].astype(np.float64)
+            geom = LightGeometry.of(point, normal, self.scene.eye, light)
+            lit = geom.irradiance_factor()
+            on = np.nonzero(lit > 0)[0]
+            vis = np.zeros(len(lit))
+            vis[on] = shadow.visibility(point[on], normal[on])
+            out[sl] = self._brdf(view, geom, sl) * (lit * vis)[:, None]
+        return out
 
     def _albedo(self, view: View) -> np.ndarray:
         """Diffuse albedo (H, 3) of every sample: what a uniform ambient radiance reflects."""
         out = np.zeros((len(view.label), 3))
         field = self.scene.field
+        obj_point = view.obj_point.astype(np.float64)
         obj = np.nonzero(view.label == Surface.OBJECT)[0]
-        region = field.region(view.obj_point[obj])
+        region = field.region(obj_point[obj])
         for m in range(len(field.materials)):
             idx = obj[region == m]
-            params = field.params(m, view.obj_point[idx])
+            params = field.params(m, obj_point[idx])
             out[idx] = params.rho_d if isinstance(params, Lafortune) else params.diffuse
         top = np.nonzero(view.label == Surface.PLATE_TOP)[0]
-        out[top] = self.scene.pattern.albedo(view.obj_point[top, :2])[:, None]
+        out[top] = self.scene.pattern.albedo(obj_point[top, :2])[:, None]
         out[view.label == Surface.PLATE_SIDE] = self.scene.config.plate.paper_albedo
         return out
 
