@@ -10,7 +10,7 @@ from rich.console import Console
 from rich.text import Text
 
 from rig import __version__
-from rig.cli import config_cmd, demo_cmd, sim_cmd
+from rig.cli import config_cmd, demo_cmd, devices_cmd, sim_cmd
 from rig.errors import LumirigError
 
 app = typer.Typer(
@@ -22,6 +22,7 @@ app = typer.Typer(
 )
 app.add_typer(config_cmd.app, name="config")
 app.add_typer(sim_cmd.app, name="sim")
+app.add_typer(devices_cmd.app, name="devices")
 app.command("demo")(demo_cmd.demo)
 
 EXIT_BAD_INPUT = 2

@@ -92,3 +92,32 @@ def truth(
         f"wrote {path.parent}: {len(data['views'])} views, {len(data['leds'])} LEDs, "
         f"{len(data['spheres'])} spheres, {len(data['plate']['marker_ids'])} markers"
     )
+
+
+@app.command("serve")
+def serve(
+    rig_file: Annotated[Path, typer.Argument(help="simulated rig config (TOML)")],
+    ports_file: Annotated[
+        Path | None, typer.Option(help="where to write the port paths as JSON")
+    ] = None,
+) -> None:
+    """Serve the virtual rig of RIG_FILE on pseudo-terminals until Ctrl-C."""
+    import time
+
+    from sim.virtual_rig import VirtualRig
+
+    _, rig = load_any(rig_file, expect="rig")
+    virtual = VirtualRig(rig, rig_file).start()
+    console = Console(soft_wrap=True)
+    try:
+        target = ports_file or Path(rig.turntable.port).parent / "ports.json"
+        virtual.write_ports(target)
+        for name, where in virtual.describe().items():
+            console.print(f"{name}: {where}")
+        console.print(f"port paths written to {target}; Ctrl-C stops")
+        while True:
+            time.sleep(0.5)
+    except KeyboardInterrupt:
+        console.print("stopped")
+    finally:
+        virtual.stop()

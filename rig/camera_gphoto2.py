@@ -1,0 +1,195 @@
+"""The gphoto2 camera backend (python-gphoto2, which bundles libgphoto2): the one module that
+talks to gphoto2.
+
+Exposure is set through the camera's ``shutterspeed`` choices: a request maps to the nearest
+choice (in EV) and the seconds of that choice are reported as the exposure used. A capture
+downloads the new file, optionally deletes it from the camera, and drains the event queue so a
+second file of the same shot (RAW+JPEG) is downloaded or deleted too and cannot leak into the
+next shot. Errors: -110 (I/O in progress, busy) is retried with doubling back-off; -105 and -52
+(camera gone) re-initialise the camera; others are raised.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import shutil
+import time
+from pathlib import Path
+from typing import Any
+
+from rig.camera import CameraBusy, CameraError, Capture
+from rig.rig_config import Camera as CameraConfig
+from rig.shutter import nearest_choice
+
+log = logging.getLogger("lumirig.camera")
+
+BUSY = -110
+GONE = (-105, -52)
+EVENT_DRAIN_MS = 200
+REINIT_ATTEMPTS = 3
+
+
+class Gphoto2Camera:
+    """A camera on USB through libgphoto2. ``gp`` is the gphoto2 module (tests pass a fake of
+    its surface; the product imports the real one)."""
+
+    def __init__(self, config: CameraConfig, gp: Any = None, name: str = "camera") -> None:
+        if gp is None:
+            import gphoto2 as gp
+        self.gp = gp
+        self.config = config
+        self.device = f"{name} ({name}.backend gphoto2)"
+        self.camera: Any = None
+        self.shutter_choices: list[str] = []
+        self.summary: dict[str, Any] = {}
+
+    # -- connection ---------------------------------------------------------------------------
+
+    def connect(self) -> None:
+        """Initialise the camera and apply ISO, aperture, image format and capture target."""
+        self._init()
+        settings = {"iso": str(self.config.iso), "imageformat": self.config.image_format,
+                    "capturetarget": {"sdram": "Internal RAM", "card": "Memory card"}[
+                        self.config.capture_target]}
+        if self.config.aperture is not None:
+            settings["aperture"] = self.config.aperture
+        self._apply(settings)
+        self.shutter_choices = self._choices("shutterspeed")
+
+    def _init(self) -> None:
+        gp = self.gp
+        camera = gp.Camera()
+        if self.config.port is not None:
+            ports = gp.PortInfoList()
+            ports.load()
+            camera.set_port_info(ports[ports.lookup_path(self.config.port)])
+        try:
+            self._call(camera.init)
+        except CameraError as exc:
+            raise CameraError(f"{self.device}: no camera found ({exc}); is it on and in PC "
+                              "mode, and not claimed by another program (gvfs)?") from None
+        self.camera = camera
+        config = self._call(camera.get_config)
+        model = self._value(config, "cameramodel") or self._value(config, "model") or "unknown"
+        if self.config.model is not None and self.config.model not in model:
+            raise CameraError(f"{self.device}: the camera is a {model!r}, camera.model expects "
+                              f"{self.config.model!r}")
+        self.summary = {"model": model, "serial": self._value(config, "serialnumber")}
+
+    def close(self) -> None:
+        """Release the camera."""
+        if self.camera is not None:
+            with contextlib.suppress(self.gp.GPhoto2Error):
+                self.camera.exit()
+            self.camera = None
+
+    def describe(self) -> dict[str, Any]:
+        """Model, serial and the fixed settings."""
+        return {**self.summary, "iso": self.config.iso, "aperture": self.config.aperture,
+                "image_format": self.config.image_format, "backend": "gphoto2"}
+
+    # -- config tree --------------------------------------------------------------------------
+
+    def _widget(self, config: Any, name: str) -> Any:
+        ok, widget = self.gp.gp_widget_get_child_by_name(config, name)
+        return widget if ok >= self.gp.GP_OK else None
+
+    def _value(self, config: Any, name: str) -> str | None:
+        widget = self._widget(config, name)
+        return None if widget is None else str(widget.get_value())
+
+    def _choices(self, name: str) -> list[str]:
+        config = self._call(self.camera.get_config)
+        widget = self._widget(config, name)
+        if widget is None:
+            raise CameraError(f"{self.device}: the camera has no {name!r} setting")
+        return [str(c) for c in widget.get_choices()]
+
+    def _apply(self, settings: dict[str, str]) -> None:
+        config = self._call(self.camera.get_config)
+        for name, value in settings.items():
+            widget = self._widget(config, name)
+            if widget is None:
+                raise CameraError(f"{self.device}: the camera has no {name!r} setting")
+            choices = [str(c) for c in widget.get_choices()]
+            if choices and value not in choices:
+                raise CameraError(f"{self.device}: {name} {value!r} is not offered; the "
+                                  f"camera offers {choices}")
+            widget.set_value(value)
+        self._call(self.camera.set_config, config)
+
+    # -- capture ------------------------------------------------------------------------------
+
+    def exposure_for(self, exposure_s: float) -> float:
+        """Seconds of the shutter choice nearest to ``exposure_s``."""
+        return nearest_choice(self.shutter_choices, exposure_s)[1]
+
+    def capture(self, exposure_s: float, dest: Path) -> Capture:
+        """Set the shutter, capture, download to ``dest``, delete on the camera if asked, and
+        drain events (downloading nothing else into ``dest``)."""
+        choice, seconds = nearest_choice(self.shutter_choices, exposure_s)
+        self._apply({"shutterspeed": choice})
+        path = self._call(self.camera.capture, self.gp.GP_CAPTURE_IMAGE)
+        self._download(path.folder, path.name, Path(dest))
+        self._drain_events()
+        return Capture(Path(dest), seconds, exposure_s,
+                       {**self.describe(), "shutterspeed": choice, "camera_file": path.name})
+
+    def _download(self, folder: str, name: str, dest: Path) -> None:
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        camera_file = self._call(self.camera.file_get, folder, name, self.gp.GP_FILE_TYPE_NORMAL)
+        tmp = dest.with_name(dest.name + ".part")
+        camera_file.save(str(tmp))
+        shutil.move(tmp, dest)
+        if self.config.delete_from_card:
+            self._call(self.camera.file_delete, folder, name)
+
+    def _drain_events(self) -> None:
+        """Consume queued events; files added by the same shot (JPEG of RAW+JPEG) are deleted
+        on the camera so they do not arrive with the next shot."""
+        gp = self.gp
+        while True:
+            kind, data = self._call(self.camera.wait_for_event, EVENT_DRAIN_MS)
+            if kind == gp.GP_EVENT_TIMEOUT:
+                return
+            if kind == gp.GP_EVENT_FILE_ADDED:
+                log.info("%s: extra file %s/%s from the same shot", self.device, data.folder,
+                         data.name)
+                if self.config.delete_from_card:
+                    self._call(self.camera.file_delete, data.folder, data.name)
+
+    # -- error policy -------------------------------------------------------------------------
+
+    def _call(self, fn: Any, *args: Any) -> Any:
+        """Call a gphoto2 function: retry busy (-110) with back-off, re-initialise after the
+        camera went away (-105, -52), raise everything else as CameraError."""
+        gp = self.gp
+        delay = self.config.busy_backoff_s
+        busy = reinit = 0
+        while True:
+            try:
+                return fn(*args)
+            except gp.GPhoto2Error as exc:
+                if exc.code == BUSY and busy < self.config.busy_retries:
+                    busy += 1
+                    log.warning("%s: busy (-110), retry %d in %.2f s", self.device, busy, delay)
+                    time.sleep(delay)
+                    delay *= 2
+                    continue
+                if exc.code in GONE and reinit < REINIT_ATTEMPTS and self.camera is not None:
+                    reinit += 1
+                    log.warning("%s: camera gone (%d), re-initialising", self.device, exc.code)
+                    self._reinit()
+                    fn = getattr(self.camera, fn.__name__)
+                    continue
+                if exc.code == BUSY:
+                    raise CameraBusy(f"{self.device}: still busy after {busy} retries") from None
+                raise CameraError(f"{self.device}: gphoto2 error {exc.code}: {exc}") from None
+
+    def _reinit(self) -> None:
+        with contextlib.suppress(self.gp.GPhoto2Error):
+            self.camera.exit()
+        camera = self.gp.Camera()
+        camera.init()
+        self.camera = camera

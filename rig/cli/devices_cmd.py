@@ -1,0 +1,80 @@
+"""``lumirig devices check``: connect to every device of a rig config and report its state."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from rig.cli.config_kinds import load_any
+from rig.cli.rig_factory import build_devices
+from rig.errors import LumirigError
+
+app = typer.Typer(help="Check the rig's devices.", no_args_is_help=True)
+
+
+class DevicesFailed(LumirigError):
+    """At least one device did not answer as configured."""
+
+
+@app.command("check")
+def check(
+    rig_file: Annotated[Path, typer.Argument(help="rig config (TOML)")],
+    serve: Annotated[bool | None, typer.Option(
+        "--serve/--no-serve",
+        help="simulated rig: serve it in this process (default: only if its ports are absent)",
+    )] = None,
+) -> None:
+    """Connect to the turntable, the light and the camera; exit 0 only if all answer as
+    configured."""
+    _, rig = load_any(rig_file, expect="rig")
+    table = Table(title=f"devices of {rig.name}")
+    for col in ("device", "port", "identity", "state", "result"):
+        table.add_column(col)
+    failures = []
+    with build_devices(rig, rig_file, serve) as dev:
+        checks = [
+            ("turntable", rig.turntable.port, _turntable, dev.turntable),
+            ("light", rig.light.port, _light, dev.light),
+            ("camera", rig.camera.port or rig.camera.backend, _camera, dev.camera),
+        ]
+        for name, port, fn, device in checks:
+            t = time.monotonic()
+            try:
+                identity, state = fn(device)
+                table.add_row(name, port, identity, state,
+                              f"[green]ok[/] ({time.monotonic() - t:.2f} s)")
+            except LumirigError as exc:
+                failures.append(str(exc))
+                table.add_row(name, port, "-", "-", "[red]failed[/]")
+            finally:
+                device.close()
+    Console(soft_wrap=True).print(table)
+    if failures:
+        raise DevicesFailed("\n".join(failures))
+
+
+def _turntable(tt) -> tuple[str, str]:
+    tt.connect()
+    status = tt.status()
+    m = tt.motion
+    return (f"GRBL {tt.version}",
+            f"{status.state} at {status.mpos[tt._axis_index]:.3f} deg; {m.steps_per_deg:g} "
+            f"steps/deg, max {m.max_rate_deg_min:g} deg/min, {m.accel_deg_s2:g} deg/s^2")
+
+
+def _light(light) -> tuple[str, str]:
+    light.connect()
+    states = [f"{i}:{'on' if light.is_on(i) else 'off'} {light.current(i):.3f} A"
+              for i in sorted(light.channels)]
+    return light.identity or "?", ", ".join(states)
+
+
+def _camera(camera) -> tuple[str, str]:
+    camera.connect()
+    d = camera.describe()
+    return f"{d.get('model')} ({d.get('serial')})", f"ISO {d.get('iso')}, {d.get('image_format')}"

@@ -1,0 +1,65 @@
+"""Building the devices of a rig config: real drivers, and a virtual rig behind them when the
+config is simulated."""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from rig.camera import Camera
+from rig.light import ScpiLight
+from rig.rig_config import RigConfig
+from rig.turntable import GrblTurntable
+
+
+@dataclass
+class Devices:
+    """The drivers of one rig, and the virtual rig serving them if simulated."""
+
+    turntable: GrblTurntable
+    light: ScpiLight
+    camera: Camera
+    virtual: Any = None
+
+
+def ports_served(rig: RigConfig) -> bool:
+    """Whether the serial port paths of a simulated rig exist (served elsewhere)."""
+    return Path(rig.turntable.port).exists() and Path(rig.light.port).exists()
+
+
+@contextlib.contextmanager
+def build_devices(rig: RigConfig, config_path: Path, serve: bool | None = None,
+                  faults: Any = None) -> Iterator[Devices]:
+    """Drivers for ``rig``; a simulated rig is served in this process unless its ports are
+    already served (``serve`` None), so the simulated camera sees the emulators' world."""
+    virtual = None
+    if rig.simulation is not None and (serve or (serve is None and not ports_served(rig))):
+        from sim.virtual_rig import VirtualRig
+
+        virtual = VirtualRig(rig, config_path, faults).start()
+    try:
+        if rig.camera.backend == "gphoto2":
+            from rig.camera_gphoto2 import Gphoto2Camera
+
+            camera: Camera = Gphoto2Camera(rig.camera)
+        elif virtual is not None:
+            camera = virtual.camera
+        else:
+            from sim.camera import SimulatedCamera
+            from sim.virtual_rig import VirtualRig
+
+            camera = SimulatedCamera(rig.camera, VirtualRig(rig, config_path).scene,
+                                     _detached_world())
+        yield Devices(GrblTurntable(rig.turntable), ScpiLight(rig.light), camera, virtual)
+    finally:
+        if virtual is not None:
+            virtual.stop()
+
+
+def _detached_world():
+    from sim.world import World
+
+    return World()

@@ -1,0 +1,91 @@
+"""The simulated camera: renders the shared world at the moment of the shot, writes a DNG.
+
+It implements the rig's camera interface (the one seam that cannot be lower here: there is no
+USB camera to emulate), with a choice list of shutter speeds like a real camera's, the sensor
+model of the scene, and an optional busy fault like gphoto2's -110.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rig.camera import CameraBusy, Capture
+from rig.rig_config import Camera as CameraConfig
+from rig.shutter import nearest_choice
+from sim.faults import Faults
+from sim.render import SceneRenderer
+from sim.scene import Scene
+from sim.shot import CAMERA_MODEL, take_shot
+from sim.world import World
+
+# Third-stop shutter speeds from 30 s to 1/8000 s, as a DSLR lists them.
+SHUTTER_CHOICES = [
+    "30", "25", "20", "15", "13", "10", "8", "6", "5", "4", "3.2", "2.5", "2", "1.6", "1.3",
+    "1", "0.8", "0.6", "0.5", "0.4", "0.3", "1/4", "1/5", "1/6", "1/8", "1/10", "1/13",
+    "1/15", "1/20", "1/25", "1/30", "1/40", "1/50", "1/60", "1/80", "1/100", "1/125",
+    "1/160", "1/200", "1/250", "1/320", "1/400", "1/500", "1/640", "1/800", "1/1000",
+    "1/1250", "1/1600", "1/2000", "1/2500", "1/3200", "1/4000", "1/5000", "1/6400", "1/8000",
+]
+
+
+class SimulatedCamera:
+    """A camera looking at the simulated world; thread-safe."""
+
+    def __init__(self, config: CameraConfig, scene: Scene, world: World, seed: int = 0,
+                 faults: Faults | None = None, exact_shutter: bool = False) -> None:
+        self.config = config
+        self.scene = scene
+        self.world = world
+        self.faults = faults or Faults()
+        self.rng = np.random.default_rng(seed)
+        self.exact_shutter = exact_shutter
+        self.renderer: SceneRenderer | None = None
+        self._lock = threading.Lock()
+        self.shots = 0
+
+    def connect(self) -> None:
+        """Prepare the renderer."""
+        if self.renderer is None:
+            self.renderer = SceneRenderer(self.scene)
+
+    def close(self) -> None:
+        """Drop the renderer's caches."""
+        if self.renderer is not None:
+            self.renderer.close()
+            self.renderer = None
+
+    def describe(self) -> dict[str, Any]:
+        """Identity and fixed settings."""
+        return {"model": CAMERA_MODEL, "serial": "SIM0001", "iso": self.config.iso,
+                "aperture": self.config.aperture, "image_format": "DNG", "backend": "simulated"}
+
+    def exposure_for(self, exposure_s: float) -> float:
+        """The nominal seconds of the shutter choice nearest to ``exposure_s``."""
+        if self.exact_shutter:
+            return exposure_s
+        return nearest_choice(SHUTTER_CHOICES, exposure_s)[1]
+
+    def capture(self, exposure_s: float, dest: Path) -> Capture:
+        """Render the world as it is now, expose and write ``dest`` (a DNG)."""
+        if self.faults.roll(self.faults.camera_busy_p):
+            raise CameraBusy("camera (simulated): busy (-110)")
+        self.connect()
+        assert self.renderer is not None
+        nominal = self.exposure_for(exposure_s)
+        with self._lock:
+            now = time.monotonic()
+            angle = self.world.plate_angle(now)
+            moving = self.world.plate_moving_at(now)
+            currents = {ch - 1: a for ch, a in self.world.lit().items()
+                        if ch - 1 < len(self.scene.led_positions)}
+            shot = take_shot(self.renderer, angle, currents, nominal, self.config.iso,
+                             self.rng, Path(dest))
+            self.shots += 1
+        meta = {**self.describe(), "sim_plate_angle_deg": angle, "sim_plate_moving": moving,
+                "lit_channels": sorted(ch + 1 for ch in currents)}
+        return Capture(Path(dest), shot.exposure_s, exposure_s, meta)

@@ -1,0 +1,90 @@
+"""The virtual rig: firmware emulators on pseudo-terminals at the rig config's port paths, a
+shared world, and the simulated camera looking at it."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from rig.configfile import load_config
+from rig.errors import ConfigError
+from rig.rig_config import RigConfig
+from sim.camera import SimulatedCamera
+from sim.faults import Faults
+from sim.grbl_emulator import GrblEmulator
+from sim.pty_port import PtyPort
+from sim.scene import Scene, build_scene
+from sim.scene_config import SceneConfig
+from sim.scpi_emulator import ScpiEmulator
+from sim.world import World
+
+BOOT_DELAY_S = 1.5  # simulated seconds from DTR reset to banner, as on an Arduino
+
+
+@dataclass
+class FaultPlan:
+    """Faults per device of the virtual rig."""
+
+    turntable: Faults = field(default_factory=Faults)
+    light: Faults = field(default_factory=Faults)
+    camera: Faults = field(default_factory=Faults)
+
+
+class VirtualRig:
+    """Serves a simulated rig config (one with a ``[simulation]`` table)."""
+
+    def __init__(self, rig: RigConfig, config_path: Path | None = None,
+                 faults: FaultPlan | None = None, scene: Scene | None = None) -> None:
+        if rig.simulation is None:
+            raise ConfigError(f"{config_path or 'rig config'}: simulation: required to serve a "
+                              "virtual rig (this rig config describes real devices)")
+        self.rig = rig
+        self.faults = faults or FaultPlan()
+        if scene is None:
+            scene_path = Path(rig.simulation.scene)
+            if not scene_path.is_absolute() and config_path is not None:
+                scene_path = Path(config_path).parent / scene_path
+            scene_cfg = load_config(scene_path, SceneConfig)
+            scene = build_scene(scene_cfg, base=scene_path.parent)
+        self.scene = scene
+        self.world = World()
+        sim = rig.simulation
+        self.grbl = GrblEmulator(self.world, sim.time_scale, BOOT_DELAY_S / sim.time_scale,
+                                 self.faults.turntable, homing=rig.turntable.homing)
+        channels = max(len(scene.led_positions), max(c.index for c in rig.light.channels))
+        self.scpi = ScpiEmulator(self.world, channels, self.faults.light)
+        self.ports = [PtyPort(Path(rig.turntable.port), self.grbl),
+                      PtyPort(Path(rig.light.port), self.scpi)]
+        self.camera = SimulatedCamera(rig.camera, scene, self.world, sim.seed, self.faults.camera)
+
+    def start(self) -> VirtualRig:
+        """Create the ports and serve them."""
+        for port in self.ports:
+            port.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop serving and remove the port paths."""
+        for port in self.ports:
+            port.stop()
+        self.camera.close()
+
+    def __enter__(self) -> VirtualRig:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def describe(self) -> dict[str, str]:
+        """The port paths and what serves them."""
+        return {
+            "turntable": str(self.ports[0].path),
+            "light": str(self.ports[1].path),
+            "camera": "simulated (in this process)",
+        }
+
+    def write_ports(self, path: Path) -> None:
+        """Write the port paths as JSON."""
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(self.describe(), indent=2) + "\n")
