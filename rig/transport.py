@@ -15,6 +15,13 @@ from rig.errors import LumirigError
 
 log = logging.getLogger("lumirig.bytes")
 
+try:
+    import termios
+
+    PORT_ERRORS: tuple[type[BaseException], ...] = (serial.SerialException, OSError, termios.error)
+except ImportError:  # not POSIX
+    PORT_ERRORS = (serial.SerialException, OSError)
+
 
 class TransportError(LumirigError):
     """The port cannot be opened, vanished, or did not answer in time."""
@@ -69,7 +76,7 @@ class LineLink:
     def close(self) -> None:
         """Close the port (idempotent)."""
         if self._port is not None:
-            with contextlib.suppress(serial.SerialException, OSError):
+            with contextlib.suppress(*PORT_ERRORS):
                 self._port.close()
             self._port = None
 
@@ -106,7 +113,7 @@ class LineLink:
         try:
             port.write(data)
             port.flush()
-        except (serial.SerialException, OSError) as exc:
+        except PORT_ERRORS as exc:
             raise PortLost(
                 f"{self.settings.device}: write to {self.settings.url!r} failed: {exc}"
             ) from None
@@ -163,7 +170,7 @@ class LineLink:
         port = self._require()
         try:
             data = port.read(max(1, port.in_waiting))
-        except (serial.SerialException, OSError, TypeError) as exc:
+        except (*PORT_ERRORS, TypeError) as exc:
             raise PortLost(
                 f"{self.settings.device}: read from {self.settings.url!r} failed: {exc}"
             ) from None

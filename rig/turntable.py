@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections import deque
 from dataclasses import dataclass
 
 from rig.errors import LumirigError
@@ -80,6 +81,7 @@ class GrblTurntable:
         self.motion: MotionSettings | None = None
         self.last_status: Status | None = None
         self.messages: list[str] = []
+        self._replies: deque[str] = deque()
 
     # -- connection ---------------------------------------------------------------------------
 
@@ -98,9 +100,11 @@ class GrblTurntable:
 
     def _boot(self) -> None:
         """After opening (a DTR reset on most boards) or a reset: banner, settings, state."""
-        if not self._wait_banner(self.config.connect_timeout_s):
+        self._replies.clear()
+        half = self.config.connect_timeout_s / 2
+        if not self._wait_banner(half):
             self.link.write(RESET)
-            if not self._wait_banner(self.config.connect_timeout_s):
+            if not self._wait_banner(half):
                 seen = "; received " + repr(self.messages[-3:]) if self.messages else ""
                 raise TransportError(
                     f"{self.device}: no GRBL banner within {self.config.connect_timeout_s} s "
@@ -118,7 +122,7 @@ class GrblTurntable:
                     f"{self.device}: the firmware is in alarm after boot and turntable.homing "
                     "is off; home or unlock the machine first"
                 )
-        self.command("G90")
+        self.command("G90", attempts=3)
 
     def _wait_banner(self, timeout_s: float) -> bool:
         """Read until the GRBL banner; lines before it (a settings dump after error:7, noise
@@ -138,6 +142,16 @@ class GrblTurntable:
         return False
 
     def _read_settings(self) -> MotionSettings:
+        for attempt in range(3):
+            try:
+                return self._read_settings_once()
+            except LinkTimeout:
+                if attempt == 2:
+                    raise
+                self.link.drain(self.config.timeout_s)
+        raise AssertionError("unreachable")
+
+    def _read_settings_once(self) -> MotionSettings:
         self.link.send_line("$$")
         values: dict[int, float] = {}
         while True:
@@ -165,6 +179,8 @@ class GrblTurntable:
 
     def _next_line(self, timeout_s: float) -> str:
         """The next line that is a response; pushes are handled (alarms and resets raise)."""
+        if self._replies:
+            return self._replies.popleft()
         deadline = time.monotonic() + timeout_s
         while True:
             line = self.link.read_line(max(0.0, deadline - time.monotonic()))
@@ -199,22 +215,27 @@ class GrblTurntable:
         log.warning("%s: ignoring unexpected bytes %r", self.device, line)
         return "garbage"
 
-    def command(self, line: str, timeout_s: float | None = None) -> None:
+    def command(self, line: str, timeout_s: float | None = None, attempts: int = 1) -> None:
         """Send one line and wait for its ``ok``; ``error:N`` raises :class:`GrblError`.
 
         If no reply comes in time, late replies are awaited for one more timeout and counted
-        for this line, so they cannot be taken for the next line's reply.
+        for this line, so they cannot be taken for the next line's reply. Lines that may be
+        repeated safely (modes, settings, homing) are resent up to ``attempts`` times.
         """
         timeout = self.config.timeout_s if timeout_s is None else timeout_s
-        self.link.send_line(line)
-        try:
-            reply = self._next_line(timeout)
-        except LinkTimeout:
-            reply = self._late_reply(timeout)
-            if reply is None:
-                raise
-        if reply.startswith("error:"):
-            raise GrblError(self.device, int(reply[6:]), line)
+        for attempt in range(attempts):
+            self.link.send_line(line)
+            try:
+                reply = self._next_line(timeout)
+            except LinkTimeout:
+                reply = self._late_reply(timeout)
+                if reply is None:
+                    if attempt + 1 == attempts:
+                        raise
+                    continue
+            if reply.startswith("error:"):
+                raise GrblError(self.device, int(reply[6:]), line)
+            return
 
     def _late_reply(self, wait_s: float) -> str | None:
         try:
@@ -230,12 +251,28 @@ class GrblTurntable:
             self.link.write(STATUS_QUERY)
             deadline = time.monotonic() + timeout
             while time.monotonic() < deadline:
-                line = self.link.read_line(max(0.0, deadline - time.monotonic()))
+                try:
+                    line = self.link.read_line(max(0.0, deadline - time.monotonic()))
+                except LinkTimeout:
+                    break
                 if self._push(line) == "status":
                     return self.last_status
                 if line == "ok" or line.startswith("error:"):
-                    log.warning("%s: stray reply %r while polling status", self.device, line)
+                    self._replies.append(line)  # the reply of a line in flight: keep it
+            self._absorb(timeout)
         raise LinkTimeout(f"{self.device}: no status report after {attempts} queries")
+
+    def _absorb(self, duration_s: float) -> None:
+        """Let a late status report arrive and discard it, so that the next query is not
+        answered by it; replies to lines and pushes are kept and handled as usual."""
+        deadline = time.monotonic() + duration_s
+        while time.monotonic() < deadline:
+            try:
+                line = self.link.read_line(max(0.0, deadline - time.monotonic()))
+            except LinkTimeout:
+                return
+            if self._push(line) is None and (line == "ok" or line.startswith("error:")):
+                self._replies.append(line)
 
     # -- motion -------------------------------------------------------------------------------
 
@@ -248,11 +285,30 @@ class GrblTurntable:
         return self.status().mpos[self._axis_index] % 360.0
 
     def home(self) -> None:
-        """Run the homing cycle ($H); the plate is at 0 degrees afterwards."""
+        """Run the homing cycle ($H); the plate is at 0 degrees afterwards.
+
+        GRBL answers ``ok`` only when homing has finished; the driver polls status meanwhile,
+        so a lost ``ok`` is recognised from the firmware standing Idle at 0.
+        """
         assert self.motion is not None
         timeout = self.motion.move_time_s(360.0, self.motion.max_rate_deg_min) * 3 + 5.0
-        self.command("$H", timeout_s=timeout)
-        self.wait_idle(timeout)
+        self.link.send_line("$H")
+        deadline = time.monotonic() + timeout
+        idle_polls = 0
+        while time.monotonic() < deadline:
+            status = self.status()
+            if self._replies:
+                reply = self._replies.popleft()
+                if reply.startswith("error:"):
+                    raise GrblError(self.device, int(reply[6:]), "$H")
+                return
+            idle = status.state == "Idle" and abs(status.mpos[self._axis_index]) < 1e-6
+            idle_polls = idle_polls + 1 if idle else 0
+            if idle_polls * POLL_S > self.config.timeout_s:
+                log.warning("%s: homing finished but its ok was lost", self.device)
+                return
+            time.sleep(POLL_S)
+        raise TurntableError(f"{self.device}: homing did not finish within {timeout:.1f} s")
 
     def unlock(self) -> None:
         """Clear an alarm without homing ($X): only if the position is known to be right."""
@@ -269,12 +325,13 @@ class GrblTurntable:
     def soft_reset(self) -> None:
         """Reset the firmware (0x18) and go through boot again (home if it comes up locked)."""
         self.link.write(RESET)
+        self._replies.clear()
         if not self._wait_banner(self.config.connect_timeout_s):
             raise TransportError(f"{self.device}: no banner after a soft reset")
         self.link.drain(0.05)
         if self.status().state == "Alarm":
             self.home()
-        self.command("G90")
+        self.command("G90", attempts=3)
 
     def wait_idle(self, timeout_s: float) -> Status:
         """Poll status until the firmware reports Idle; returns that status."""
@@ -341,8 +398,8 @@ class GrblTurntable:
         if status.state == "Alarm":
             raise GrblAlarm(self.device, 0)
         if status.state != "Idle":
-            self.wait_idle(self._move_timeout(360.0))
-        current = self.status().mpos[self._axis_index]
+            status = self.wait_idle(self._move_timeout(360.0))
+        current = status.mpos[self._axis_index]
         if abs(current) > MAX_UNWRAPPED_DEG:
             self.home()
             current = self.status().mpos[self._axis_index]

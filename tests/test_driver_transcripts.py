@@ -1,0 +1,169 @@
+"""Driver byte transcripts, written from the GRBL 1.1 and SCPI documents as exact pairs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from rig.grbl_protocol import GrblAlarm, GrblError
+from rig.light import LightError, ScpiLight
+from rig.rig_config import LedChannel, Light, Turntable
+from rig.turntable import GrblTurntable
+from tests.transcript import serve
+
+BANNER = b"\r\nGrbl 1.1h ['$' for help]\r\n"
+SETTINGS = (b"$22=1\r\n$100=80.000\r\n$110=7200.000\r\n$120=180.000\r\n$130=100000.000\r\n"
+            b"ok\r\n")
+
+
+def status(state: str, pos: float) -> bytes:
+    return f"<{state}|MPos:{pos:.3f},0.000,0.000|FS:0,0>\r\n".encode()
+
+
+BOOT = [
+    (b"", BANNER + b"[MSG:'$H'|'$X' to unlock]\r\n"),
+    (b"$$\n", SETTINGS),
+    (b"?", status("Alarm", 0.0)),
+    (b"$H\n", b"ok\r\n"),
+    (b"?", status("Idle", 0.0)),
+    (b"G90\n", b"ok\r\n"),
+]
+
+
+def turntable(path: Path) -> GrblTurntable:
+    return GrblTurntable(Turntable(port=str(path), timeout_s=0.3, connect_timeout_s=1.0,
+                                   settle_s=0.0, feed_deg_min=3600.0))
+
+
+def test_grbl_boot_home_and_move(tmp_path: Path) -> None:
+    pairs = [
+        *BOOT,
+        (b"?", status("Idle", 0.0)),
+        (b"G1 X90.0000 F3600.0\n", b"ok\r\n"),
+        (b"?", status("Run", 12.5)),
+        (b"?", b"[MSG:Pgm End]\r\n" + status("Run", 80.0)),
+        (b"?", status("Idle", 90.0)),
+        (b"?", status("Idle", 90.0)),
+    ]
+    peer, port = serve(tmp_path / "tt", pairs)
+    tt = turntable(tmp_path / "tt")
+    try:
+        tt.connect()
+        assert tt.version == "1.1h"
+        assert tt.motion.max_rate_deg_min == 7200.0 and tt.motion.homing
+        assert tt.move_to(90.0) == pytest.approx(90.0)
+        assert "[MSG:Pgm End]" in tt.messages
+        peer.verify()
+    finally:
+        tt.close()
+        port.stop()
+
+
+def test_grbl_wraps_forward_and_reports_errors_and_alarms(tmp_path: Path) -> None:
+    pairs = [
+        *BOOT,
+        (b"?", status("Idle", 350.0)),
+        (b"G1 X370.0000 F3600.0\n", b"ok\r\n"),  # 350 -> 10 deg turns forward, never back
+        (b"?", status("Idle", 370.0)),
+        (b"?", status("Idle", 370.0)),
+        (b"M3\n", b"error:20\r\n"),
+        (b"G1 X400\n", b"ALARM:1\r\n[MSG:Reset to continue]\r\n"),
+    ]
+    peer, port = serve(tmp_path / "tt", pairs)
+    tt = turntable(tmp_path / "tt")
+    try:
+        tt.connect()
+        assert tt._move_once(10.0) == pytest.approx(10.0)
+        with pytest.raises(GrblError, match=r"error:20 \(Unsupported or invalid g-code"):
+            tt.command("M3")
+        with pytest.raises(GrblAlarm, match=r"ALARM:1 \(Hard limit") as alarm:
+            tt.command("G1 X400")
+        assert alarm.value.position_lost
+        peer.verify()
+    finally:
+        tt.close()
+        port.stop()
+
+
+def test_grbl_transcript_catches_an_unexpected_byte(tmp_path: Path) -> None:
+    """The peer itself must fail a driver that sends something the transcript lacks."""
+    peer, port = serve(tmp_path / "tt", [*BOOT])
+    tt = turntable(tmp_path / "tt")
+    try:
+        tt.connect()
+        tt.link.send_line("G0 X5")
+        with pytest.raises(AssertionError, match="unexpected bytes"):
+            peer.verify()
+    finally:
+        tt.close()
+        port.stop()
+
+
+def light(path: Path) -> ScpiLight:
+    return ScpiLight(Light(port=str(path), identity="LED8", timeout_s=0.3, settle_s=0.0,
+                           connect_timeout_s=1.0,
+                           channels=[LedChannel(index=1, name="a", max_current_a=0.7),
+                                     LedChannel(index=2, name="b", max_current_a=0.7)]))
+
+
+NO_ERROR = b'0,"No error"\n'
+SCPI_CONNECT = [
+    (b"*IDN?\n", b"ACME,LED8,SN42,2.1\n"),
+    (b"*CLS\n", b""),
+    (b"SOUR1:CURR:LIM 0.7000\n", b""),
+    (b"SYST:ERR?\n", NO_ERROR),
+    (b"SOUR2:CURR:LIM 0.7000\n", b""),
+    (b"SYST:ERR?\n", NO_ERROR),
+    (b"OUTP1 OFF\n", b""),
+    (b"SYST:ERR?\n", NO_ERROR),
+    (b"OUTP2 OFF\n", b""),
+    (b"SYST:ERR?\n", NO_ERROR),
+    (b"*OPC?\n", b"1\n"),
+]
+
+
+def test_scpi_connect_light_one_channel_and_read_back(tmp_path: Path) -> None:
+    pairs = [
+        *SCPI_CONNECT,
+        (b"OUTP1 OFF\n", b""),
+        (b"SYST:ERR?\n", NO_ERROR),
+        (b"SOUR2:CURR 0.5000\n", b""),
+        (b"SYST:ERR?\n", NO_ERROR),
+        (b"OUTP2 ON\n", b""),
+        (b"SYST:ERR?\n", NO_ERROR),
+        (b"*OPC?\n", b"1\n"),
+        (b"OUTP2?\n", b"1\n"),
+        (b"SOUR2:CURR?\n", b"0.5000\n"),
+    ]
+    peer, port = serve(tmp_path / "led", pairs)
+    led = light(tmp_path / "led")
+    try:
+        led.connect()
+        assert led.identity == "ACME,LED8,SN42,2.1"
+        assert led.light_only(2, 0.5) == {"2": 0.5}
+        peer.verify()
+    finally:
+        led.close()
+        port.stop()
+
+
+def test_scpi_limits_and_device_errors(tmp_path: Path) -> None:
+    pairs = [
+        *SCPI_CONNECT,
+        (b"SOUR1:CURR 0.6000\n", b""),
+        (b"SYST:ERR?\n", b'-222,"Data out of range"\n'),
+        (b"SYST:ERR?\n", NO_ERROR),
+    ]
+    peer, port = serve(tmp_path / "led", pairs)
+    led = light(tmp_path / "led")
+    try:
+        led.connect()
+        with pytest.raises(LightError, match="outside light.channels max_current_a 0.7 A"):
+            led.set_current(1, 0.9)  # refused before anything is sent
+        with pytest.raises(LightError, match=r"'SOUR1:CURR 0.6000' was refused: -222"):
+            led.set_current(1, 0.6)
+        peer.verify()
+    finally:
+        led.close()
+        port.stop()
