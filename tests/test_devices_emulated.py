@@ -78,9 +78,9 @@ def test_light_sets_reads_back_and_enforces_limits(rig, tmp_path: Path) -> None:
         assert virtual.world.lit() == {3: 0.4}
         led.light_only(5, 0.7)
         assert virtual.world.lit() == {5: 0.7}
-        with pytest.raises(LightError, match="max_current_a 1.0"):
+        with pytest.raises(LightError, match=r"max_current_a 1\.0"):
             led.set_current(5, 1.5)
-        with pytest.raises(LightError, match="channel 9 is not in light.channels"):
+        with pytest.raises(LightError, match=r"channel 9 is not in light\.channels"):
             led.output(9, True)
     finally:
         led.close()

@@ -159,7 +159,7 @@ def test_scpi_limits_and_device_errors(tmp_path: Path) -> None:
     led = light(tmp_path / "led")
     try:
         led.connect()
-        with pytest.raises(LightError, match="outside light.channels max_current_a 0.7 A"):
+        with pytest.raises(LightError, match=r"outside light\.channels max_current_a 0\.7 A"):
             led.set_current(1, 0.9)  # refused before anything is sent
         with pytest.raises(LightError, match=r"'SOUR1:CURR 0.6000' was refused: -222"):
             led.set_current(1, 0.6)
