@@ -47,7 +47,7 @@ class ScpiLight:
     def _setup(self) -> None:
         self.link.drain(0.02)
         try:
-            idn = self.query("*IDN?", timeout_s=self.config.connect_timeout_s)
+            idn = self.query("*IDN?", timeout_s=self.config.connect_timeout_s, attempts=1)
         except LinkTimeout:
             raise LightError(
                 f"{self.device}: no answer to *IDN? within {self.config.connect_timeout_s} s; "
@@ -68,17 +68,19 @@ class ScpiLight:
         """Close the port (outputs keep their state)."""
         self.link.close()
 
-    def query(self, command: str, timeout_s: float | None = None) -> str:
+    def query(self, command: str, timeout_s: float | None = None,
+              attempts: int = QUERY_ATTEMPTS) -> str:
         """Send a query and return its one-line answer; retried if the answer is lost."""
         timeout = self.config.timeout_s if timeout_s is None else timeout_s
         last: LinkTimeout | None = None
-        for _ in range(QUERY_ATTEMPTS):
+        for attempt in range(attempts):
             try:
                 self.link.send_line(command)
                 return self.link.read_line(timeout)
             except LinkTimeout as exc:
                 last = exc
-                self.link.drain(timeout)
+                if attempt + 1 < attempts:
+                    self.link.drain(timeout)  # a late answer must not answer the next query
             except PortLost:
                 self.link.reconnect()
         assert last is not None

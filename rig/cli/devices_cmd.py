@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 from typing import Annotated
@@ -53,7 +54,7 @@ def check(
                 table.add_row(name, port, "-", "-", "[red]failed[/]")
             finally:
                 device.close()
-    Console(soft_wrap=True).print(table)
+    Console(width=None if sys.stdout.isatty() else 160).print(table)
     if failures:
         raise DevicesFailed("\n".join(failures))
 

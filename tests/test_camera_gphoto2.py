@@ -1,0 +1,97 @@
+"""The gphoto2 backend's logic against a fake of python-gphoto2.
+
+This file uses the suite's one test double (tests/fake_gphoto2.py): no camera exists on the
+machines the tests run on. Everything above the gphoto2 calls is the product's real code.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from rig.camera import CameraBusy, CameraError
+from rig.camera_gphoto2 import Gphoto2Camera
+from rig.rig_config import Camera as CameraConfig
+from rig.shutter import nearest_choice, parse_shutter
+from tests import fake_gphoto2 as gp
+
+
+def camera(**settings) -> tuple[Gphoto2Camera, gp.FakeBody]:
+    body = gp.reset()
+    config = CameraConfig(backend="gphoto2", iso=200, aperture="8", busy_backoff_s=0.001,
+                          **settings)
+    return Gphoto2Camera(config, gp=gp), body
+
+
+def test_shutter_choices_parse_and_map_to_the_nearest_ev() -> None:
+    assert parse_shutter("1/125") == pytest.approx(0.008)
+    assert parse_shutter("0.3") == 0.3 and parse_shutter('2"') == 2.0
+    assert parse_shutter("30s") == 30.0 and parse_shutter("bulb") is None
+    choices = ["bulb", "1", "1/2", "1/4", "1/8"]
+    assert nearest_choice(choices, 0.3) == ("1/4", 0.25)
+    assert nearest_choice(choices, 0.36) == ("1/2", 0.5)  # log scale: 0.36 is nearer 0.5
+    assert nearest_choice(choices, 100.0) == ("1", 1.0)
+
+
+def test_connect_applies_settings_and_capture_downloads_and_cleans_up(tmp_path: Path) -> None:
+    cam, body = camera(image_format="RAW + Large Fine JPEG")
+    cam.connect()
+    assert body.settings["iso"].value == "200"
+    assert body.settings["aperture"].value == "8"
+    assert body.settings["capturetarget"].value == "Internal RAM"
+    shot = cam.capture(0.01, tmp_path / "a.cr3")
+    assert shot.exposure_s == pytest.approx(1 / 125) and shot.nominal_exposure_s == 0.01
+    assert shot.metadata["shutterspeed"] == "1/125"
+    assert shot.metadata["model"] == "Canon EOS 90D"
+    assert (tmp_path / "a.cr3").read_bytes() == b"raw 1 at 1/125"
+    assert body.card == {}, "raw deleted, the JPEG of the same shot drained and deleted"
+    second = cam.capture(0.6, tmp_path / "b.cr3")
+    assert second.exposure_s == 0.5
+    assert (tmp_path / "b.cr3").read_bytes() == b"raw 2 at 0.5"
+    assert not list(tmp_path.glob("*.part"))
+
+
+def test_busy_is_retried_with_backoff(tmp_path: Path) -> None:
+    cam, body = camera()
+    cam.connect()
+    body.fail["capture"] = [-110, -110]
+    cam.capture(0.01, tmp_path / "a.raw")
+    assert body.calls.count("capture") == 3
+
+
+def test_busy_too_long_is_an_error(tmp_path: Path) -> None:
+    cam, body = camera(busy_retries=2)
+    cam.connect()
+    body.fail["capture"] = [-110, -110, -110]
+    with pytest.raises(CameraBusy, match="still busy after 2 retries"):
+        cam.capture(0.01, tmp_path / "a.raw")
+    assert not (tmp_path / "a.raw").exists()
+
+
+@pytest.mark.parametrize("code", [-105, -52])
+def test_camera_gone_is_reinitialised(tmp_path: Path, code: int) -> None:
+    cam, body = camera()
+    cam.connect()
+    body.fail["file_get"] = [code]
+    cam.capture(0.01, tmp_path / "a.raw")
+    assert body.inits == 2
+    assert (tmp_path / "a.raw").read_bytes() == b"raw 1 at 1/125"
+
+
+def test_other_errors_and_bad_settings_are_clear(tmp_path: Path) -> None:
+    cam, body = camera()
+    body.fail["init"] = [-105]
+    with pytest.raises(CameraError, match="no camera found"):
+        cam.connect()
+    cam, body = camera(model="Nikon")
+    with pytest.raises(CameraError, match="camera.model expects 'Nikon'"):
+        cam.connect()
+    cam, body = camera(image_format="NEF")
+    with pytest.raises(CameraError, match="imageformat 'NEF' is not offered"):
+        cam.connect()
+    cam, body = camera()
+    cam.connect()
+    body.fail["capture"] = [-10]
+    with pytest.raises(CameraError, match="gphoto2 error -10"):
+        cam.capture(0.01, tmp_path / "a.raw")

@@ -1,0 +1,101 @@
+"""Bad device setups give a clear error within the configured timeout, never a hang."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pytest
+
+from rig.light import LightError, ScpiLight
+from rig.rig_config import LedChannel, Light, Turntable
+from rig.transport import TransportError
+from rig.turntable import GrblTurntable
+from sim.grbl_emulator import GrblEmulator
+from sim.pty_port import PtyPort
+from sim.scpi_emulator import ScpiEmulator
+from sim.world import World
+from tests.conftest import CONFIGS
+from tests.rigs import sim_rig_file
+
+
+class Silent:
+    """A device that never answers."""
+
+    port = None
+
+    def on_open(self, now: float) -> None: ...
+
+    def on_bytes(self, data: bytes, now: float) -> None: ...
+
+    def tick(self, now: float) -> None: ...
+
+
+def grbl_driver(path: Path) -> GrblTurntable:
+    return GrblTurntable(Turntable(port=str(path), connect_timeout_s=0.8, timeout_s=0.3))
+
+
+def scpi_driver(path: Path) -> ScpiLight:
+    return ScpiLight(Light(port=str(path), identity="LED8", connect_timeout_s=0.8,
+                           channels=[LedChannel(index=1, name="a", max_current_a=1.0)]))
+
+
+def timed(fn) -> float:
+    t = time.monotonic()
+    fn()
+    return time.monotonic() - t
+
+
+def test_missing_port(tmp_path: Path) -> None:
+    tt = grbl_driver(tmp_path / "nope")
+    with pytest.raises(TransportError, match=r"turntable \(turntable.port .*nope\): cannot open"):
+        tt.connect()
+    with pytest.raises(TransportError, match=r"light \(light.port .*nope\): cannot open"):
+        scpi_driver(tmp_path / "nope").connect()
+
+
+def test_scpi_device_on_the_turntable_port(tmp_path: Path) -> None:
+    port = PtyPort(tmp_path / "tt", ScpiEmulator(World())).start()
+    tt = grbl_driver(tmp_path / "tt")
+    try:
+        start = time.monotonic()
+        with pytest.raises(TransportError, match=r"no GRBL banner within 0.8 s.*turntable"):
+            tt.connect()
+        assert time.monotonic() - start < 0.8 + 0.3
+    finally:
+        tt.close()
+        port.stop()
+
+
+def test_grbl_board_on_the_light_port(tmp_path: Path) -> None:
+    port = PtyPort(tmp_path / "led", GrblEmulator(World(), boot_delay_s=0.0)).start()
+    led = scpi_driver(tmp_path / "led")
+    try:
+        with pytest.raises(LightError, match=r"expected it to contain light.identity 'LED8'"):
+            led.connect()
+    finally:
+        led.close()
+        port.stop()
+
+
+@pytest.mark.parametrize("kind", ["turntable", "light"])
+def test_device_that_never_answers(tmp_path: Path, kind: str) -> None:
+    port = PtyPort(tmp_path / kind, Silent()).start()
+    driver = grbl_driver(tmp_path / kind) if kind == "turntable" else scpi_driver(tmp_path / kind)
+    try:
+        start = time.monotonic()
+        with pytest.raises((TransportError, LightError), match=rf"{kind} \({kind}.port"):
+            driver.connect()
+        assert time.monotonic() - start < 0.8 + 0.5
+    finally:
+        driver.close()
+        port.stop()
+
+
+def test_devices_check_command(cli, tmp_path: Path) -> None:
+    code, out, err = cli("devices", "check", str(sim_rig_file(tmp_path)))
+    assert code == 0, err
+    assert "GRBL 1.1h" in out and "LUMIRIG,LED8-SIM" in out and "simulated" in out
+    code, out, err = cli("devices", "check", str(CONFIGS / "rig" / "lab.toml"))
+    assert code == 2
+    assert "turntable (turntable.port /dev/ttyUSB0): cannot open port" in err
