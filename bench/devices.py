@@ -43,7 +43,7 @@ def main() -> None:
 
     with tempfile.TemporaryDirectory() as tmp:
         config = sim_rig(Path(tmp), time_scale=1000.0)
-        with VirtualRig(config) as virtual:
+        with VirtualRig(config):
             tt = GrblTurntable(config.turntable)
             tt.connect()
             led = ScpiLight(config.light)

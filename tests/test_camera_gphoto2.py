@@ -85,7 +85,7 @@ def test_other_errors_and_bad_settings_are_clear(tmp_path: Path) -> None:
     with pytest.raises(CameraError, match="no camera found"):
         cam.connect()
     cam, body = camera(model="Nikon")
-    with pytest.raises(CameraError, match="camera.model expects 'Nikon'"):
+    with pytest.raises(CameraError, match=r"camera\.model expects 'Nikon'"):
         cam.connect()
     cam, body = camera(image_format="NEF")
     with pytest.raises(CameraError, match="imageformat 'NEF' is not offered"):
