@@ -43,5 +43,6 @@ class Camera(Protocol):
     def exposure_for(self, exposure_s: float) -> float:
         """The exposure the camera will really use when asked for ``exposure_s``."""
 
-    def capture(self, exposure_s: float, dest: Path) -> Capture:
-        """Expose for (about) ``exposure_s`` and download the raw file to ``dest``."""
+    def capture(self, exposure_s: float, dest: Path, label: str = "") -> Capture:
+        """Expose for (about) ``exposure_s`` and download the raw file to ``dest``; ``label``
+        names the shot in logs (and seeds a simulator's noise, so a retake is identical)."""

@@ -125,7 +125,7 @@ class Gphoto2Camera:
         """Seconds of the shutter choice nearest to ``exposure_s``."""
         return nearest_choice(self.shutter_choices, exposure_s)[1]
 
-    def capture(self, exposure_s: float, dest: Path) -> Capture:
+    def capture(self, exposure_s: float, dest: Path, label: str = "") -> Capture:
         """Set the shutter, capture, download to ``dest``, delete on the camera if asked, and
         drain events (downloading nothing else into ``dest``)."""
         choice, seconds = nearest_choice(self.shutter_choices, exposure_s)
@@ -133,6 +133,7 @@ class Gphoto2Camera:
         path = self._call(self.camera.capture, self.gp.GP_CAPTURE_IMAGE)
         self._download(path.folder, path.name, Path(dest))
         self._drain_events()
+        log.info("%s: %s exposed %s (%s)", self.device, label, choice, path.name)
         return Capture(Path(dest), seconds, exposure_s,
                        {**self.describe(), "shutterspeed": choice, "camera_file": path.name})
 

@@ -69,7 +69,8 @@ class ShotRecord:
     """A completed shot as journaled: its file, hash and the device states read back.
 
     ``exposure_s`` is the exposure the camera reports having used, ``angle_deg`` the turntable
-    position the firmware reported, ``led_current_a`` the current read back per lit channel.
+    position the firmware reported, ``led_current_a`` the current read back per lit channel,
+    ``attempt`` 0 for the first take and n for the n-th retake of a damaged file.
     """
 
     key: ShotKey
@@ -83,6 +84,7 @@ class ShotRecord:
     t_start: str
     t_end: str
     camera: dict[str, Any] = field(default_factory=dict)
+    attempt: int = 0
 
     def to_entry(self) -> dict[str, Any]:
         """The journal entry (a JSON object) for this record."""
@@ -98,8 +100,8 @@ class ShotRecord:
         return cls(**data)
 
 
-def _entry_key(entry: dict[str, Any]) -> ShotKey:
-    return ShotKey(**entry["key"])
+def _entry_key(entry: dict[str, Any]) -> tuple[ShotKey, int]:
+    return ShotKey(**entry["key"]), int(entry.get("attempt", 0))
 
 
 def now_iso() -> str:
@@ -174,9 +176,14 @@ class CaptureDir:
         return data
 
     def shots(self) -> dict[ShotKey, ShotRecord]:
-        """Every journaled shot, in journal order."""
+        """Every journaled shot in journal order; a retaken shot by its latest take."""
         found = scan(self.journal_path, _entry_key)
-        return {ShotKey(**e["key"]): ShotRecord.from_entry(e) for e in found.entries}
+        latest: dict[ShotKey, ShotRecord] = {}
+        for entry in found.entries:
+            record = ShotRecord.from_entry(entry)
+            if record.key not in latest or record.attempt > latest[record.key].attempt:
+                latest[record.key] = record
+        return latest
 
     def brackets(self) -> dict[ViewKey, list[ShotRecord]]:
         """Journaled shots grouped per view, each bracket sorted by exposure index."""
@@ -187,18 +194,23 @@ class CaptureDir:
 
     def verify(self, records: list[ShotRecord] | None = None) -> list[str]:
         """Check files against their journaled size and hash; returns one problem per line."""
-        problems = []
+        return [problem for _, problem in self.damaged(records)]
+
+    def damaged(
+        self, records: list[ShotRecord] | None = None
+    ) -> list[tuple[ShotRecord, str]]:
+        """Journaled shots whose file is missing or differs from the journal, with why."""
+        out = []
         for record in records if records is not None else list(self.shots().values()):
             path = self.root / record.file
             if not path.is_file():
-                problems.append(f"{path}: missing (journaled for {record.key})")
+                out.append((record, f"{path}: missing (journaled for {record.key})"))
             elif path.stat().st_size != record.size_bytes:
-                problems.append(
-                    f"{path}: size {path.stat().st_size} bytes, journal says {record.size_bytes}"
-                )
+                out.append((record, f"{path}: size {path.stat().st_size} bytes, journal says "
+                                    f"{record.size_bytes}"))
             elif sha256_file(path) != record.sha256:
-                problems.append(f"{path}: content hash differs from the journal")
-        return problems
+                out.append((record, f"{path}: content hash differs from the journal"))
+        return out
 
     def staging_path(self, key: ShotKey, suffix: str = ".dng") -> Path:
         """Where a driver writes a shot's file before it is adopted by :meth:`store`."""
@@ -206,12 +218,15 @@ class CaptureDir:
         final.parent.mkdir(parents=True, exist_ok=True)
         return temp_path(final)
 
-    def store(self, key: ShotKey, staged: Path, suffix: str = ".dng") -> tuple[str, str, int]:
+    def store(
+        self, key: ShotKey, staged: Path, suffix: str = ".dng", retake: bool = False
+    ) -> tuple[str, str, int]:
         """Move a staged file into place atomically; returns (relative path, sha256, size).
 
-        A file already journaled under ``key`` is never replaced.
+        A file already journaled under ``key`` is replaced only for a ``retake`` of a shot
+        whose file was found damaged.
         """
-        if key in self._journal():
+        if not retake and (key, 0) in self._journal():
             raise CaptureDirError(f"{self.root}: {key} is already journaled; not overwriting it")
         rel = key.relpath(suffix)
         final = self.root / rel

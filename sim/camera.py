@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import threading
 import time
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +43,7 @@ class SimulatedCamera:
         self.scene = scene
         self.world = world
         self.faults = faults or Faults()
+        self.seed = seed
         self.rng = np.random.default_rng(seed)
         self.exact_shutter = exact_shutter
         self.renderer: SceneRenderer | None = None
@@ -70,8 +72,9 @@ class SimulatedCamera:
             return exposure_s
         return nearest_choice(SHUTTER_CHOICES, exposure_s)[1]
 
-    def capture(self, exposure_s: float, dest: Path) -> Capture:
-        """Render the world as it is now, expose and write ``dest`` (a DNG)."""
+    def capture(self, exposure_s: float, dest: Path, label: str = "") -> Capture:
+        """Render the world as it is now, expose and write ``dest`` (a DNG). A ``label``
+        seeds the noise of this shot, so the same shot taken again is the same file."""
         if self.faults.roll(self.faults.camera_busy_p):
             raise CameraBusy("camera (simulated): busy (-110)")
         self.connect()
@@ -83,8 +86,10 @@ class SimulatedCamera:
             moving = self.world.plate_moving_at(now)
             currents = {ch - 1: a for ch, a in self.world.lit().items()
                         if ch - 1 < len(self.scene.led_positions)}
-            shot = take_shot(self.renderer, angle, currents, nominal, self.config.iso,
-                             self.rng, Path(dest))
+            rng = (np.random.default_rng([self.seed, zlib.crc32(label.encode())]) if label
+                   else self.rng)
+            shot = take_shot(self.renderer, angle, currents, nominal, self.config.iso, rng,
+                             Path(dest))
             self.shots += 1
         meta = {**self.describe(), "sim_plate_angle_deg": angle, "sim_plate_moving": moving,
                 "lit_channels": sorted(ch + 1 for ch in currents)}

@@ -1,0 +1,160 @@
+"""``lumirig capture`` (run or dry-run a session) and ``lumirig hdr`` (merge brackets)."""
+
+from __future__ import annotations
+
+import logging
+import math
+import shutil
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.table import Table
+
+from rig.capture_dir import CaptureDir
+from rig.cli.config_kinds import load_any
+from rig.cli.rig_factory import build_devices
+from rig.engine import Engine
+from rig.errors import ConfigError
+from rig.plan import plan_shots, require_valid
+from rig.plan_config import PlanConfig
+from rig.rig_config import RigConfig
+
+EV_TOLERANCE = 1 / 3 + 1e-6
+SHOT_BYTES = {"simulated": None, "gphoto2": 30 * 1024**2}
+DOWNLOAD_S = {"simulated": 0.3, "gphoto2": 1.5}
+
+
+def _estimate(rig: RigConfig, plan: PlanConfig, n_shots: int) -> tuple[float, int]:
+    """Seconds and bytes a session will take (moves at the feed rate with 0.5 s of ramps,
+    settle times, exposures, downloads)."""
+    angles = plan.turntable.resolved_deg()
+    per_deg = 60.0 / rig.turntable.feed_deg_min
+    moves = sum(((b - a) % 360) * per_deg + 0.5 + rig.turntable.settle_s
+                for a, b in zip([0.0, *angles], angles, strict=False))
+    moves *= sum(1 for p in plan.parts if p != "intrinsics")
+    per_view = sum(plan.bracket.exposures_s) + DOWNLOAD_S[rig.camera.backend] * len(
+        plan.bracket.exposures_s) + rig.light.settle_s
+    views = n_shots // max(1, len(plan.bracket.exposures_s))
+    shot_bytes = SHOT_BYTES[rig.camera.backend]
+    if shot_bytes is None:
+        shot_bytes = 2 * 640 * 480 + 16384
+    return moves + views * per_view, n_shots * shot_bytes
+
+
+def _check_exposures(camera, plan: PlanConfig, plan_file: Path) -> None:
+    for i, e in enumerate(plan.bracket.exposures_s):
+        got = camera.exposure_for(e)
+        if abs(math.log2(got / e)) > EV_TOLERANCE:
+            raise ConfigError(
+                f"{plan_file}: bracket.exposures_s[{i}]: the camera cannot expose {e} s; the "
+                f"nearest it offers is {got} s"
+            )
+
+
+def _session_log(out: Path) -> logging.Handler:
+    (out / "log").mkdir(parents=True, exist_ok=True)
+    handler = logging.FileHandler(out / "log" / "session.log")
+    handler.setFormatter(logging.Formatter("%(asctime)s %(name)s %(levelname)s %(message)s"))
+    handler.setLevel(logging.DEBUG)
+    root = logging.getLogger("lumirig")
+    root.setLevel(logging.DEBUG)
+    root.addHandler(handler)
+    return handler
+
+
+def capture(
+    rig_file: Annotated[Path, typer.Argument(help="rig config (TOML)")],
+    plan_file: Annotated[Path, typer.Argument(help="capture plan config (TOML)")],
+    out: Annotated[Path, typer.Option("--out", help="capture directory (created or resumed)")],
+    dry_run: Annotated[bool, typer.Option(help="check and estimate, move nothing")] = False,
+) -> None:
+    """Run a capture session into OUT, or resume it: rerunning the same command continues
+    from the first missing shot."""
+    console = Console(soft_wrap=True)
+    _, rig = load_any(rig_file, expect="rig")
+    _, plan = load_any(plan_file, expect="plan")
+    require_valid(plan, rig, str(plan_file))
+    shots = plan_shots(plan)
+    seconds, size = _estimate(rig, plan, len(shots))
+    configs = {"rig": rig.model_dump(mode="json"), "plan": plan.model_dump(mode="json")}
+    if dry_run:
+        table = Table(title=f"dry run: {plan.name} on {rig.name}")
+        table.add_column("item")
+        table.add_column("value")
+        table.add_row("shots", str(len(shots)))
+        table.add_row("views (angle x LED)", str(len(shots) // len(plan.bracket.exposures_s)))
+        table.add_row("estimated duration", f"{seconds / 60:.1f} min")
+        table.add_row("disk space", f"{size / 1024**2:.0f} MiB")
+        with build_devices(rig, rig_file, serve=rig.simulation is not None) as dev:
+            if rig.camera.backend == "simulated":
+                _check_exposures(dev.camera, plan, plan_file)
+                table.add_row("exposures", "all offered by the camera")
+            else:
+                table.add_row("exposures", "checked when the camera is connected")
+        table.add_row("LED currents", f"{plan.lights.current_a} A within every channel's limit")
+        console.print(table)
+        return
+    out.mkdir(parents=True, exist_ok=True)
+    free = shutil.disk_usage(out).free
+    if free < size:
+        raise ConfigError(f"{out}: the session needs about {size / 1024**2:.0f} MiB, only "
+                          f"{free / 1024**2:.0f} MiB are free")
+    cap = CaptureDir.create(out, configs)
+    handler = _session_log(out)
+    try:
+        with build_devices(rig, rig_file) as dev:
+            if dev.virtual is not None:
+                from sim.truth import write_truth
+
+                write_truth(dev.virtual.scene, out / "truth", plan.turntable.resolved_deg())
+            dev.camera.connect()
+            _check_exposures(dev.camera, plan, plan_file)
+            dev.turntable.connect()
+            dev.light.connect()
+            engine = Engine(dev.turntable, dev.light, dev.camera, cap)
+            todo, _ = engine.pending(shots)
+            columns = [TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                       TimeRemainingColumn()]
+            with Progress(*columns, console=console) as bar:
+                task = bar.add_task("capturing", total=len(shots),
+                                    completed=len(shots) - len(todo))
+                taken = engine.run(shots, lambda p: bar.update(task, completed=p.done))
+            for device in (dev.turntable, dev.light, dev.camera):
+                device.close()
+    finally:
+        cap.close()
+        logging.getLogger("lumirig").removeHandler(handler)
+        handler.close()
+    console.print(f"{out}: {taken} shots taken, {len(shots)} planned, all journaled")
+
+
+def hdr(
+    capture_dir: Annotated[Path, typer.Argument(help="capture directory")],
+    force: Annotated[bool, typer.Option(help="merge even views that are up to date")] = False,
+) -> None:
+    """Merge every complete bracket of CAPTURE_DIR into hdr/<part>/a<AAA>_l<LL>.exr."""
+    from rig.hdr import NoiseModel, merge_view
+
+    cap = CaptureDir.open(capture_dir)
+    plan = PlanConfig.model_validate(cap.metadata()["configs"]["plan"])
+    noise = NoiseModel()
+    brackets = cap.brackets()
+    wanted = len(plan.bracket.exposures_s)
+    complete = {v: r for v, r in brackets.items() if len(r) == wanted}
+    merged = skipped = 0
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TimeRemainingColumn(), console=Console(soft_wrap=True)) as bar:
+        task = bar.add_task("merging", total=len(complete))
+        for view, records in complete.items():
+            if merge_view(cap, view, records, noise, force):
+                merged += 1
+            else:
+                skipped += 1
+            bar.advance(task)
+    Console(soft_wrap=True).print(
+        f"{capture_dir}: {merged} views merged, {skipped} up to date, "
+        f"{len(brackets) - len(complete)} incomplete brackets left"
+    )

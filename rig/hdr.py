@@ -1,0 +1,147 @@
+"""HDR merge of raw exposure brackets into linear OpenEXR images.
+
+Per photosite, each frame gives a rate ``(v - black) / t`` in DN/s. Frames within
+``saturation_margin`` of the white level are left out (per CFA channel, before any white
+balance). The rest are combined with inverse-variance weights under the sensor's noise model
+``var(v) = g (v - black) + r^2`` (DN^2; g the gain in DN per electron, r the read noise in
+DN): a first pass pools counts over time, ``x0 = sum(v - black) / sum(t)``, the second weighs
+each frame by ``t^2 / (g x0 t + r^2)``. The result is demosaiced bilinearly and written with a
+valid-frame count and a mask of photosites saturated in every frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.ndimage import convolve
+
+from rig import __version__
+from rig.capture_dir import CaptureDir, ShotRecord, ViewKey
+from rig.errors import CaptureDirError
+from rig.exr import read_exr, write_exr
+
+
+@dataclass(frozen=True)
+class NoiseModel:
+    """Sensor noise for the weights: ``gain_dn_per_e`` and ``read_noise_dn``."""
+
+    gain_dn_per_e: float = 0.55
+    read_noise_dn: float = 2.0
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One decoded raw frame: mosaic (H, W) DN, exposure s, black and white levels, CFA
+    channel of each photosite (H, W) with 0 R, 1 G, 2 B."""
+
+    mosaic: np.ndarray
+    exposure_s: float
+    black: np.ndarray
+    white: float
+    cfa: np.ndarray
+
+
+def read_raw(path: Path, exposure_s: float) -> Frame:
+    """Decode a raw file with rawpy, keeping the file's own black and white levels."""
+    import rawpy
+
+    with rawpy.imread(str(path)) as raw:
+        mosaic = raw.raw_image_visible.astype(np.float64)
+        colors = raw.raw_colors_visible
+        desc = raw.color_desc.decode()
+        black_per = np.asarray(raw.black_level_per_channel, dtype=np.float64)
+        black = black_per[colors]
+        cfa = np.array(["RGB".index(desc[c]) if desc[c] in "RGB" else 1
+                        for c in range(len(desc))])[colors]
+        return Frame(mosaic, exposure_s, black, float(raw.white_level), cfa)
+
+
+@dataclass(frozen=True)
+class Merged:
+    """A merged bracket: ``rate`` (H, W) DN/s per photosite, ``sigma`` (H, W) its predicted
+    standard deviation, ``valid`` (H, W) frames used, ``saturated`` (H, W) True where every
+    frame was saturated, ``cfa`` (H, W) channel indices."""
+
+    rate: np.ndarray
+    sigma: np.ndarray
+    valid: np.ndarray
+    saturated: np.ndarray
+    cfa: np.ndarray
+
+
+def merge(frames: list[Frame], noise: NoiseModel, saturation_margin: float = 0.02) -> Merged:
+    """Merge frames of one view (same size and CFA) in the raw domain."""
+    g, r2 = noise.gain_dn_per_e, noise.read_noise_dn**2
+    signal = np.stack([f.mosaic - f.black for f in frames])
+    t = np.array([f.exposure_s for f in frames])[:, None, None]
+    limit = np.stack([(f.white - f.black) * (1 - saturation_margin) for f in frames])
+    ok = signal < limit
+    counts = np.where(ok, signal, 0.0).sum(axis=0)
+    time_sum = np.where(ok, t, 0.0).sum(axis=0)
+    saturated = ~ok.any(axis=0)
+    x0 = np.where(time_sum > 0, counts / np.maximum(time_sum, 1e-30), 0.0)
+    x0 = np.maximum(x0, 0.0)
+    w = np.where(ok, t**2 / (g * x0[None] * t + r2), 0.0)
+    wsum = w.sum(axis=0)
+    rate = np.where(wsum > 0, (w * signal / t).sum(axis=0) / np.maximum(wsum, 1e-300), 0.0)
+    # Everywhere saturated: the shortest frame's clipped rate is a lower bound, flagged.
+    shortest = int(np.argmin(t[:, 0, 0]))
+    rate = np.where(saturated, signal[shortest] / t[shortest], rate)
+    sigma = np.where(wsum > 0, 1.0 / np.sqrt(np.maximum(wsum, 1e-300)), np.inf)
+    return Merged(rate, sigma, ok.sum(axis=0), saturated, frames[0].cfa)
+
+
+def demosaic(mosaic: np.ndarray, cfa: np.ndarray) -> np.ndarray:
+    """Bilinear demosaic of a float mosaic (H, W) with channel map ``cfa`` to (H, W, 3)."""
+    out = np.empty((*mosaic.shape, 3))
+    kernel = np.array([[0.25, 0.5, 0.25], [0.5, 1.0, 0.5], [0.25, 0.5, 0.25]])
+    for c in range(3):
+        mask = (cfa == c).astype(np.float64)
+        num = convolve(mosaic * mask, kernel, mode="mirror")
+        den = convolve(mask, kernel, mode="mirror")
+        out[..., c] = np.where(mask > 0, mosaic, num / den)
+    return out
+
+
+def hdr_path(capture: CaptureDir, view: ViewKey) -> Path:
+    """Where the merged image of a view goes: ``hdr/<part>/a<AAA>_l<LL>.exr``."""
+    return capture.root / "hdr" / view.part / f"a{view.angle:03d}_l{view.light:02d}.exr"
+
+
+def merge_view(capture: CaptureDir, view: ViewKey, records: list[ShotRecord],
+               noise: NoiseModel, force: bool = False) -> bool:
+    """Merge one view's bracket into its EXR; False if it was up to date (same raw hashes)."""
+    out = hdr_path(capture, view)
+    hashes = [r.sha256 for r in records]
+    if out.exists() and not force:
+        _, meta = read_exr(out)
+        if meta.get("raw_sha256") == hashes:
+            return False
+    problems = capture.verify(records)
+    if problems:
+        raise CaptureDirError("; ".join(problems))
+    frames = [read_raw(capture.root / r.file, r.exposure_s) for r in records]
+    merged = merge(frames, noise)
+    rgb = demosaic(merged.rate, merged.cfa)
+    first = records[0]
+    meta = {
+        "software": {"lumirig": __version__},
+        "configs": capture.metadata()["configs"],
+        "view": {"part": view.part, "angle_index": view.angle, "light_index": view.light},
+        "angle_deg": first.angle_deg,
+        "led_current_a": first.led_current_a,
+        "exposures_s": [r.exposure_s for r in records],
+        "raw_files": [r.file for r in records],
+        "raw_sha256": hashes,
+        "camera": first.camera,
+        "units": "DN/s above black at the capture's ISO, linear",
+        "colour_space": "camera RGB (raw, no white balance), bilinear demosaic",
+        "noise_model": {"gain_dn_per_e": noise.gain_dn_per_e,
+                        "read_noise_dn": noise.read_noise_dn},
+    }
+    write_exr(out, {"RGB": rgb, "valid_frames": merged.valid.astype(np.float32),
+                    "saturated": merged.saturated.astype(np.float32),
+                    "sigma": np.where(np.isfinite(merged.sigma), merged.sigma, -1.0)}, meta)
+    return True
