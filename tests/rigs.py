@@ -38,16 +38,67 @@ time_scale = {time_scale}
 """
 
 
-def sim_rig_file(tmp: Path, time_scale: float = 50.0) -> Path:
+SMALL_SCENE = """\
+kind = "scene"
+name = "small"
+seed = 0
+
+[camera]
+width = 320
+height = 240
+fx = 550.0
+fy = 550.0
+
+[[spheres]]
+position_m = [0.09, 0.09]
+
+[object]
+height_m = 0.1
+subdivisions = 3
+
+[[object.materials]]
+family = "lafortune"
+diffuse = [0.5, 0.3, 0.2]
+lobes = [{ cxy = [-0.9, -0.9, -0.9], cz = [0.9, 0.9, 0.9], n = 25.0 }]
+
+[render]
+supersample = 1
+shadow_map_px = 512
+"""
+
+
+def small_scene_file(tmp: Path) -> Path:
+    """A 320x240 scene with one sample per pixel, for fast capture tests."""
+    path = tmp / "scene.toml"
+    path.write_text(SMALL_SCENE)
+    return path
+
+
+def sim_rig_file(tmp: Path, time_scale: float = 50.0, scene: Path | None = None) -> Path:
     """Write a simulated rig config into ``tmp`` and return its path."""
     channels = ", ".join(f'{{ index = {i}, name = "led{i}", max_current_a = 1.0 }}'
                          for i in range(1, 9))
     path = tmp / "rig.toml"
     path.write_text(TEMPLATE.format(tmp=tmp, channels=channels, time_scale=time_scale,
-                                    scene=CONFIGS / "scene" / "default.toml"))
+                                    scene=scene or CONFIGS / "scene" / "default.toml"))
     return path
 
 
-def sim_rig(tmp: Path, time_scale: float = 50.0) -> RigConfig:
+def sim_rig(tmp: Path, time_scale: float = 50.0, scene: Path | None = None) -> RigConfig:
     """A simulated rig config with its ports in ``tmp``."""
-    return load_config(sim_rig_file(tmp, time_scale), RigConfig)
+    return load_config(sim_rig_file(tmp, time_scale, scene), RigConfig)
+
+
+def plan_file(tmp: Path, angles: int = 2, channels: tuple[int, ...] = (1, 4),
+              exposures: tuple[float, ...] = (0.004, 0.016), current: float = 0.5,
+              parts: tuple[str, ...] = ("object",)) -> Path:
+    """Write a capture plan into ``tmp`` and return its path."""
+    path = tmp / "plan.toml"
+    path.write_text(
+        'kind = "plan"\nname = "test"\n'
+        f"parts = {list(parts)}\n".replace("'", '"')
+        + f"[turntable]\ncount = {angles}\n"
+        + f"[lights]\nchannels = {list(channels)}\ncurrent_a = {current}\n"
+        + f"[bracket]\nexposures_s = {list(exposures)}\n"
+    )
+    return path

@@ -1,0 +1,197 @@
+"""Capture sessions on the simulated rig: journal, resume after SIGKILL, faults, settling."""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rig.capture_dir import CaptureDir
+from rig.configfile import load_config
+from rig.engine import Engine
+from rig.errors import CaptureDirError
+from rig.exr import read_exr
+from rig.light import ScpiLight
+from rig.plan import plan_shots
+from rig.plan_config import PlanConfig
+from rig.turntable import GrblTurntable
+from sim.faults import Faults
+from sim.virtual_rig import FaultPlan, VirtualRig
+from tests.conftest import ROOT
+from tests.rigs import plan_file, sim_rig, sim_rig_file, small_scene_file
+
+
+def lumirig(*args: str, **kw) -> subprocess.Popen:
+    exe = Path(sys.executable).parent / "lumirig"
+    return subprocess.Popen([str(exe), *args], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, **kw)
+
+
+def journal_lines(out: Path) -> int:
+    path = out / "journal.jsonl"
+    return path.read_bytes().count(b"\n") if path.exists() else 0
+
+
+def hdr_images(out: Path) -> dict[str, np.ndarray]:
+    return {p.name: read_exr(p)[0]["RGB"] for p in sorted((out / "hdr").rglob("*.exr"))}
+
+
+def test_sigkill_at_random_moments_then_resume(tmp_path: Path) -> None:
+    rig = sim_rig_file(tmp_path, time_scale=100.0, scene=small_scene_file(tmp_path))
+    plan = plan_file(tmp_path, angles=6, channels=(1, 4, 6), exposures=(0.004, 0.016))
+    reference = tmp_path / "reference"
+    run = lumirig("capture", str(rig), str(plan), "--out", str(reference))
+    assert run.wait(timeout=300) == 0, run.stderr.read()
+    out = tmp_path / "killed"
+    rng = random.Random(5)
+    kills = 0
+    while kills < 10:
+        before = journal_lines(out)
+        proc = lumirig("capture", str(rig), str(plan), "--out", str(out))
+        deadline = time.monotonic() + 60
+        while journal_lines(out) <= before and proc.poll() is None:
+            assert time.monotonic() < deadline
+            time.sleep(0.01)
+        time.sleep(rng.uniform(0.0, 0.08))
+        if proc.poll() is not None:
+            break
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+        kills += 1
+    final = lumirig("capture", str(rig), str(plan), "--out", str(out))
+    assert final.wait(timeout=300) == 0, final.stderr.read()
+    assert kills == 10
+    cap = CaptureDir.open(out)
+    planned = {s.key for s in plan_shots(load_config(plan, PlanConfig))}
+    journal = [line for line in (out / "journal.jsonl").read_text().splitlines()]
+    assert len(journal) == len(planned) == 36, "every planned shot exactly once"
+    assert set(cap.shots()) == planned
+    assert cap.verify() == []
+    for run_dir in (reference, out):
+        hdr = lumirig("hdr", str(run_dir))
+        assert hdr.wait(timeout=300) == 0, hdr.stderr.read()
+    ref, got = hdr_images(reference), hdr_images(out)
+    assert ref.keys() == got.keys() and len(ref) == 18
+    for name in ref:
+        np.testing.assert_array_equal(got[name], ref[name])
+
+
+def run_engine(tmp_path: Path, faults: FaultPlan, angles: int, channels, exposures):
+    config = sim_rig(tmp_path, time_scale=100.0, scene=small_scene_file(tmp_path))
+    plan = load_config(plan_file(tmp_path, angles, channels, exposures), PlanConfig)
+    cap = CaptureDir.create(tmp_path / "out", {"rig": config.model_dump(mode="json")})
+    with VirtualRig(config, faults=faults) as virtual:
+        tt, led = GrblTurntable(config.turntable), ScpiLight(config.light)
+        tt.connect()
+        led.connect()
+        engine = Engine(tt, led, virtual.camera, cap)
+        shots = plan_shots(plan)
+        engine.run(shots)
+        tt.close()
+        led.close()
+    return cap, shots, virtual
+
+
+def test_100_shots_under_faults_lose_and_duplicate_nothing(tmp_path: Path) -> None:
+    faults = FaultPlan(
+        turntable=Faults(drop_p=0.02, delay_p=0.02, delay_s=0.45, disconnect_every=5,
+                         alarm_on_moves={3}, seed=1),
+        light=Faults(drop_p=0.02, delay_p=0.02, delay_s=0.45, seed=2),
+        camera=Faults(camera_busy_p=0.05, seed=3),
+    )
+    cap, shots, virtual = run_engine(tmp_path, faults, angles=5, channels=(1, 3, 5, 7, 8),
+                                     exposures=(0.002, 0.008, 0.032, 0.128))
+    assert len(shots) == 100
+    records = cap.shots()
+    assert set(records) == {s.key for s in shots}
+    lines = (cap.root / "journal.jsonl").read_text().splitlines()
+    assert len(lines) == 100
+    assert cap.verify() == []
+    assert virtual.ports[0].replugs >= 1
+    for shot in shots:
+        meta = records[shot.key].camera
+        assert not meta["sim_plate_moving"]
+        assert meta["sim_plate_angle_deg"] == pytest.approx(shot.angle_deg, abs=1e-3)
+        assert meta["lit_channels"] == [shot.channel]
+
+
+def test_engine_waits_for_a_moving_plate(tmp_path: Path) -> None:
+    """Provoke a shot while the plate moves (a move the engine did not order, fast time
+    scale): the engine must wait until it stands still at the planned angle."""
+    config = sim_rig(tmp_path, time_scale=20.0, scene=small_scene_file(tmp_path))
+    plan = load_config(plan_file(tmp_path, 1, (2,), (0.004,)), PlanConfig)
+    cap = CaptureDir.create(tmp_path / "out", {"x": 1})
+    with VirtualRig(config) as virtual:
+        tt, led = GrblTurntable(config.turntable), ScpiLight(config.light)
+        tt.connect()
+        led.connect()
+        virtual.camera.connect()
+        engine = Engine(tt, led, virtual.camera, cap)
+        (shot,) = plan_shots(plan)
+        engine._position(shot)
+        tt.command("G1 X90 F3600")  # the plate starts turning away behind the engine's back
+        time.sleep(0.01)
+        assert virtual.world.plate_moving_at(time.monotonic())
+        engine.run([shot])
+        tt.close()
+        led.close()
+    meta = cap.shots()[shot.key].camera
+    assert not meta["sim_plate_moving"]
+    assert meta["sim_plate_angle_deg"] == pytest.approx(shot.angle_deg, abs=1e-3)
+
+
+def test_full_disk_stops_before_the_shot_and_keeps_what_exists(tmp_path: Path) -> None:
+    config = sim_rig(tmp_path, time_scale=100.0, scene=small_scene_file(tmp_path))
+    plan = load_config(plan_file(tmp_path, 1, (2,), (0.004, 0.008)), PlanConfig)
+    cap = CaptureDir.create(tmp_path / "out", {"x": 1})
+    with VirtualRig(config) as virtual:
+        tt, led = GrblTurntable(config.turntable), ScpiLight(config.light)
+        tt.connect()
+        led.connect()
+        shots = plan_shots(plan)
+        Engine(tt, led, virtual.camera, cap).run(shots[:1])
+        full = Engine(tt, led, virtual.camera, cap, min_free_bytes=2**62)
+        with pytest.raises(CaptureDirError, match="MiB free"):
+            full.run(shots)
+        tt.close()
+        led.close()
+    assert len(cap.shots()) == 1 and cap.verify() == []
+
+
+def test_capture_bad_input_stops_before_anything_moves(cli, tmp_path: Path) -> None:
+    rig = sim_rig_file(tmp_path, scene=small_scene_file(tmp_path))
+    too_long = plan_file(tmp_path, exposures=(0.01, 100.0))
+    code, _, err = cli("capture", str(rig), str(too_long), "--out", str(tmp_path / "a"))
+    assert code == 2
+    assert "bracket.exposures_s[1]: the camera cannot expose 100.0 s" in err
+    assert not (tmp_path / "a" / "journal.jsonl").exists()
+    hot = plan_file(tmp_path, current=1.5)
+    code, _, err = cli("capture", str(rig), str(hot), "--out", str(tmp_path / "b"))
+    assert code == 2 and "lights.current_a: 1.5 A is above channel 1" in err
+    assert not (tmp_path / "b").exists()
+
+
+def test_resume_refuses_changed_configs_and_retakes_damaged_files(cli, tmp_path: Path) -> None:
+    rig = sim_rig_file(tmp_path, scene=small_scene_file(tmp_path))
+    plan = plan_file(tmp_path, angles=1, channels=(2,), exposures=(0.004, 0.008))
+    out = tmp_path / "out"
+    code, _, err = cli("capture", str(rig), str(plan), "--out", str(out))
+    assert code == 0, err
+    first = sorted((out / "raw").rglob("*.dng"))[0]
+    original = first.read_bytes()
+    first.write_bytes(b"corrupt")
+    code, _, err = cli("capture", str(rig), str(plan), "--out", str(out))
+    assert code == 0, err
+    assert first.read_bytes() == original, "the damaged shot was retaken identically"
+    assert CaptureDir.open(out).verify() == []
+    other = plan_file(tmp_path, angles=2, channels=(2,), exposures=(0.004, 0.008))
+    code, _, err = cli("capture", str(rig), str(other), "--out", str(out))
+    assert code == 2 and "started with other settings (plan differ)" in err
+    assert os.path.getsize(out / "journal.jsonl") > 0
