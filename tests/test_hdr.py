@@ -39,7 +39,7 @@ def test_merge_error_matches_the_predicted_noise() -> None:
     quantisation, per unsaturated frame, inverse-variance weights). So the normalised error
     z = (merged - truth) / sigma must have mean ~0 and std ~1 over pixels not saturated in
     every frame, and |z| < 5 everywhere but a handful of photosites."""
-    frames, truth, noise, sensor = bracket([0.002, 0.008, 0.032, 0.128], seed=4)
+    frames, truth, noise, _ = bracket([0.002, 0.008, 0.032, 0.128], seed=4)
     merged = merge(frames, noise)
     usable = ~merged.saturated & (truth > 0)
     z = (merged.rate - truth)[usable] / merged.sigma[usable]
