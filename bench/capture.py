@@ -1,0 +1,175 @@
+"""Capture engine and HDR merge: overhead, resume start-up, merge throughput and accuracy.
+
+Prints:
+- the engine's overhead per shot beyond device time (moves, light, capture), on the simulated
+  rig (goal < 20 ms);
+- the start-up time to resume from a 1000-shot journal, scan and full hash verification of its
+  files (goal < 1 s);
+- HDR merge throughput in megapixels per second and its accuracy against the simulator's
+  noise-free truth; baseline (named, same run): OpenCV's MergeDebevec with a response
+  recovered by CalibrateDebevec on the same frames tone-mapped to 8 bit, as that API needs.
+
+Run: .venv/bin/python bench/capture.py
+"""
+
+from __future__ import annotations
+
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def engine_overhead(tmp: Path) -> tuple[float, int]:
+    from rig.capture_dir import CaptureDir
+    from rig.configfile import load_config
+    from rig.engine import Engine
+    from rig.light import ScpiLight
+    from rig.plan import plan_shots
+    from rig.plan_config import PlanConfig
+    from rig.turntable import GrblTurntable
+    from sim.virtual_rig import VirtualRig
+    from tests.rigs import plan_file, sim_rig, small_scene_file
+
+    config = sim_rig(tmp, time_scale=1000.0, scene=small_scene_file(tmp))
+    plan = load_config(plan_file(tmp, 3, (1, 2, 3, 4), (0.001, 0.002, 0.004, 0.008)), PlanConfig)
+    cap = CaptureDir.create(tmp / "out", {"bench": 1})
+    device = 0.0
+    with VirtualRig(config) as virtual:
+        tt, led = GrblTurntable(config.turntable), ScpiLight(config.light)
+        tt.connect()
+        led.connect()
+        camera = virtual.camera
+        camera.connect()
+        original = camera.capture
+
+        def timed(*args, **kw):
+            nonlocal device
+            t = time.perf_counter()
+            result = original(*args, **kw)
+            device += time.perf_counter() - t
+            return result
+
+        camera.capture = timed
+        for fn in ("move_to", "light_only"):
+            dev = tt if fn == "move_to" else led
+            inner = getattr(dev, fn)
+
+            def wrap(*args, _inner=inner, **kw):
+                nonlocal device
+                t = time.perf_counter()
+                result = _inner(*args, **kw)
+                device += time.perf_counter() - t
+                return result
+
+            setattr(dev, fn, wrap)
+        shots = plan_shots(plan)
+        t = time.perf_counter()
+        Engine(tt, led, camera, cap).run(shots)
+        total = time.perf_counter() - t
+    return (total - device) / len(shots), len(shots)
+
+
+def resume_startup(tmp: Path, n: int = 1000) -> tuple[float, float]:
+    from rig.capture_dir import CaptureDir, ShotKey, ShotRecord, now_iso
+    from rig.engine import Engine
+    from rig.plan import Shot
+
+    cap = CaptureDir.create(tmp / "resume", {"bench": 1})
+    shots = []
+    for i in range(n):
+        key = ShotKey("object", i // 40, (i // 4) % 10, i % 4)
+        staged = cap.staging_path(key)
+        staged.write_bytes(np.random.default_rng(i).bytes(600_000))
+        rel, digest, size = cap.store(key, staged)
+        cap.record(ShotRecord(key, rel, digest, size, 0.01, 0.01, 0.0, {"1": 0.5}, now_iso(),
+                              now_iso()))
+        shots.append(Shot(key, 0.0, 1, 0.5, 0.01))
+    cap.close()
+    t = time.perf_counter()
+    reopened = CaptureDir.open(tmp / "resume")
+    reopened.shots()
+    scan = time.perf_counter() - t
+    t = time.perf_counter()
+    todo, _ = Engine(None, None, None, reopened).pending(shots)
+    full = time.perf_counter() - t
+    assert todo == []
+    return scan, full
+
+
+def hdr_bench() -> dict:
+    import cv2
+
+    from rig.hdr import Frame, NoiseModel, demosaic, merge
+    from sim.render import SceneRenderer
+    from sim.sensor import SensorModel
+    from tests.scenes import scene
+
+    sc = scene(camera={"width": 640, "height": 480, "fx": 1100.0, "fy": 1100.0})
+    with SceneRenderer(sc) as renderer:
+        radiance = renderer.radiance(20.0, {2: 0.5})
+    sensor = SensorModel(sc.config.sensor)
+    rng = np.random.default_rng(0)
+    h, w = radiance.shape[:2]
+    cfa = sensor.channel_map(h, w)
+    exposures = [0.002, 0.008, 0.032, 0.128]
+    frames = []
+    for e in exposures:
+        dn = sensor.expose(radiance, e, 100, rng).astype(np.float64)
+        frames.append(Frame(dn, e, np.full((h, w), 512.0), float(sensor.white_level), cfa))
+    gain = sensor.gain(100)
+    noise = NoiseModel(gain, np.sqrt((sensor.config.read_noise_e * gain) ** 2 + 1 / 12))
+    truth_mosaic = sensor.mean_electrons(radiance, 1.0) * gain
+    truth = demosaic(truth_mosaic, cfa)
+    times = []
+    for _ in range(3):
+        t = time.perf_counter()
+        merged = merge(frames, noise)
+        rgb = demosaic(merged.rate, merged.cfa)
+        times.append(time.perf_counter() - t)
+    ours = statistics.median(times)
+    mask = (truth.min(axis=2) > 0) & ~cv2.dilate(merged.saturated.astype(np.uint8),
+                                                 np.ones((3, 3))).astype(bool)
+    err_ours = np.median(np.abs(rgb[mask] / truth[mask] - 1))
+
+    eight = []
+    for f in frames:
+        lin = demosaic((f.mosaic - f.black) / (f.white - 512), cfa)
+        gamma = np.clip(lin, 0, 1) ** (1 / 2.2)
+        eight.append((gamma * 255).astype(np.uint8)[..., ::-1].copy())
+    t_exp = np.array(exposures, dtype=np.float32)
+    t = time.perf_counter()
+    response = cv2.createCalibrateDebevec().process(eight, t_exp)
+    debevec = cv2.createMergeDebevec().process(eight, t_exp, response)[..., ::-1]
+    t_deb = time.perf_counter() - t
+    scale = np.median(truth[mask] / np.maximum(debevec[mask], 1e-12))
+    err_deb = np.median(np.abs(debevec[mask] * scale / truth[mask] - 1))
+    return {"mp": h * w / 1e6, "ours_s": ours, "debevec_s": t_deb, "err_ours": err_ours,
+            "err_debevec": err_deb}
+
+
+def main() -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        overhead, n = engine_overhead(Path(tmp))
+        scan, full = resume_startup(Path(tmp))
+    r = hdr_bench()
+    print(f"engine overhead per shot beyond device time ({n} shots): {overhead * 1e3:.2f} ms "
+          f"(goal < 20 ms: {'met' if overhead < 0.02 else 'not met'})")
+    print(f"resume from a 1000-shot journal: scan {scan * 1e3:.0f} ms, scan + SHA-256 of every "
+          f"file (600 kB each) {full * 1e3:.0f} ms (goal < 1 s: "
+          f"{'met' if full < 1 else 'not met'})")
+    print(f"HDR merge (4 frames, {r['mp']:.2f} MP): lumirig {r['mp'] / r['ours_s']:.1f} MP/s, "
+          f"OpenCV MergeDebevec {r['mp'] / r['debevec_s']:.1f} MP/s "
+          f"(ratio {r['debevec_s'] / r['ours_s']:.2f}x)")
+    print(f"median relative error vs truth: lumirig {r['err_ours'] * 100:.2f}%, "
+          f"MergeDebevec on 8-bit frames (best scale) {r['err_debevec'] * 100:.2f}%")
+
+
+if __name__ == "__main__":
+    main()
