@@ -52,7 +52,7 @@ class ShadowMap:
         """Fraction (S,) in [0, 1] of the light reaching ``points`` (S, 3), with 2x2 filtering.
 
         The depth bias grows with the slope of the surface as seen from the light, so lit
-        surfaces do not shadow themselves.
+        surfaces do not shadow themselves. Points outside the map's cone count as lit.
         """
         p = transform(self.light_from_world, points)
         z = p[:, 2]
@@ -65,10 +65,12 @@ class ShadowMap:
         size = self.depth.shape[0]
         u0, v0 = np.floor(u).astype(np.int64), np.floor(v).astype(np.int64)
         fu, fv = u - u0, v - v0
+        outside = (u < 0) | (v < 0) | (u > size - 1) | (v > size - 1) | (z <= 0)
         lit = np.zeros(len(points))
         for du, dv, w in ((0, 0, (1 - fu) * (1 - fv)), (1, 0, fu * (1 - fv)),
                           (0, 1, (1 - fu) * fv), (1, 1, fu * fv)):
             uu, vv = np.clip(u0 + du, 0, size - 1), np.clip(v0 + dv, 0, size - 1)
             d = self.depth[vv, uu]
             lit += w * ((d == 0) | (z <= d + bias))
+        lit[outside] = 1.0  # beyond the map's cone: nothing in the covered sphere occludes
         return lit

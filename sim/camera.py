@@ -88,9 +88,10 @@ class SimulatedCamera:
                         if ch - 1 < len(self.scene.led_positions)}
             rng = (np.random.default_rng([self.seed, zlib.crc32(label.encode())]) if label
                    else self.rng)
+            board = self.world.board_pose
             shot = take_shot(self.renderer, angle, currents, nominal, self.config.iso, rng,
-                             Path(dest))
+                             Path(dest), board)
             self.shots += 1
         meta = {**self.describe(), "sim_plate_angle_deg": angle, "sim_plate_moving": moving,
-                "lit_channels": sorted(ch + 1 for ch in currents)}
+                "lit_channels": sorted(ch + 1 for ch in currents), "sim_board_pose": board}
         return Capture(Path(dest), shot.exposure_s, exposure_s, meta)

@@ -29,11 +29,13 @@ SPECULAR_ITERATIONS = 30
 
 @dataclass
 class View:
-    """Everything about one turntable angle that does not depend on the lights.
+    """Everything about one view (turntable angle, board pose) that does not depend on the
+    lights.
 
-    ``label`` (H,) surface label per hit sample, ``obj_point`` (H, 3) hit points in the object
-    frame, ``shadows`` the shadow maps of the LEDs used so far, ``unit_images`` their pixel
-    radiance images (height, width, 3) for a radiant intensity of 1 W/sr.
+    ``label`` (H,) surface label per hit sample, ``obj_point`` (H, 3) hit points in the frame
+    of their part (the object frame; the board frame for board samples), ``shadows`` the
+    shadow maps of the LEDs used so far, ``unit_images`` their pixel radiance images
+    (height, width, 3) for a radiant intensity of 1 W/sr.
     """
 
     angle_deg: float
@@ -67,18 +69,22 @@ class SceneRenderer:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def view(self, angle_deg: float) -> View:
-        """The light-independent part of a view (cached for the last few angles)."""
-        key = round(float(angle_deg), 9)
+    def view(self, angle_deg: float, board_pose: int | None = None) -> View:
+        """The light-independent part of a view (cached for the last few views), with the
+        board in pose ``board_pose`` (None: no board in sight)."""
+        key = (round(float(angle_deg), 9), board_pose)
         if key in self._views:
             self._views.move_to_end(key)
             return self._views[key]
-        poses = self.scene.poses(angle_deg)
+        poses = self.scene.poses(angle_deg, board_pose)
         mesh = WorldMesh.build(self.scene.parts, self.scene.normals, poses)
         gb = render_gbuffer(self.rays, self.rasterizer, mesh, self.scene.cam_from_world, poses)
-        obj_point = transform(np.linalg.inv(poses[0]), gb.point)
         label = self.scene.labels[gb.face].astype(np.int8)
-        view = View(angle_deg, poses, gb, label, obj_point.astype(np.float32))
+        local = transform(np.linalg.inv(poses[0]), gb.point)
+        on_board = label == Surface.BOARD
+        if on_board.any():
+            local[on_board] = transform(np.linalg.inv(poses[1]), gb.point[on_board])
+        view = View(angle_deg, poses, gb, label, local.astype(np.float32))
         self._views[key] = view
         while len(self._views) > CACHED_VIEWS:
             self._views.popitem(last=False)
@@ -107,11 +113,15 @@ class SceneRenderer:
         top = np.nonzero(label == Surface.PLATE_TOP)[0]
         out[top] = (self.scene.pattern.albedo(obj_point[top, :2]) / np.pi)[:, None]
         out[label == Surface.PLATE_SIDE] = self.scene.config.plate.paper_albedo / np.pi
+        board = np.nonzero(label == Surface.BOARD)[0]
+        if len(board):
+            out[board] = (self.scene.board.albedo(obj_point[board, :2]) / np.pi)[:, None]
         return out
 
-    def sample_radiance(self, angle_deg: float, led: int) -> np.ndarray:
+    def sample_radiance(self, angle_deg: float, led: int,
+                        board_pose: int | None = None) -> np.ndarray:
         """Radiance (H, 3) float32 of every hit sample in W/(sr m^2) per W/sr of LED ``led``."""
-        view = self.view(angle_deg)
+        view = self.view(angle_deg, board_pose)
         gb = view.gbuffer
         light = self.scene.led_positions[led]
         shadow = self.shadow_map(view, led)
@@ -141,6 +151,9 @@ class SceneRenderer:
         top = np.nonzero(view.label == Surface.PLATE_TOP)[0]
         out[top] = self.scene.pattern.albedo(obj_point[top, :2])[:, None]
         out[view.label == Surface.PLATE_SIDE] = self.scene.config.plate.paper_albedo
+        board = np.nonzero(view.label == Surface.BOARD)[0]
+        if len(board):
+            out[board] = self.scene.board.albedo(obj_point[board, :2])[:, None]
         return out
 
     def _pixels(self, view: View, values: np.ndarray) -> np.ndarray:
@@ -153,27 +166,29 @@ class SceneRenderer:
         ) / self.rays.supersample**2
         return image.reshape(cam.height, cam.width, 3)
 
-    def unit_image(self, angle_deg: float, led: int) -> np.ndarray:
+    def unit_image(self, angle_deg: float, led: int, board_pose: int | None = None) -> np.ndarray:
         """Pixel radiance (height, width, 3) lit by LED ``led`` at 1 W/sr, highlights included
         (cached with the view: radiance is linear in the LEDs' intensities)."""
-        view = self.view(angle_deg)
+        view = self.view(angle_deg, board_pose)
         if led not in view.unit_images:
-            image = self._pixels(view, self.sample_radiance(angle_deg, led))
+            image = self._pixels(view, self.sample_radiance(angle_deg, led, board_pose))
             self._add_highlights(image, view, led)
             view.unit_images[led] = image.astype(np.float32)
         return view.unit_images[led]
 
-    def radiance(self, angle_deg: float, currents: dict[int, float]) -> np.ndarray:
+    def radiance(self, angle_deg: float, currents: dict[int, float],
+                 board_pose: int | None = None) -> np.ndarray:
         """Pixel radiance image (height, width, 3) in W/(sr m^2), linear camera RGB, lit by
         LEDs ``{index (0-based): current A}``; each pixel is the mean over its supersamples."""
         cam = self.scene.camera
         image = np.zeros((cam.height, cam.width, 3))
         for led, current in currents.items():
             if current > 0:
-                image += self.scene.led_intensity(current) * self.unit_image(angle_deg, led)
+                image += self.scene.led_intensity(current) * self.unit_image(
+                    angle_deg, led, board_pose)
         ambient = self.scene.config.render.ambient
         if ambient > 0:
-            view = self.view(angle_deg)
+            view = self.view(angle_deg, board_pose)
             image += ambient * self._pixels(view, self._albedo(view))
         return image
 

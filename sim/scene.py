@@ -17,7 +17,7 @@ import trimesh
 
 from reconstruct.camera import Camera, look_at, rot_z
 from reconstruct.rasterize import Part
-from sim.plate_pattern import PlatePattern
+from sim.charuco_print import CharucoPrint, plate_print
 from sim.procedural_mesh import load_object, procedural_object
 from sim.scene_config import SceneConfig
 from sim.svbrdf import MaterialField
@@ -33,6 +33,7 @@ class Surface(IntEnum):
     PLATE_TOP = 1
     PLATE_SIDE = 2
     SPHERE = 3
+    BOARD = 99
 
 
 def plate_mesh(
@@ -79,8 +80,10 @@ class Scene:
     labels: np.ndarray
     sphere_centres: np.ndarray
     sphere_radii: np.ndarray
-    pattern: PlatePattern
+    pattern: CharucoPrint
     field: MaterialField
+    board: CharucoPrint | None = None
+    board_poses: list[np.ndarray] | None = None
 
     @property
     def eye(self) -> np.ndarray:
@@ -92,15 +95,70 @@ class Scene:
         leds = self.config.leds
         return leds.intensity_w_sr * current_a / leds.nominal_current_a
 
-    def poses(self, angle_deg: float) -> list[np.ndarray]:
-        """World-from-part transforms of every part at a turntable angle."""
-        return [rot_z(np.radians(angle_deg))]
+    def poses(self, angle_deg: float, board_pose: int | None = None) -> list[np.ndarray]:
+        """World-from-part transforms of every part at a turntable angle, with the board in
+        pose ``board_pose`` (or out of sight, far below the plate)."""
+        poses = [rot_z(np.radians(angle_deg))]
+        if self.board is not None:
+            if board_pose is None:
+                away = np.eye(4)
+                away[2, 3] = -100.0
+                poses.append(away)
+            else:
+                poses.append(self.board_poses[board_pose])
+        return poses
 
     def bounding_sphere(self) -> tuple[np.ndarray, float]:
         """Centre (3,) and radius in metres of a sphere holding plate, spheres and object."""
         v = self.parts[0].vertices
         centre = np.array([0.0, 0.0, v[:, 2].max() / 2])
         return centre, float(np.linalg.norm(v - centre, axis=1).max())
+
+
+def board_part(board: CharucoPrint) -> tuple[Part, np.ndarray]:
+    """The board as two triangles in its own frame (printed face towards -z), with normals."""
+    w, h = board.squares[0] * board.square_m, board.squares[1] * board.square_m
+    v = np.array([[0.0, 0.0, 0.0], [w, 0.0, 0.0], [w, h, 0.0], [0.0, h, 0.0]])
+    return Part(v, np.array([[0, 1, 2], [0, 2, 3]])), np.tile([0.0, 0.0, -1.0], (4, 1))
+
+
+def random_board_poses(config: SceneConfig, camera: Camera, cam_from_world: np.ndarray,
+                       board: CharucoPrint) -> list[np.ndarray]:
+    """Seeded ``world_from_board`` poses that show the whole board to the camera, facing it
+    within the configured tilt, at the configured distances."""
+    cfg = config.board
+    rng = np.random.default_rng(config.seed + 7919)
+    w, h = board.squares[0] * board.square_m, board.squares[1] * board.square_m
+    corners = np.array([[0.0, 0.0, 0.0], [w, 0.0, 0.0], [w, h, 0.0], [0.0, h, 0.0]])
+    world_from_cam = np.linalg.inv(cam_from_world)
+    poses = []
+    while len(poses) < cfg.poses:
+        axis = rng.normal(size=3)
+        axis[2] = 0.0
+        axis /= np.linalg.norm(axis)
+        tilt = np.radians(rng.uniform(0, cfg.tilt_max_deg))
+        spin = np.radians(rng.uniform(-20, 20))
+        rot = _rotation(axis, tilt) @ _rotation(np.array([0.0, 0.0, 1.0]), spin)
+        depth = rng.uniform(cfg.distance_min_m, cfg.distance_max_m)
+        centre_px = np.array([camera.width, camera.height]) * rng.uniform(0.35, 0.65, 2)
+        ray = camera.rays(centre_px[None])[0]
+        centre = ray * depth
+        cam_from_board = np.eye(4)
+        cam_from_board[:3, :3] = rot
+        cam_from_board[:3, 3] = centre - rot @ np.array([w / 2, h / 2, 0.0])
+        pc = corners @ cam_from_board[:3, :3].T + cam_from_board[:3, 3]
+        uv = camera.project(pc)
+        margin = 10
+        inside = (uv >= margin).all() and (uv[:, 0] < camera.width - margin).all() and (
+            uv[:, 1] < camera.height - margin).all()
+        if (pc[:, 2] > 0.05).all() and inside:
+            poses.append(world_from_cam @ cam_from_board)
+    return poses
+
+
+def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
 
 
 def led_positions(config: SceneConfig) -> np.ndarray:
@@ -158,17 +216,32 @@ def build_scene(config: SceneConfig, base: Path | None = None) -> Scene:
     offsets = np.cumsum([0] + [len(m.vertices) for m in meshes])
     vertices = np.concatenate([m.vertices for m in meshes])
     faces = np.concatenate([m.faces + o for m, o in zip(meshes, offsets, strict=False)])
+    parts = [Part(vertices, faces)]
+    part_normals = [np.concatenate(normals)]
+    all_labels = np.concatenate(labels)
+    board = board_poses = None
+    if config.board is not None:
+        b = config.board
+        board = CharucoPrint.layout((b.squares_x, b.squares_y), b.square_m, b.marker_m,
+                                    b.first_id, False, b.paper_albedo, b.ink_albedo)
+        part, part_n = board_part(board)
+        parts.append(part)
+        part_normals.append(part_n)
+        all_labels = np.r_[all_labels, np.full(2, Surface.BOARD)]
+        board_poses = random_board_poses(config, camera, cam_from_world, board)
     return Scene(
         config=config,
         camera=camera,
         cam_from_world=cam_from_world,
         led_positions=led_positions(config),
         object_mesh=obj,
-        parts=[Part(vertices, faces)],
-        normals=[np.concatenate(normals)],
-        labels=np.concatenate(labels).astype(np.int64),
+        parts=parts,
+        normals=part_normals,
+        labels=all_labels.astype(np.int64),
         sphere_centres=np.asarray(centres).reshape(-1, 3),
         sphere_radii=np.asarray(radii),
-        pattern=PlatePattern.layout(config.plate),
+        pattern=plate_print(config.plate),
         field=MaterialField.random(obj_cfg.materials, obj.vertices, config.seed),
+        board=board,
+        board_poses=board_poses,
     )

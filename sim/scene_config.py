@@ -110,6 +110,13 @@ class Board(StrictModel):
     marker_m: float = Field(0.022, gt=0, le=0.5, description="marker edge, m")
     poses: int = Field(12, ge=1, le=200, description="number of random board poses")
     tilt_max_deg: float = Field(40.0, ge=0, le=80, description="largest tilt from the camera, deg")
+    distance_min_m: float = Field(0.3, gt=0.05, le=5, description="nearest board distance, m")
+    distance_max_m: float = Field(
+        0.45, gt=0.05, le=5, description="farthest board distance, m (in front of the object)"
+    )
+    first_id: int = Field(100, ge=0, le=586, description="id of the board's first marker")
+    paper_albedo: float = Field(0.85, gt=0, le=1, description="albedo of the white print")
+    ink_albedo: float = Field(0.04, ge=0, le=1, description="albedo of the black print")
 
     @model_validator(mode="after")
     def _marker_fits(self) -> Board:

@@ -27,12 +27,13 @@ class Shot:
 
 def take_shot(
     renderer: SceneRenderer, angle_deg: float, currents: dict[int, float], exposure_s: float,
-    iso: int, rng: np.random.Generator | None, out: Path,
+    iso: int, rng: np.random.Generator | None, out: Path, board_pose: int | None = None,
 ) -> Shot:
-    """Render the scene at ``angle_deg`` lit by LEDs ``{index (0-based): current A}``, expose
-    for (about) ``exposure_s`` and write a DNG to ``out``; ``rng`` None: noise-free."""
+    """Render the scene at ``angle_deg`` lit by LEDs ``{index (0-based): current A}`` (with
+    the board in pose ``board_pose``), expose for (about) ``exposure_s`` and write a DNG to
+    ``out``; ``rng`` None: noise-free."""
     sensor = SensorModel(renderer.scene.config.sensor)
-    radiance = renderer.radiance(angle_deg, currents)
+    radiance = renderer.radiance(angle_deg, currents, board_pose)
     actual = sensor.actual_exposure(exposure_s, rng)
     mosaic = sensor.expose(radiance, actual, iso, rng)
     write_dng(out, mosaic, black_level=sensor.config.black_level, white_level=sensor.white_level,

@@ -81,11 +81,24 @@ def truth_dict(scene: Scene, angles_deg: list[float]) -> dict[str, Any]:
             "marker_ids": pat.marker_ids.tolist(),
             "marker_corners_object_m": pat.marker_corners.tolist(),
             "chessboard_corners_object_m": pat.chessboard_corners.tolist(),
-            "chessboard_corner_on_plate": pat.on_plate.tolist(),
+            "chessboard_corner_on_plate": pat.corners_on(cfg.plate.diameter_m / 2).tolist(),
             "paper_albedo": pat.paper_albedo,
             "ink_albedo": pat.ink_albedo,
         },
-        "board_poses": [],
+        "board": None if scene.board is None else {
+            "dictionary": "DICT_APRILTAG_36h11",
+            "board_squares": list(scene.board.squares),
+            "square_m": scene.board.square_m,
+            "marker_m": scene.board.marker_m,
+            "marker_ids": scene.board.marker_ids.tolist(),
+            "marker_corners_board_m": scene.board.marker_corners.tolist(),
+            "chessboard_corners_board_m": scene.board.chessboard_corners.tolist(),
+        },
+        "board_poses": [
+            {"index": i, "world_from_board": _pose(p),
+             "cam_from_board": _pose(scene.cam_from_world @ p)}
+            for i, p in enumerate(scene.board_poses or [])
+        ],
         "materials": scene.field.to_json(),
     }
 

@@ -15,13 +15,15 @@ from dataclasses import dataclass, field
 
 @dataclass
 class World:
-    """Plate angle (a function of wall-clock time, set by the turntable emulator) and LED
-    channel states (set by the light emulator)."""
+    """Plate angle (a function of wall-clock time, set by the turntable emulator), LED channel
+    states (set by the light emulator) and the board pose an operator put in front of the
+    camera (None: no board)."""
 
     plate_angle_at: Callable[[float], float] = lambda now: 0.0
     plate_moving_at: Callable[[float], bool] = lambda now: False
     led_current_a: dict[int, float] = field(default_factory=dict)
     led_on: dict[int, bool] = field(default_factory=dict)
+    board_pose: int | None = None
     lock: threading.RLock = field(default_factory=threading.RLock)
 
     def lit(self) -> dict[int, float]:

@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 
 from reconstruct.camera import rot_z, transform
-from sim.plate_pattern import PlatePattern
 from sim.render import SceneRenderer
 from tests.scenes import scene
 
@@ -60,9 +59,10 @@ def test_plate_corners_in_a_render_match_truth_projection(angle: float) -> None:
     )
     with SceneRenderer(sc) as renderer:
         radiance = renderer.radiance(angle, {0: 0.5})
-    ids, found = find_corners(radiance.mean(axis=2), PlatePattern.opencv_board(sc.config.plate))
     pattern = sc.pattern
-    clear = pattern.on_plate[ids] & (np.linalg.norm(pattern.chessboard_corners[ids], axis=1) > 0.05)
+    ids, found = find_corners(radiance.mean(axis=2), pattern.board())
+    on_plate = pattern.corners_on(sc.config.plate.diameter_m / 2)
+    clear = on_plate[ids] & (np.linalg.norm(pattern.chessboard_corners[ids], axis=1) > 0.05)
     ids, found = ids[clear], found[clear]
     assert len(ids) >= 12
     pose = sc.cam_from_world @ rot_z(np.radians(angle))
