@@ -20,6 +20,7 @@ from rig.camera import Camera, CameraBusy
 from rig.capture_dir import CaptureDir, ShotRecord, now_iso
 from rig.errors import CaptureDirError, LumirigError
 from rig.light import ScpiLight
+from rig.operator import Operator
 from rig.plan import Shot
 from rig.turntable import GrblTurntable
 
@@ -47,12 +48,15 @@ class Engine:
     """Takes the shots of a plan that a capture directory does not hold yet."""
 
     def __init__(self, turntable: GrblTurntable, light: ScpiLight, camera: Camera,
-                 capture: CaptureDir, min_free_bytes: int = 200 * 1024**2) -> None:
+                 capture: CaptureDir, min_free_bytes: int = 200 * 1024**2,
+                 operator: Operator | None = None) -> None:
         self.turntable = turntable
         self.light = light
         self.camera = camera
         self.capture = capture
         self.min_free_bytes = min_free_bytes
+        self.operator = operator
+        self._board: int | None = None
         self._angle: float | None = None
         self._reported = 0.0
         self._lit: tuple[int, float] | None = None
@@ -73,8 +77,10 @@ class Engine:
         todo, retakes = self.pending(shots)
         done_before = len(shots) - len(todo)
         start = time.monotonic()
+        boards = sum(1 for s in shots if s.board_pose is not None)
         try:
             for i, shot in enumerate(todo):
+                self._board_for(shot, boards)
                 self._take(shot, retakes.get(shot.key, 0))
                 if progress is not None:
                     progress(Progress(done_before + i + 1, len(shots), shot,
@@ -85,6 +91,18 @@ class Engine:
             except LumirigError as exc:
                 log.warning("could not switch the lights off: %s", exc)
         return len(todo)
+
+    def _board_for(self, shot: Shot, total: int) -> None:
+        """Have the operator place (or remove) the board before the shot needs it."""
+        if shot.board_pose == self._board:
+            return
+        if self.operator is None:
+            raise EngineError("intrinsics shots need an operator to place the board")
+        if shot.board_pose is None:
+            self.operator.remove_board()
+        else:
+            self.operator.place_board(shot.board_pose, total)
+        self._board = shot.board_pose
 
     def _check_disk(self) -> None:
         free = shutil.disk_usage(self.capture.root).free
@@ -103,9 +121,9 @@ class Engine:
         return self._reported
 
     def _lighting(self, shot: Shot) -> dict[str, float]:
-        if self._lit != (shot.channel, shot.current_a):
-            self._readback = self.light.light_only(shot.channel, shot.current_a)
-            self._lit = (shot.channel, shot.current_a)
+        if self._lit != (shot.channels, shot.current_a):
+            self._readback = self.light.light_set(shot.channels, shot.current_a)
+            self._lit = (shot.channels, shot.current_a)
         return self._readback
 
     def _ensure_still(self, shot: Shot) -> float:

@@ -149,26 +149,35 @@ class ScpiLight:
         self.sync()
 
     def light_only(self, index: int, amps: float) -> dict[str, float]:
-        """Light one channel at ``amps`` with all others off, wait the settle time, and return
-        the currents read back from the device for the lit channel ``{"<n>": A}``."""
-        ch = self._channel(index)
-        if not 0 < amps <= ch.max_current_a:
-            raise LightError(
-                f"{self.device}: {amps} A on channel {index} ({ch.name}) is outside "
-                f"(0, {ch.max_current_a}] A (light.channels max_current_a)"
-            )
+        """Light one channel at ``amps`` with all others off; see :meth:`light_set`."""
+        return self.light_set((index,), amps)
+
+    def light_set(self, indices: tuple[int, ...], amps: float) -> dict[str, float]:
+        """Light ``indices`` at ``amps`` each with all others off, wait the settle time, and
+        return the currents read back from the device ``{"<n>": A}``."""
+        for index in indices:
+            ch = self._channel(index)
+            if not 0 < amps <= ch.max_current_a:
+                raise LightError(
+                    f"{self.device}: {amps} A on channel {index} ({ch.name}) is outside "
+                    f"(0, {ch.max_current_a}] A (light.channels max_current_a)"
+                )
         for other in self.channels:
-            if other != index:
+            if other not in indices:
                 self.output(other, False)
-        self.set_current(index, amps)
-        self.output(index, True)
+        for index in indices:
+            self.set_current(index, amps)
+            self.output(index, True)
         self.sync()
-        if not self.is_on(index):
-            raise LightError(f"{self.device}: channel {index} reports its output off")
-        readback = self.current(index)
-        if abs(readback - amps) > 1e-3 + 1e-3 * amps:
-            raise LightError(
-                f"{self.device}: channel {index} reads back {readback} A, set {amps} A"
-            )
+        readback = {}
+        for index in indices:
+            if not self.is_on(index):
+                raise LightError(f"{self.device}: channel {index} reports its output off")
+            value = self.current(index)
+            if abs(value - amps) > 1e-3 + 1e-3 * amps:
+                raise LightError(
+                    f"{self.device}: channel {index} reads back {value} A, set {amps} A"
+                )
+            readback[str(index)] = value
         time.sleep(self.config.settle_s)
-        return {str(index): readback}
+        return readback

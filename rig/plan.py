@@ -9,34 +9,38 @@ from rig.errors import ConfigError
 from rig.plan_config import PlanConfig
 from rig.rig_config import RigConfig
 
-BUILT_PARTS = ("lights", "object")
-
 
 @dataclass(frozen=True)
 class Shot:
-    """One planned exposure: where it goes, the turntable angle (deg), the SCPI channel lit at
-    ``current_a`` (A), and the nominal exposure (s)."""
+    """One planned exposure: where it goes, the turntable angle (deg), the SCPI channels lit
+    at ``current_a`` (A) each, the nominal exposure (s), and for intrinsics shots the board
+    pose the operator must set up first."""
 
     key: ShotKey
     angle_deg: float
-    channel: int
+    channels: tuple[int, ...]
     current_a: float
     exposure_s: float
+    board_pose: int | None = None
 
 
 def plan_shots(plan: PlanConfig) -> list[Shot]:
-    """Every shot of the plan's built parts, ordered to minimise motion: all LEDs and the
+    """Every shot of the plan, part by part, ordered to minimise motion: all LEDs and the
     whole bracket at one angle before the next move, and within an angle every exposure of
-    one LED before switching LEDs."""
+    one LED before switching LEDs. Intrinsics shots are one per board pose, at angle 0."""
     shots = []
     angles = plan.turntable.resolved_deg()
     for part in plan.parts:
-        if part not in BUILT_PARTS:
+        if part == "intrinsics":
+            assert plan.intrinsics is not None
+            ip = plan.intrinsics
+            shots += [Shot(ShotKey(part, pose, 0, 0), 0.0, tuple(ip.light_channels),
+                           ip.current_a, ip.exposure_s, pose) for pose in range(ip.poses)]
             continue
         for a, angle in enumerate(angles):
             for li, channel in enumerate(plan.lights.channels):
                 for e, exposure in enumerate(plan.bracket.exposures_s):
-                    shots.append(Shot(ShotKey(part, a, li, e), angle, channel,
+                    shots.append(Shot(ShotKey(part, a, li, e), angle, (channel,),
                                       plan.lights.current_a, exposure))
     return shots
 
@@ -45,18 +49,19 @@ def check_plan(plan: PlanConfig, rig: RigConfig, plan_path: str = "plan") -> lis
     """Problems that must stop a session before anything moves (empty: none)."""
     problems = []
     channels = {c.index: c for c in rig.light.channels}
-    for i, ch in enumerate(plan.lights.channels):
-        if ch not in channels:
-            problems.append(f"{plan_path}: lights.channels[{i}]: channel {ch} is not in the "
-                            f"rig's light.channels {sorted(channels)}")
-        elif plan.lights.current_a > channels[ch].max_current_a:
-            problems.append(f"{plan_path}: lights.current_a: {plan.lights.current_a} A is above "
-                            f"channel {ch} ({channels[ch].name})'s max_current_a "
-                            f"{channels[ch].max_current_a} A")
-    unbuilt = [p for p in plan.parts if p not in BUILT_PARTS]
-    if unbuilt:
-        problems.append(f"{plan_path}: parts: {unbuilt} cannot be captured yet (board poses "
-                        f"are not built); use parts = {list(BUILT_PARTS)}")
+    groups = [("lights", plan.lights.channels, plan.lights.current_a)]
+    if "intrinsics" in plan.parts and plan.intrinsics is not None:
+        groups.append(("intrinsics", plan.intrinsics.light_channels, plan.intrinsics.current_a))
+    for table, chans, current in groups:
+        for i, ch in enumerate(chans):
+            key = "channels" if table == "lights" else "light_channels"
+            if ch not in channels:
+                problems.append(f"{plan_path}: {table}.{key}[{i}]: channel {ch} is not in the "
+                                f"rig's light.channels {sorted(channels)}")
+            elif current > channels[ch].max_current_a:
+                problems.append(f"{plan_path}: {table}.current_a: {current} A is above channel "
+                                f"{ch} ({channels[ch].name})'s max_current_a "
+                                f"{channels[ch].max_current_a} A")
     return problems
 
 

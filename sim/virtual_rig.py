@@ -13,6 +13,7 @@ from rig.rig_config import RigConfig
 from sim.camera import SimulatedCamera
 from sim.faults import Faults
 from sim.grbl_emulator import GrblEmulator
+from sim.operator import SimulatedOperator
 from sim.pty_port import PtyPort
 from sim.scene import Scene, build_scene
 from sim.scene_config import SceneConfig
@@ -57,6 +58,7 @@ class VirtualRig:
         self.ports = [PtyPort(Path(rig.turntable.port), self.grbl),
                       PtyPort(Path(rig.light.port), self.scpi)]
         self.camera = SimulatedCamera(rig.camera, scene, self.world, sim.seed, self.faults.camera)
+        self.operator = SimulatedOperator(self.world, len(scene.board_poses or []))
 
     def start(self) -> VirtualRig:
         """Create the ports and serve them."""

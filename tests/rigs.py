@@ -64,6 +64,13 @@ lobes = [{ cxy = [-0.9, -0.9, -0.9], cz = [0.9, 0.9, 0.9], n = 25.0 }]
 [render]
 supersample = 1
 shadow_map_px = 512
+
+[board]
+squares_x = 7
+squares_y = 5
+square_m = 0.03
+marker_m = 0.021
+poses = 4
 """
 
 
@@ -91,14 +98,17 @@ def sim_rig(tmp: Path, time_scale: float = 50.0, scene: Path | None = None) -> R
 
 def plan_file(tmp: Path, angles: int = 2, channels: tuple[int, ...] = (1, 4),
               exposures: tuple[float, ...] = (0.004, 0.016), current: float = 0.5,
-              parts: tuple[str, ...] = ("object",)) -> Path:
+              parts: tuple[str, ...] = ("object",), board_poses: int = 3) -> Path:
     """Write a capture plan into ``tmp`` and return its path."""
     path = tmp / "plan.toml"
+    intrinsics = (f"[intrinsics]\nposes = {board_poses}\nexposure_s = 0.02\n"
+                  "light_channels = [2, 4, 6]\ncurrent_a = 0.5\n")
     path.write_text(
         'kind = "plan"\nname = "test"\n'
         f"parts = {list(parts)}\n".replace("'", '"')
         + f"[turntable]\ncount = {angles}\n"
         + f"[lights]\nchannels = {list(channels)}\ncurrent_a = {current}\n"
         + f"[bracket]\nexposures_s = {list(exposures)}\n"
+        + (intrinsics if "intrinsics" in parts else "")
     )
     return path

@@ -119,7 +119,7 @@ def test_100_shots_under_faults_lose_and_duplicate_nothing(tmp_path: Path) -> No
         meta = records[shot.key].camera
         assert not meta["sim_plate_moving"]
         assert meta["sim_plate_angle_deg"] == pytest.approx(shot.angle_deg, abs=1e-3)
-        assert meta["lit_channels"] == [shot.channel]
+        assert meta["lit_channels"] == list(shot.channels)
 
 
 def test_engine_waits_for_a_moving_plate(tmp_path: Path) -> None:
@@ -195,3 +195,44 @@ def test_resume_refuses_changed_configs_and_retakes_damaged_files(cli, tmp_path:
     code, _, err = cli("capture", str(rig), str(other), "--out", str(out))
     assert code == 2 and "started with other settings (plan differ)" in err
     assert os.path.getsize(out / "journal.jsonl") > 0
+
+
+def test_intrinsics_part_shows_the_board_in_its_truth_poses(cli, tmp_path: Path) -> None:
+    import json
+
+    import cv2
+
+    from rig.hdr import demosaic, read_raw
+    from sim.charuco_print import opencv_board
+
+    rig = sim_rig_file(tmp_path, time_scale=100.0, scene=small_scene_file(tmp_path))
+    plan = plan_file(tmp_path, angles=1, channels=(2,), exposures=(0.008,),
+                     parts=("intrinsics", "object"), board_poses=3)
+    out = tmp_path / "out"
+    code, _, err = cli("capture", str(rig), str(plan), "--out", str(out))
+    assert code == 0, err
+    shots = CaptureDir.open(out).shots()
+    truth = json.loads((out / "truth" / "truth.json").read_text())
+    board = truth["board"]
+    cv_board = opencv_board(tuple(board["board_squares"]), board["square_m"], board["marker_m"],
+                            board["marker_ids"][0])
+    K = np.array(truth["camera"]["K"])
+    dist = np.array(truth["camera"]["distortion_k1_k2_p1_p2_k3"])
+    for key, record in shots.items():
+        if key.part != "intrinsics":
+            assert record.camera["sim_board_pose"] is None
+            continue
+        assert record.camera["sim_board_pose"] == key.angle
+        assert sorted(record.led_current_a) == ["2", "4", "6"]
+        frame = read_raw(out / record.file, record.exposure_s)
+        rgb = demosaic(frame.mosaic - frame.black, frame.cfa)
+        gray = np.clip(rgb.mean(axis=2) / np.percentile(rgb, 99) * 230, 0, 255).astype(np.uint8)
+        corners, ids, _, _ = cv2.aruco.CharucoDetector(cv_board).detectBoard(gray)
+        assert ids is not None and len(ids) >= 12
+        pose = np.array(truth["board_poses"][key.angle]["cam_from_board"])
+        obj = np.c_[np.array(board["chessboard_corners_board_m"])[ids.ravel()],
+                    np.zeros(len(ids))]
+        expected, _ = cv2.projectPoints(obj, cv2.Rodrigues(pose[:3, :3])[0], pose[:3, 3], K,
+                                        dist)
+        err = np.linalg.norm(corners.reshape(-1, 2) - expected.reshape(-1, 2), axis=1)
+        assert np.median(err) < 0.5, f"pose {key.angle}: median corner error {np.median(err)}"

@@ -18,6 +18,7 @@ from rig.cli.config_kinds import load_any
 from rig.cli.rig_factory import build_devices
 from rig.engine import Engine
 from rig.errors import ConfigError
+from rig.operator import ConsoleOperator
 from rig.plan import plan_shots, require_valid
 from rig.plan_config import PlanConfig
 from rig.rig_config import RigConfig
@@ -114,7 +115,17 @@ def capture(
             _check_exposures(dev.camera, plan, plan_file)
             dev.turntable.connect()
             dev.light.connect()
-            engine = Engine(dev.turntable, dev.light, dev.camera, cap)
+            if dev.virtual is not None:
+                operator = dev.virtual.operator
+                if plan.intrinsics is not None and "intrinsics" in plan.parts and \
+                        plan.intrinsics.poses > operator.poses:
+                    raise ConfigError(
+                        f"{plan_file}: intrinsics.poses: {plan.intrinsics.poses} poses asked, "
+                        f"the simulated scene has {operator.poses} board poses (scene board.poses)"
+                    )
+            else:
+                operator = ConsoleOperator()
+            engine = Engine(dev.turntable, dev.light, dev.camera, cap, operator=operator)
             todo, _ = engine.pending(shots)
             columns = [TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                        TimeRemainingColumn()]
