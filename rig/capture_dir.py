@@ -70,7 +70,8 @@ class ShotRecord:
 
     ``exposure_s`` is the exposure the camera reports having used, ``angle_deg`` the turntable
     position the firmware reported, ``led_current_a`` the current read back per lit channel,
-    ``attempt`` 0 for the first take and n for the n-th retake of a damaged file.
+    ``attempt`` 0 for the first take and n for the n-th retake of a damaged file,
+    ``bracket_s`` the nominal exposures metering chose for the view (None: the plan's).
     """
 
     key: ShotKey
@@ -85,6 +86,7 @@ class ShotRecord:
     t_end: str
     camera: dict[str, Any] = field(default_factory=dict)
     attempt: int = 0
+    bracket_s: list[float] | None = None
 
     def to_entry(self) -> dict[str, Any]:
         """The journal entry (a JSON object) for this record."""

@@ -19,9 +19,12 @@ from dataclasses import dataclass
 from rig.camera import Camera, CameraBusy
 from rig.capture_dir import CaptureDir, ShotRecord, now_iso
 from rig.errors import CaptureDirError, LumirigError
+from rig.hdr import read_raw
 from rig.light import ScpiLight
+from rig.metering import choose_bracket
 from rig.operator import Operator
-from rig.plan import Shot
+from rig.plan import Shot, ViewPlan
+from rig.plan_config import Metering
 from rig.turntable import GrblTurntable
 
 log = logging.getLogger("lumirig.engine")
@@ -92,6 +95,55 @@ class Engine:
                 log.warning("could not switch the lights off: %s", exc)
         return len(todo)
 
+    def run_metered(self, views: list[ViewPlan], metering: Metering, start_s: float,
+                    progress: Callable[[Progress], None] | None = None) -> int:
+        """Take every view with a bracket chosen by metering when the view is reached; a view
+        already begun keeps the bracket its journal entries record. Returns shots taken."""
+        journaled = self.capture.shots()
+        damaged = {rec.key: rec.attempt + 1 for rec, _ in self.capture.damaged()}
+        taken = 0
+        start = time.monotonic()
+        try:
+            for i, view in enumerate(views):
+                begun = [r for k, r in journaled.items()
+                         if (k.part, k.angle, k.light) == (view.part, view.angle_index,
+                                                           view.light_index)]
+                if begun and begun[0].bracket_s:
+                    bracket = begun[0].bracket_s
+                else:
+                    bracket = self._meter_view(view, metering, start_s)
+                for shot in view.shots(bracket):
+                    if shot.key in journaled and shot.key not in damaged:
+                        continue
+                    self._take(shot, damaged.get(shot.key, 0), bracket)
+                    taken += 1
+                if progress is not None:
+                    progress(Progress(i + 1, len(views), view.shots(bracket)[-1],
+                                      time.monotonic() - start))
+        finally:
+            try:
+                self.light.all_off()
+            except LumirigError as exc:
+                log.warning("could not switch the lights off: %s", exc)
+        return taken
+
+    def _meter_view(self, view: ViewPlan, metering: Metering, start_s: float) -> list[float]:
+        probe = view.shots([metering.max_exposure_s])[0]
+        self._position(probe)
+        self._lighting(probe)
+        self._ensure_still(probe)
+        path = self.capture.root / "log" / ".meter.dng"
+        path.parent.mkdir(parents=True, exist_ok=True)
+
+        def meter(t: float):
+            got = self.camera.capture(t, path, label=f"meter/{probe.key.relpath()}/{t:.6g}")
+            return read_raw(path, got.exposure_s)
+
+        bracket = choose_bracket(meter, metering, start_s, self.camera.exposure_for)
+        path.unlink(missing_ok=True)
+        log.info("metered %s: bracket %s s", probe.key.relpath(), bracket)
+        return bracket
+
     def _board_for(self, shot: Shot, total: int) -> None:
         """Have the operator place (or remove) the board before the shot needs it."""
         if shot.board_pose == self._board:
@@ -142,7 +194,7 @@ class Engine:
                 time.sleep(0.02)
         raise EngineError(f"turntable did not stand still at {shot.angle_deg} deg")
 
-    def _take(self, shot: Shot, attempt: int) -> None:
+    def _take(self, shot: Shot, attempt: int, bracket: list[float] | None = None) -> None:
         self._check_disk()
         last: Exception | None = None
         for _ in range(CAPTURE_ATTEMPTS):
@@ -158,7 +210,7 @@ class Engine:
                     key=shot.key, file=rel, sha256=digest, size_bytes=size,
                     exposure_s=got.exposure_s, exposure_nominal_s=shot.exposure_s,
                     angle_deg=angle, led_current_a=readback, t_start=t_start, t_end=now_iso(),
-                    camera=got.metadata, attempt=attempt,
+                    camera=got.metadata, attempt=attempt, bracket_s=bracket,
                 ))
                 return
             except CameraBusy as exc:

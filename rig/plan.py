@@ -70,3 +70,29 @@ def require_valid(plan: PlanConfig, rig: RigConfig, plan_path: str) -> None:
     problems = check_plan(plan, rig, plan_path)
     if problems:
         raise ConfigError("\n".join(problems))
+
+
+@dataclass(frozen=True)
+class ViewPlan:
+    """A (part, angle, light) view whose bracket metering chooses when it is reached."""
+
+    part: str
+    angle_index: int
+    light_index: int
+    angle_deg: float
+    channels: tuple[int, ...]
+    current_a: float
+
+    def shots(self, bracket: list[float]) -> list[Shot]:
+        """The view's shots for a chosen bracket."""
+        return [Shot(ShotKey(self.part, self.angle_index, self.light_index, e), self.angle_deg,
+                     self.channels, self.current_a, t) for e, t in enumerate(bracket)]
+
+
+def plan_views(plan: PlanConfig) -> list[ViewPlan]:
+    """The turntable parts' views in shooting order (for metered brackets)."""
+    angles = plan.turntable.resolved_deg()
+    return [ViewPlan(part, a, li, angle, (ch,), plan.lights.current_a)
+            for part in plan.parts if part != "intrinsics"
+            for a, angle in enumerate(angles)
+            for li, ch in enumerate(plan.lights.channels)]

@@ -66,6 +66,14 @@ class Metering(StrictModel):
     target_snr: float = Field(20.0, gt=0, le=1000, description="SNR dark regions must reach")
     max_exposure_s: float = Field(2.0, gt=0, le=60, description="longest allowed shutter, s")
     ev_step: float = Field(1.5, gt=0, le=4, description="spacing of bracket frames, EV")
+    min_exposure_s: float = Field(1 / 8000, gt=0, le=1, description="shortest shutter, s")
+    dark_percentile: float = Field(
+        10.0, gt=0, lt=50, description="percentile of the lit photosites that counts as dark"
+    )
+    gain_dn_per_e: float = Field(
+        0.55, gt=0, le=100, description="sensor gain for the SNR estimate, DN per electron"
+    )
+    max_frames: int = Field(8, ge=1, le=16, description="most frames a metered bracket gets")
 
 
 class IntrinsicsPart(StrictModel):

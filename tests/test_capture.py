@@ -236,3 +236,33 @@ def test_intrinsics_part_shows_the_board_in_its_truth_poses(cli, tmp_path: Path)
                                         dist)
         err = np.linalg.norm(corners.reshape(-1, 2) - expected.reshape(-1, 2), axis=1)
         assert np.median(err) < 0.5, f"pose {key.angle}: median corner error {np.median(err)}"
+
+
+def test_metering_chooses_unclipped_short_and_snr_long_exposures(cli, tmp_path: Path) -> None:
+    from rig.hdr import read_raw
+
+    rig = sim_rig_file(tmp_path, time_scale=100.0, scene=small_scene_file(tmp_path))
+    plan = plan_file(tmp_path, angles=2, channels=(2, 7), exposures=(0.05,))
+    plan.write_text(plan.read_text() + "[metering]\nenabled = true\ntarget_snr = 20.0\n"
+                    "max_exposure_s = 1.0\nev_step = 2.0\n")
+    out = tmp_path / "out"
+    code, _, err = cli("capture", str(rig), str(plan), "--out", str(out))
+    assert code == 0, err
+    cap = CaptureDir.open(out)
+    brackets = cap.brackets()
+    assert len(brackets) == 4
+    for records in brackets.values():
+        bracket = records[0].bracket_s
+        assert len(records) == len(bracket) >= 2
+        assert [r.exposure_nominal_s for r in records] == bracket
+        short = read_raw(out / records[0].file, records[0].exposure_s)
+        assert np.mean(short.mosaic >= short.white * 0.98) <= 1e-4
+        long = read_raw(out / records[-1].file, records[-1].exposure_s)
+        signal = long.mosaic - long.black
+        lit = signal[(signal > 8) & (long.mosaic < long.white * 0.98)]
+        dark_e = np.percentile(lit, 10) / 0.55
+        assert dark_e >= 20.0**2 * 0.9 or bracket[-1] >= 1.0 / 1.26
+    code, out_text, err = cli("capture", str(rig), str(plan), "--out", str(out))
+    assert code == 0 and "0 shots taken this run" in out_text
+    code, out_text, _ = cli("hdr", str(out))
+    assert code == 0 and "4 views merged" in out_text

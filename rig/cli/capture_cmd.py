@@ -19,7 +19,7 @@ from rig.cli.rig_factory import build_devices
 from rig.engine import Engine
 from rig.errors import ConfigError
 from rig.operator import ConsoleOperator
-from rig.plan import plan_shots, require_valid
+from rig.plan import plan_shots, plan_views, require_valid
 from rig.plan_config import PlanConfig
 from rig.rig_config import RigConfig
 
@@ -126,20 +126,31 @@ def capture(
             else:
                 operator = ConsoleOperator()
             engine = Engine(dev.turntable, dev.light, dev.camera, cap, operator=operator)
-            todo, _ = engine.pending(shots)
             columns = [TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                        TimeRemainingColumn()]
             with Progress(*columns, console=console) as bar:
-                task = bar.add_task("capturing", total=len(shots),
-                                    completed=len(shots) - len(todo))
-                taken = engine.run(shots, lambda p: bar.update(task, completed=p.done))
+                if plan.metering.enabled:
+                    fixed = [s for s in shots if s.key.part == "intrinsics"]
+                    task = bar.add_task("intrinsics", total=max(1, len(fixed)))
+                    taken = engine.run(fixed, lambda p: bar.update(task, completed=p.done))
+                    views = plan_views(plan)
+                    task = bar.add_task("metered views", total=len(views))
+                    taken += engine.run_metered(
+                        views, plan.metering, plan.bracket.exposures_s[0],
+                        lambda p: bar.update(task, completed=p.done))
+                else:
+                    todo, _ = engine.pending(shots)
+                    task = bar.add_task("capturing", total=len(shots),
+                                        completed=len(shots) - len(todo))
+                    taken = engine.run(shots, lambda p: bar.update(task, completed=p.done))
             for device in (dev.turntable, dev.light, dev.camera):
                 device.close()
     finally:
         cap.close()
         logging.getLogger("lumirig").removeHandler(handler)
         handler.close()
-    console.print(f"{out}: {taken} shots taken, {len(shots)} planned, all journaled")
+    console.print(f"{out}: {taken} shots taken this run, {len(CaptureDir.open(out).shots())} "
+                  "journaled in all")
 
 
 def hdr(
@@ -153,8 +164,12 @@ def hdr(
     plan = PlanConfig.model_validate(cap.metadata()["configs"]["plan"])
     noise = NoiseModel()
     brackets = cap.brackets()
-    wanted = len(plan.bracket.exposures_s)
-    complete = {v: r for v, r in brackets.items() if len(r) == wanted}
+
+    def wanted(records) -> int:
+        return len(records[0].bracket_s) if records[0].bracket_s else len(plan.bracket.exposures_s)
+
+    complete = {v: r for v, r in brackets.items()
+                if v.part != "intrinsics" and len(r) == wanted(r)}
     merged = skipped = 0
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                   TimeRemainingColumn(), console=Console(soft_wrap=True)) as bar:
