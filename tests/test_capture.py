@@ -266,3 +266,28 @@ def test_metering_chooses_unclipped_short_and_snr_long_exposures(cli, tmp_path: 
     assert code == 0 and "0 shots taken this run" in out_text
     code, out_text, _ = cli("hdr", str(out))
     assert code == 0 and "4 views merged" in out_text
+
+
+def test_ctrl_c_stops_cleanly_and_the_session_resumes(tmp_path: Path) -> None:
+    rig = sim_rig_file(tmp_path, time_scale=100.0, scene=small_scene_file(tmp_path))
+    plan = plan_file(tmp_path, angles=6, channels=(1, 4, 6), exposures=(0.004, 0.016))
+    out = tmp_path / "out"
+    proc = lumirig("capture", str(rig), str(plan), "--out", str(out))
+    deadline = time.monotonic() + 60
+    while journal_lines(out) < 5:
+        assert time.monotonic() < deadline and proc.poll() is None
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=30) == 130
+    assert "rerun the same command to resume" in proc.stderr.read()
+    done = len(CaptureDir.open(out).shots())
+    assert 5 <= done < 36
+    assert CaptureDir.open(out).verify() == []
+    sent = [line for line in (out / "log" / "session.log").read_text().splitlines()
+            if "> b'OUTP" in line]
+    last_on = max(i for i, line in enumerate(sent) if " ON\\n" in line)
+    after = "\n".join(sent[last_on + 1:])
+    assert all(f"OUTP{c} OFF" in after for c in range(1, 9)), "lights off after Ctrl-C"
+    again = lumirig("capture", str(rig), str(plan), "--out", str(out))
+    assert again.wait(timeout=300) == 0
+    assert len(CaptureDir.open(out).shots()) == 36

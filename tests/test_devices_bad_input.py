@@ -99,3 +99,33 @@ def test_devices_check_command(cli, tmp_path: Path) -> None:
     code, out, err = cli("devices", "check", str(CONFIGS / "rig" / "lab.toml"))
     assert code == 2
     assert "turntable (turntable.port /dev/ttyUSB0): cannot open port" in err
+
+
+def test_sim_serve_ports_are_used_by_devices_check(tmp_path: Path) -> None:
+    import json
+    import signal
+    import subprocess
+    import sys
+
+    from tests.conftest import ROOT
+
+    rig = sim_rig_file(tmp_path)
+    exe = str(Path(sys.executable).parent / "lumirig")
+    ports = tmp_path / "ports.json"
+    serve = subprocess.Popen([exe, "sim", "serve", str(rig), "--ports-file", str(ports)],
+                             cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 30
+        while not ports.exists():
+            assert time.monotonic() < deadline and serve.poll() is None
+            time.sleep(0.05)
+        paths = json.loads(ports.read_text())
+        assert Path(paths["turntable"]).exists() and Path(paths["light"]).exists()
+        check = subprocess.run([exe, "devices", "check", str(rig), "--no-serve"], cwd=ROOT,
+                               capture_output=True, text=True, timeout=60)
+        assert check.returncode == 0, check.stderr
+        assert "GRBL 1.1h" in check.stdout
+    finally:
+        serve.send_signal(signal.SIGINT)
+        assert serve.wait(timeout=10) == 0
+    assert not Path(paths["turntable"]).exists()

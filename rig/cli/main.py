@@ -29,6 +29,7 @@ app.command("hdr")(capture_cmd.hdr)
 
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
+INTERRUPTED = "interrupted: everything journaled is kept; rerun the same command to resume"
 
 
 def _version(value: bool) -> None:
@@ -60,9 +61,12 @@ def main(argv: list[str] | None = None) -> int:
         err.print(Text("error: ", style="bold red") + Text(str(exc)))
         return EXIT_BAD_INPUT
     except SystemExit as exc:
-        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+        if code == EXIT_INTERRUPTED:
+            err.print(INTERRUPTED)
+        return code
     except KeyboardInterrupt:
-        err.print("interrupted")
+        err.print(INTERRUPTED)
         return EXIT_INTERRUPTED
     return 0
 
