@@ -18,6 +18,7 @@ from reconstruct.camera import transform
 from reconstruct.gbuffer import GBuffer, SampleRays, WorldMesh, render_gbuffer
 from reconstruct.lafortune import Lafortune
 from reconstruct.rasterize import Rasterizer
+from reconstruct.raycast import intersect
 from reconstruct.shading import LightGeometry
 from reconstruct.shadow import ShadowMap
 from sim.scene import Scene, Surface
@@ -32,17 +33,25 @@ class View:
     """Everything about one view (turntable angle, board pose) that does not depend on the
     lights.
 
-    ``label`` (H,) surface label per hit sample, ``obj_point`` (H, 3) hit points in the frame
-    of their part (the object frame; the board frame for board samples), ``shadows`` the
-    shadow maps of the LEDs used so far, ``unit_images`` their pixel radiance images
-    (height, width, 3) for a radiant intensity of 1 W/sr.
+    The shading samples (N of them) are every supersample of a pixel that sees an edge (of a
+    face, a material region or the print) and one exact sample at the centre of every other
+    pixel (a smooth integrand: the centre value is its mean to second order, at 1/ss^2 of the
+    cost). ``point`` (N, 3) world position, ``normal`` (N, 3), ``label`` (N,) surface,
+    ``obj_point`` (N, 3) position in the frame of its part (the object frame; the board frame
+    for board samples), ``pixel`` (N,) flat pixel index, ``weight`` (N,) its share of the
+    pixel. ``shadows`` are the shadow maps of the LEDs used so far, ``unit_images`` their pixel
+    radiance images (height, width, 3) for a radiant intensity of 1 W/sr.
     """
 
     angle_deg: float
     poses: list[np.ndarray]
     gbuffer: GBuffer
+    point: np.ndarray
+    normal: np.ndarray
     label: np.ndarray
     obj_point: np.ndarray
+    pixel: np.ndarray
+    weight: np.ndarray
     shadows: dict[int, ShadowMap] = field(default_factory=dict)
     unit_images: dict[int, np.ndarray] = field(default_factory=dict)
 
@@ -79,16 +88,79 @@ class SceneRenderer:
         poses = self.scene.poses(angle_deg, board_pose)
         mesh = WorldMesh.build(self.scene.parts, self.scene.normals, poses)
         gb = render_gbuffer(self.rays, self.rasterizer, mesh, self.scene.cam_from_world, poses)
-        label = self.scene.labels[gb.face].astype(np.int8)
-        local = transform(np.linalg.inv(poses[0]), gb.point)
-        on_board = label == Surface.BOARD
-        if on_board.any():
-            local[on_board] = transform(np.linalg.inv(poses[1]), gb.point[on_board])
-        view = View(angle_deg, poses, gb, label, local.astype(np.float32))
+        point, normal, face, pixel, weight = self._shading_samples(gb, mesh, poses)
+        label = self.scene.labels[face].astype(np.int8)
+        local = self._local(point, label, poses)
+        view = View(angle_deg, poses, gb, point, normal, label, local.astype(np.float32),
+                    pixel, weight)
         self._views[key] = view
         while len(self._views) > CACHED_VIEWS:
             self._views.popitem(last=False)
         return view
+
+    def _local(self, point: np.ndarray, label: np.ndarray, poses: list[np.ndarray]) -> np.ndarray:
+        local = transform(np.linalg.inv(poses[0]), point)
+        on_board = label == Surface.BOARD
+        if on_board.any():
+            local[on_board] = transform(np.linalg.inv(poses[1]), point[on_board])
+        return local
+
+    def _edge_key(self, point: np.ndarray, label: np.ndarray, poses: list[np.ndarray]):
+        """Per sample, what must be equal across a pixel for it to count as smooth: the
+        material region on the object, the printed albedo on the plate and the board."""
+        local = self._local(point, label, poses)
+        key = np.zeros(len(point))
+        obj = label == Surface.OBJECT
+        key[obj] = self.scene.field.region(local[obj])
+        top = label == Surface.PLATE_TOP
+        key[top] = self.scene.pattern.albedo(local[top, :2])
+        board = label == Surface.BOARD
+        if board.any():
+            key[board] = self.scene.board.albedo(local[board, :2])
+        return key
+
+    def _shading_samples(self, gb: GBuffer, mesh: WorldMesh, poses: list[np.ndarray]):
+        """(point, normal, face, pixel, weight) of the shading samples (see :class:`View`)."""
+        ss2 = self.rays.supersample**2
+        pix = self.rays.pixel[gb.index]
+        if ss2 == 1:
+            return gb.point, gb.normal, gb.face, pix, np.ones(len(pix), np.float32)
+        label = self.scene.labels[gb.face]
+        key = self._edge_key(gb.point, label, poses)
+        starts = np.flatnonzero(np.r_[True, pix[1:] != pix[:-1]])
+        counts = np.diff(np.r_[starts, len(pix)])
+        group_pix = pix[starts]
+        face = gb.face
+        smooth = (counts == ss2)
+        smooth &= np.minimum.reduceat(face, starts) == np.maximum.reduceat(face, starts)
+        smooth &= np.minimum.reduceat(key, starts) == np.maximum.reduceat(key, starts)
+        cand_pix, cand_face = group_pix[smooth], face[starts[smooth]]
+        world_from_cam = np.linalg.inv(self.scene.cam_from_world)
+        dirs = self._centre_dirs()[cand_pix].astype(np.float64) @ world_from_cam[:3, :3].T
+        t, bary, ok = intersect(world_from_cam[:3, 3], dirs, mesh.triangles, cand_face)
+        centre_pix, centre_face = cand_pix[ok], cand_face[ok]
+        centre_point = world_from_cam[:3, 3] + t[ok, None] * dirs[ok]
+        n = np.einsum("sk,skj->sj", bary[ok], mesh.corner_normals[centre_face])
+        centre_normal = (n / np.linalg.norm(n, axis=1, keepdims=True)).astype(np.float32)
+        covered = np.zeros(self.scene.camera.width * self.scene.camera.height, bool)
+        covered[centre_pix] = True
+        rest = ~covered[pix]
+        return (
+            np.concatenate([centre_point, gb.point[rest]]),
+            np.concatenate([centre_normal, gb.normal[rest]]),
+            np.concatenate([centre_face, face[rest]]),
+            np.concatenate([centre_pix, pix[rest]]).astype(np.int32),
+            np.r_[np.ones(len(centre_pix)), np.full(rest.sum(), 1.0 / ss2)].astype(np.float32),
+        )
+
+    def _centre_dirs(self) -> np.ndarray:
+        """Ray directions (P, 3) through the centre of every pixel (cached)."""
+        if not hasattr(self, "_centres"):
+            cam = self.scene.camera
+            vv, uu = np.divmod(np.arange(cam.width * cam.height), cam.width)
+            self._centres = cam.rays(np.stack([uu, vv], axis=1).astype(np.float64)).astype(
+                np.float32)
+        return self._centres
 
     def shadow_map(self, view: View, led: int) -> ShadowMap:
         """Depth map from LED ``led`` (0-based) at this view's angle (cached with the view)."""
@@ -120,15 +192,15 @@ class SceneRenderer:
 
     def sample_radiance(self, angle_deg: float, led: int,
                         board_pose: int | None = None) -> np.ndarray:
-        """Radiance (H, 3) float32 of every hit sample in W/(sr m^2) per W/sr of LED ``led``."""
+        """Radiance (N, 3) float32 of every shading sample in W/(sr m^2) per W/sr of LED
+        ``led``."""
         view = self.view(angle_deg, board_pose)
-        gb = view.gbuffer
         light = self.scene.led_positions[led]
         shadow = self.shadow_map(view, led)
-        out = np.zeros((len(gb.index), 3), dtype=np.float32)
-        for start in range(0, len(gb.index), CHUNK):
+        out = np.zeros((len(view.point), 3), dtype=np.float32)
+        for start in range(0, len(view.point), CHUNK):
             sl = slice(start, start + CHUNK)
-            point, normal = gb.point[sl], gb.normal[sl].astype(np.float64)
+            point, normal = view.point[sl], view.normal[sl].astype(np.float64)
             geom = LightGeometry.of(point, normal, self.scene.eye, light)
             lit = geom.irradiance_factor()
             on = np.nonzero(lit > 0)[0]
@@ -157,13 +229,11 @@ class SceneRenderer:
         return out
 
     def _pixels(self, view: View, values: np.ndarray) -> np.ndarray:
-        """Mean over each pixel's supersamples of per-sample ``values`` (H, 3)."""
+        """Pixel values from per-shading-sample ``values`` (N, 3): weighted sums per pixel."""
         cam = self.scene.camera
-        pixel = self.rays.pixel[view.gbuffer.index]
         n_pix = cam.width * cam.height
-        image = np.stack(
-            [np.bincount(pixel, weights=values[:, c], minlength=n_pix) for c in range(3)], axis=1
-        ) / self.rays.supersample**2
+        image = np.stack([np.bincount(view.pixel, weights=values[:, c] * view.weight,
+                                      minlength=n_pix) for c in range(3)], axis=1)
         return image.reshape(cam.height, cam.width, 3)
 
     def unit_image(self, angle_deg: float, led: int, board_pose: int | None = None) -> np.ndarray:
@@ -224,11 +294,10 @@ class SceneRenderer:
 
     def _sees(self, view: View, point: np.ndarray, label: int) -> bool:
         """Whether the camera sees ``point`` on surface ``label`` (not hidden behind others)."""
-        gb = view.gbuffer
         near = np.nonzero(view.label == label)[0]
         if len(near) == 0:
             return False
-        d = np.linalg.norm(gb.point[near] - point, axis=1)
+        d = np.linalg.norm(view.point[near] - point, axis=1)
         return bool(d.min() < 2e-3)
 
 

@@ -76,7 +76,7 @@ def test_point_in_cast_shadow_receives_no_direct_light(lambert_render) -> None:
     view = renderer.view(0.0)
     values = renderer.sample_radiance(0.0, 0)
     on_plate = np.nonzero(view.label == 1)[0]
-    p = view.gbuffer.point[on_plate]
+    p = view.point[on_plate]
     to_light = LIGHT - p
     length = np.linalg.norm(to_light, axis=1)
     u = to_light / length[:, None]
@@ -96,6 +96,6 @@ def test_ambient_light_adds_albedo_times_radiance(lambert_render) -> None:
     with SceneRenderer(lit) as renderer:
         image = renderer.radiance(0.0, {})
         view = renderer.view(0.0)
-    on_object = renderer.rays.pixel[view.gbuffer.index[view.label == 0]]
+    on_object = view.pixel[view.label == 0]
     values = image.reshape(-1, 3)[on_object]
     np.testing.assert_allclose(values, np.tile([1.2, 1.0, 0.8], (len(values), 1)), rtol=1e-6)
