@@ -40,13 +40,8 @@ def write_atomic(path: Path, data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
-def adopt_atomic(src: Path, path: Path) -> str:
-    """Move an already written file ``src`` to ``path`` durably; returns its SHA-256 hex.
-
-    ``src`` must be on the same filesystem as ``path`` (write it under :func:`temp_path`).
-    """
-    path.parent.mkdir(parents=True, exist_ok=True)
-    digest = sha256_file(src)
+def commit(src: Path, path: Path) -> None:
+    """Make a written file ``src`` durable and rename it to ``path`` (same filesystem)."""
     fd = os.open(src, os.O_RDONLY)
     try:
         os.fsync(fd)
@@ -54,6 +49,16 @@ def adopt_atomic(src: Path, path: Path) -> str:
         os.close(fd)
     os.replace(src, path)
     fsync_dir(path.parent)
+
+
+def adopt_atomic(src: Path, path: Path) -> str:
+    """Move an already written file ``src`` to ``path`` durably; returns its SHA-256 hex.
+
+    ``src`` must be on the same filesystem as ``path`` (write it under :func:`temp_path`).
+    """
+    path.parent.mkdir(parents=True, exist_ok=True)
+    digest = sha256_file(src)
+    commit(src, path)
     return digest
 
 

@@ -89,10 +89,7 @@ class Engine:
                     progress(Progress(done_before + i + 1, len(shots), shot,
                                       time.monotonic() - start))
         finally:
-            try:
-                self.light.all_off()
-            except LumirigError as exc:
-                log.warning("could not switch the lights off: %s", exc)
+            self._lights_off()
         return len(todo)
 
     def run_metered(self, views: list[ViewPlan], metering: Metering, start_s: float,
@@ -121,11 +118,14 @@ class Engine:
                     progress(Progress(i + 1, len(views), view.shots(bracket)[-1],
                                       time.monotonic() - start))
         finally:
-            try:
-                self.light.all_off()
-            except LumirigError as exc:
-                log.warning("could not switch the lights off: %s", exc)
+            self._lights_off()
         return taken
+
+    def _lights_off(self) -> None:
+        try:
+            self.light.all_off()
+        except LumirigError as exc:
+            log.warning("could not switch the lights off: %s", exc)
 
     def _meter_view(self, view: ViewPlan, metering: Metering, start_s: float) -> list[float]:
         probe = view.shots([metering.max_exposure_s])[0]

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from rig.atomic import fsync_dir, temp_path
+from rig.atomic import commit, temp_path
 from rig.errors import LumirigError
 
 METADATA_KEY = "lumirig"
@@ -34,13 +33,7 @@ def write_exr(path: Path, channels: dict[str, np.ndarray], metadata: dict[str, A
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = temp_path(path).with_suffix(".exr")
     OpenEXR.File(header, data).write(str(tmp))
-    fd = os.open(tmp, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-    os.replace(tmp, path)
-    fsync_dir(path.parent)
+    commit(tmp, path)
 
 
 def read_exr(path: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import os
 from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
 import tifffile
 
-from rig.atomic import fsync_dir, temp_path
+from rig.atomic import commit, temp_path
 
 CFA_RGGB = (0, 1, 1, 2)
 
@@ -53,13 +52,7 @@ def write_dng(
         metadata=None, software="lumirig sim",
     )
     if atomic:
-        fd = os.open(target, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-        os.replace(target, path)
-        fsync_dir(path.parent)
+        commit(target, path)
 
 
 def read_exposure(path: Path) -> float:

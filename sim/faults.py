@@ -37,3 +37,37 @@ class Faults:
         """A line of random printable and non-printable bytes."""
         n = self.rng.randint(1, 12)
         return bytes(self.rng.choice(b"\x00\x7f\xff#%&*@~qz") for _ in range(n)) + b"\r\n"
+
+
+class Outbox:
+    """Lines an emulator has to send, each at its time; replies go through the fault plan."""
+
+    def __init__(self, faults: Faults) -> None:
+        self.faults = faults
+        self.items: list[tuple[float, bytes]] = []
+
+    def send(self, data: bytes, now: float) -> None:
+        """Queue bytes to go out at once."""
+        self.items.append((now, data))
+
+    def reply(self, data: bytes, now: float) -> None:
+        """Queue a reply: maybe preceded by garbage, dropped, or delayed."""
+        f = self.faults
+        if f.roll(f.garbage_p):
+            self.items.append((now, f.garbage()))
+        if f.roll(f.drop_p):
+            return
+        self.items.append((now + f.delay_s if f.roll(f.delay_p) else now, data))
+
+    def flush(self, now: float, port) -> None:
+        """Send what is due through ``port`` (a :class:`sim.pty_port.PtyPort`)."""
+        if port is None or not any(t <= now for t, _ in self.items):
+            return
+        due = [d for t, d in self.items if t <= now]
+        self.items = [(t, d) for t, d in self.items if t > now]
+        for data in due:
+            port.send(data)
+
+    def clear(self) -> None:
+        """Forget everything queued (the device reset)."""
+        self.items.clear()

@@ -20,7 +20,7 @@ import re
 from collections import deque
 from dataclasses import dataclass
 
-from sim.faults import Faults
+from sim.faults import Faults, Outbox
 from sim.motion import Stop, Trapezoid
 from sim.world import World
 
@@ -82,7 +82,7 @@ class GrblEmulator:
         self.alarm_at: float | None = None
         self.pending_ok_after_motion: list[str] = []
         self.dwell_until: float | None = None
-        self.outbox: list[tuple[float, bytes]] = []
+        self.outbox = Outbox(self.faults)
         self.boot_at: float | None = None
         self.record: list[MoveRecord] = []
         self.feed = 0.0
@@ -113,25 +113,10 @@ class GrblEmulator:
     def _send(self, text: str, now: float, reply: bool = True) -> None:
         """Queue a line; replies are subject to the fault plan."""
         data = text.encode() + b"\r\n"
-        f = self.faults
         if reply:
-            if f.roll(f.garbage_p):
-                self.outbox.append((now, f.garbage()))
-            if f.roll(f.drop_p):
-                log.debug("fault: dropped %r", text)
-                return
-            if f.roll(f.delay_p):
-                self.outbox.append((now + f.delay_s, data))
-                return
-        self.outbox.append((now, data))
-
-    def _flush(self, now: float) -> None:
-        due = [item for item in self.outbox if item[0] <= now]
-        if not due or self.port is None:
-            return
-        self.outbox = [item for item in self.outbox if item[0] > now]
-        for _, data in due:
-            self.port.send(data)
+            self.outbox.reply(data, now)
+        else:
+            self.outbox.send(data, now)
 
     # -- boot and reset -----------------------------------------------------------------------
 
@@ -414,4 +399,4 @@ class GrblEmulator:
             self.state = "Idle"
         if self.rx and self.state not in ("Hold", "Home"):
             self._process_lines(now)
-        self._flush(now)
+        self.outbox.flush(now, self.port)

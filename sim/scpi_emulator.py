@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import re
 
-from sim.faults import Faults
+from sim.faults import Faults, Outbox
 from sim.world import World
 
 IDENTITY = "LUMIRIG,LED8-SIM,SN000001,1.0"
@@ -41,7 +41,7 @@ class ScpiEmulator:
         self.rx = bytearray()
         self.errors: list[int] = []
         self.limit = dict.fromkeys(range(1, channels + 1), HARD_LIMIT_A)
-        self.outbox: list[tuple[float, bytes]] = []
+        self.outbox = Outbox(self.faults)
         self.commands: list[str] = []
         self._reset()
 
@@ -58,16 +58,7 @@ class ScpiEmulator:
             self.errors.append(code)
 
     def _reply(self, text: str, now: float) -> None:
-        f = self.faults
-        data = text.encode() + b"\n"
-        if f.roll(f.garbage_p):
-            self.outbox.append((now, f.garbage()))
-        if f.roll(f.drop_p):
-            return
-        if f.roll(f.delay_p):
-            self.outbox.append((now + f.delay_s, data))
-            return
-        self.outbox.append((now, data))
+        self.outbox.reply(text.encode() + b"\n", now)
 
     def on_open(self, now: float) -> None:
         """Opening the port does not reset this device; stale input is discarded."""
@@ -157,8 +148,4 @@ class ScpiEmulator:
 
     def tick(self, now: float) -> None:
         """Send replies that are due."""
-        due = [item for item in self.outbox if item[0] <= now]
-        if due and self.port is not None:
-            self.outbox = [item for item in self.outbox if item[0] > now]
-            for _, data in due:
-                self.port.send(data)
+        self.outbox.flush(now, self.port)
