@@ -183,7 +183,7 @@ class Engine:
         tol = self.turntable.config.position_tolerance_deg
         for _ in range(STILL_POLLS):
             status = self.turntable.status()
-            angle = status.mpos[self.turntable._axis_index] % 360.0
+            angle = status.mpos[self.turntable.axis_index] % 360.0
             off = min(abs(angle - shot.angle_deg % 360), 360 - abs(angle - shot.angle_deg % 360))
             if status.state == "Idle" and off < tol:
                 return angle

@@ -65,7 +65,6 @@ class Light(SerialPort):
     """A multi-channel LED driver speaking SCPI."""
 
     driver: Literal["scpi"] = Field("scpi", description="command protocol")
-    baudrate: int = Field(115200, gt=0, description="line speed in bit/s")
     identity: str = Field(
         description="substring that *IDN? must contain, e.g. the maker and model"
     )

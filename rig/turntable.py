@@ -277,12 +277,13 @@ class GrblTurntable:
     # -- motion -------------------------------------------------------------------------------
 
     @property
-    def _axis_index(self) -> int:
+    def axis_index(self) -> int:
+        """Index of the turntable's axis in status positions (X 0, Y 1, Z 2)."""
         return "XYZ".index(self.axis)
 
     def position_deg(self) -> float:
         """The plate angle in [0, 360) degrees, from the firmware's machine position."""
-        return self.status().mpos[self._axis_index] % 360.0
+        return self.status().mpos[self.axis_index] % 360.0
 
     def home(self) -> None:
         """Run the homing cycle ($H); the plate is at 0 degrees afterwards.
@@ -302,7 +303,7 @@ class GrblTurntable:
                 if reply.startswith("error:"):
                     raise GrblError(self.device, int(reply[6:]), "$H")
                 return
-            idle = status.state == "Idle" and abs(status.mpos[self._axis_index]) < 1e-6
+            idle = status.state == "Idle" and abs(status.mpos[self.axis_index]) < 1e-6
             idle_polls = idle_polls + 1 if idle else 0
             if idle_polls * POLL_S > self.config.timeout_s:
                 log.warning("%s: homing finished but its ok was lost", self.device)
@@ -396,13 +397,13 @@ class GrblTurntable:
         assert self.motion is not None
         status = self.status()
         if status.state == "Alarm":
-            raise GrblAlarm(self.device, 0)
+            raise GrblReset(f"{self.device}: the firmware is locked in alarm; re-homing")
         if status.state != "Idle":
             status = self.wait_idle(self._move_timeout(360.0))
-        current = status.mpos[self._axis_index]
+        current = status.mpos[self.axis_index]
         if abs(current) > MAX_UNWRAPPED_DEG:
             self.home()
-            current = self.status().mpos[self._axis_index]
+            current = self.status().mpos[self.axis_index]
         target = self._target(current, angle_deg)
         tol = self.config.position_tolerance_deg
         if abs(target - current) >= tol:
@@ -413,14 +414,14 @@ class GrblTurntable:
                 log.warning("%s: no reply to the move; following the reported position",
                             self.device)
             status = self.wait_idle(timeout)
-            reached = status.mpos[self._axis_index]
+            reached = status.mpos[self.axis_index]
             if abs(reached - target) >= tol:
                 raise LinkTimeout(
                     f"{self.device}: stopped at {reached:.4f} deg, expected {target:.4f}"
                 )
         if self.config.settle_s > 0:
             time.sleep(self.config.settle_s)
-        return self.status().mpos[self._axis_index] % 360.0
+        return self.status().mpos[self.axis_index] % 360.0
 
     def _move_timeout(self, distance_deg: float) -> float:
         assert self.motion is not None

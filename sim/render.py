@@ -66,7 +66,8 @@ class SceneRenderer:
         self.scene = scene
         self.rays = SampleRays.build(scene.camera, scene.config.render.supersample)
         self.rasterizer = Rasterizer(scene.parts)
-        self._views: OrderedDict[float, View] = OrderedDict()
+        self._views: OrderedDict[tuple[float, int | None], View] = OrderedDict()
+        self._centres: np.ndarray | None = None
 
     def close(self) -> None:
         """Drop the cached views."""
@@ -155,7 +156,7 @@ class SceneRenderer:
 
     def _centre_dirs(self) -> np.ndarray:
         """Ray directions (P, 3) through the centre of every pixel (cached)."""
-        if not hasattr(self, "_centres"):
+        if self._centres is None:
             cam = self.scene.camera
             vv, uu = np.divmod(np.arange(cam.width * cam.height), cam.width)
             self._centres = cam.rays(np.stack([uu, vv], axis=1).astype(np.float64)).astype(

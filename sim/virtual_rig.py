@@ -32,6 +32,15 @@ class FaultPlan:
     camera: Faults = field(default_factory=Faults)
 
 
+def load_scene(rig: RigConfig, config_path: Path | None) -> Scene:
+    """The scene of a simulated rig config (its path relative to the rig config's folder)."""
+    assert rig.simulation is not None
+    scene_path = Path(rig.simulation.scene)
+    if not scene_path.is_absolute() and config_path is not None:
+        scene_path = Path(config_path).parent / scene_path
+    return build_scene(load_config(scene_path, SceneConfig), base=scene_path.parent)
+
+
 class VirtualRig:
     """Serves a simulated rig config (one with a ``[simulation]`` table)."""
 
@@ -42,12 +51,7 @@ class VirtualRig:
                               "virtual rig (this rig config describes real devices)")
         self.rig = rig
         self.faults = faults or FaultPlan()
-        if scene is None:
-            scene_path = Path(rig.simulation.scene)
-            if not scene_path.is_absolute() and config_path is not None:
-                scene_path = Path(config_path).parent / scene_path
-            scene_cfg = load_config(scene_path, SceneConfig)
-            scene = build_scene(scene_cfg, base=scene_path.parent)
+        scene = scene if scene is not None else load_scene(rig, config_path)
         self.scene = scene
         self.world = World()
         sim = rig.simulation

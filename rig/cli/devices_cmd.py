@@ -64,7 +64,7 @@ def _turntable(tt) -> tuple[str, str]:
     status = tt.status()
     m = tt.motion
     return (f"GRBL {tt.version}",
-            f"{status.state} at {status.mpos[tt._axis_index]:.3f} deg; {m.steps_per_deg:g} "
+            f"{status.state} at {status.mpos[tt.axis_index]:.3f} deg; {m.steps_per_deg:g} "
             f"steps/deg, max {m.max_rate_deg_min:g} deg/min, {m.accel_deg_s2:g} deg/s^2")
 
 

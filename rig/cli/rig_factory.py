@@ -49,17 +49,13 @@ def build_devices(rig: RigConfig, config_path: Path, serve: bool | None = None,
             camera = virtual.camera
         else:
             from sim.camera import SimulatedCamera
-            from sim.virtual_rig import VirtualRig
+            from sim.virtual_rig import load_scene
+            from sim.world import World
 
-            camera = SimulatedCamera(rig.camera, VirtualRig(rig, config_path).scene,
-                                     _detached_world())
+            # The ports are served elsewhere: this camera sees a world of its own.
+            camera = SimulatedCamera(rig.camera, load_scene(rig, config_path), World())
         yield Devices(GrblTurntable(rig.turntable), ScpiLight(rig.light), camera, virtual)
     finally:
         if virtual is not None:
             virtual.stop()
 
-
-def _detached_world():
-    from sim.world import World
-
-    return World()
