@@ -14,6 +14,7 @@ import serial
 from rig.errors import LumirigError
 
 log = logging.getLogger("lumirig.bytes")
+LOCK_WAIT_S = 2.0
 
 try:
     import termios
@@ -63,13 +64,22 @@ class LineLink:
         return self._port is not None
 
     def open(self) -> None:
-        """Open the port; a missing port is a clear error naming the device and URL."""
+        """Open the port exclusively; a missing port, or one another program holds for longer
+        than :data:`LOCK_WAIT_S`, is a clear error naming the device and URL."""
         s = self.settings
-        try:
-            self._port = serial.serial_for_url(s.url, baudrate=s.baudrate, timeout=0.05,
-                                               write_timeout=2.0, exclusive=True)
-        except (serial.SerialException, OSError, ValueError) as exc:
-            raise TransportError(f"{s.device}: cannot open port {s.url!r}: {exc}") from None
+        deadline = time.monotonic() + LOCK_WAIT_S
+        while True:
+            try:
+                self._port = serial.serial_for_url(s.url, baudrate=s.baudrate, timeout=0.05,
+                                                   write_timeout=2.0, exclusive=True)
+                break
+            except (serial.SerialException, OSError, ValueError) as exc:
+                locked = "exclusively lock" in str(exc)
+                if locked and time.monotonic() < deadline:
+                    time.sleep(0.05)
+                    continue
+                why = "it is in use by another program" if locked else str(exc)
+                raise TransportError(f"{s.device}: cannot open port {s.url!r}: {why}") from None
         self._buffer.clear()
         log.debug("%s open %s", s.device, s.url)
 
