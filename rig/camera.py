@@ -28,6 +28,17 @@ class Capture:
     metadata: dict[str, Any] = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class Exposure:
+    """A shot taken but not yet downloaded: the backend's ``handle`` (file on the camera),
+    the exposure used and asked for (s), and what the camera said about it."""
+
+    handle: Any
+    exposure_s: float
+    nominal_exposure_s: float
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+
 class Camera(Protocol):
     """A camera the engine can drive; only the shutter varies between shots of a bracket."""
 
@@ -43,6 +54,12 @@ class Camera(Protocol):
     def exposure_for(self, exposure_s: float) -> float:
         """The exposure the camera will really use when asked for ``exposure_s``."""
 
-    def capture(self, exposure_s: float, dest: Path, label: str = "") -> Capture:
-        """Expose for (about) ``exposure_s`` and download the raw file to ``dest``; ``label``
+    def trigger(self, exposure_s: float, label: str = "") -> Exposure:
+        """Expose for (about) ``exposure_s``; returns once the shutter has closed. ``label``
         names the shot in logs (and seeds a simulator's noise, so a retake is identical)."""
+
+    def download(self, exposure: Exposure, dest: Path) -> Capture:
+        """Fetch a triggered shot's raw file to ``dest`` (may run while other devices move)."""
+
+    def capture(self, exposure_s: float, dest: Path, label: str = "") -> Capture:
+        """:meth:`trigger` then :meth:`download`."""

@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from rig.camera import CameraBusy, CameraError, Capture
+from rig.camera import CameraBusy, CameraError, Capture, Exposure
 from rig.rig_config import Camera as CameraConfig
 from rig.shutter import nearest_choice
 
@@ -125,17 +125,26 @@ class Gphoto2Camera:
         """Seconds of the shutter choice nearest to ``exposure_s``."""
         return nearest_choice(self.shutter_choices, exposure_s)[1]
 
-    def capture(self, exposure_s: float, dest: Path, label: str = "") -> Capture:
-        """Set the shutter, capture, download to ``dest``, delete on the camera if asked, and
-        drain events (downloading nothing else into ``dest``)."""
+    def trigger(self, exposure_s: float, label: str = "") -> Exposure:
+        """Set the nearest shutter choice and capture; the file stays on the camera."""
         choice, seconds = nearest_choice(self.shutter_choices, exposure_s)
         self._apply({"shutterspeed": choice})
         path = self._call(self.camera.capture, self.gp.GP_CAPTURE_IMAGE)
-        self._download(path.folder, path.name, Path(dest))
-        self._drain_events()
         log.info("%s: %s exposed %s (%s)", self.device, label, choice, path.name)
-        return Capture(Path(dest), seconds, exposure_s,
-                       {**self.describe(), "shutterspeed": choice, "camera_file": path.name})
+        return Exposure(path, seconds, exposure_s,
+                        {**self.describe(), "shutterspeed": choice, "camera_file": path.name})
+
+    def download(self, exposure: Exposure, dest: Path) -> Capture:
+        """Download to ``dest``, delete on the camera if asked, drain events (a second file of
+        the same shot is deleted, never downloaded into ``dest``)."""
+        self._download(exposure.handle.folder, exposure.handle.name, Path(dest))
+        self._drain_events()
+        return Capture(Path(dest), exposure.exposure_s, exposure.nominal_exposure_s,
+                       exposure.metadata)
+
+    def capture(self, exposure_s: float, dest: Path, label: str = "") -> Capture:
+        """Trigger, then download to ``dest``."""
+        return self.download(self.trigger(exposure_s, label), dest)
 
     def _download(self, folder: str, name: str, dest: Path) -> None:
         dest.parent.mkdir(parents=True, exist_ok=True)

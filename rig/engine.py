@@ -1,11 +1,13 @@
 """The capture engine: runs a plan's shots on the devices and journals each one durably.
 
 Order of work per shot: turn the plate (only when the angle changes; the driver waits until the
-firmware reports Idle at the target and the settle time has passed), light the one LED (only
-when it changes; currents are read back), confirm the plate stands still, expose and download
-to a staging file, move the file into place (fsync, rename), then journal the shot with the
-states read back. A shot is in the journal only once its file is complete; a crash at any moment
-leaves at most a staging file, which is ignored, and the shot is taken again on resume.
+firmware reports Idle at the target and the settle time has passed), light the LEDs (only when
+they change; currents are read back), wait for the previous shot's download, confirm the plate
+stands still, expose; then, in a background thread while the next shot's move and lighting go
+on, download to a staging file, move the file into place (fsync, rename) and journal the shot
+with the states read back. Shots reach the journal in order, one at a time. A shot is in the
+journal only once its file is complete; a crash at any moment leaves at most a staging file (or
+an unjournaled file), which is ignored, and the shot is taken again on resume.
 """
 
 from __future__ import annotations
@@ -14,9 +16,10 @@ import logging
 import shutil
 import time
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 
-from rig.camera import Camera, CameraBusy
+from rig.camera import Camera, CameraBusy, Exposure
 from rig.capture_dir import CaptureDir, ShotRecord, now_iso
 from rig.errors import CaptureDirError, LumirigError
 from rig.hdr import read_raw
@@ -62,8 +65,10 @@ class Engine:
         self._board: int | None = None
         self._angle: float | None = None
         self._reported = 0.0
-        self._lit: tuple[int, float] | None = None
+        self._lit: tuple[tuple[int, ...], float] | None = None
         self._readback: dict[str, float] = {}
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="download")
+        self._inflight: tuple[Shot, int, list[float] | None, Future] | None = None
 
     def pending(self, shots: list[Shot]) -> tuple[list[Shot], dict]:
         """Shots still to take (missing, or damaged on disk) and the damaged ones' attempts."""
@@ -122,6 +127,12 @@ class Engine:
         return taken
 
     def _lights_off(self) -> None:
+        """End of a run (also on Ctrl-C): let the shot in flight reach the journal, then
+        switch the lights off."""
+        try:
+            self._settle_download()
+        except LumirigError as exc:
+            log.warning("the last shot could not be completed: %s", exc)
         try:
             self.light.all_off()
         except LumirigError as exc:
@@ -131,6 +142,7 @@ class Engine:
         probe = view.shots([metering.max_exposure_s])[0]
         self._position(probe)
         self._lighting(probe)
+        self._settle_download()
         self._ensure_still(probe)
         path = self.capture.root / "log" / ".meter.dng"
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -195,23 +207,21 @@ class Engine:
         raise EngineError(f"turntable did not stand still at {shot.angle_deg} deg")
 
     def _take(self, shot: Shot, attempt: int, bracket: list[float] | None = None) -> None:
+        """Expose ``shot``; its download and journaling run in the background while the next
+        shot's move and lighting happen, and must finish before the next exposure."""
         self._check_disk()
         last: Exception | None = None
         for _ in range(CAPTURE_ATTEMPTS):
             try:
                 self._position(shot)
                 readback = self._lighting(shot)
+                self._settle_download()
                 angle = self._ensure_still(shot)
-                staged = self.capture.staging_path(shot.key)
                 t_start = now_iso()
-                got = self.camera.capture(shot.exposure_s, staged, label=shot.key.relpath())
-                rel, digest, size = self.capture.store(shot.key, staged, retake=attempt > 0)
-                self.capture.record(ShotRecord(
-                    key=shot.key, file=rel, sha256=digest, size_bytes=size,
-                    exposure_s=got.exposure_s, exposure_nominal_s=shot.exposure_s,
-                    angle_deg=angle, led_current_a=readback, t_start=t_start, t_end=now_iso(),
-                    camera=got.metadata, attempt=attempt, bracket_s=bracket,
-                ))
+                exposure = self.camera.trigger(shot.exposure_s, label=shot.key.relpath())
+                future = self._pool.submit(self._finish, shot, exposure, attempt, bracket, angle,
+                                           readback, t_start)
+                self._inflight = (shot, attempt, bracket, future)
                 return
             except CameraBusy as exc:
                 last = exc
@@ -224,3 +234,35 @@ class Engine:
                 self._angle = None
                 self._lit = None
         raise EngineError(f"shot {shot.key.relpath()} failed {CAPTURE_ATTEMPTS} times: {last}")
+
+    def _finish(self, shot: Shot, exposure: Exposure, attempt: int, bracket: list[float] | None,
+                angle: float, readback: dict[str, float], t_start: str) -> None:
+        staged = self.capture.staging_path(shot.key)
+        got = self.camera.download(exposure, staged)
+        rel, digest, size = self.capture.store(shot.key, staged, retake=attempt > 0)
+        self.capture.record(ShotRecord(
+            key=shot.key, file=rel, sha256=digest, size_bytes=size,
+            exposure_s=got.exposure_s, exposure_nominal_s=shot.exposure_s, angle_deg=angle,
+            led_current_a=readback, t_start=t_start, t_end=now_iso(), camera=got.metadata,
+            attempt=attempt, bracket_s=bracket,
+        ))
+
+    def _settle_download(self) -> None:
+        """Wait for the shot in flight to be downloaded and journaled; retake it if that
+        failed (the plate and light are set up again for it)."""
+        if self._inflight is None:
+            return
+        shot, attempt, bracket, future = self._inflight
+        self._inflight = None
+        try:
+            future.result()
+        except CaptureDirError:
+            raise
+        except LumirigError as exc:
+            log.warning("download of %s failed (%s); taking it again", shot.key.relpath(), exc)
+            self._angle = None
+            self._lit = None
+            self._take(shot, attempt, bracket)
+            self._settle_download()
+            self._angle = None
+            self._lit = None

@@ -7,6 +7,8 @@ model of the scene, and an optional busy fault like gphoto2's -110.
 
 from __future__ import annotations
 
+import shutil
+import tempfile
 import threading
 import time
 import zlib
@@ -15,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from rig.camera import CameraBusy, Capture
+from rig.camera import CameraBusy, Capture, Exposure
 from rig.rig_config import Camera as CameraConfig
 from rig.shutter import nearest_choice
 from sim.faults import Faults
@@ -48,6 +50,7 @@ class SimulatedCamera:
         self.exact_shutter = exact_shutter
         self.renderer: SceneRenderer | None = None
         self._lock = threading.Lock()
+        self._spool = Path(tempfile.mkdtemp(prefix="lumirig-simcam-"))
         self.shots = 0
 
     def connect(self) -> None:
@@ -56,10 +59,12 @@ class SimulatedCamera:
             self.renderer = SceneRenderer(self.scene)
 
     def close(self) -> None:
-        """Drop the renderer's caches."""
+        """Drop the renderer's caches and any shot never downloaded."""
         if self.renderer is not None:
             self.renderer.close()
             self.renderer = None
+        shutil.rmtree(self._spool, ignore_errors=True)
+        self._spool.mkdir(parents=True, exist_ok=True)
 
     def describe(self) -> dict[str, Any]:
         """Identity and fixed settings."""
@@ -72,9 +77,9 @@ class SimulatedCamera:
             return exposure_s
         return nearest_choice(SHUTTER_CHOICES, exposure_s)[1]
 
-    def capture(self, exposure_s: float, dest: Path, label: str = "") -> Capture:
-        """Render the world as it is now, expose and write ``dest`` (a DNG). A ``label``
-        seeds the noise of this shot, so the same shot taken again is the same file."""
+    def trigger(self, exposure_s: float, label: str = "") -> Exposure:
+        """Expose the world as it is now (rendered into a file held until download). A
+        ``label`` seeds the noise of this shot, so the same shot taken again is the same."""
         if self.faults.roll(self.faults.camera_busy_p):
             raise CameraBusy("camera (simulated): busy (-110)")
         self.connect()
@@ -89,9 +94,20 @@ class SimulatedCamera:
             rng = (np.random.default_rng([self.seed, zlib.crc32(label.encode())]) if label
                    else self.rng)
             board = self.world.board_pose
+            held = self._spool / f"shot{self.shots:06d}.dng"
             shot = take_shot(self.renderer, angle, currents, nominal, self.config.iso, rng,
-                             Path(dest), board)
+                             held, board)
             self.shots += 1
         meta = {**self.describe(), "sim_plate_angle_deg": angle, "sim_plate_moving": moving,
                 "lit_channels": sorted(ch + 1 for ch in currents), "sim_board_pose": board}
-        return Capture(Path(dest), shot.exposure_s, exposure_s, meta)
+        return Exposure(held, shot.exposure_s, exposure_s, meta)
+
+    def download(self, exposure: Exposure, dest: Path) -> Capture:
+        """Move the held file to ``dest``."""
+        shutil.move(exposure.handle, dest)
+        return Capture(Path(dest), exposure.exposure_s, exposure.nominal_exposure_s,
+                       exposure.metadata)
+
+    def capture(self, exposure_s: float, dest: Path, label: str = "") -> Capture:
+        """Trigger, then download to ``dest``."""
+        return self.download(self.trigger(exposure_s, label), dest)

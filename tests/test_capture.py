@@ -291,3 +291,43 @@ def test_ctrl_c_stops_cleanly_and_the_session_resumes(tmp_path: Path) -> None:
     again = lumirig("capture", str(rig), str(plan), "--out", str(out))
     assert again.wait(timeout=300) == 0
     assert len(CaptureDir.open(out).shots()) == 36
+
+
+def test_download_overlaps_the_next_move_and_the_journal_stays_in_order(tmp_path: Path) -> None:
+    config = sim_rig(tmp_path, time_scale=100.0, scene=small_scene_file(tmp_path))
+    plan = load_config(plan_file(tmp_path, 3, (2,), (0.004,)), PlanConfig)
+    cap = CaptureDir.create(tmp_path / "out", {"x": 1})
+    events: list[tuple[str, float]] = []
+    with VirtualRig(config) as virtual:
+        tt, led = GrblTurntable(config.turntable), ScpiLight(config.light)
+        tt.connect()
+        led.connect()
+        camera = virtual.camera
+        download, move_to = camera.download, tt.move_to
+
+        def slow_download(exposure, dest):
+            time.sleep(0.3)  # a camera's USB transfer
+            events.append(("downloaded", time.monotonic()))
+            return download(exposure, dest)
+
+        def logged_move(angle):
+            events.append(("move", time.monotonic()))
+            return move_to(angle)
+
+        camera.download, tt.move_to = slow_download, logged_move
+        shots = plan_shots(plan)
+        Engine(tt, led, camera, cap).run(shots)
+        tt.close()
+        led.close()
+    moves = [t for kind, t in events if kind == "move"]
+    downloads = [t for kind, t in events if kind == "downloaded"]
+    assert len(moves) == 3 and len(downloads) == 3
+    assert moves[1] < downloads[0] and moves[2] < downloads[1], "moves overlap downloads"
+    lines = (cap.root / "journal.jsonl").read_text().splitlines()
+    assert [json_key(line) for line in lines] == [s.key.angle for s in shots]
+
+
+def json_key(line: str) -> int:
+    import json
+
+    return json.loads(line)["key"]["angle"]
