@@ -1,8 +1,8 @@
 """Capture engine and HDR merge: overhead, resume start-up, merge throughput and accuracy.
 
 Prints:
-- the engine's overhead per shot beyond device time (moves, light, capture), on the simulated
-  rig (goal < 20 ms);
+- the engine's overhead per shot beyond device time (moves, light, exposures, waits for
+  downloads, which overlap the next move), on the simulated rig (goal < 20 ms);
 - the start-up time to resume from a 1000-shot journal, scan and full hash verification of its
   files (goal < 1 s);
 - HDR merge throughput in megapixels per second and its accuracy against the simulator's
@@ -47,31 +47,30 @@ def engine_overhead(tmp: Path) -> tuple[float, int]:
         led.connect()
         camera = virtual.camera
         camera.connect()
-        original = camera.capture
+        engine = Engine(tt, led, camera, cap)
 
-        def timed(*args, **kw):
-            nonlocal device
-            t = time.perf_counter()
-            result = original(*args, **kw)
-            device += time.perf_counter() - t
-            return result
+        def timed(owner, name):
+            inner = getattr(owner, name)
 
-        camera.capture = timed
-        for fn in ("move_to", "light_only"):
-            dev = tt if fn == "move_to" else led
-            inner = getattr(dev, fn)
-
-            def wrap(*args, _inner=inner, **kw):
+            def call(*args, **kw):
                 nonlocal device
                 t = time.perf_counter()
-                result = _inner(*args, **kw)
-                device += time.perf_counter() - t
-                return result
+                try:
+                    return inner(*args, **kw)
+                finally:
+                    device += time.perf_counter() - t
 
-            setattr(dev, fn, wrap)
+            setattr(owner, name, call)
+
+        # Device time: moves, light changes, exposures, and waits for the camera's download
+        # (which runs in the background during the next move).
+        timed(tt, "move_to")
+        timed(led, "light_set")
+        timed(camera, "trigger")
+        timed(engine, "_settle_download")
         shots = plan_shots(plan)
         t = time.perf_counter()
-        Engine(tt, led, camera, cap).run(shots)
+        engine.run(shots)
         total = time.perf_counter() - t
     return (total - device) / len(shots), len(shots)
 
