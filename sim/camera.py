@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from rig.camera import CameraBusy, Capture, Exposure
+from rig.camera import CameraBusy, CameraError, Capture, Exposure
 from rig.rig_config import Camera as CameraConfig
 from rig.shutter import nearest_choice
 from sim.faults import Faults
@@ -82,6 +82,9 @@ class SimulatedCamera:
         ``label`` seeds the noise of this shot, so the same shot taken again is the same."""
         if self.faults.roll(self.faults.camera_busy_p):
             raise CameraBusy("camera (simulated): busy (-110)")
+        if self.faults.roll(self.faults.camera_timeout_p):
+            time.sleep(self.faults.camera_timeout_s)
+            raise CameraError("camera (simulated): timeout (-10) waiting for the capture")
         self.connect()
         assert self.renderer is not None
         nominal = self.exposure_for(exposure_s)

@@ -14,7 +14,8 @@ class Faults:
     a line of random bytes is sent before it; ``disconnect_every``: the port is unplugged and
     plugged back after every that many received lines (0: never); ``alarm_on_moves``: move
     numbers (1-based) that end in a hard-limit alarm halfway; ``camera_busy_p``: a simulated
-    capture fails as busy first.
+    capture fails as busy (gphoto2 -110); ``camera_timeout_p``: it fails as timed out (-10)
+    after ``camera_timeout_s``.
     """
 
     drop_p: float = 0.0
@@ -24,6 +25,8 @@ class Faults:
     disconnect_every: int = 0
     alarm_on_moves: set[int] = field(default_factory=set)
     camera_busy_p: float = 0.0
+    camera_timeout_p: float = 0.0
+    camera_timeout_s: float = 0.05
     seed: int = 0
 
     def __post_init__(self) -> None:

@@ -104,7 +104,7 @@ def test_100_shots_under_faults_lose_and_duplicate_nothing(tmp_path: Path) -> No
         turntable=Faults(drop_p=0.02, delay_p=0.02, delay_s=0.45, disconnect_every=5,
                          alarm_on_moves={3}, seed=1),
         light=Faults(drop_p=0.02, delay_p=0.02, delay_s=0.45, seed=2),
-        camera=Faults(camera_busy_p=0.05, seed=3),
+        camera=Faults(camera_busy_p=0.05, camera_timeout_p=0.03, seed=3),
     )
     cap, shots, virtual = run_engine(tmp_path, faults, angles=5, channels=(1, 3, 5, 7, 8),
                                      exposures=(0.002, 0.008, 0.032, 0.128))
