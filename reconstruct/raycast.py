@@ -7,6 +7,15 @@ import numpy as np
 EDGE_TOLERANCE = 1e-7
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (N, 3) arrays (twice as fast as ``np.cross`` here)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
+
+
 def intersect(
     origin: np.ndarray, dirs: np.ndarray, triangles: np.ndarray, faces: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -19,12 +28,12 @@ def intersect(
     tri = triangles[faces]
     e1 = tri[:, 1] - tri[:, 0]
     e2 = tri[:, 2] - tri[:, 0]
-    p = np.cross(dirs, e2)
+    p = cross(dirs, e2)
     det = np.einsum("ij,ij->i", e1, p)
     safe = np.where(np.abs(det) < 1e-300, 1e-300, det)
     s = origin - tri[:, 0]
     b1 = np.einsum("ij,ij->i", s, p) / safe
-    q = np.cross(s, e1)
+    q = cross(s, e1)
     b2 = np.einsum("ij,ij->i", dirs, q) / safe
     t = np.einsum("ij,ij->i", e2, q) / safe
     bary = np.stack([1.0 - b1 - b2, b1, b2], axis=1)
