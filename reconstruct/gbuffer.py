@@ -51,10 +51,16 @@ class SampleRays:
         i, j = np.divmod(np.arange(ss * ss), ss)
         off_u = (i * ss + j + 0.5) / ss**2 - 0.5
         off_v = (j * ss + i + 0.5) / ss**2 - 0.5
-        vv, uu = np.divmod(np.arange(n_pix), camera.width)
-        uv = np.stack([(uu[:, None] + off_u).ravel(), (vv[:, None] + off_v).ravel()], axis=1)
         pixel = np.repeat(np.arange(n_pix, dtype=np.int32), ss * ss)
-        dirs = camera.rays(uv)
+        dirs = np.empty((n_pix * ss * ss, 3), dtype=np.float32)
+        rows_per_chunk = max(1, (1 << 20) // (camera.width * ss * ss))
+        for v0 in range(0, camera.height, rows_per_chunk):
+            vv, uu = np.divmod(np.arange(v0 * camera.width,
+                                         min(camera.height, v0 + rows_per_chunk) * camera.width),
+                               camera.width)
+            uv = np.stack([(uu[:, None] + off_u).ravel(), (vv[:, None] + off_v).ravel()], axis=1)
+            start = v0 * camera.width * ss * ss
+            dirs[start:start + len(uv)] = camera.rays(uv)
         scale_x, scale_y = camera.K[0, 0] * ss, camera.K[1, 1] * ss
         lo, hi = dirs[:, :2].min(axis=0), dirs[:, :2].max(axis=0)
         margin = 2.0
@@ -65,7 +71,7 @@ class SampleRays:
         col = np.rint(dirs[:, 0] * scale_x + cx).astype(np.int32)
         row = np.rint(dirs[:, 1] * scale_y + cy).astype(np.int32)
         texel = row * np.int32(width) + col
-        return cls(camera, ss, pixel, dirs.astype(np.float32), id_K, (width, height), texel)
+        return cls(camera, ss, pixel, dirs, id_K, (width, height), texel)
 
 
 @dataclass(frozen=True)

@@ -45,7 +45,6 @@ class View:
 
     angle_deg: float
     poses: list[np.ndarray]
-    gbuffer: GBuffer
     point: np.ndarray
     normal: np.ndarray
     label: np.ndarray
@@ -88,16 +87,25 @@ class SceneRenderer:
             return self._views[key]
         poses = self.scene.poses(angle_deg, board_pose)
         mesh = WorldMesh.build(self.scene.parts, self.scene.normals, poses)
-        gb = render_gbuffer(self.rays, self.rasterizer, mesh, self.scene.cam_from_world, poses)
+        gb = self.gbuffer(angle_deg, board_pose, mesh)
         point, normal, face, pixel, weight = self._shading_samples(gb, mesh, poses)
+        del gb  # the per-supersample buffer is not cached: only the shading samples are
         label = self.scene.labels[face].astype(np.int8)
         local = self._local(point, label, poses)
-        view = View(angle_deg, poses, gb, point, normal, label, local.astype(np.float32),
-                    pixel, weight)
+        view = View(angle_deg, poses, point, normal, label, local.astype(np.float32), pixel,
+                    weight)
         self._views[key] = view
         while len(self._views) > CACHED_VIEWS:
             self._views.popitem(last=False)
         return view
+
+    def gbuffer(self, angle_deg: float, board_pose: int | None = None,
+                mesh: WorldMesh | None = None) -> GBuffer:
+        """The full per-supersample G-buffer of a view (computed afresh, not cached)."""
+        poses = self.scene.poses(angle_deg, board_pose)
+        if mesh is None:
+            mesh = WorldMesh.build(self.scene.parts, self.scene.normals, poses)
+        return render_gbuffer(self.rays, self.rasterizer, mesh, self.scene.cam_from_world, poses)
 
     def _local(self, point: np.ndarray, label: np.ndarray, poses: list[np.ndarray]) -> np.ndarray:
         local = transform(np.linalg.inv(poses[0]), point)

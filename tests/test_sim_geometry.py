@@ -38,7 +38,7 @@ def test_samples_reproject_exactly_onto_their_pixels() -> None:
     """Every G-buffer hit projects (OpenCV, with distortion) back into its own pixel."""
     sc = scene(render={"supersample": 2})
     with SceneRenderer(sc) as renderer:
-        gb = renderer.view(20.0).gbuffer
+        gb = renderer.gbuffer(20.0)
         rays = renderer.rays
     uv = sc.camera.project(transform(sc.cam_from_world, gb.point))
     pixel = rays.pixel[gb.index]
