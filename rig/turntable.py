@@ -18,6 +18,7 @@ from __future__ import annotations
 import logging
 import time
 from collections import deque
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 from rig.errors import LumirigError
@@ -249,30 +250,27 @@ class GrblTurntable:
         for _ in range(attempts):
             self.last_status = None
             self.link.write(STATUS_QUERY)
-            deadline = time.monotonic() + timeout
-            while time.monotonic() < deadline:
-                try:
-                    line = self.link.read_line(max(0.0, deadline - time.monotonic()))
-                except LinkTimeout:
-                    break
-                if self._push(line) == "status":
+            for kind in self._scan(timeout):
+                if kind == "status":
                     return self.last_status
-                if line == "ok" or line.startswith("error:"):
-                    self._replies.append(line)  # the reply of a line in flight: keep it
-            self._absorb(timeout)
+            # A late report must not answer the next query: let it arrive and drop it.
+            for _ in self._scan(timeout):
+                pass
         raise LinkTimeout(f"{self.device}: no status report after {attempts} queries")
 
-    def _absorb(self, duration_s: float) -> None:
-        """Let a late status report arrive and discard it, so that the next query is not
-        answered by it; replies to lines and pushes are kept and handled as usual."""
+    def _scan(self, duration_s: float) -> Iterator[str | None]:
+        """Read lines for ``duration_s``, handling pushes (alarms and resets raise) and keeping
+        replies to lines in flight; yields each line's kind (None for a reply)."""
         deadline = time.monotonic() + duration_s
         while time.monotonic() < deadline:
             try:
                 line = self.link.read_line(max(0.0, deadline - time.monotonic()))
             except LinkTimeout:
                 return
-            if self._push(line) is None and (line == "ok" or line.startswith("error:")):
+            kind = self._push(line)
+            if kind is None and (line == "ok" or line.startswith("error:")):
                 self._replies.append(line)
+            yield kind
 
     # -- motion -------------------------------------------------------------------------------
 
