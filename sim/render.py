@@ -39,8 +39,10 @@ class View:
     cost). ``point`` (N, 3) world position, ``normal`` (N, 3), ``label`` (N,) surface,
     ``obj_point`` (N, 3) position in the frame of its part (the object frame; the board frame
     for board samples), ``pixel`` (N,) flat pixel index, ``weight`` (N,) its share of the
-    pixel. ``shadows`` are the shadow maps of the LEDs used so far, ``unit_images`` their pixel
-    radiance images (height, width, 3) for a radiant intensity of 1 W/sr.
+    pixel, ``print_albedo`` (N,) the diffuse albedo of plate and board samples (0 on the object
+    and the mirrors), computed once per view. ``shadows`` are the shadow maps of the LEDs used
+    so far, ``unit_images`` their pixel radiance images (height, width, 3) for a radiant
+    intensity of 1 W/sr.
     """
 
     angle_deg: float
@@ -51,6 +53,7 @@ class View:
     obj_point: np.ndarray
     pixel: np.ndarray
     weight: np.ndarray
+    print_albedo: np.ndarray
     shadows: dict[int, ShadowMap] = field(default_factory=dict)
     unit_images: dict[int, np.ndarray] = field(default_factory=dict)
 
@@ -93,7 +96,7 @@ class SceneRenderer:
         label = self.scene.labels[face].astype(np.int8)
         local = self._local(point, label, poses)
         view = View(angle_deg, poses, point, normal, label, local.astype(np.float32), pixel,
-                    weight)
+                    weight, self._print_albedo(label, local))
         self._views[key] = view
         while len(self._views) > CACHED_VIEWS:
             self._views.popitem(last=False)
@@ -182,21 +185,27 @@ class SceneRenderer:
             )
         return view.shadows[led]
 
+    def _print_albedo(self, label: np.ndarray, local: np.ndarray) -> np.ndarray:
+        """Diffuse albedo (N,) of the printed plate, its side and the board; 0 elsewhere."""
+        out = np.zeros(len(label), dtype=np.float32)
+        top = label == Surface.PLATE_TOP
+        out[top] = self.scene.pattern.albedo(local[top, :2])
+        out[label == Surface.PLATE_SIDE] = self.scene.config.plate.paper_albedo
+        board = label == Surface.BOARD
+        if board.any():
+            out[board] = self.scene.board.albedo(local[board, :2])
+        return out
+
     def _brdf(self, view: View, geom: LightGeometry, sl: slice) -> np.ndarray:
-        """BRDF values of the hit samples ``sl``; 0 on the mirrors (handled separately)."""
-        label, obj_point = view.label[sl], view.obj_point[sl].astype(np.float64)
-        out = np.zeros((len(label), 3))
+        """BRDF values of the shading samples ``sl``; 0 on the mirrors (handled separately)."""
+        label = view.label[sl]
+        out = np.repeat((view.print_albedo[sl] / np.pi)[:, None].astype(np.float64), 3, axis=1)
         obj = np.nonzero(label == Surface.OBJECT)[0]
         if len(obj):
             out[obj] = self.scene.field.brdf(
-                obj_point[obj], geom.cos_i[obj], geom.cos_o[obj], geom.cos_io[obj]
+                view.obj_point[sl][obj].astype(np.float64), geom.cos_i[obj], geom.cos_o[obj],
+                geom.cos_io[obj],
             )
-        top = np.nonzero(label == Surface.PLATE_TOP)[0]
-        out[top] = (self.scene.pattern.albedo(obj_point[top, :2]) / np.pi)[:, None]
-        out[label == Surface.PLATE_SIDE] = self.scene.config.plate.paper_albedo / np.pi
-        board = np.nonzero(label == Surface.BOARD)[0]
-        if len(board):
-            out[board] = (self.scene.board.albedo(obj_point[board, :2]) / np.pi)[:, None]
         return out
 
     def sample_radiance(self, angle_deg: float, led: int,
@@ -219,8 +228,8 @@ class SceneRenderer:
         return out
 
     def _albedo(self, view: View) -> np.ndarray:
-        """Diffuse albedo (H, 3) of every sample: what a uniform ambient radiance reflects."""
-        out = np.zeros((len(view.label), 3))
+        """Diffuse albedo (N, 3) of every sample: what a uniform ambient radiance reflects."""
+        out = np.repeat(view.print_albedo[:, None].astype(np.float64), 3, axis=1)
         field = self.scene.field
         obj_point = view.obj_point.astype(np.float64)
         obj = np.nonzero(view.label == Surface.OBJECT)[0]
@@ -229,12 +238,6 @@ class SceneRenderer:
             idx = obj[region == m]
             params = field.params(m, obj_point[idx])
             out[idx] = params.rho_d if isinstance(params, Lafortune) else params.diffuse
-        top = np.nonzero(view.label == Surface.PLATE_TOP)[0]
-        out[top] = self.scene.pattern.albedo(obj_point[top, :2])[:, None]
-        out[view.label == Surface.PLATE_SIDE] = self.scene.config.plate.paper_albedo
-        board = np.nonzero(view.label == Surface.BOARD)[0]
-        if len(board):
-            out[board] = self.scene.board.albedo(obj_point[board, :2])[:, None]
         return out
 
     def _pixels(self, view: View, values: np.ndarray) -> np.ndarray:
