@@ -73,12 +73,17 @@ class Engine:
     def pending(self, shots: list[Shot]) -> tuple[list[Shot], dict]:
         """Shots still to take (missing, or damaged on disk) and the damaged ones' attempts."""
         journaled = self.capture.shots()
+        damaged = self._retakes()
+        todo = [s for s in shots if s.key not in journaled or s.key in damaged]
+        return todo, damaged
+
+    def _retakes(self) -> dict:
+        """Journaled shots whose file is missing or damaged, with their next attempt number."""
         damaged = {}
         for record, why in self.capture.damaged():
             log.warning("will retake %s: %s", record.key.relpath(), why)
             damaged[record.key] = record.attempt + 1
-        todo = [s for s in shots if s.key not in journaled or s.key in damaged]
-        return todo, damaged
+        return damaged
 
     def run(self, shots: list[Shot], progress: Callable[[Progress], None] | None = None) -> int:
         """Take every pending shot; returns how many were taken. Lights are off at the end."""
@@ -102,7 +107,7 @@ class Engine:
         """Take every view with a bracket chosen by metering when the view is reached; a view
         already begun keeps the bracket its journal entries record. Returns shots taken."""
         journaled = self.capture.shots()
-        damaged = {rec.key: rec.attempt + 1 for rec, _ in self.capture.damaged()}
+        damaged = self._retakes()
         taken = 0
         start = time.monotonic()
         try:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import random
 import signal
 import subprocess
@@ -192,9 +191,11 @@ def test_resume_refuses_changed_configs_and_retakes_damaged_files(cli, tmp_path:
     assert first.read_bytes() == original, "the damaged shot was retaken identically"
     assert CaptureDir.open(out).verify() == []
     other = plan_file(tmp_path, angles=2, channels=(2,), exposures=(0.004, 0.008))
+    journal = (out / "journal.jsonl").read_bytes()
     code, _, err = cli("capture", str(rig), str(other), "--out", str(out))
     assert code == 2 and "started with other settings (plan differ)" in err
-    assert os.path.getsize(out / "journal.jsonl") > 0
+    assert (out / "journal.jsonl").read_bytes() == journal, "nothing captured is touched"
+    assert journal.count(b"\n") == 3, "two shots and one retake"
 
 
 def test_intrinsics_part_shows_the_board_in_its_truth_poses(cli, tmp_path: Path) -> None:

@@ -40,12 +40,6 @@ def scpi_driver(path: Path) -> ScpiLight:
                            channels=[LedChannel(index=1, name="a", max_current_a=1.0)]))
 
 
-def timed(fn) -> float:
-    t = time.monotonic()
-    fn()
-    return time.monotonic() - t
-
-
 def test_missing_port(tmp_path: Path) -> None:
     tt = grbl_driver(tmp_path / "nope")
     with pytest.raises(TransportError, match=r"turntable \(turntable.port .*nope\): cannot open"):

@@ -10,7 +10,7 @@ from rig.grbl_protocol import GrblAlarm, GrblError
 from rig.light import LightError, ScpiLight
 from rig.rig_config import LedChannel, Light, Turntable
 from rig.turntable import GrblTurntable
-from tests.transcript import serve
+from tests.transcript import session
 
 BANNER = b"\r\nGrbl 1.1h ['$' for help]\r\n"
 SETTINGS = (b"$22=1\r\n$100=80.000\r\n$110=7200.000\r\n$120=180.000\r\n$130=100000.000\r\n"
@@ -46,18 +46,14 @@ def test_grbl_boot_home_and_move(tmp_path: Path) -> None:
         (b"?", status("Idle", 90.0)),
         (b"?", status("Idle", 90.0)),
     ]
-    peer, port = serve(tmp_path / "tt", pairs)
     tt = turntable(tmp_path / "tt")
-    try:
+    with session(tmp_path / "tt", pairs, tt) as peer:
         tt.connect()
         assert tt.version == "1.1h"
         assert tt.motion.max_rate_deg_min == 7200.0 and tt.motion.homing
         assert tt.move_to(90.0) == pytest.approx(90.0)
         assert "[MSG:Pgm End]" in tt.messages
         peer.verify()
-    finally:
-        tt.close()
-        port.stop()
 
 
 def test_grbl_wraps_forward_and_reports_errors_and_alarms(tmp_path: Path) -> None:
@@ -70,9 +66,8 @@ def test_grbl_wraps_forward_and_reports_errors_and_alarms(tmp_path: Path) -> Non
         (b"M3\n", b"error:20\r\n"),
         (b"G1 X400\n", b"ALARM:1\r\n[MSG:Reset to continue]\r\n"),
     ]
-    peer, port = serve(tmp_path / "tt", pairs)
     tt = turntable(tmp_path / "tt")
-    try:
+    with session(tmp_path / "tt", pairs, tt) as peer:
         tt.connect()
         assert tt._move_once(10.0) == pytest.approx(10.0)
         with pytest.raises(GrblError, match=r"error:20 \(Unsupported or invalid g-code"):
@@ -81,23 +76,16 @@ def test_grbl_wraps_forward_and_reports_errors_and_alarms(tmp_path: Path) -> Non
             tt.command("G1 X400")
         assert alarm.value.position_lost
         peer.verify()
-    finally:
-        tt.close()
-        port.stop()
 
 
 def test_grbl_transcript_catches_an_unexpected_byte(tmp_path: Path) -> None:
     """The peer itself must fail a driver that sends something the transcript lacks."""
-    peer, port = serve(tmp_path / "tt", [*BOOT])
     tt = turntable(tmp_path / "tt")
-    try:
+    with session(tmp_path / "tt", [*BOOT], tt) as peer:
         tt.connect()
         tt.link.send_line("G0 X5")
         with pytest.raises(AssertionError, match="unexpected bytes"):
             peer.verify()
-    finally:
-        tt.close()
-        port.stop()
 
 
 def light(path: Path) -> ScpiLight:
@@ -136,16 +124,12 @@ def test_scpi_connect_light_one_channel_and_read_back(tmp_path: Path) -> None:
         (b"OUTP2?\n", b"1\n"),
         (b"SOUR2:CURR?\n", b"0.5000\n"),
     ]
-    peer, port = serve(tmp_path / "led", pairs)
     led = light(tmp_path / "led")
-    try:
+    with session(tmp_path / "led", pairs, led) as peer:
         led.connect()
         assert led.identity == "ACME,LED8,SN42,2.1"
         assert led.light_only(2, 0.5) == {"2": 0.5}
         peer.verify()
-    finally:
-        led.close()
-        port.stop()
 
 
 def test_scpi_limits_and_device_errors(tmp_path: Path) -> None:
@@ -155,15 +139,11 @@ def test_scpi_limits_and_device_errors(tmp_path: Path) -> None:
         (b"SYST:ERR?\n", b'-222,"Data out of range"\n'),
         (b"SYST:ERR?\n", NO_ERROR),
     ]
-    peer, port = serve(tmp_path / "led", pairs)
     led = light(tmp_path / "led")
-    try:
+    with session(tmp_path / "led", pairs, led) as peer:
         led.connect()
         with pytest.raises(LightError, match=r"outside light\.channels max_current_a 0\.7 A"):
             led.set_current(1, 0.9)  # refused before anything is sent
         with pytest.raises(LightError, match=r"'SOUR1:CURR 0.6000' was refused: -222"):
             led.set_current(1, 0.6)
         peer.verify()
-    finally:
-        led.close()
-        port.stop()

@@ -8,7 +8,9 @@ and :meth:`Transcript.verify` fails if a pair is left unused.
 
 from __future__ import annotations
 
+import contextlib
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 from sim.pty_port import PtyPort
@@ -70,3 +72,14 @@ def serve(path: Path, pairs: list[tuple[bytes, bytes]]) -> tuple[Transcript, Pty
     """Serve a transcript at ``path``."""
     peer = Transcript(pairs)
     return peer, PtyPort(path, peer).start()
+
+
+@contextlib.contextmanager
+def session(path: Path, pairs: list[tuple[bytes, bytes]], driver) -> Iterator[Transcript]:
+    """Serve a transcript at ``path`` for ``driver``; close both afterwards."""
+    peer, port = serve(path, pairs)
+    try:
+        yield peer
+    finally:
+        driver.close()
+        port.stop()
