@@ -15,10 +15,24 @@ class Detection(StrictModel):
     dictionary: Literal["DICT_APRILTAG_36h11"] = Field(
         "DICT_APRILTAG_36h11", description="OpenCV aruco dictionary"
     )
-    corner_refinement: Literal["subpix", "apriltag", "none"] = Field(
-        "subpix", description="corner refinement; apriltag corners are shifted by 0.5 px"
+    corner_refinement: Literal["subpix", "contour", "apriltag", "none"] = Field(
+        "contour", description="tag corner refinement (OpenCV aruco); apriltag's 0.5 px offset "
+        "is removed"
     )
-    min_tags_per_view: int = Field(4, ge=1, le=500, description="views with fewer are dropped")
+    min_tags_per_view: int = Field(
+        4, ge=1, le=500, description="a board needs this many of its tags in a view"
+    )
+    threshold_window_max_px: int = Field(
+        33, ge=5, le=201, description="largest adaptive-threshold window, px (odd)"
+    )
+    min_perimeter_rate: float = Field(
+        0.01, gt=0, le=1, description="smallest tag perimeter, as a fraction of the image's "
+        "larger side"
+    )
+    min_saddle_contrast: float = Field(
+        0.08, gt=0, le=1, description="contrast a board corner's squares must show, in the "
+        "detection image's [0, 1] grey scale"
+    )
 
 
 class Solver(StrictModel):

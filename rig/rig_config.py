@@ -1,4 +1,5 @@
-"""The rig config: each device (kind, port, baud, timeouts), the camera, and geometry priors."""
+"""The rig config: each device (kind, port, baud, timeouts), the camera, geometry priors and
+calibration targets."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ from typing import Literal
 from pydantic import Field, model_validator
 
 from rig.configfile import StrictModel
+from rig.target_config import Targets
 
 
 class SerialPort(StrictModel):
@@ -127,4 +129,5 @@ class RigConfig(StrictModel):
     light: Light
     camera: Camera
     geometry: Geometry = Field(default_factory=Geometry)
+    targets: Targets | None = Field(None, description="calibration targets (needed to calibrate)")
     simulation: Simulation | None = Field(None, description="present for a simulated rig")

@@ -41,6 +41,35 @@ def load_scene(rig: RigConfig, config_path: Path | None) -> Scene:
     return build_scene(load_config(scene_path, SceneConfig), base=scene_path.parent)
 
 
+def check_targets(rig: RigConfig, scene: Scene, config_path: Path | None) -> None:
+    """Refuse a rig config whose ``[targets]`` differ from what the scene prints and places:
+    calibration would then measure a target other than the one the camera sees."""
+    if rig.targets is None:
+        return
+    cfg = scene.config
+    pat = scene.pattern
+    expect = {
+        "plate.squares_x": pat.squares[0], "plate.squares_y": pat.squares[1],
+        "plate.square_m": pat.square_m, "plate.marker_m": pat.marker_m,
+        "plate.first_id": pat.first_id,
+    }
+    if scene.board is not None and rig.targets.board is not None:
+        b = scene.board
+        expect |= {"board.squares_x": b.squares[0], "board.squares_y": b.squares[1],
+                   "board.square_m": b.square_m, "board.marker_m": b.marker_m,
+                   "board.first_id": b.first_id}
+    if rig.targets.spheres is not None:
+        expect["spheres.count"] = len(cfg.spheres)
+        if cfg.spheres:
+            expect["spheres.radius_m"] = cfg.spheres[0].radius_m
+    for key, value in expect.items():
+        table, name = key.split(".")
+        found = getattr(getattr(rig.targets, table), name)
+        if abs(found - value) > 1e-9:
+            raise ConfigError(f"{config_path or 'rig config'}: targets.{key}: the simulated "
+                              f"scene has {value}, the rig config says {found}")
+
+
 class VirtualRig:
     """Serves a simulated rig config (one with a ``[simulation]`` table)."""
 
@@ -52,6 +81,7 @@ class VirtualRig:
         self.rig = rig
         self.faults = faults or FaultPlan()
         scene = scene if scene is not None else load_scene(rig, config_path)
+        check_targets(rig, scene, config_path)
         self.scene = scene
         self.world = World()
         sim = rig.simulation

@@ -10,7 +10,7 @@ from rich.console import Console
 from rich.text import Text
 
 from rig import __version__
-from rig.cli import capture_cmd, config_cmd, demo_cmd, devices_cmd, sim_cmd
+from rig.cli import calibrate_cmd, capture_cmd, config_cmd, demo_cmd, devices_cmd, sim_cmd
 from rig.errors import LumirigError
 
 app = typer.Typer(
@@ -23,6 +23,7 @@ app = typer.Typer(
 app.add_typer(config_cmd.app, name="config")
 app.add_typer(sim_cmd.app, name="sim")
 app.add_typer(devices_cmd.app, name="devices")
+app.add_typer(calibrate_cmd.app, name="calibrate")
 app.command("demo")(demo_cmd.demo)
 app.command("capture")(capture_cmd.capture)
 app.command("hdr")(capture_cmd.hdr)

@@ -1,0 +1,204 @@
+"""Tag and ChArUco corner detection with OpenCV's aruco (DICT_APRILTAG_36h11).
+
+Pixel convention everywhere: OpenCV's, pixel centres at integer coordinates. Tag corners are
+kept internally in OpenCV's order (top-left, top-right, bottom-right, bottom-left of the marker
+image) and given out in the AprilTag reference implementation's order (``APRILTAG_ORDER``).
+
+Board corners are found by OpenCV's ChArUco interpolation from the detected markers, refined
+with ``cornerSubPix`` on the float image with a window that stays clear of the markers (from
+the board's local scale), and kept only where the image shows a chessboard saddle there: the
+two diagonal pairs of squares around the corner alike within a pair and unlike across, which
+rejects corners hidden by the object, cut by the plate's edge or lost in a shadow.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.ndimage import map_coordinates
+
+from calibration.config import Detection as DetectionConfig
+from calibration.images import DetectionImage
+from calibration.targets import Target
+
+APRILTAG_ORDER = [1, 0, 3, 2]  # OpenCV corner k of AprilTag corner i: apriltag[i] = cv[ORDER[i]]
+SUBPIX_CRITERIA = (3, 100, 1e-4)  # cv2.TERM_CRITERIA_EPS | COUNT, iterations, epsilon (px)
+
+
+@dataclass(frozen=True)
+class Tags:
+    """Detected tags: ``ids`` (T,) and ``corners`` (T, 4, 2) px in OpenCV's corner order."""
+
+    ids: np.ndarray
+    corners: np.ndarray
+
+    @classmethod
+    def empty(cls) -> Tags:
+        """No tags."""
+        return cls(np.zeros(0, np.int64), np.zeros((0, 4, 2)))
+
+    def apriltag_corners(self) -> np.ndarray:
+        """Corners (T, 4, 2) in the AprilTag reference order (counter-clockwise on screen,
+        starting at the tag image's top-right corner)."""
+        return self.corners[:, APRILTAG_ORDER]
+
+
+@dataclass(frozen=True)
+class BoardCorners:
+    """ChArUco corners of one target: ``ids`` (C,) OpenCV corner ids, ``uv`` (C, 2) px."""
+
+    target: str
+    ids: np.ndarray
+    uv: np.ndarray
+
+    @classmethod
+    def empty(cls, target: str) -> BoardCorners:
+        """No corners."""
+        return cls(target, np.zeros(0, np.int64), np.zeros((0, 2)))
+
+
+@dataclass(frozen=True)
+class Detection:
+    """Everything found in one image."""
+
+    width: int
+    height: int
+    tags: Tags
+    boards: dict[str, BoardCorners] = field(default_factory=dict)
+
+
+def detector_parameters(config: DetectionConfig):
+    """OpenCV aruco detector parameters tuned for small, blurred, unevenly lit tags
+    (docs/decisions/0008-plate-target.md gives the measurements behind each choice)."""
+    import cv2
+
+    p = cv2.aruco.DetectorParameters()
+    p.adaptiveThreshWinSizeMin = 3
+    p.adaptiveThreshWinSizeMax = config.threshold_window_max_px
+    p.adaptiveThreshWinSizeStep = 10
+    p.adaptiveThreshConstant = 3
+    p.minMarkerPerimeterRate = config.min_perimeter_rate
+    p.polygonalApproxAccuracyRate = 0.05
+    p.perspectiveRemovePixelPerCell = 12
+    p.perspectiveRemoveIgnoredMarginPerCell = 0.3
+    p.errorCorrectionRate = 0.8
+    methods = {"subpix": cv2.aruco.CORNER_REFINE_SUBPIX,
+               "contour": cv2.aruco.CORNER_REFINE_CONTOUR,
+               "apriltag": cv2.aruco.CORNER_REFINE_APRILTAG,
+               "none": cv2.aruco.CORNER_REFINE_NONE}
+    p.cornerRefinementMethod = methods[config.corner_refinement]
+    return p
+
+
+def detect_tags(image: DetectionImage, config: DetectionConfig) -> Tags:
+    """Every 36h11 tag in ``image``, one per id (the larger if an id appears twice)."""
+    import cv2
+
+    dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, config.dictionary))
+    detector = cv2.aruco.ArucoDetector(dictionary, detector_parameters(config))
+    corners, ids, _ = detector.detectMarkers(image.gray8)
+    if ids is None or len(ids) == 0:
+        return Tags.empty()
+    corners = np.asarray(corners, dtype=np.float64).reshape(-1, 4, 2)
+    if config.corner_refinement == "apriltag":
+        corners -= 0.5  # its corners come in the pixel-corner convention
+    ids = ids.ravel().astype(np.int64)
+    d1, d2 = corners[:, 2] - corners[:, 0], corners[:, 3] - corners[:, 1]
+    area = np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]) / 2
+    order = np.lexsort((-area, ids))
+    keep = order[np.r_[True, ids[order][1:] != ids[order][:-1]]]
+    return Tags(ids[keep], corners[keep])
+
+
+def detect_board(image: DetectionImage, tags: Tags, target: Target,
+                 config: DetectionConfig) -> BoardCorners:
+    """The ChArUco corners of ``target`` that the tags in ``image`` locate and the image
+    confirms (see the module docstring)."""
+    import cv2
+
+    mine = np.isin(tags.ids, target.marker_ids)
+    if mine.sum() < config.min_tags_per_view:
+        return BoardCorners.empty(target.name)
+    detector = cv2.aruco.CharucoDetector(target.board())
+    marker_corners = [c.reshape(1, 4, 2).astype(np.float32) for c in tags.corners[mine]]
+    marker_ids = tags.ids[mine].reshape(-1, 1).astype(np.int32)
+    corners, ids, _, _ = detector.detectBoard(image.gray8, markerCorners=marker_corners,
+                                              markerIds=marker_ids)
+    if ids is None or len(ids) == 0:
+        return BoardCorners.empty(target.name)
+    ids = ids.ravel().astype(np.int64)
+    uv = corners.reshape(-1, 2).astype(np.float64)
+    homography = _board_homography(tags, mine, target)
+    if homography is None:
+        return BoardCorners.empty(target.name)
+    uv = _refine(image, uv, target.corners[ids, :2], homography, target)
+    finite = np.isfinite(uv).all(axis=1)
+    uv, ids = uv[finite], ids[finite]
+    ok = _is_saddle(image, uv, target.corners[ids, :2], homography, target, config)
+    return BoardCorners(target.name, ids[ok], uv[ok])
+
+
+def detect(image: DetectionImage, targets: list[Target], config: DetectionConfig) -> Detection:
+    """Tags and the corners of every target in one image."""
+    tags = detect_tags(image, config)
+    boards = {t.name: detect_board(image, tags, t, config) for t in targets}
+    return Detection(image.width, image.height, tags, boards)
+
+
+def _board_homography(tags: Tags, mine: np.ndarray, target: Target) -> np.ndarray | None:
+    """Homography (3, 3) from the target plane (x, y in metres) to pixels, from its tags."""
+    import cv2
+
+    index = {int(i): k for k, i in enumerate(target.marker_ids)}
+    plane = np.concatenate([target.marker_corners[index[int(i)], :, :2] for i in tags.ids[mine]])
+    pixels = tags.corners[mine].reshape(-1, 2)
+    h, _ = cv2.findHomography(plane, pixels, cv2.RANSAC, 3.0)
+    return h
+
+
+def _apply(h: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    p = np.c_[xy, np.ones(len(xy))] @ h.T
+    return p[:, :2] / p[:, 2:3]
+
+
+def _refine(image: DetectionImage, uv: np.ndarray, plane: np.ndarray, h: np.ndarray,
+            target: Target) -> np.ndarray:
+    """cornerSubPix on the float image, each corner with the largest window that keeps a
+    margin from the markers at the board's local scale there."""
+    import cv2
+
+    margin = target.corner_margin_m() / np.sqrt(2.0)
+    reach = np.full(len(uv), np.inf)
+    centre = _apply(h, plane)
+    for dx, dy in ((margin, 0), (0, margin), (-margin, 0), (0, -margin)):
+        moved = _apply(h, plane + np.array([dx, dy]))
+        reach = np.minimum(reach, np.abs(moved - centre).max(axis=1))
+    half = np.clip(np.floor(reach * 0.7), 2, 12).astype(int)
+    out = uv.copy()
+    criteria = SUBPIX_CRITERIA
+    for w in np.unique(half):
+        sel = half == w
+        pts = uv[sel].reshape(-1, 1, 2).astype(np.float32)
+        refined = cv2.cornerSubPix(image.gray, pts, (int(w), int(w)), (-1, -1), criteria)
+        moved = np.linalg.norm(refined.reshape(-1, 2) - uv[sel], axis=1)
+        res = refined.reshape(-1, 2).astype(np.float64)
+        res[moved > w] = np.nan  # ran off to another feature
+        out[sel] = res
+    return out
+
+
+def _is_saddle(image: DetectionImage, uv: np.ndarray, plane: np.ndarray, h: np.ndarray,
+               target: Target, config: DetectionConfig) -> np.ndarray:
+    """Whether the four squares around each corner read as a chessboard saddle."""
+    q = 0.25 * (target.config.square_m - target.config.marker_m)  # inside the white margin
+    offsets = np.array([[q, q], [-q, -q], [q, -q], [-q, q]])
+    centre = _apply(h, plane)
+    values = []
+    for off in offsets:
+        p = _apply(h, plane + off) - centre + uv
+        values.append(map_coordinates(image.gray, [p[:, 1], p[:, 0]], order=1, mode="nearest"))
+    a1, a2, b1, b2 = values
+    contrast = np.abs((a1 + a2) - (b1 + b2)) / 2
+    alike = np.maximum(np.abs(a1 - a2), np.abs(b1 - b2))
+    return (contrast > config.min_saddle_contrast) & (alike < 0.5 * contrast)

@@ -1,0 +1,46 @@
+"""The AprilTag reference detector (pupil-apriltags), run in a child process.
+
+Its C library and Mesa's EGL driver corrupt each other's heap when they share a process (seen
+as an abort at exit after render tests), so tests call :func:`reference_detect`, which runs
+this module on a folder of PNG images and reads back its JSON.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+
+def reference_detect(images: list[np.ndarray], folder: Path) -> list[dict[int, np.ndarray]]:
+    """Per image, tag id -> corners (4, 2) in the reference's order, OpenCV pixel centres."""
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for k, image in enumerate(images):
+        path = folder / f"{k:03d}.png"
+        cv2.imwrite(str(path), image)
+        paths.append(str(path))
+    run = subprocess.run([sys.executable, "-m", "tests.reference_tags", *paths],
+                         capture_output=True, text=True, check=True,
+                         cwd=Path(__file__).resolve().parents[1])
+    return [{int(tag): np.array(c) - 0.5 for tag, c in found.items()}
+            for found in json.loads(run.stdout)]
+
+
+def main(paths: list[str]) -> None:
+    from pupil_apriltags import Detector
+
+    detector = Detector(families="tag36h11", quad_decimate=1.0, refine_edges=True, nthreads=1)
+    out = []
+    for path in paths:
+        image = cv2.imread(path, cv2.IMREAD_GRAYSCALE)
+        out.append({d.tag_id: np.asarray(d.corners).tolist() for d in detector.detect(image)})
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

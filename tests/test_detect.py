@@ -1,0 +1,179 @@
+"""Detection: the plate is found in every object view, tags in hard photographs, every format."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import tifffile
+
+from calibration.config import Detection
+from calibration.detect import detect, detect_tags
+from calibration.images import from_display, from_linear
+from calibration.targets import Target
+from reconstruct.camera import rot_z, transform
+from rig.configfile import load_config
+from rig.plan_config import PlanConfig
+from rig.rig_config import RigConfig
+from sim.render import SceneRenderer
+from sim.scene import build_scene
+from sim.scene_config import SceneConfig
+from tests.conftest import CONFIGS
+from tests.hard_tags import hard_image
+from tests.reference_tags import reference_detect
+
+MIN_PLATE_CORNERS = 24
+
+
+def _default_scene():
+    return build_scene(load_config(CONFIGS / "scene" / "default.toml", SceneConfig))
+
+
+def _plate() -> Target:
+    rig = load_config(CONFIGS / "rig" / "sim.toml", RigConfig)
+    return Target.of("plate", rig.targets.plate)
+
+
+def test_plate_target_geometry_matches_the_simulated_print() -> None:
+    scene = _default_scene()
+    plate = _plate()
+    assert np.abs(plate.corners[:, :2] - scene.pattern.chessboard_corners).max() < 1e-12
+    assert np.abs(plate.marker_corners[..., :2] - scene.pattern.marker_corners).max() < 1e-12
+    assert plate.marker_ids.tolist() == scene.pattern.marker_ids.tolist()
+
+
+def _object_views(angles_deg, channels):
+    """(angle, channel, detection, truth pixels of the found corners) for single-LED views
+    of the default scene, noise-free."""
+    scene = _default_scene()
+    plate = _plate()
+    with SceneRenderer(scene) as renderer:
+        for angle in angles_deg:
+            pose = scene.cam_from_world @ rot_z(np.radians(angle))
+            for ch in channels:
+                radiance = renderer.radiance(angle, {ch - 1: 0.5})
+                found = detect(from_linear(radiance), [plate], Detection()).boards["plate"]
+                truth = scene.camera.project(transform(pose, plate.corners[found.ids]))
+                yield angle, ch, found, truth
+
+
+def _check_views(angles_deg, channels) -> None:
+    errors = []
+    for angle, ch, found, truth in _object_views(angles_deg, channels):
+        assert len(found.ids) >= MIN_PLATE_CORNERS, (
+            f"angle {angle} deg, LED {ch}: {len(found.ids)} plate corners")
+        errors.append(np.linalg.norm(found.uv - truth, axis=1))
+    e = np.concatenate(errors)
+    # Noise-free renders at 2x2 supersampling: edges are resolved to 1/4 px, corners measured
+    # at 0.11 px median, 0.38 px worst; no corner may be a false match (> 1 px).
+    assert np.median(e) < 0.2
+    assert e.max() < 0.6, f"worst plate corner {e.max():.2f} px off"
+
+
+def test_every_quick_plan_view_shows_24_plate_corners_found_by_the_detector() -> None:
+    plan = load_config(CONFIGS / "session" / "quick.toml", PlanConfig)
+    _check_views(plan.turntable.resolved_deg(), plan.lights.channels)
+
+
+@pytest.mark.slow
+def test_every_view_of_a_full_turn_with_every_led_shows_24_plate_corners() -> None:
+    _check_views(np.arange(0.0, 360.0, 15.0), range(1, 9))
+
+
+def test_tag_corners_come_in_the_apriltag_reference_order(tmp_path: Path) -> None:
+    dictionary = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11)
+    pages = []
+    for k, angle in enumerate((0, 37, 90, 161, 250)):
+        page = np.full((300, 300), 255, np.uint8)
+        page[110:190, 110:190] = cv2.aruco.generateImageMarker(dictionary, 7 + k, 80, 1)
+        rot = cv2.getRotationMatrix2D((150, 150), angle, 1.0)
+        page = cv2.warpAffine(page, rot, (300, 300), flags=cv2.INTER_LINEAR, borderValue=255)
+        pages.append(cv2.GaussianBlur(page, (0, 0), 0.8))
+    for k, (page, theirs) in enumerate(zip(pages, reference_detect(pages, tmp_path),
+                                           strict=True)):
+        ours = detect_tags(from_display(page), Detection())
+        assert ours.ids.tolist() == [7 + k] == list(theirs)
+        # A wrong order is off by the tag's side (80 px); OpenCV's contour corners sit up to
+        # 0.7 px inside the reference's edges.
+        diff = ours.apriltag_corners()[0] - theirs[7 + k]
+        assert np.abs(diff).max() < 1.0, f"tag {7 + k}: corners differ by {diff}"
+
+
+def test_hard_photographs_recall_and_corners_against_the_reference_detector(
+        tmp_path: Path) -> None:
+    """30 seeded hard images (tags 25-45 px, perspective, a dark corner, blur, noise,
+    JPEG quality 40-70). Measured: ours recall 0.86 with no false tag, reference 0.76,
+    OpenCV's defaults 0.53; corners 0.77 px RMS from the truth (reference 0.63 px)."""
+    dictionary = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11)
+    plain = cv2.aruco.ArucoDetector(dictionary, cv2.aruco.DetectorParameters())
+    counts = {"ours": 0, "reference": 0, "default": 0, "total": 0, "false": 0}
+    errors, agreement = [], []
+    hards = [hard_image(seed) for seed in range(30)]
+    references = reference_detect([h.image for h in hards], tmp_path)
+    for hard, ref in zip(hards, references, strict=True):
+        truth = dict(zip(hard.ids.tolist(), hard.corners, strict=True))
+        counts["total"] += len(truth)
+        ours = detect_tags(from_display(hard.image), Detection())
+        _, default_ids, _ = plain.detectMarkers(hard.image)
+        counts["default"] += 0 if default_ids is None else len(set(default_ids.ravel()))
+        counts["reference"] += len(set(ref) & set(truth))
+        for tag, corners in zip(ours.ids.tolist(), ours.apriltag_corners(), strict=True):
+            if tag not in truth:
+                counts["false"] += 1
+                continue
+            counts["ours"] += 1
+            errors.append(np.linalg.norm(corners - truth[tag][[1, 0, 3, 2]], axis=1))
+            if tag in ref:
+                agreement.append(np.linalg.norm(corners - ref[tag], axis=1))
+    recall = {k: counts[k] / counts["total"] for k in ("ours", "reference", "default")}
+    assert counts["false"] == 0
+    assert recall["default"] < 0.8  # these images are hard: OpenCV's defaults miss a fifth
+    assert recall["ours"] >= 0.8 and recall["ours"] >= recall["reference"], recall
+    e, a = np.concatenate(errors), np.concatenate(agreement)
+    assert np.sqrt(np.mean(e**2)) < 1.0
+    assert np.median(a) < 0.8
+
+
+def test_detect_cli_reads_every_format_and_prints_the_json_interface(
+        cli, tmp_path: Path) -> None:
+    hard = hard_image(3)
+    png, jpg, tif = tmp_path / "t.png", tmp_path / "t.jpg", tmp_path / "t.tif"
+    cv2.imwrite(str(png), hard.image)
+    cv2.imwrite(str(jpg), hard.image, [cv2.IMWRITE_JPEG_QUALITY, 95])
+    tifffile.imwrite(tif, (hard.image.astype(np.float32) / 255) ** 2.2)
+    dng, exr = tmp_path / "s.dng", tmp_path / "s.exr"
+    code, _, err = cli("sim", "render", str(CONFIGS / "scene" / "default.toml"), "--out",
+                       str(dng), "--angle", "30", "--led", "3", "--exposure", "0.02",
+                       "--radiance", str(exr))
+    assert code == 0, err
+    code, out, err = cli("calibrate", "detect", str(png), str(jpg), str(tif), str(dng), str(exr),
+                         "--rig", str(CONFIGS / "rig" / "sim.toml"), "--json")
+    assert code == 0, err
+    doc = json.loads(out)
+    images = doc["images"]
+    assert [Path(i["path"]).name for i in images] == ["t.png", "t.jpg", "t.tif", "s.dng", "s.exr"]
+    truth = dict(zip(hard.ids.tolist(), hard.corners[:, [1, 0, 3, 2]], strict=True))
+    for entry in images[:3]:
+        assert (entry["width"], entry["height"]) == (640, 480)
+        assert len(entry["tags"]) >= 15
+        for tag in entry["tags"]:
+            assert tag["family"] == "tag36h11"
+            assert np.abs(np.array(tag["corners"]) - truth[tag["id"]]).max() < 3.0
+    for entry in images[3:]:
+        assert (entry["width"], entry["height"]) == (1280, 960)
+        plate = [c for c in entry["board_corners"] if c["target"] == "plate"]
+        assert len(plate) >= MIN_PLATE_CORNERS
+        assert all(len(c["uv"]) == 2 for c in plate)
+
+
+@pytest.mark.parametrize("content", [b"not an image", b""])
+def test_detect_cli_refuses_a_file_that_is_not_an_image(cli, tmp_path: Path,
+                                                         content: bytes) -> None:
+    bad = tmp_path / "bad.png"
+    bad.write_bytes(content)
+    code, _, err = cli("calibrate", "detect", str(bad))
+    assert code == 2
+    assert str(bad) in err and "Traceback" not in err
