@@ -22,6 +22,9 @@ class Detection(StrictModel):
     min_tags_per_view: int = Field(
         4, ge=1, le=500, description="a board needs this many of its tags in a view"
     )
+    min_board_corners: int = Field(
+        12, ge=6, le=10000, description="views with fewer board corners are skipped"
+    )
     threshold_window_max_px: int = Field(
         33, ge=5, le=201, description="largest adaptive-threshold window, px (odd)"
     )
@@ -36,13 +39,19 @@ class Detection(StrictModel):
 
 
 class Solver(StrictModel):
-    """Bundle adjustment settings."""
+    """Intrinsics and bundle adjustment settings."""
 
-    loss: Literal["huber", "cauchy", "none"] = Field("huber", description="robust loss")
-    loss_scale_px: float = Field(1.0, gt=0, le=50, description="robust loss scale, px")
     max_iterations: int = Field(100, ge=1, le=10000, description="solver iterations")
-    refine_distortion: bool = Field(True, description="estimate k1 k2 p1 p2 k3")
-    colmap_refinement: bool = Field(False, description="refine poses with pycolmap features")
+    outlier_sigma: float = Field(
+        5.0, ge=2, le=100, description="points beyond this many standard deviations are dropped"
+    )
+    view_outlier_factor: float = Field(
+        3.0, gt=1, le=100, description="board views whose RMS exceeds this times the median "
+        "are dropped from the intrinsics"
+    )
+    angle_prior_deg: float = Field(
+        0.05, gt=0, le=90, description="standard deviation of a journaled turntable angle, deg"
+    )
 
 
 class Acceptance(StrictModel):

@@ -8,12 +8,97 @@ from typing import Annotated
 
 import typer
 from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 from rich.table import Table
+from typer.core import TyperGroup
 
 from rig.cli.config_kinds import load_any
 
-app = typer.Typer(help="Calibrate the rig from captures; check a calibration.",
-                  no_args_is_help=True)
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+
+
+class _RunByDefault(TyperGroup):
+    """``lumirig calibrate DIR`` runs ``calibrate run DIR``; named subcommands stay."""
+
+    def parse_args(self, ctx, args):
+        if args and args[0] not in self.commands and not args[0].startswith("-"):
+            args = ["run", *args]
+        return super().parse_args(ctx, args)
+
+
+app = typer.Typer(cls=_RunByDefault, no_args_is_help=True,
+                  help="Calibrate the rig from a capture (lumirig calibrate DIR), check a "
+                       "calibration, detect targets in images.")
+
+
+def _config(config_file: Path | None):
+    from calibration.config import CalibrationConfig
+
+    path = config_file or CONFIGS / "calibration" / "default.toml"
+    _, config = load_any(path, expect="calibration")
+    assert isinstance(config, CalibrationConfig)
+    return config
+
+
+@app.command("run")
+def run(
+    capture_dir: Annotated[Path, typer.Argument(help="capture directory (after lumirig hdr)")],
+    out: Annotated[Path | None, typer.Option(
+        help="calibration file to write (default DIR/calibration/calibration.json)")] = None,
+    config_file: Annotated[Path | None, typer.Option(
+        "--config", help="calibration config (default configs/calibration/default.toml)")] = None,
+    intrinsics: Annotated[Path | None, typer.Option(
+        help="reuse this calibration's camera instead of the capture's intrinsics part")] = None,
+) -> None:
+    """Calibrate intrinsics, per-view poses and the turntable axis from a capture."""
+    from calibration.calibrate import run as calibrate
+
+    console = Console(soft_wrap=True)
+    config = _config(config_file)
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  console=console, transient=True) as bar:
+        tasks: dict[str, int] = {}
+
+        def tick(stage: str, done: int, total: int) -> None:
+            if stage not in tasks:
+                tasks[stage] = bar.add_task(f"detecting the {stage}", total=total)
+            bar.update(tasks[stage], completed=done)
+
+        outputs = calibrate(config, capture_dir, out, intrinsics, tick)
+    _summary(console, outputs)
+
+
+def _summary(console: Console, outputs) -> None:
+    from calibration.result import load
+
+    data = load(outputs.calibration)
+    cam, tt = data["camera"], data["turntable"]
+    state = "up to date" if outputs.up_to_date else "written"
+    console.print(f"{outputs.calibration}: {state}")
+    table = Table(title="calibration")
+    for col in ("quantity", "value", "standard deviation"):
+        table.add_column(col)
+    K = cam["K"]
+    std = cam.get("std", {})
+    table.add_row("focal length fx, fy", f"{K[0][0]:.2f}, {K[1][1]:.2f} px",
+                  f"{std.get('fx', float('nan')):.3f}, {std.get('fy', float('nan')):.3f} px")
+    table.add_row("principal point cx, cy", f"{K[0][2]:.2f}, {K[1][2]:.2f} px",
+                  f"{std.get('cx', float('nan')):.3f}, {std.get('cy', float('nan')):.3f} px")
+    table.add_row("distortion", f"{cam['distortion']['model']}", "-")
+    table.add_row("intrinsics reprojection RMS",
+                  f"{cam.get('reprojection_rms_px', float('nan')):.3f} px", "-")
+    table.add_row("turntable reprojection RMS", f"{tt['reprojection_rms_px']:.3f} px",
+                  f"{tt['points_used']} points, {tt['outliers']} outliers")
+    axis = tt["axis_direction_cam"]
+    table.add_row("axis direction (camera)", ", ".join(f"{a:.5f}" for a in axis),
+                  f"{tt['axis_direction_std_deg']:.4f} deg")
+    table.add_row("plate tilt on the axis", ", ".join(f"{a:.4f}" for a in tt["plate_tilt_deg"])
+                  + " deg", "-")
+    table.add_row("views", f"{len(data['views'])} posed", f"skipped: "
+                  f"{', '.join(outputs.skipped_views) or 'none'}")
+    console.print(table)
+    for plot in outputs.plots:
+        console.print(f"plot: {plot}")
 
 
 @app.command("detect")

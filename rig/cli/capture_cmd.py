@@ -166,10 +166,11 @@ def hdr(
     brackets = cap.brackets()
 
     def wanted(records) -> int:
+        if records[0].key.part == "intrinsics":
+            return 1
         return len(records[0].bracket_s) if records[0].bracket_s else len(plan.bracket.exposures_s)
 
-    complete = {v: r for v, r in brackets.items()
-                if v.part != "intrinsics" and len(r) == wanted(r)}
+    complete = {v: r for v, r in brackets.items() if len(r) == wanted(r)}
     merged = skipped = 0
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                   TimeRemainingColumn(), console=Console(soft_wrap=True)) as bar:

@@ -1,0 +1,192 @@
+"""The calibration stage: a capture directory in, ``calibration.json`` and plots out.
+
+Intrinsics come from the capture's intrinsics part (the free board in several poses), or from
+a stored calibration; the turntable model from the plate in every view of the lights and object
+parts. A calibration whose inputs, config and software version are unchanged is not redone.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from calibration import result
+from calibration.capture_views import AngleImage, angle_images, inputs_digest, targets
+from calibration.config import CalibrationConfig
+from calibration.detect import detect_board, detect_tags
+from calibration.intrinsics import Intrinsics, ViewPoints, calibrate_intrinsics
+from calibration.plots import residual_plot, view_plot
+from calibration.targets import Target
+from calibration.turntable import PlateView, RigSolution, adjust
+from rig import __version__
+from rig.capture_dir import CaptureDir
+from rig.errors import LumirigError
+
+log = logging.getLogger("lumirig.calibration")
+TURNTABLE_PARTS = ("lights", "object")
+
+
+@dataclass(frozen=True)
+class Outputs:
+    """What the stage wrote (or found up to date)."""
+
+    calibration: Path
+    plots: list[Path]
+    skipped_views: list[str]
+    up_to_date: bool
+
+
+def default_output(capture_dir: Path) -> Path:
+    """``DIR/calibration/calibration.json``."""
+    return Path(capture_dir) / "calibration" / "calibration.json"
+
+
+def run(config: CalibrationConfig, capture_dir: Path, out: Path | None = None,
+        intrinsics_from: Path | None = None, progress=None) -> Outputs:
+    """Calibrate the capture in ``capture_dir``; ``intrinsics_from`` reuses a stored
+    calibration's camera instead of the capture's intrinsics part. ``progress`` (optional) is
+    called with (stage, done, total)."""
+    capture = CaptureDir.open(capture_dir)
+    out = Path(out) if out is not None else default_output(capture_dir)
+    tg = targets(capture)
+    parts = TURNTABLE_PARTS if intrinsics_from is not None else ("intrinsics", *TURNTABLE_PARTS)
+    digest = inputs_digest(capture, parts)
+    stamp = {"inputs": digest, "config": config.model_dump(mode="json"),
+             "software": {"lumirig": __version__},
+             "intrinsics_from": None if intrinsics_from is None else str(intrinsics_from)}
+    if out.is_file():
+        try:
+            old = result.load(out)
+        except LumirigError:
+            old = {}
+        if all(old.get(k) == v for k, v in stamp.items()):
+            return Outputs(out, [out.parent / p for p in old.get("plots", [])],
+                           old.get("skipped_views", []), True)
+    tick = progress or (lambda *a: None)
+    skipped: list[str] = []
+    if intrinsics_from is not None:
+        stored = result.load(intrinsics_from)
+        camera = _stored_camera(stored)
+    else:
+        camera = _intrinsics(capture, tg, config, skipped, tick)
+    plate = Target.of("plate", tg.plate)
+    views = []
+    images = [img for part in TURNTABLE_PARTS for img in angle_images(capture, part)]
+    if not images:
+        raise LumirigError(f"{capture.root}: no HDR views of the lights or object parts under "
+                           "hdr/ (run `lumirig hdr` first)")
+    for k, image in enumerate(images):
+        found = detect_board(image.image, detect_tags(image.image, config.detection), plate,
+                             config.detection)
+        tick("plate", k + 1, len(images))
+        if len(found.ids) < config.detection.min_board_corners:
+            skipped.append(image.name)
+            log.warning("%s: %d plate corners, skipped", image.name, len(found.ids))
+            continue
+        views.append(PlateView(image.name, image.angle_deg, plate.corners[found.ids],
+                               found.uv))
+    if len(views) < 2:
+        raise LumirigError(f"{capture.root}: {len(views)} of {len(images)} turntable views show "
+                           f"at least {config.detection.min_board_corners} plate corners; at "
+                           f"least 2 needed (skipped: {', '.join(skipped)})")
+    rig = adjust(views, camera["K"], camera["dist"], config.solver.angle_prior_deg,
+                 config.solver.max_iterations, config.solver.outlier_sigma)
+    plots = [view_plot(out.parent / "turntable_views.png", rig.views, rig.view_rms_px,
+                       "turntable bundle adjustment: RMS per view")]
+    if camera.get("intrinsics") is not None:
+        intr: Intrinsics = camera["intrinsics"]
+        plots.append(residual_plot(out.parent / "intrinsics_residuals.png", intr.residual_uv,
+                                   intr.residuals, intr.width, intr.height, "intrinsics"))
+    data = {
+        "format_version": result.FORMAT_VERSION,
+        **stamp,
+        "capture": str(capture.root),
+        "camera": camera["json"],
+        "turntable": _turntable_json(rig),
+        "views": _views_json(rig, images),
+        "lights": [],
+        "skipped_views": skipped,
+        "plots": [p.name for p in plots],
+    }
+    result.write(out, data)
+    return Outputs(out, plots, skipped, False)
+
+
+def _intrinsics(capture: CaptureDir, tg, config: CalibrationConfig, skipped: list[str],
+                tick) -> dict[str, Any]:
+    if tg.board is None:
+        raise LumirigError(f"{capture.root / 'capture.json'}: configs.rig.targets.board: "
+                           "missing; the intrinsics part needs the board's description")
+    board = Target.of("board", tg.board)
+    images: list[AngleImage] = angle_images(capture, "intrinsics")
+    if not images:
+        raise LumirigError(f"{capture.root}: no HDR views of the intrinsics part under "
+                           "hdr/intrinsics (capture one, run `lumirig hdr`, or pass "
+                           "--intrinsics CALIBRATION.json)")
+    views = []
+    for k, image in enumerate(images):
+        found = detect_board(image.image, detect_tags(image.image, config.detection), board,
+                             config.detection)
+        tick("board", k + 1, len(images))
+        if len(found.ids) < config.detection.min_board_corners:
+            skipped.append(image.name)
+            log.warning("%s: %d board corners, skipped", image.name, len(found.ids))
+            continue
+        views.append(ViewPoints(image.name, board.corners[found.ids], found.uv))
+    first = images[0].image
+    intr = calibrate_intrinsics(views, first.width, first.height,
+                                config.solver.view_outlier_factor)
+    names = ["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"]
+    return {
+        "K": intr.K, "dist": intr.dist, "intrinsics": intr,
+        "json": {
+            "width": intr.width, "height": intr.height, "K": intr.K.tolist(),
+            "distortion": {"model": intr.model, "coefficients": intr.dist.tolist()},
+            "std": dict(zip(names, intr.std.tolist(), strict=False)),
+            "reprojection_rms_px": intr.rms_px, "view_rms_px": intr.view_rms_px,
+            "views_rejected": intr.rejected, "source": "intrinsics part",
+        },
+    }
+
+
+def _stored_camera(stored: dict[str, Any]) -> dict[str, Any]:
+    K, dist = result.camera_matrices(stored)
+    cam = dict(stored["camera"])
+    cam["source"] = "stored calibration"
+    return {"K": K, "dist": dist, "intrinsics": None, "json": cam}
+
+
+def _turntable_json(rig: RigSolution) -> dict[str, Any]:
+    return {
+        "cam_from_axis": rig.cam_from_axis.tolist(),
+        "axis_point_cam_m": rig.axis_point_cam.tolist(),
+        "axis_direction_cam": rig.axis_direction_cam.tolist(),
+        "axis_direction_std_deg": float(np.degrees(rig.axis_direction_std_rad)),
+        "plate_tilt_deg": np.degrees(rig.plate_tilt_rad).tolist(),
+        "plate_offset_m": rig.plate_offset_m.tolist(),
+        "reprojection_rms_px": rig.rms_px,
+        "pixel_sigma_px": rig.sigma_px,
+        "points_used": rig.points_used,
+        "outliers": rig.outliers,
+    }
+
+
+def _views_json(rig: RigSolution, images: list[AngleImage]) -> list[dict[str, Any]]:
+    by_name = {img.name: img for img in images}
+    out = []
+    for k, name in enumerate(rig.views):
+        img = by_name[name]
+        out.append({
+            "name": name, "part": img.part, "angle_index": img.angle_index,
+            "angle_deg_journal": img.angle_deg, "angle_deg": float(rig.angles_deg[k]),
+            "angle_std_deg": float(rig.angles_std_deg[k]),
+            "cam_from_object": rig.cam_from_object[k].tolist(),
+            "rotation_std_deg": np.degrees(rig.rotation_std_rad[k]).tolist(),
+            "centre_std_m": rig.centre_std_m[k].tolist(),
+            "reprojection_rms_px": rig.view_rms_px[k],
+        })
+    return out

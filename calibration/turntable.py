@@ -1,0 +1,364 @@
+"""Bundle adjustment of the turntable rig model with pyceres: poses, axis, angles, covariance.
+
+Model, for a plate point P (object frame, z = 0 on the plate top) seen in view i::
+
+    X_cam = R_ca Rz(theta_i) (R_ap P + t_ap) + t_ca
+
+``cam_from_axis`` (R_ca, t_ca): the axis frame has +z along the rotation axis and its origin
+on the axis in the plate's plane; ``axis_from_plate`` (R_ap = exp([a, b, 0]), t_ap = (x, y,
+0)): how the print sits on the axis (tilt and offset; its turn about the axis and its height
+are the angle's and the origin's gauge); ``theta_i`` the plate angle of view i, with the
+journaled angle as a Gaussian prior. Pixel residuals are in units of their standard deviation
+(estimated from the first solve), so (J^T J)^-1 is the covariance. Rotations are updated as
+``exp([w]) R0`` about the initial rotation, with the SO(3) left Jacobian. Every view is one
+cost function carrying all its residuals; its Jacobian comes from OpenCV's projection
+derivatives and the chain rule, vectorized over points. Outliers (beyond ``outlier_sigma``)
+are dropped and the problem solved again (a hard robust loss: a lost corner never pulls).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pyceres
+
+from rig.errors import LumirigError
+
+MIN_VIEW_POINTS = 6
+
+
+def hat(v: np.ndarray) -> np.ndarray:
+    """Skew matrices (..., 3, 3) of vectors (..., 3)."""
+    z = np.zeros(v.shape[:-1])
+    return np.stack([np.stack([z, -v[..., 2], v[..., 1]], -1),
+                     np.stack([v[..., 2], z, -v[..., 0]], -1),
+                     np.stack([-v[..., 1], v[..., 0], z], -1)], -2)
+
+
+def exp_so3(w: np.ndarray) -> np.ndarray:
+    """Rotation matrix (3, 3) of a rotation vector (3,)."""
+    import cv2
+
+    return cv2.Rodrigues(np.asarray(w, dtype=np.float64))[0]
+
+
+def left_jacobian(w: np.ndarray) -> np.ndarray:
+    """SO(3) left Jacobian (3, 3): d exp([w]) y / dw = -[exp([w]) y]_x J_l(w)."""
+    t = float(np.linalg.norm(w))
+    K = hat(np.asarray(w, dtype=np.float64))
+    if t < 1e-8:
+        return np.eye(3) + K / 2
+    return np.eye(3) + (1 - np.cos(t)) / t**2 * K + (t - np.sin(t)) / t**3 * K @ K
+
+
+def rot_z(theta: float) -> np.ndarray:
+    """Rotation (3, 3) about +z by ``theta`` rad."""
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+@dataclass(frozen=True)
+class PlateView:
+    """A turntable view: ``name``, the journaled angle ``angle_deg``, plate points ``obj``
+    (N, 3) in the object frame and their pixels ``uv`` (N, 2)."""
+
+    name: str
+    angle_deg: float
+    obj: np.ndarray
+    uv: np.ndarray
+
+
+@dataclass
+class RigState:
+    """The model's parameters: rotation references and their updates, translations, angles."""
+
+    R_ca0: np.ndarray
+    w_ca: np.ndarray
+    t_ca: np.ndarray
+    tilt: np.ndarray
+    t_ap: np.ndarray
+    theta: list[np.ndarray]
+
+    def rot_ca(self) -> np.ndarray:
+        """Camera-from-axis rotation (3, 3)."""
+        return exp_so3(self.w_ca) @ self.R_ca0
+
+    def rot_ap(self) -> np.ndarray:
+        """Axis-from-plate rotation (3, 3)."""
+        return exp_so3(np.r_[self.tilt, 0.0])
+
+    def cam_from_object(self, i: int) -> np.ndarray:
+        """4x4 camera-from-object transform of view i."""
+        Rz = rot_z(float(self.theta[i][0]))
+        R = self.rot_ca() @ Rz @ self.rot_ap()
+        t = self.rot_ca() @ Rz @ np.r_[self.t_ap, 0.0] + self.t_ca
+        out = np.eye(4)
+        out[:3, :3], out[:3, 3] = R, t
+        return out
+
+
+class ViewCost(pyceres.CostFunction):
+    """Residuals (2N,) of one view in standard deviations, with Jacobians for the blocks
+    (w_ca 3, t_ca 3, tilt 2, t_ap 2, theta 1)."""
+
+    def __init__(self, view: PlateView, R_ca0: np.ndarray, K: np.ndarray, dist: np.ndarray,
+                 sigma_px: float) -> None:
+        super().__init__()
+        self.set_num_residuals(2 * len(view.uv))
+        self.set_parameter_block_sizes([3, 3, 2, 2, 1])
+        self.view, self.R_ca0, self.K, self.dist, self.sigma = view, R_ca0, K, dist, sigma_px
+
+    def Evaluate(self, parameters, residuals, jacobians) -> bool:  # noqa: N802 (pyceres API)
+        r, jac = self.evaluate(*parameters)
+        residuals[:] = r
+        if jacobians is not None:
+            for k, block in enumerate(jac):
+                if jacobians[k] is not None:
+                    jacobians[k][:] = block.ravel()
+        return True
+
+    def evaluate(self, w_ca, t_ca, tilt, t_ap, theta):
+        """Residuals (2N,) and the Jacobian blocks (2N, size) at these parameters."""
+        import cv2
+
+        P = self.view.obj
+        R_ap = exp_so3(np.r_[tilt, 0.0])
+        X_axis = P @ R_ap.T + np.r_[t_ap, 0.0]
+        Rz = rot_z(float(theta[0]))
+        X_rot = X_axis @ Rz.T
+        R_ca = exp_so3(w_ca) @ self.R_ca0
+        X_cam = X_rot @ R_ca.T + t_ca
+        uv, J = cv2.projectPoints(X_cam.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), self.K,
+                                  self.dist)
+        n = len(P)
+        res = ((uv.reshape(-1, 2) - self.view.uv) / self.sigma).ravel()
+        d_uv_dX = J[:, 3:6].reshape(n, 2, 3) / self.sigma
+        d_w_ca = -hat(X_cam - t_ca) @ left_jacobian(w_ca)
+        RcRz = R_ca @ Rz
+        d_tilt = RcRz @ (-hat(P @ R_ap.T) @ left_jacobian(np.r_[tilt, 0.0])[:, :2])
+        d_tap = np.broadcast_to(RcRz[:, :2], (n, 3, 2))
+        d_theta = (R_ca @ np.cross([0.0, 0.0, 1.0], X_rot).T).T[:, :, None]
+        blocks = [d_uv_dX @ d_w_ca, np.broadcast_to(d_uv_dX, (n, 2, 3)), d_uv_dX @ d_tilt,
+                  d_uv_dX @ d_tap, d_uv_dX @ d_theta]
+        return res, [np.ascontiguousarray(b).reshape(2 * n, -1) for b in blocks]
+
+
+class AnglePrior(pyceres.CostFunction):
+    """(theta - journaled) / sigma for one view, a residual of its own."""
+
+    def __init__(self, angle_rad: float, sigma_rad: float) -> None:
+        super().__init__()
+        self.set_num_residuals(1)
+        self.set_parameter_block_sizes([1])
+        self.angle, self.sigma = angle_rad, sigma_rad
+
+    def Evaluate(self, parameters, residuals, jacobians) -> bool:  # noqa: N802 (pyceres API)
+        residuals[0] = (parameters[0][0] - self.angle) / self.sigma
+        if jacobians is not None and jacobians[0] is not None:
+            jacobians[0][0] = 1.0 / self.sigma
+        return True
+
+
+@dataclass(frozen=True)
+class RigSolution:
+    """The adjusted rig: per view ``cam_from_object`` (4x4) with the standard deviations of
+    its rotation (rad, as a rotation vector in the camera frame) and of the camera centre in the
+    object frame (m); the axis in the camera frame (point, direction) with the direction's
+    standard deviation (rad); the plate's tilt (rad) and offset (m) on the axis; the angles
+    (deg) and their standard deviations; RMS reprojection error and per-view RMS (px); points
+    used and dropped as outliers; the pixel standard deviation the residuals were scaled by."""
+
+    views: list[str]
+    cam_from_object: list[np.ndarray]
+    rotation_std_rad: list[np.ndarray]
+    centre_std_m: list[np.ndarray]
+    axis_point_cam: np.ndarray
+    axis_direction_cam: np.ndarray
+    axis_direction_std_rad: float
+    cam_from_axis: np.ndarray
+    plate_tilt_rad: np.ndarray
+    plate_offset_m: np.ndarray
+    angles_deg: np.ndarray
+    angles_std_deg: np.ndarray
+    rms_px: float
+    view_rms_px: list[float]
+    points_used: int
+    outliers: int
+    sigma_px: float
+
+
+def initial_state(views: list[PlateView], K: np.ndarray, dist: np.ndarray) -> RigState:
+    """Start from the PnP pose of the view with most points, the plate on the axis."""
+    import cv2
+
+    best = max(range(len(views)), key=lambda i: len(views[i].uv))
+    v = views[best]
+    ok, rvec, tvec = cv2.solvePnP(v.obj, v.uv, K, dist, flags=cv2.SOLVEPNP_ITERATIVE)
+    if not ok:
+        raise LumirigError(f"calibration: no pose could be found for view {v.name}")
+    R = cv2.Rodrigues(rvec)[0] @ rot_z(np.radians(v.angle_deg)).T
+    return RigState(R, np.zeros(3), tvec.ravel().astype(np.float64), np.zeros(2), np.zeros(2),
+                    [np.array([np.radians(w.angle_deg)]) for w in views])
+
+
+def adjust(views: list[PlateView], K: np.ndarray, dist: np.ndarray, angle_sigma_deg: float,
+           max_iterations: int = 100, outlier_sigma: float = 5.0) -> RigSolution:
+    """Adjust the rig model to the views (at least 2 with 6 points or more); points beyond
+    ``outlier_sigma`` standard deviations are dropped."""
+    views = [v for v in views if len(v.uv) >= MIN_VIEW_POINTS]
+    if len(views) < 2:
+        raise LumirigError(f"calibration: {len(views)} turntable views with at least "
+                           f"{MIN_VIEW_POINTS} plate corners; at least 2 needed")
+    state = initial_state(views, K, dist)
+    sigma = 1.0
+    outliers = 0
+    for _ in range(3):
+        _solve(views, state, K, dist, sigma, angle_sigma_deg, max_iterations)
+        residuals = [_pixel_residuals(v, state, K, dist, i) for i, v in enumerate(views)]
+        flat = np.concatenate(residuals).ravel()
+        new_sigma = max(float(np.sqrt(np.mean(flat**2))), 1e-3)
+        keep = [np.abs(r).max(axis=1) <= outlier_sigma * new_sigma for r in residuals]
+        dropped = sum(int((~k).sum()) for k in keep)
+        converged = dropped == 0 and abs(new_sigma / sigma - 1) < 0.05
+        sigma = new_sigma
+        if dropped:
+            outliers += dropped
+            views = [PlateView(v.name, v.angle_deg, v.obj[k], v.uv[k])
+                     for v, k in zip(views, keep, strict=True)]
+        if converged:
+            break
+    problem, blocks = _solve(views, state, K, dist, sigma, angle_sigma_deg, max_iterations)
+    return _solution(views, state, K, dist, problem, blocks, sigma, outliers)
+
+
+def _solve(views, state: RigState, K, dist, sigma, angle_sigma_deg, max_iterations):
+    problem = pyceres.Problem()
+    costs = []
+    for i, v in enumerate(views):
+        cost = ViewCost(v, state.R_ca0, K, dist, sigma)
+        prior = AnglePrior(np.radians(v.angle_deg), np.radians(angle_sigma_deg))
+        costs += [cost, prior]
+        problem.add_residual_block(cost, None, [state.w_ca, state.t_ca, state.tilt,
+                                                state.t_ap, state.theta[i]])
+        problem.add_residual_block(prior, None, [state.theta[i]])
+    options = pyceres.SolverOptions()
+    options.linear_solver_type = pyceres.LinearSolverType.DENSE_QR
+    options.max_num_iterations = max_iterations
+    options.function_tolerance = 1e-12
+    options.parameter_tolerance = 1e-12
+    options.gradient_tolerance = 1e-12
+    summary = pyceres.SolverSummary()
+    pyceres.solve(options, problem, summary)
+    return problem, costs
+
+
+def _pixel_residuals(view: PlateView, state: RigState, K, dist, i: int) -> np.ndarray:
+    import cv2
+
+    T = state.cam_from_object(i)
+    uv, _ = cv2.projectPoints(view.obj @ T[:3, :3].T + T[:3, 3], np.zeros(3), np.zeros(3),
+                              K, dist)
+    return uv.reshape(-1, 2) - view.uv
+
+
+def _solution(views, state: RigState, K, dist, problem, costs, sigma, outliers) -> RigSolution:
+    blocks = [state.w_ca, state.t_ca, state.tilt, state.t_ap]
+    pairs = []
+    for i, a in enumerate(blocks):
+        pairs += [(a, b) for b in blocks[i:]]
+        pairs += [(a, th) for th in state.theta]
+    pairs += [(th, th) for th in state.theta]
+    cov = pyceres.Covariance(pyceres.CovarianceOptions())
+    if not cov.compute(pairs, problem):
+        raise LumirigError("calibration: the rig model's covariance is rank deficient (are "
+                           "the views all at one angle?)")
+    sizes = [3, 3, 2, 2, 1]
+
+    def joint(i: int) -> np.ndarray:
+        """Covariance (11, 11) of (w_ca, t_ca, tilt, t_ap, theta_i)."""
+        group = [*blocks, state.theta[i]]
+        out = np.zeros((11, 11))
+        offs = np.cumsum([0, *sizes])
+        for a in range(5):
+            for b in range(5):
+                x, y = (a, b) if a <= b else (b, a)
+                block = np.asarray(cov.get_covariance_block(group[x], group[y]))
+                block = block if a <= b else block.T
+                out[offs[a]:offs[a + 1], offs[b]:offs[b + 1]] = block
+        return out
+
+    base = np.concatenate([state.w_ca, state.t_ca, state.tilt, state.t_ap])
+    poses, rot_std, centre_std, view_rms = [], [], [], []
+    residuals = []
+    for i, v in enumerate(views):
+        T = state.cam_from_object(i)
+        poses.append(T)
+        C = joint(i)
+        J_rot, J_c = _derived_jacobians(state, i, base)
+        rot_std.append(np.sqrt(np.maximum(np.diag(J_rot @ C @ J_rot.T), 0)))
+        centre_std.append(np.sqrt(np.maximum(np.diag(J_c @ C @ J_c.T), 0)))
+        r = _pixel_residuals(v, state, K, dist, i)
+        residuals.append(r)
+        view_rms.append(float(np.sqrt((r**2).sum(axis=1).mean())))
+    flat = np.concatenate(residuals)
+    R_ca = state.rot_ca()
+    C_w = np.asarray(cov.get_covariance_block(state.w_ca, state.w_ca))
+    d_dir = -hat(R_ca[:, 2]) @ left_jacobian(state.w_ca)
+    dir_cov = d_dir @ C_w @ d_dir.T
+    cam_from_axis = np.eye(4)
+    cam_from_axis[:3, :3], cam_from_axis[:3, 3] = R_ca, state.t_ca
+    theta_std = np.array([np.sqrt(np.asarray(cov.get_covariance_block(t, t))[0, 0])
+                          for t in state.theta])
+    return RigSolution(
+        views=[v.name for v in views], cam_from_object=poses, rotation_std_rad=rot_std,
+        centre_std_m=centre_std, axis_point_cam=state.t_ca.copy(),
+        axis_direction_cam=R_ca[:, 2].copy(),
+        axis_direction_std_rad=float(np.sqrt(max(np.trace(dir_cov), 0.0))),
+        cam_from_axis=cam_from_axis, plate_tilt_rad=state.tilt.copy(),
+        plate_offset_m=state.t_ap.copy(),
+        angles_deg=np.degrees([float(t[0]) for t in state.theta]),
+        angles_std_deg=np.degrees(theta_std),
+        rms_px=float(np.sqrt((flat**2).sum(axis=1).mean())), view_rms_px=view_rms,
+        points_used=len(flat), outliers=outliers, sigma_px=sigma,
+    )
+
+
+def _derived_jacobians(state: RigState, i: int, base: np.ndarray,
+                       step: float = 1e-7) -> tuple[np.ndarray, np.ndarray]:
+    """Jacobians (3, 11) of view i's rotation error vector (camera frame, rad) and camera
+    centre in the object frame (m) with respect to (w_ca, t_ca, tilt, t_ap, theta_i), by
+    central differences of the closed-form pose (a handful of 3x3 products)."""
+    x0 = np.r_[base, state.theta[i]]
+    T0 = _pose_at(state, x0)
+    J_rot = np.zeros((3, 11))
+    J_c = np.zeros((3, 11))
+    for k in range(11):
+        d = np.zeros(11)
+        d[k] = step
+        Tp, Tm = _pose_at(state, x0 + d), _pose_at(state, x0 - d)
+        J_rot[:, k] = (_vee(Tp[:3, :3] @ T0[:3, :3].T) - _vee(Tm[:3, :3] @ T0[:3, :3].T)) / (
+            2 * step)
+        J_c[:, k] = (_centre(Tp) - _centre(Tm)) / (2 * step)
+    return J_rot, J_c
+
+
+def _pose_at(state: RigState, x: np.ndarray) -> np.ndarray:
+    R_ca = exp_so3(x[0:3]) @ state.R_ca0
+    R_ap = exp_so3(np.r_[x[6:8], 0.0])
+    Rz = rot_z(float(x[10]))
+    T = np.eye(4)
+    T[:3, :3] = R_ca @ Rz @ R_ap
+    T[:3, 3] = R_ca @ Rz @ np.r_[x[8:10], 0.0] + x[3:6]
+    return T
+
+
+def _vee(R: np.ndarray) -> np.ndarray:
+    """Rotation vector of a rotation close to the identity (exact to first order, without
+    the loss of precision of an arccos)."""
+    A = (R - R.T) / 2
+    return np.array([A[2, 1], A[0, 2], A[1, 0]])
+
+
+def _centre(T: np.ndarray) -> np.ndarray:
+    return -T[:3, :3].T @ T[:3, 3]

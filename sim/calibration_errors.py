@@ -1,0 +1,58 @@
+"""A calibration (``calibration.json``, read as plain JSON) against the simulator's truth.
+
+Used by the evaluation and the tests only. Rotation errors are the angle of ``R_est R_true^T``;
+a z-score divides each component of the error (rotation vector in the camera frame, camera
+centre in the object frame) by the standard deviation the calibration reported.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+
+def _rotvec(R: np.ndarray) -> np.ndarray:
+    import cv2
+
+    return cv2.Rodrigues(np.asarray(R, dtype=np.float64))[0].ravel()
+
+
+def _centre(T: np.ndarray) -> np.ndarray:
+    return -T[:3, :3].T @ T[:3, 3]
+
+
+def calibration_errors(calib: dict[str, Any], truth: dict[str, Any]) -> dict[str, Any]:
+    """Errors of intrinsics, per-view poses and axis, and how well the reported standard
+    deviations cover them."""
+    cam, tcam = calib["camera"], truth["camera"]
+    K, Kt = np.array(cam["K"]), np.array(tcam["K"])
+    views = {v["angle_deg"]: np.array(v["cam_from_object"]) for v in truth["views"]}
+    truth_by_index = list(views.values())
+    rot_err, centre_err, z_rot, z_centre = [], [], [], []
+    for v in calib["views"]:
+        T = np.array(v["cam_from_object"])
+        Tt = truth_by_index[v["angle_index"]]
+        dr = _rotvec(T[:3, :3] @ Tt[:3, :3].T)
+        dc = _centre(T) - _centre(Tt)
+        rot_err.append(np.degrees(np.linalg.norm(dr)))
+        centre_err.append(1000 * np.linalg.norm(dc))
+        z_rot.append(dr / np.radians(np.maximum(v["rotation_std_deg"], 1e-12)))
+        z_centre.append(dc / np.maximum(v["centre_std_m"], 1e-15))
+    axis_true = np.array(tcam["cam_from_world"])[:3, :3] @ np.array(
+        truth["turntable_axis"]["direction_world"])
+    axis = np.array(calib["turntable"]["axis_direction_cam"])
+    axis_err = np.degrees(np.arccos(np.clip(axis @ axis_true, -1.0, 1.0)))
+    z = np.abs(np.concatenate([np.ravel(z_rot), np.ravel(z_centre)]))
+    return {
+        "intrinsics_rms_px": cam.get("reprojection_rms_px"),
+        "reprojection_rms_px": calib["turntable"]["reprojection_rms_px"],
+        "focal_rel_err": float(max(abs(K[0, 0] / Kt[0, 0] - 1), abs(K[1, 1] / Kt[1, 1] - 1))),
+        "principal_point_err_px": float(np.linalg.norm(K[:2, 2] - Kt[:2, 2])),
+        "rotation_err_deg_max": float(max(rot_err)),
+        "center_err_mm_max": float(max(centre_err)),
+        "axis_err_deg": float(axis_err),
+        "axis_z": float(axis_err / max(calib["turntable"]["axis_direction_std_deg"], 1e-12)),
+        "within_3_sigma": float((z < 3).mean()),
+        "views": len(calib["views"]),
+    }
