@@ -18,7 +18,7 @@ from calibration import result
 from calibration.capture_views import AngleImage, angle_images, inputs_digest, targets
 from calibration.config import CalibrationConfig
 from calibration.detect import detect_board, detect_tags
-from calibration.intrinsics import Intrinsics, ViewPoints, calibrate_intrinsics
+from calibration.intrinsics import ViewPoints, calibrate_intrinsics
 from calibration.plots import residual_plot, view_plot
 from calibration.targets import Target
 from calibration.turntable import PlateView, RigSolution, adjust
@@ -93,12 +93,17 @@ def run(config: CalibrationConfig, capture_dir: Path, out: Path | None = None,
         raise LumirigError(f"{capture.root}: {len(views)} of {len(images)} turntable views show "
                            f"at least {config.detection.min_board_corners} plate corners; at "
                            f"least 2 needed (skipped: {', '.join(skipped)})")
-    rig = adjust(views, camera["K"], camera["dist"], config.solver.angle_prior_deg,
-                 config.solver.max_iterations, config.solver.outlier_sigma)
+    intr = camera.get("intrinsics")
+    boards = [] if intr is None else intr.board_views
+    rig = adjust(views, camera["K"], camera["dist"], config.solver.angle_prior_deg, boards,
+                 refine_intrinsics=intr is not None and config.solver.refine_intrinsics,
+                 max_iterations=config.solver.max_iterations,
+                 outlier_sigma=config.solver.outlier_sigma)
+    if rig.intrinsics_std.any():
+        camera["json"] = _camera_json(camera["json"], rig)
     plots = [view_plot(out.parent / "turntable_views.png", rig.views, rig.view_rms_px,
                        "turntable bundle adjustment: RMS per view")]
-    if camera.get("intrinsics") is not None:
-        intr: Intrinsics = camera["intrinsics"]
+    if intr is not None:
         plots.append(residual_plot(out.parent / "intrinsics_residuals.png", intr.residual_uv,
                                    intr.residuals, intr.width, intr.height, "intrinsics"))
     data = {
@@ -151,6 +156,21 @@ def _intrinsics(capture: CaptureDir, tg, config: CalibrationConfig, skipped: lis
             "views_rejected": intr.rejected, "source": "intrinsics part",
         },
     }
+
+
+def _camera_json(first: dict[str, Any], rig: RigSolution) -> dict[str, Any]:
+    """The camera after the joint adjustment, keeping the board-only figures beside it."""
+    n = len(rig.intrinsics) - 4
+    names = ["fx", "fy", "cx", "cy", *["k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"][:n]]
+    fx, fy, cx, cy = rig.intrinsics[:4]
+    return {**first, "K": [[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]],
+            "distortion": {"model": first["distortion"]["model"],
+                           "coefficients": rig.intrinsics[4:].tolist()},
+            "std": dict(zip(names, rig.intrinsics_std.tolist(), strict=True)),
+            "board_only": {"K": first["K"], "distortion": first["distortion"],
+                           "std": first["std"]},
+            "reprojection_rms_px": rig.board_rms_px,
+            "source": "intrinsics part, refined jointly with the turntable views"}
 
 
 def _stored_camera(stored: dict[str, Any]) -> dict[str, Any]:

@@ -49,6 +49,9 @@ class Solver(StrictModel):
         3.0, gt=1, le=100, description="board views whose RMS exceeds this times the median "
         "are dropped from the intrinsics"
     )
+    refine_intrinsics: bool = Field(
+        True, description="refine the intrinsics jointly with the turntable views"
+    )
     angle_prior_deg: float = Field(
         0.05, gt=0, le=90, description="standard deviation of a journaled turntable angle, deg"
     )

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from calibration.turntable import BoardView
 from rig.errors import LumirigError
 
 MIN_VIEWS = 3
@@ -33,8 +34,8 @@ class Intrinsics:
     """A calibrated camera: ``K`` (3, 3) px, ``dist`` (5,) or (8,) OpenCV coefficients,
     ``width`` and ``height`` px, ``std`` standard deviations of (fx, fy, cx, cy, dist...),
     ``rms_px`` over all used points, per-view RMS, the views used and rejected, the residuals
-    (M, 2) px at ``residual_uv`` (M, 2) for plots, and the pose (rvec, tvec) of each used
-    view."""
+    (M, 2) px at ``residual_uv`` (M, 2) for plots, and each used view with its pose, to
+    start a joint adjustment from."""
 
     K: np.ndarray
     dist: np.ndarray
@@ -47,7 +48,7 @@ class Intrinsics:
     rejected: dict[str, str]
     residuals: np.ndarray
     residual_uv: np.ndarray
-    poses: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    board_views: list[BoardView] = field(default_factory=list)
 
 
 def _fit(views: list[ViewPoints], size: tuple[int, int], rational: bool):
@@ -70,6 +71,8 @@ def _fit(views: list[ViewPoints], size: tuple[int, int], rational: bool):
 def calibrate_intrinsics(views: list[ViewPoints], width: int, height: int,
                          outlier_factor: float = 3.0) -> Intrinsics:
     """Calibrate from the views (each with at least 8 points; at least 3 views)."""
+    import cv2
+
     rejected = {v.name: f"{len(v.uv)} corners (< {MIN_POINTS})" for v in views
                 if len(v.uv) < MIN_POINTS}
     usable = [v for v in views if len(v.uv) >= MIN_POINTS]
@@ -107,6 +110,7 @@ def calibrate_intrinsics(views: list[ViewPoints], width: int, height: int,
         view_rms_px={v.name: float(r) for v, r in zip(usable, per_view, strict=True)},
         rejected=rejected, residuals=res,
         residual_uv=np.concatenate([v.uv for v in usable]),
-        poses={v.name: (np.asarray(r).ravel(), np.asarray(t).ravel())
-               for v, r, t in zip(usable, rvecs, tvecs, strict=True)},
+        board_views=[BoardView(v.name, v.obj, v.uv, cv2.Rodrigues(np.asarray(r))[0],
+                               np.asarray(t).ravel()) for v, r, t in zip(usable, rvecs, tvecs,
+                                                                         strict=True)],
     )

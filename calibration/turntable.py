@@ -8,8 +8,11 @@ Model, for a plate point P (object frame, z = 0 on the plate top) seen in view i
 on the axis in the plate's plane; ``axis_from_plate`` (R_ap = exp([a, b, 0]), t_ap = (x, y,
 0)): how the print sits on the axis (tilt and offset; its turn about the axis and its height
 are the angle's and the origin's gauge); ``theta_i`` the plate angle of view i, with the
-journaled angle as a Gaussian prior. Pixel residuals are in units of their standard deviation
-(estimated from the first solve), so (J^T J)^-1 is the covariance. Rotations are updated as
+journaled angle as a Gaussian prior. Optionally the intrinsics (fx, fy, cx, cy, distortion) are
+refined jointly with the free-board views of the intrinsics part (each with its own pose), so
+that the poses' covariance carries the camera's uncertainty. Pixel residuals are in units of
+their standard deviation (estimated per target from the previous solve), so (J^T J)^-1 is the
+covariance. Rotations are updated as
 ``exp([w]) R0`` about the initial rotation, with the SO(3) left Jacobian. Every view is one
 cost function carrying all its residuals; its Jacobian comes from OpenCV's projection
 derivatives and the chain rule, vectorized over points. Outliers (beyond ``outlier_sigma``)
@@ -69,6 +72,19 @@ class PlateView:
     uv: np.ndarray
 
 
+@dataclass(frozen=True)
+class BoardView:
+    """An intrinsics view: ``name``, board points ``obj`` (N, 3) in the board frame, their
+    pixels ``uv`` (N, 2), and the initial board rotation ``R0`` (3, 3) and translation ``t0``
+    (3,) in the camera frame."""
+
+    name: str
+    obj: np.ndarray
+    uv: np.ndarray
+    R0: np.ndarray
+    t0: np.ndarray
+
+
 @dataclass
 class RigState:
     """The model's parameters: rotation references and their updates, translations, angles."""
@@ -79,6 +95,9 @@ class RigState:
     tilt: np.ndarray
     t_ap: np.ndarray
     theta: list[np.ndarray]
+    intr: np.ndarray
+    w_b: list[np.ndarray]
+    t_b: list[np.ndarray]
 
     def rot_ca(self) -> np.ndarray:
         """Camera-from-axis rotation (3, 3)."""
@@ -87,6 +106,12 @@ class RigState:
     def rot_ap(self) -> np.ndarray:
         """Axis-from-plate rotation (3, 3)."""
         return exp_so3(np.r_[self.tilt, 0.0])
+
+    def board_pose(self, i: int, board: BoardView) -> np.ndarray:
+        """4x4 camera-from-board transform of free-board view i."""
+        out = np.eye(4)
+        out[:3, :3], out[:3, 3] = exp_so3(self.w_b[i]) @ board.R0, self.t_b[i]
+        return out
 
     def cam_from_object(self, i: int) -> np.ndarray:
         """4x4 camera-from-object transform of view i."""
@@ -98,16 +123,31 @@ class RigState:
         return out
 
 
-class ViewCost(pyceres.CostFunction):
-    """Residuals (2N,) of one view in standard deviations, with Jacobians for the blocks
-    (w_ca 3, t_ca 3, tilt 2, t_ap 2, theta 1)."""
+def camera_of(intr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """K (3, 3) and distortion of an intrinsics block (fx, fy, cx, cy, k1, k2, p1, p2, k3...)."""
+    K = np.array([[intr[0], 0.0, intr[2]], [0.0, intr[1], intr[3]], [0.0, 0.0, 1.0]])
+    return K, np.asarray(intr[4:], dtype=np.float64)
 
-    def __init__(self, view: PlateView, R_ca0: np.ndarray, K: np.ndarray, dist: np.ndarray,
-                 sigma_px: float) -> None:
+
+def _project(X_cam: np.ndarray, intr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels (N, 2) of camera-frame points and OpenCV's Jacobian (2N, 10 + d): columns
+    d/d(rvec, tvec) of a zero pose (tvec's are d/dX), then d/d(fx, fy, cx, cy, dist...)."""
+    import cv2
+
+    K, dist = camera_of(intr)
+    uv, J = cv2.projectPoints(X_cam.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K, dist)
+    return uv.reshape(-1, 2), J
+
+
+class ViewCost(pyceres.CostFunction):
+    """Residuals (2N,) of one turntable view in standard deviations, with Jacobians for the
+    blocks (intrinsics 4 + d, w_ca 3, t_ca 3, tilt 2, t_ap 2, theta 1)."""
+
+    def __init__(self, view: PlateView, R_ca0: np.ndarray, n_intr: int, sigma_px: float) -> None:
         super().__init__()
         self.set_num_residuals(2 * len(view.uv))
-        self.set_parameter_block_sizes([3, 3, 2, 2, 1])
-        self.view, self.R_ca0, self.K, self.dist, self.sigma = view, R_ca0, K, dist, sigma_px
+        self.set_parameter_block_sizes([n_intr, 3, 3, 2, 2, 1])
+        self.view, self.R_ca0, self.sigma = view, R_ca0, sigma_px
 
     def Evaluate(self, parameters, residuals, jacobians) -> bool:  # noqa: N802 (pyceres API)
         r, jac = self.evaluate(*parameters)
@@ -118,10 +158,8 @@ class ViewCost(pyceres.CostFunction):
                     jacobians[k][:] = block.ravel()
         return True
 
-    def evaluate(self, w_ca, t_ca, tilt, t_ap, theta):
+    def evaluate(self, intr, w_ca, t_ca, tilt, t_ap, theta):
         """Residuals (2N,) and the Jacobian blocks (2N, size) at these parameters."""
-        import cv2
-
         P = self.view.obj
         R_ap = exp_so3(np.r_[tilt, 0.0])
         X_axis = P @ R_ap.T + np.r_[t_ap, 0.0]
@@ -129,19 +167,45 @@ class ViewCost(pyceres.CostFunction):
         X_rot = X_axis @ Rz.T
         R_ca = exp_so3(w_ca) @ self.R_ca0
         X_cam = X_rot @ R_ca.T + t_ca
-        uv, J = cv2.projectPoints(X_cam.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), self.K,
-                                  self.dist)
+        uv, J = _project(X_cam, intr)
         n = len(P)
-        res = ((uv.reshape(-1, 2) - self.view.uv) / self.sigma).ravel()
+        res = ((uv - self.view.uv) / self.sigma).ravel()
         d_uv_dX = J[:, 3:6].reshape(n, 2, 3) / self.sigma
         d_w_ca = -hat(X_cam - t_ca) @ left_jacobian(w_ca)
         RcRz = R_ca @ Rz
         d_tilt = RcRz @ (-hat(P @ R_ap.T) @ left_jacobian(np.r_[tilt, 0.0])[:, :2])
         d_tap = np.broadcast_to(RcRz[:, :2], (n, 3, 2))
         d_theta = (R_ca @ np.cross([0.0, 0.0, 1.0], X_rot).T).T[:, :, None]
-        blocks = [d_uv_dX @ d_w_ca, np.broadcast_to(d_uv_dX, (n, 2, 3)), d_uv_dX @ d_tilt,
-                  d_uv_dX @ d_tap, d_uv_dX @ d_theta]
+        blocks = [J[:, 6:] / self.sigma, d_uv_dX @ d_w_ca, np.broadcast_to(d_uv_dX, (n, 2, 3)),
+                  d_uv_dX @ d_tilt, d_uv_dX @ d_tap, d_uv_dX @ d_theta]
         return res, [np.ascontiguousarray(b).reshape(2 * n, -1) for b in blocks]
+
+
+class BoardCost(pyceres.CostFunction):
+    """Residuals (2N,) of one free-board view in standard deviations, with Jacobians for the
+    blocks (intrinsics 4 + d, w 3, t 3); the board pose is ``exp([w]) R0``, t."""
+
+    def __init__(self, view: BoardView, n_intr: int, sigma_px: float) -> None:
+        super().__init__()
+        self.set_num_residuals(2 * len(view.uv))
+        self.set_parameter_block_sizes([n_intr, 3, 3])
+        self.view, self.sigma = view, sigma_px
+
+    def Evaluate(self, parameters, residuals, jacobians) -> bool:  # noqa: N802 (pyceres API)
+        intr, w, t = parameters
+        R = exp_so3(w) @ self.view.R0
+        X_cam = self.view.obj @ R.T + t
+        uv, J = _project(X_cam, intr)
+        n = len(X_cam)
+        residuals[:] = ((uv - self.view.uv) / self.sigma).ravel()
+        if jacobians is not None:
+            d_uv_dX = J[:, 3:6].reshape(n, 2, 3) / self.sigma
+            blocks = [J[:, 6:] / self.sigma, d_uv_dX @ (-hat(X_cam - t) @ left_jacobian(w)),
+                      d_uv_dX]
+            for k, block in enumerate(blocks):
+                if jacobians[k] is not None:
+                    jacobians[k][:] = np.ascontiguousarray(block).ravel()
+        return True
 
 
 class AnglePrior(pyceres.CostFunction):
@@ -167,7 +231,9 @@ class RigSolution:
     object frame (m); the axis in the camera frame (point, direction) with the direction's
     standard deviation (rad); the plate's tilt (rad) and offset (m) on the axis; the angles
     (deg) and their standard deviations; RMS reprojection error and per-view RMS (px); points
-    used and dropped as outliers; the pixel standard deviation the residuals were scaled by."""
+    used and dropped as outliers; the pixel standard deviation the plate residuals were scaled
+    by; the intrinsics block (fx, fy, cx, cy, dist...) and its standard deviations (zero when
+    held fixed) and the free-board views' RMS (px) when they took part."""
 
     views: list[str]
     cam_from_object: list[np.ndarray]
@@ -186,9 +252,13 @@ class RigSolution:
     points_used: int
     outliers: int
     sigma_px: float
+    intrinsics: np.ndarray
+    intrinsics_std: np.ndarray
+    board_rms_px: float | None
 
 
-def initial_state(views: list[PlateView], K: np.ndarray, dist: np.ndarray) -> RigState:
+def initial_state(views: list[PlateView], boards: list[BoardView], K: np.ndarray,
+                  dist: np.ndarray) -> RigState:
     """Start from the PnP pose of the view with most points, the plate on the axis."""
     import cv2
 
@@ -199,49 +269,68 @@ def initial_state(views: list[PlateView], K: np.ndarray, dist: np.ndarray) -> Ri
         raise LumirigError(f"calibration: no pose could be found for view {v.name}")
     R = cv2.Rodrigues(rvec)[0] @ rot_z(np.radians(v.angle_deg)).T
     return RigState(R, np.zeros(3), tvec.ravel().astype(np.float64), np.zeros(2), np.zeros(2),
-                    [np.array([np.radians(w.angle_deg)]) for w in views])
+                    [np.array([np.radians(w.angle_deg)]) for w in views],
+                    np.r_[K[0, 0], K[1, 1], K[0, 2], K[1, 2], dist].astype(np.float64),
+                    [np.zeros(3) for _ in boards], [b.t0.astype(np.float64).copy() for b in boards])
 
 
 def adjust(views: list[PlateView], K: np.ndarray, dist: np.ndarray, angle_sigma_deg: float,
+           boards: list[BoardView] | None = None, refine_intrinsics: bool = False,
            max_iterations: int = 100, outlier_sigma: float = 5.0) -> RigSolution:
-    """Adjust the rig model to the views (at least 2 with 6 points or more); points beyond
+    """Adjust the rig model to the turntable views (at least 2 with 6 points or more) and,
+    with ``refine_intrinsics``, the camera too, jointly with the free-board views ``boards``:
+    then the poses' standard deviations include the intrinsics' uncertainty. Points beyond
     ``outlier_sigma`` standard deviations are dropped."""
+    boards = list(boards or []) if refine_intrinsics else []
     views = [v for v in views if len(v.uv) >= MIN_VIEW_POINTS]
     if len(views) < 2:
         raise LumirigError(f"calibration: {len(views)} turntable views with at least "
                            f"{MIN_VIEW_POINTS} plate corners; at least 2 needed")
-    state = initial_state(views, K, dist)
-    sigma = 1.0
+    state = initial_state(views, boards, K, dist)
+    sigma = {"plate": 1.0, "board": 1.0}
     outliers = 0
-    for _ in range(3):
-        _solve(views, state, K, dist, sigma, angle_sigma_deg, max_iterations)
-        residuals = [_pixel_residuals(v, state, K, dist, i) for i, v in enumerate(views)]
-        flat = np.concatenate(residuals).ravel()
-        new_sigma = max(float(np.sqrt(np.mean(flat**2))), 1e-3)
-        keep = [np.abs(r).max(axis=1) <= outlier_sigma * new_sigma for r in residuals]
-        dropped = sum(int((~k).sum()) for k in keep)
-        converged = dropped == 0 and abs(new_sigma / sigma - 1) < 0.05
-        sigma = new_sigma
+    for _ in range(4):
+        _solve(views, boards, state, sigma, angle_sigma_deg, max_iterations, refine_intrinsics)
+        res_v = [_pixel_residuals(v.obj, state.cam_from_object(i), state.intr, v.uv)
+                 for i, v in enumerate(views)]
+        res_b = [_pixel_residuals(b.obj, state.board_pose(i, b), state.intr, b.uv)
+                 for i, b in enumerate(boards)]
+        new = {name: max(float(np.sqrt(np.mean(np.concatenate(r).ravel() ** 2))), 1e-3)
+               for name, r in (("plate", res_v), ("board", res_b)) if r}
+        keep_v = [np.abs(r).max(axis=1) <= outlier_sigma * new["plate"] for r in res_v]
+        keep_b = [np.abs(r).max(axis=1) <= outlier_sigma * new["board"] for r in res_b]
+        dropped = sum(int((~k).sum()) for k in keep_v + keep_b)
+        converged = dropped == 0 and all(abs(new[k] / sigma[k] - 1) < 0.05 for k in new)
+        sigma.update(new)
         if dropped:
             outliers += dropped
             views = [PlateView(v.name, v.angle_deg, v.obj[k], v.uv[k])
-                     for v, k in zip(views, keep, strict=True)]
+                     for v, k in zip(views, keep_v, strict=True)]
+            boards = [BoardView(b.name, b.obj[k], b.uv[k], b.R0, b.t0)
+                      for b, k in zip(boards, keep_b, strict=True)]
         if converged:
             break
-    problem, blocks = _solve(views, state, K, dist, sigma, angle_sigma_deg, max_iterations)
-    return _solution(views, state, K, dist, problem, blocks, sigma, outliers)
+    problem = _solve(views, boards, state, sigma, angle_sigma_deg, max_iterations,
+                     refine_intrinsics)
+    return _solution(views, boards, state, problem, sigma, outliers, refine_intrinsics)
 
 
-def _solve(views, state: RigState, K, dist, sigma, angle_sigma_deg, max_iterations):
+def _solve(views, boards, state: RigState, sigma, angle_sigma_deg, max_iterations,
+           refine_intrinsics: bool):
     problem = pyceres.Problem()
-    costs = []
+    n_intr = len(state.intr)
     for i, v in enumerate(views):
-        cost = ViewCost(v, state.R_ca0, K, dist, sigma)
-        prior = AnglePrior(np.radians(v.angle_deg), np.radians(angle_sigma_deg))
-        costs += [cost, prior]
-        problem.add_residual_block(cost, None, [state.w_ca, state.t_ca, state.tilt,
-                                                state.t_ap, state.theta[i]])
-        problem.add_residual_block(prior, None, [state.theta[i]])
+        problem.add_residual_block(ViewCost(v, state.R_ca0, n_intr, sigma["plate"]), None,
+                                   [state.intr, state.w_ca, state.t_ca, state.tilt, state.t_ap,
+                                    state.theta[i]])
+        problem.add_residual_block(AnglePrior(np.radians(v.angle_deg),
+                                              np.radians(angle_sigma_deg)),
+                                   None, [state.theta[i]])
+    for i, b in enumerate(boards):
+        problem.add_residual_block(BoardCost(b, n_intr, sigma["board"]), None,
+                                   [state.intr, state.w_b[i], state.t_b[i]])
+    if not refine_intrinsics:
+        problem.set_parameter_block_constant(state.intr)
     options = pyceres.SolverOptions()
     options.linear_solver_type = pyceres.LinearSolverType.DENSE_QR
     options.max_num_iterations = max_iterations
@@ -250,20 +339,20 @@ def _solve(views, state: RigState, K, dist, sigma, angle_sigma_deg, max_iteratio
     options.gradient_tolerance = 1e-12
     summary = pyceres.SolverSummary()
     pyceres.solve(options, problem, summary)
-    return problem, costs
+    return problem
 
 
-def _pixel_residuals(view: PlateView, state: RigState, K, dist, i: int) -> np.ndarray:
-    import cv2
-
-    T = state.cam_from_object(i)
-    uv, _ = cv2.projectPoints(view.obj @ T[:3, :3].T + T[:3, 3], np.zeros(3), np.zeros(3),
-                              K, dist)
-    return uv.reshape(-1, 2) - view.uv
+def _pixel_residuals(obj: np.ndarray, T: np.ndarray, intr: np.ndarray,
+                     uv: np.ndarray) -> np.ndarray:
+    proj, _ = _project(obj @ T[:3, :3].T + T[:3, 3], intr)
+    return proj - uv
 
 
-def _solution(views, state: RigState, K, dist, problem, costs, sigma, outliers) -> RigSolution:
+def _solution(views, boards, state: RigState, problem, sigma, outliers,
+              refine_intrinsics: bool) -> RigSolution:
     blocks = [state.w_ca, state.t_ca, state.tilt, state.t_ap]
+    if refine_intrinsics:
+        blocks = [state.intr, *blocks]
     pairs = []
     for i, a in enumerate(blocks):
         pairs += [(a, b) for b in blocks[i:]]
@@ -273,11 +362,12 @@ def _solution(views, state: RigState, K, dist, problem, costs, sigma, outliers) 
     if not cov.compute(pairs, problem):
         raise LumirigError("calibration: the rig model's covariance is rank deficient (are "
                            "the views all at one angle?)")
+    pose_blocks = blocks[-4:]
     sizes = [3, 3, 2, 2, 1]
 
     def joint(i: int) -> np.ndarray:
-        """Covariance (11, 11) of (w_ca, t_ca, tilt, t_ap, theta_i)."""
-        group = [*blocks, state.theta[i]]
+        """Marginal covariance (11, 11) of (w_ca, t_ca, tilt, t_ap, theta_i)."""
+        group = [*pose_blocks, state.theta[i]]
         out = np.zeros((11, 11))
         offs = np.cumsum([0, *sizes])
         for a in range(5):
@@ -298,7 +388,7 @@ def _solution(views, state: RigState, K, dist, problem, costs, sigma, outliers) 
         J_rot, J_c = _derived_jacobians(state, i, base)
         rot_std.append(np.sqrt(np.maximum(np.diag(J_rot @ C @ J_rot.T), 0)))
         centre_std.append(np.sqrt(np.maximum(np.diag(J_c @ C @ J_c.T), 0)))
-        r = _pixel_residuals(v, state, K, dist, i)
+        r = _pixel_residuals(v.obj, T, state.intr, v.uv)
         residuals.append(r)
         view_rms.append(float(np.sqrt((r**2).sum(axis=1).mean())))
     flat = np.concatenate(residuals)
@@ -310,6 +400,11 @@ def _solution(views, state: RigState, K, dist, problem, costs, sigma, outliers) 
     cam_from_axis[:3, :3], cam_from_axis[:3, 3] = R_ca, state.t_ca
     theta_std = np.array([np.sqrt(np.asarray(cov.get_covariance_block(t, t))[0, 0])
                           for t in state.theta])
+    intr_std = (np.sqrt(np.maximum(np.diag(cov.get_covariance_block(state.intr, state.intr)),
+                                   0)) if refine_intrinsics else np.zeros(len(state.intr)))
+    board_res = [_pixel_residuals(b.obj, state.board_pose(i, b), state.intr, b.uv)
+                 for i, b in enumerate(boards)]
+    board_flat = np.concatenate(board_res) if board_res else np.zeros((0, 2))
     return RigSolution(
         views=[v.name for v in views], cam_from_object=poses, rotation_std_rad=rot_std,
         centre_std_m=centre_std, axis_point_cam=state.t_ca.copy(),
@@ -320,7 +415,10 @@ def _solution(views, state: RigState, K, dist, problem, costs, sigma, outliers) 
         angles_deg=np.degrees([float(t[0]) for t in state.theta]),
         angles_std_deg=np.degrees(theta_std),
         rms_px=float(np.sqrt((flat**2).sum(axis=1).mean())), view_rms_px=view_rms,
-        points_used=len(flat), outliers=outliers, sigma_px=sigma,
+        points_used=len(flat) + len(board_flat), outliers=outliers, sigma_px=sigma["plate"],
+        intrinsics=state.intr.copy(), intrinsics_std=intr_std,
+        board_rms_px=float(np.sqrt((board_flat**2).sum(axis=1).mean())) if len(board_flat)
+        else None,
     )
 
 
