@@ -74,6 +74,77 @@ poses = 4
 """
 
 
+CALIBRATION_SCENE = """\
+kind = "scene"
+name = "calibration test"
+seed = 0
+
+[camera]
+width = 640
+height = 480
+fx = 1000.0
+fy = 1000.0
+elevation_deg = 45.0
+
+[plate.pattern]
+square_m = 0.04
+marker_m = 0.03
+
+[[spheres]]
+position_m = [0.09, 0.09]
+
+[[spheres]]
+position_m = [-0.09, -0.09]
+
+[board]
+squares_x = 7
+squares_y = 5
+square_m = 0.03
+marker_m = 0.022
+poses = 8
+
+[object]
+height_m = 0.06
+subdivisions = 3
+
+[[object.materials]]
+family = "lafortune"
+diffuse = [0.5, 0.3, 0.2]
+lobes = [{ cxy = [-0.9, -0.9, -0.9], cz = [0.9, 0.9, 0.9], n = 25.0 }]
+
+[render]
+supersample = 2
+shadow_map_px = 512
+"""
+
+CALIBRATION_TARGETS = """
+[targets.plate]
+squares_x = 8
+squares_y = 8
+square_m = 0.04
+marker_m = 0.03
+
+[targets.board]
+squares_x = 7
+squares_y = 5
+square_m = 0.03
+marker_m = 0.022
+first_id = 100
+
+[targets.spheres]
+radius_m = 0.0125
+count = 2
+"""
+
+
+def calibration_scene_file(tmp: Path) -> Path:
+    """A 640x480 scene whose plate (40 mm squares, seen from 45 deg) and board are found
+    at that resolution; its rig needs ``CALIBRATION_TARGETS``."""
+    path = tmp / "calibration_scene.toml"
+    path.write_text(CALIBRATION_SCENE)
+    return path
+
+
 def small_scene_file(tmp: Path) -> Path:
     """A 320x240 scene with one sample per pixel, for fast capture tests."""
     path = tmp / "scene.toml"
@@ -81,13 +152,15 @@ def small_scene_file(tmp: Path) -> Path:
     return path
 
 
-def sim_rig_file(tmp: Path, time_scale: float = 50.0, scene: Path | None = None) -> Path:
-    """Write a simulated rig config into ``tmp`` and return its path."""
+def sim_rig_file(tmp: Path, time_scale: float = 50.0, scene: Path | None = None,
+                 targets: str = "") -> Path:
+    """Write a simulated rig config into ``tmp`` and return its path (``targets``: TOML
+    tables appended to it)."""
     channels = ", ".join(f'{{ index = {i}, name = "led{i}", max_current_a = 1.0 }}'
                          for i in range(1, 9))
     path = tmp / "rig.toml"
     path.write_text(TEMPLATE.format(tmp=tmp, channels=channels, time_scale=time_scale,
-                                    scene=scene or CONFIGS / "scene" / "default.toml"))
+                                    scene=scene or CONFIGS / "scene" / "default.toml") + targets)
     return path
 
 

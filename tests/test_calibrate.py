@@ -1,0 +1,163 @@
+"""Calibration of simulated captures against the simulator's truth, and its bad inputs."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from calibration.targets import Target
+from calibration.turntable import PlateView, ViewCost, adjust, exp_so3
+from reconstruct.camera import rot_z, transform
+from rig.cli.main import main
+from rig.target_config import PlateTarget
+from sim.calibration_errors import calibration_errors
+from tests.rigs import (
+    CALIBRATION_TARGETS,
+    calibration_scene_file,
+    plan_file,
+    sim_rig_file,
+)
+from tests.scenes import scene
+
+CONFIG = """kind = "calibration"
+name = "test"
+[detection]
+min_board_corners = 8
+"""
+
+
+@pytest.fixture(scope="module")
+def capture(tmp_path_factory) -> Path:
+    """A capture of the 640x480 calibration scene: 8 board poses, 4 angles x 2 LEDs x 2
+    exposures of the spheres and of the object, merged to HDR."""
+    tmp = tmp_path_factory.mktemp("calibration")
+    rig = sim_rig_file(tmp, time_scale=100.0, scene=calibration_scene_file(tmp),
+                       targets=CALIBRATION_TARGETS)
+    plan = plan_file(tmp, angles=4, channels=(1, 5), exposures=(0.004, 0.016),
+                     parts=("intrinsics", "lights", "object"), board_poses=8)
+    out = tmp / "capture"
+    assert main(["capture", str(rig), str(plan), "--out", str(out)]) == 0
+    assert main(["hdr", str(out)]) == 0
+    (tmp / "calibration.toml").write_text(CONFIG)
+    return out
+
+
+def _config(capture: Path) -> str:
+    return str(capture.parent / "calibration.toml")
+
+
+def test_plate_view_jacobian_matches_finite_differences() -> None:
+    plate = Target.of("plate", PlateTarget(squares_x=8, squares_y=8, square_m=0.04,
+                                           marker_m=0.03))
+    sc = scene(camera={"width": 640, "height": 480, "fx": 1000.0, "fy": 1000.0,
+                       "distortion": [-0.1, 0.05, 0.001, -0.0005, 0.01]})
+    K, dist = sc.camera.K, sc.camera.dist
+    view = PlateView("v", 30.0, plate.corners[:20], np.zeros((20, 2)))
+    R0 = sc.cam_from_world[:3, :3]
+    cost = ViewCost(view, R0, 9, 0.3)
+    rng = np.random.default_rng(4)
+    params = [np.r_[K[0, 0], K[1, 1], K[0, 2], K[1, 2], dist], rng.normal(0, 0.02, 3),
+              sc.cam_from_world[:3, 3] + rng.normal(0, 0.01, 3), rng.normal(0, 0.01, 2),
+              rng.normal(0, 0.005, 2), np.array([0.5])]
+    _, jac = cost.evaluate(*params)
+    for block, J in enumerate(jac):
+        for k in range(len(params[block])):
+            step = 1e-6 * max(1.0, abs(params[block][k]))
+            hi = [p.copy() for p in params]
+            lo = [p.copy() for p in params]
+            hi[block][k] += step
+            lo[block][k] -= step
+            numeric = (cost.evaluate(*hi)[0] - cost.evaluate(*lo)[0]) / (2 * step)
+            scale = max(1.0, float(np.abs(numeric).max()))
+            assert np.abs(J[:, k] - numeric).max() < 1e-5 * scale, (block, k)
+
+
+def test_turntable_adjustment_recovers_synthetic_rig_within_its_uncertainty() -> None:
+    """Noise of 0.15 px on the plate corners of 36 views; intrinsics known."""
+    plate = Target.of("plate", PlateTarget(squares_x=12, squares_y=12, square_m=0.025,
+                                           marker_m=0.019))
+    sc = scene(camera={"width": 1280, "height": 960, "fx": 2200.0, "fy": 2200.0})
+    tilt = exp_so3(np.array([0.002, -0.001, 0.0]))
+    offset = np.array([0.0008, -0.0005, 0.0])
+    rng = np.random.default_rng(0)
+    views, truths = [], []
+    for k, angle in enumerate(np.arange(0.0, 360.0, 10.0)):
+        T = sc.cam_from_world @ rot_z(np.radians(angle))
+        T[:3, :3], T[:3, 3] = T[:3, :3] @ tilt, T[:3, :3] @ offset + T[:3, 3]
+        uv = sc.camera.project(transform(T, plate.corners))
+        inside = np.nonzero((uv > 5).all(axis=1) & (uv[:, 0] < 1275) & (uv[:, 1] < 955))[0]
+        pick = rng.choice(inside, 40, replace=False)
+        views.append(PlateView(f"a{k}", angle + rng.normal(0, 0.01), plate.corners[pick],
+                               uv[pick] + rng.normal(0, 0.15, (40, 2))))
+        truths.append(T)
+    sol = adjust(views, sc.camera.K, sc.camera.dist, angle_sigma_deg=0.05)
+    assert abs(sol.sigma_px / 0.15 - 1) < 0.1
+    assert np.allclose(np.degrees(sol.plate_tilt_rad), np.degrees([0.002, -0.001]), atol=0.01)
+    z = []
+    for T, est, rot_std, c_std in zip(truths, sol.cam_from_object, sol.rotation_std_rad,
+                                      sol.centre_std_m, strict=True):
+        A = est[:3, :3] @ T[:3, :3].T
+        z.append(np.array([A[2, 1], A[0, 2], A[1, 0]]) / rot_std)
+        z.append(((-est[:3, :3].T @ est[:3, 3]) - (-T[:3, :3].T @ T[:3, 3])) / c_std)
+    z = np.abs(np.concatenate(z))
+    assert (z < 3).mean() >= 0.95 and np.sqrt(np.mean(z**2)) < 1.5
+
+
+def test_calibrating_a_simulated_capture_meets_the_truth(capture: Path) -> None:
+    assert main(["calibrate", str(capture), "--config", _config(capture)]) == 0
+    path = capture / "calibration" / "calibration.json"
+    calib = json.loads(path.read_text())
+    truth = json.loads((capture / "truth" / "truth.json").read_text())
+    err = calibration_errors(calib, truth)
+    assert calib["format_version"] == 1 and err["views"] == 8
+    assert err["intrinsics_rms_px"] < 0.25 and err["reprojection_rms_px"] < 0.25
+    # Measured: focal 1e-4 relative, principal point 0.95 px, rotations 0.046 deg, centres
+    # 0.26 mm, axis 0.044 deg (8 board poses and 4 angles at 640x480); each error must also lie
+    # within 3 of the standard deviations the calibration reports.
+    K, Kt, std = np.array(calib["camera"]["K"]), np.array(truth["camera"]["K"]), \
+        calib["camera"]["std"]
+    for name, (i, j) in {"fx": (0, 0), "fy": (1, 1), "cx": (0, 2), "cy": (1, 2)}.items():
+        assert abs(K[i, j] - Kt[i, j]) < 3 * std[name], name
+    assert err["focal_rel_err"] < 0.004
+    assert err["principal_point_err_px"] < 3.0
+    assert err["rotation_err_deg_max"] < 0.1 and err["center_err_mm_max"] < 1.0
+    assert err["axis_err_deg"] < 0.1
+    assert err["within_3_sigma"] >= 0.95, err
+    for plot in calib["plots"]:
+        assert (path.parent / plot).stat().st_size > 10_000
+
+
+def test_a_second_calibration_of_an_unchanged_capture_is_not_redone(capture: Path,
+                                                                     capsys) -> None:
+    assert main(["calibrate", str(capture), "--config", _config(capture)]) == 0
+    path = capture / "calibration" / "calibration.json"
+    before = path.stat().st_mtime_ns
+    capsys.readouterr()
+    assert main(["calibrate", str(capture), "--config", _config(capture)]) == 0
+    assert "up to date" in capsys.readouterr().out
+    assert path.stat().st_mtime_ns == before
+
+
+def test_stored_intrinsics_are_reused(capture: Path, tmp_path: Path) -> None:
+    stored = capture / "calibration" / "calibration.json"
+    assert main(["calibrate", str(capture), "--config", _config(capture)]) == 0
+    out = tmp_path / "again.json"
+    assert main(["calibrate", str(capture), "--config", _config(capture), "--out", str(out),
+                 "--intrinsics", str(stored)]) == 0
+    again = json.loads(out.read_text())
+    assert again["camera"]["K"] == json.loads(stored.read_text())["camera"]["K"]
+    assert again["camera"]["source"] == "stored calibration"
+
+
+def test_bad_inputs_are_one_line_and_exit_2(cli, capture: Path, tmp_path: Path) -> None:
+    code, _, err = cli("calibrate", str(tmp_path))
+    assert code == 2 and "not a capture directory" in err
+    wrong = tmp_path / "old.json"
+    wrong.write_text(json.dumps({"format_version": 99}))
+    code, _, err = cli("calibrate", str(capture), "--intrinsics", str(wrong),
+                       "--out", str(tmp_path / "x.json"))
+    assert code == 2 and "format_version" in err and str(wrong) in err
+    assert "Traceback" not in err
