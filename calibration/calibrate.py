@@ -101,6 +101,7 @@ def run(config: CalibrationConfig, capture_dir: Path, out: Path | None = None,
                  outlier_sigma=config.solver.outlier_sigma)
     if rig.intrinsics_std.any():
         camera["json"] = _camera_json(camera["json"], rig)
+    lights = _lights(capture, tg, rig, config) if tg.spheres is not None else None
     plots = [view_plot(out.parent / "turntable_views.png", rig.views, rig.view_rms_px,
                        "turntable bundle adjustment: RMS per view")]
     if intr is not None:
@@ -113,7 +114,8 @@ def run(config: CalibrationConfig, capture_dir: Path, out: Path | None = None,
         "camera": camera["json"],
         "turntable": _turntable_json(rig),
         "views": _views_json(rig, images),
-        "lights": [],
+        "lights": [] if lights is None else lights["lights"],
+        "spheres": None if lights is None else lights["spheres"],
         "skipped_views": skipped,
         "plots": [p.name for p in plots],
     }
@@ -156,6 +158,49 @@ def _intrinsics(capture: CaptureDir, tg, config: CalibrationConfig, skipped: lis
             "views_rejected": intr.rejected, "source": "intrinsics part",
         },
     }
+
+
+def _lights(capture: CaptureDir, tg, rig: RigSolution,
+            config: CalibrationConfig) -> dict[str, Any]:
+    """LED positions from the lights part's highlights; its last angle is held out."""
+    from calibration.capture_views import exr_files
+    from calibration.highlights import find_highlights
+    from calibration.lights import HighlightObservation, calibrate_lights
+    from rig.exr import read_exr
+
+    files = exr_files(capture, "lights")
+    if not files:
+        raise LumirigError(f"{capture.root}: no HDR views of the lights part under hdr/lights "
+                           "(the rig has [targets.spheres]: capture the lights part)")
+    obs, channels = [], {}
+    for index, paths in files.items():
+        for path in paths:
+            channels_, meta = read_exr(path)
+            light = int(path.stem.split("_l")[1])
+            channels[light] = sorted(meta.get("led_current_a", {}))
+            found = find_highlights(channels_["RGB"], channels_["saturated"],
+                                    config.lights.highlight_contrast, meta.get("cfa_2x2"))
+            obs += [HighlightObservation(f"lights/a{index:03d}", light, uv) for uv in found.uv]
+    poses = dict(zip(rig.views, rig.cam_from_object, strict=True))
+    held = {f"lights/a{max(files):03d}"} if len(files) >= 3 else set()
+    sol = calibrate_lights(obs, poses, rig.cam_from_axis, *_camera(rig), tg.spheres.radius_m,
+                           tg.spheres.count, held, config.solver.outlier_sigma)
+    return {
+        "lights": [{"index": light, "scpi_channels": channels.get(light, []),
+                    "position_world_m": p.tolist(), "std_m": sol.std_m[light].tolist(),
+                    "observations": sol.observations[light]}
+                   for light, p in sorted(sol.positions_world.items())],
+        "spheres": {"centres_object_m": sol.sphere_centres.tolist(),
+                    "radius_m": tg.spheres.radius_m, "rms_px": sol.rms_px,
+                    "pixel_sigma_px": sol.sigma_px, "outliers": sol.outliers,
+                    "heldout_views": sorted(held),
+                    "heldout_err_px": sol.heldout_err_px},
+    }
+
+
+def _camera(rig: RigSolution) -> tuple[np.ndarray, np.ndarray]:
+    fx, fy, cx, cy = rig.intrinsics[:4]
+    return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]), rig.intrinsics[4:]
 
 
 def _camera_json(first: dict[str, Any], rig: RigSolution) -> dict[str, Any]:

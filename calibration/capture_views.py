@@ -75,11 +75,13 @@ def angle_images(capture: CaptureDir, part: str) -> list[AngleImage]:
 
 def inputs_digest(capture: CaptureDir, parts: tuple[str, ...]) -> dict[str, Any]:
     """What a calibration depends on: the journaled hashes of the raw files of ``parts``, the
-    HDR views merged from them and the rig config; a calibration with the same digest (and
+    HDR views merged from them (name, size, modification time: a re-merge counts) and the rig
+    config; a calibration with the same digest (and
     config and software version) is up to date."""
     raws = {r.file: r.sha256 for k, r in capture.shots().items() if k.part in parts}
-    views = sorted(str(p.relative_to(capture.root)) for part in parts
-                   for files in exr_files(capture, part).values() for p in files)
+    views = sorted((str(p.relative_to(capture.root)), p.stat().st_size, p.stat().st_mtime_ns)
+                   for part in parts for files in exr_files(capture, part).values()
+                   for p in files)
     rig = capture.metadata()["configs"]["rig"]
     digest = hashlib.sha256(json.dumps([raws, views, rig], sort_keys=True).encode()).hexdigest()
     return {"sha256": digest, "raw_files": len(raws), "hdr_views": len(views)}

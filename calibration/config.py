@@ -57,6 +57,15 @@ class Solver(StrictModel):
     )
 
 
+class Lights(StrictModel):
+    """Light calibration from chrome-sphere highlights."""
+
+    highlight_contrast: float = Field(
+        30.0, gt=1, le=1e6, description="a highlight is brighter than this times the image's "
+        "99.5th percentile"
+    )
+
+
 class Acceptance(StrictModel):
     """Limits a calibration check compares against."""
 
@@ -71,4 +80,5 @@ class CalibrationConfig(StrictModel):
     name: str = Field(description="name written into calibration.json")
     detection: Detection = Field(default_factory=Detection)
     solver: Solver = Field(default_factory=Solver)
+    lights: Lights = Field(default_factory=Lights)
     acceptance: Acceptance = Field(default_factory=Acceptance)

@@ -138,6 +138,7 @@ def merge_view(capture: CaptureDir, view: ViewKey, records: list[ShotRecord],
         "camera": first.camera,
         "units": "DN/s above black at the capture's ISO, linear",
         "colour_space": "camera RGB (raw, no white balance), bilinear demosaic",
+        "cfa_2x2": merged.cfa[:2, :2].tolist(),
         "noise_model": {"gain_dn_per_e": noise.gain_dn_per_e,
                         "read_noise_dn": noise.read_noise_dn},
     }

@@ -39,9 +39,9 @@ def plan_shots(plan: PlanConfig) -> list[Shot]:
             continue
         for a, angle in enumerate(angles):
             for li, channel in enumerate(plan.lights.channels):
-                for e, exposure in enumerate(plan.bracket.exposures_s):
+                for e, exposure in enumerate(plan.exposures_s(part)):
                     shots.append(Shot(ShotKey(part, a, li, e), angle, (channel,),
-                                      plan.lights.current_a, exposure))
+                                      plan.current_a(part), exposure))
     return shots
 
 
@@ -49,16 +49,19 @@ def check_plan(plan: PlanConfig, rig: RigConfig, plan_path: str = "plan") -> lis
     """Problems that must stop a session before anything moves (empty: none)."""
     problems = []
     channels = {c.index: c for c in rig.light.channels}
-    groups = [("lights", plan.lights.channels, plan.lights.current_a)]
+    groups = [("lights", "channels", plan.lights.channels, plan.lights.current_a)]
     if "intrinsics" in plan.parts and plan.intrinsics is not None:
-        groups.append(("intrinsics", plan.intrinsics.light_channels, plan.intrinsics.current_a))
-    for table, chans, current in groups:
-        for i, ch in enumerate(chans):
-            key = "channels" if table == "lights" else "light_channels"
-            if ch not in channels:
-                problems.append(f"{plan_path}: {table}.{key}[{i}]: channel {ch} is not in the "
-                                f"rig's light.channels {sorted(channels)}")
-            elif current > channels[ch].max_current_a:
+        groups.append(("intrinsics", "light_channels", plan.intrinsics.light_channels,
+                       plan.intrinsics.current_a))
+    for table, key, chans, _ in groups:
+        problems += [f"{plan_path}: {table}.{key}[{i}]: channel {ch} is not in the rig's "
+                     f"light.channels {sorted(channels)}"
+                     for i, ch in enumerate(chans) if ch not in channels]
+    if "lights" in plan.parts and plan.spheres.current_a is not None:
+        groups.append(("spheres", "", plan.lights.channels, plan.spheres.current_a))
+    for table, _, chans, current in groups:
+        for ch in chans:
+            if ch in channels and current > channels[ch].max_current_a:
                 problems.append(f"{plan_path}: {table}.current_a: {current} A is above channel "
                                 f"{ch} ({channels[ch].name})'s max_current_a "
                                 f"{channels[ch].max_current_a} A")
@@ -92,7 +95,7 @@ class ViewPlan:
 def plan_views(plan: PlanConfig) -> list[ViewPlan]:
     """The turntable parts' views in shooting order (for metered brackets)."""
     angles = plan.turntable.resolved_deg()
-    return [ViewPlan(part, a, li, angle, (ch,), plan.lights.current_a)
+    return [ViewPlan(part, a, li, angle, (ch,), plan.current_a(part))
             for part in plan.parts if part != "intrinsics"
             for a, angle in enumerate(angles)
             for li, ch in enumerate(plan.lights.channels)]

@@ -76,6 +76,26 @@ class Metering(StrictModel):
     max_frames: int = Field(8, ge=1, le=16, description="most frames a metered bracket gets")
 
 
+class SpheresPart(StrictModel):
+    """The lights part's own current and bracket: a chrome sphere's mirror image of an LED is
+    thousands of times brighter than any diffuse surface, and light calibration needs its
+    centre from an unclipped frame."""
+
+    current_a: float | None = Field(
+        None, gt=0, le=10, description="LED current for the sphere shots, A (None: [lights])"
+    )
+    exposures_s: list[Annotated[float, Field(gt=0, le=3600)]] | None = Field(
+        None, min_length=1, description="bracket of the sphere shots, s, increasing "
+        "(None: [bracket])"
+    )
+
+    @model_validator(mode="after")
+    def _increasing(self) -> SpheresPart:
+        if self.exposures_s is not None and sorted(self.exposures_s) != list(self.exposures_s):
+            raise ValueError(f"exposures_s must be increasing, got {self.exposures_s}")
+        return self
+
+
 class IntrinsicsPart(StrictModel):
     """The intrinsics part: a board shown to the camera in several poses."""
 
@@ -99,6 +119,19 @@ class PlanConfig(StrictModel):
     bracket: Bracket
     metering: Metering = Field(default_factory=Metering)
     intrinsics: IntrinsicsPart | None = Field(None, description="required if parts has intrinsics")
+    spheres: SpheresPart = Field(default_factory=SpheresPart)
+
+    def current_a(self, part: str) -> float:
+        """LED current of a turntable part's shots, A."""
+        if part == "lights" and self.spheres.current_a is not None:
+            return self.spheres.current_a
+        return self.lights.current_a
+
+    def exposures_s(self, part: str) -> list[float]:
+        """Nominal bracket of a turntable part's views, s."""
+        if part == "lights" and self.spheres.exposures_s is not None:
+            return list(self.spheres.exposures_s)
+        return list(self.bracket.exposures_s)
 
     @model_validator(mode="after")
     def _parts(self) -> PlanConfig:

@@ -23,8 +23,9 @@ def _centre(T: np.ndarray) -> np.ndarray:
 
 
 def calibration_errors(calib: dict[str, Any], truth: dict[str, Any]) -> dict[str, Any]:
-    """Errors of intrinsics, per-view poses and axis, and how well the reported standard
-    deviations cover them."""
+    """Errors of intrinsics, per-view poses, axis and LED positions (relative to the LED's
+    distance from the plate centre), and how well the reported standard deviations cover
+    them."""
     cam, tcam = calib["camera"], truth["camera"]
     K, Kt = np.array(cam["K"]), np.array(tcam["K"])
     views = {v["angle_deg"]: np.array(v["cam_from_object"]) for v in truth["views"]}
@@ -44,6 +45,15 @@ def calibration_errors(calib: dict[str, Any], truth: dict[str, Any]) -> dict[str
     axis = np.array(calib["turntable"]["axis_direction_cam"])
     axis_err = np.degrees(np.arccos(np.clip(axis @ axis_true, -1.0, 1.0)))
     z = np.abs(np.concatenate([np.ravel(z_rot), np.ravel(z_centre)]))
+    light_rel, light_mm, light_z = [], [], []
+    for light in calib.get("lights", []):
+        true = np.array(truth["leds"][int(light["scpi_channels"][0]) - 1]["position_world_m"])
+        d = np.array(light["position_world_m"]) - true
+        light_rel.append(np.linalg.norm(d) / np.linalg.norm(true))
+        light_mm.append(1000 * np.linalg.norm(d))
+        light_z.append(d / np.maximum(light["std_m"], 1e-15))
+    lz = np.abs(np.ravel(light_z)) if light_z else np.zeros(0)
+    spheres = calib.get("spheres") or {}
     return {
         "intrinsics_rms_px": cam.get("reprojection_rms_px"),
         "reprojection_rms_px": calib["turntable"]["reprojection_rms_px"],
@@ -55,4 +65,8 @@ def calibration_errors(calib: dict[str, Any], truth: dict[str, Any]) -> dict[str
         "axis_z": float(axis_err / max(calib["turntable"]["axis_direction_std_deg"], 1e-12)),
         "within_3_sigma": float((z < 3).mean()),
         "views": len(calib["views"]),
+        "light_err_rel_max": float(max(light_rel)) if light_rel else None,
+        "light_err_mm_max": float(max(light_mm)) if light_mm else None,
+        "lights_within_3_sigma": float((lz < 3).mean()) if lz.size else None,
+        "highlight_heldout_err_px_max": float(max(spheres.get("heldout_err_px") or [np.nan])),
     }

@@ -171,7 +171,8 @@ def sim_rig(tmp: Path, time_scale: float = 50.0, scene: Path | None = None) -> R
 
 def plan_file(tmp: Path, angles: int = 2, channels: tuple[int, ...] = (1, 4),
               exposures: tuple[float, ...] = (0.004, 0.016), current: float = 0.5,
-              parts: tuple[str, ...] = ("object",), board_poses: int = 3) -> Path:
+              parts: tuple[str, ...] = ("object",), board_poses: int = 3,
+              extra: str = "") -> Path:
     """Write a capture plan into ``tmp`` and return its path."""
     path = tmp / "plan.toml"
     intrinsics = (f"[intrinsics]\nposes = {board_poses}\nexposure_s = 0.02\n"
@@ -183,5 +184,6 @@ def plan_file(tmp: Path, angles: int = 2, channels: tuple[int, ...] = (1, 4),
         + f"[lights]\nchannels = {list(channels)}\ncurrent_a = {current}\n"
         + f"[bracket]\nexposures_s = {list(exposures)}\n"
         + (intrinsics if "intrinsics" in parts else "")
+        + extra
     )
     return path

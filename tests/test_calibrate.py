@@ -31,13 +31,14 @@ min_board_corners = 8
 
 @pytest.fixture(scope="module")
 def capture(tmp_path_factory) -> Path:
-    """A capture of the 640x480 calibration scene: 8 board poses, 4 angles x 2 LEDs x 2
-    exposures of the spheres and of the object, merged to HDR."""
+    """A capture of the 640x480 calibration scene: 8 board poses, 4 angles x 3 LEDs x 2
+    exposures of the spheres (at a low current) and of the object, merged to HDR."""
     tmp = tmp_path_factory.mktemp("calibration")
     rig = sim_rig_file(tmp, time_scale=100.0, scene=calibration_scene_file(tmp),
                        targets=CALIBRATION_TARGETS)
-    plan = plan_file(tmp, angles=4, channels=(1, 5), exposures=(0.004, 0.016),
-                     parts=("intrinsics", "lights", "object"), board_poses=8)
+    plan = plan_file(tmp, angles=4, channels=(1, 5, 7), exposures=(0.004, 0.016),
+                     parts=("intrinsics", "lights", "object"), board_poses=8,
+                     extra="[spheres]\ncurrent_a = 0.02\nexposures_s = [0.000125, 0.002]\n")
     out = tmp / "capture"
     assert main(["capture", str(rig), str(plan), "--out", str(out)]) == 0
     assert main(["hdr", str(out)]) == 0
@@ -126,6 +127,12 @@ def test_calibrating_a_simulated_capture_meets_the_truth(capture: Path) -> None:
     assert err["rotation_err_deg_max"] < 0.1 and err["center_err_mm_max"] < 1.0
     assert err["axis_err_deg"] < 0.1
     assert err["within_3_sigma"] >= 0.95, err
+    # LEDs from 3 fitted angles of 2 spheres at 640x480: measured 1.2% of their distance at
+    # worst, inside 3 reported standard deviations; held-out highlights 0.08 px off.
+    assert len(calib["lights"]) == 3 and err["light_err_rel_max"] < 0.03
+    assert err["lights_within_3_sigma"] >= 0.85
+    assert err["highlight_heldout_err_px_max"] < 1.0
+    assert calib["spheres"]["heldout_views"] == ["lights/a003"]
     for plot in calib["plots"]:
         assert (path.parent / plot).stat().st_size > 10_000
 

@@ -46,13 +46,17 @@ def _estimate(rig: RigConfig, plan: PlanConfig, n_shots: int) -> tuple[float, in
 
 
 def _check_exposures(camera, plan: PlanConfig, plan_file: Path) -> None:
-    for i, e in enumerate(plan.bracket.exposures_s):
-        got = camera.exposure_for(e)
-        if abs(math.log2(got / e)) > EV_TOLERANCE:
-            raise ConfigError(
-                f"{plan_file}: bracket.exposures_s[{i}]: the camera cannot expose {e} s; the "
-                f"nearest it offers is {got} s"
-            )
+    brackets = [("bracket", plan.bracket.exposures_s)]
+    if plan.spheres.exposures_s is not None:
+        brackets.append(("spheres", plan.spheres.exposures_s))
+    for table, exposures in brackets:
+        for i, e in enumerate(exposures):
+            got = camera.exposure_for(e)
+            if abs(math.log2(got / e)) > EV_TOLERANCE:
+                raise ConfigError(
+                    f"{plan_file}: {table}.exposures_s[{i}]: the camera cannot expose {e} s; "
+                    f"the nearest it offers is {got} s"
+                )
 
 
 def _session_log(out: Path) -> logging.Handler:
@@ -168,7 +172,9 @@ def hdr(
     def wanted(records) -> int:
         if records[0].key.part == "intrinsics":
             return 1
-        return len(records[0].bracket_s) if records[0].bracket_s else len(plan.bracket.exposures_s)
+        key = records[0].key
+        return len(records[0].bracket_s) if records[0].bracket_s else len(
+            plan.exposures_s(key.part))
 
     complete = {v: r for v, r in brackets.items() if len(r) == wanted(r)}
     merged = skipped = 0

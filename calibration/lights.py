@@ -1,0 +1,279 @@
+"""LED positions from their mirror images on chrome spheres of known radius.
+
+The spheres rest on the plate, so a sphere's centre is (x, y, r) in the object frame and turns
+with the plate. Each highlight (view i, LED l) is the point of a sphere whose normal bisects
+the directions to the camera and to the LED. Initialisation: the highlights' rays meet the
+plane z = r near their sphere, which gives the centres (clustered over all views); the
+camera rays reflected at those spheres pass near their LED, whose position is the
+least-squares intersection of its reflected rays. Refinement: pyceres adjusts LED positions
+(world frame, metres) and sphere centres to the highlights in image space, one cost function
+per LED carrying all its highlights, with derivatives by central differences of the
+closed-form model (a few hundred points). Highlights beyond ``outlier_sigma`` standard
+deviations are dropped (the image of an LED seen past the object's edge, a reflection on the
+object) and the problem is solved again.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pyceres
+
+from rig.errors import LumirigError
+
+MIRROR_ITERATIONS = 60
+STEP_M = 1e-7
+
+
+@dataclass(frozen=True)
+class HighlightObservation:
+    """Highlight of LED ``light`` in view ``view`` at ``uv`` (2,) px."""
+
+    view: str
+    light: int
+    uv: np.ndarray
+
+
+@dataclass(frozen=True)
+class LightsSolution:
+    """LED positions ``positions_world`` {light: (3,)} m with their standard deviations
+    ``std_m`` {light: (3,)}, sphere centres (K, 3) in the object frame, the RMS highlight
+    error (px) of the fit, per light the observations used, and the held-out prediction
+    errors (px) of the views kept out of the fit."""
+
+    positions_world: dict[int, np.ndarray]
+    std_m: dict[int, np.ndarray]
+    sphere_centres: np.ndarray
+    rms_px: float
+    observations: dict[int, int]
+    outliers: int
+    heldout_err_px: list[float]
+    sigma_px: float
+
+
+def mirror_points(centres: np.ndarray, radius: float, lights: np.ndarray) -> np.ndarray:
+    """Points (N, 3) on spheres (centres (N, 3), camera frame) where a light at ``lights``
+    (N, 3) is mirrored towards the camera at the origin (fixed-point iteration on the
+    normal)."""
+    def unit(v):
+        return v / np.linalg.norm(v, axis=1, keepdims=True)
+
+    n = unit(unit(lights - centres) + unit(-centres))
+    for _ in range(MIRROR_ITERATIONS):
+        p = centres + radius * n
+        n = unit(unit(lights - p) + unit(-p))
+    return centres + radius * n
+
+
+def _project(points: np.ndarray, K: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    import cv2
+
+    uv, _ = cv2.projectPoints(points.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K, dist)
+    return uv.reshape(-1, 2)
+
+
+def _rays(uv: np.ndarray, K: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    import cv2
+
+    xy = cv2.undistortPoints(uv.reshape(-1, 1, 2).astype(np.float64), K, dist).reshape(-1, 2)
+    d = np.c_[xy, np.ones(len(xy))]
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+class LightCost(pyceres.CostFunction):
+    """Highlight residuals (2M,) of one LED in standard deviations; blocks: the LED position
+    (3, world frame) and every sphere's centre (2, object frame x, y)."""
+
+    def __init__(self, poses: np.ndarray, sphere: np.ndarray, uv: np.ndarray, spheres: int,
+                 radius: float, cam_from_world: np.ndarray, K: np.ndarray, dist: np.ndarray,
+                 sigma: float) -> None:
+        super().__init__()
+        self.set_num_residuals(2 * len(uv))
+        self.set_parameter_block_sizes([3] + [2] * spheres)
+        self.poses, self.sphere, self.uv, self.radius = poses, sphere, uv, radius
+        self.cam_from_world, self.K, self.dist, self.sigma = cam_from_world, K, dist, sigma
+
+    def residuals(self, light: np.ndarray, centres: list[np.ndarray]) -> np.ndarray:
+        """Residuals (2M,) for an LED position and sphere centres."""
+        c_obj = np.c_[np.asarray(centres)[self.sphere], np.full(len(self.sphere), self.radius)]
+        c_cam = np.einsum("mij,mj->mi", self.poses[:, :3, :3], c_obj) + self.poses[:, :3, 3]
+        l_cam = self.cam_from_world[:3, :3] @ light + self.cam_from_world[:3, 3]
+        p = mirror_points(c_cam, self.radius, np.broadcast_to(l_cam, c_cam.shape))
+        return ((_project(p, self.K, self.dist) - self.uv) / self.sigma).ravel()
+
+    def Evaluate(self, parameters, residuals, jacobians) -> bool:  # noqa: N802 (pyceres API)
+        light, centres = np.array(parameters[0]), [np.array(c) for c in parameters[1:]]
+        residuals[:] = self.residuals(light, centres)
+        if jacobians is None:
+            return True
+        blocks = [light, *centres]
+        for b, block in enumerate(blocks):
+            if jacobians[b] is None:
+                continue
+            J = np.zeros((len(residuals), len(block)))
+            for k in range(len(block)):
+                hi = [x.copy() for x in blocks]
+                lo = [x.copy() for x in blocks]
+                hi[b][k] += STEP_M
+                lo[b][k] -= STEP_M
+                J[:, k] = (self.residuals(hi[0], hi[1:]) - self.residuals(lo[0], lo[1:])) / (
+                    2 * STEP_M)
+            jacobians[b][:] = J.ravel()
+        return True
+
+
+def _initial_centres(obs, poses, K, dist, radius: float, count: int) -> np.ndarray:
+    """Sphere centres (count, 2) from where highlight rays meet the plane z = radius."""
+    points = []
+    for o in obs:
+        T = poses[o.view]
+        ray = T[:3, :3].T @ _rays(o.uv[None], K, dist)[0]
+        origin = -T[:3, :3].T @ T[:3, 3]
+        if abs(ray[2]) < 1e-9:
+            continue
+        s = (radius - origin[2]) / ray[2]
+        points.append((origin + s * ray)[:2])
+    points = np.asarray(points)
+    centres = []
+    free = np.ones(len(points), bool)
+    while free.any() and len(centres) < count:
+        idx = np.nonzero(free)[0]
+        near = np.linalg.norm(points[idx][:, None] - points[idx][None], axis=2) < 2 * radius
+        best = idx[np.argmax(near.sum(axis=1))]
+        member = free & (np.linalg.norm(points - points[best], axis=1) < 2 * radius)
+        centres.append(np.median(points[member], axis=0))
+        free &= ~member
+    if len(centres) < count:
+        raise LumirigError(f"lights: highlights of {len(centres)} chrome spheres found, "
+                           f"{count} expected (targets.spheres.count)")
+    return np.asarray(centres)
+
+
+def _assign(obs, poses, K, dist, centres: np.ndarray, radius: float) -> np.ndarray:
+    """Index of the sphere each highlight lies on (-1: none within the sphere's image)."""
+    out = np.full(len(obs), -1)
+    for k, o in enumerate(obs):
+        T = poses[o.view]
+        c_cam = (T[:3, :3] @ np.c_[centres, np.full(len(centres), radius)].T).T + T[:3, 3]
+        uv = _project(c_cam, K, dist)
+        image_r = K[0, 0] * radius / c_cam[:, 2]
+        d = np.linalg.norm(uv - o.uv, axis=1)
+        j = int(np.argmin(d))
+        if d[j] < 1.2 * image_r[j]:
+            out[k] = j
+    return out
+
+
+def _initial_light(obs, sphere_of, poses, K, dist, centres, radius, world_from_cam):
+    """Least-squares intersection (3,) in the world frame of the reflected rays of one LED."""
+    A = np.zeros((3, 3))
+    b = np.zeros(3)
+    for o, k in zip(obs, sphere_of, strict=True):
+        T = poses[o.view]
+        c = T[:3, :3] @ np.r_[centres[k], radius] + T[:3, 3]
+        v = _rays(o.uv[None], K, dist)[0]
+        t_c = v @ c
+        disc = t_c**2 - (c @ c - radius**2)
+        t = t_c - np.sqrt(disc) if disc > 0 else t_c
+        p = t * v
+        n = (p - c) / np.linalg.norm(p - c)
+        d = v - 2 * (v @ n) * n
+        p_w = world_from_cam[:3, :3] @ p + world_from_cam[:3, 3]
+        d_w = world_from_cam[:3, :3] @ d
+        P = np.eye(3) - np.outer(d_w, d_w)
+        A += P
+        b += P @ p_w
+    return np.linalg.solve(A, b)
+
+
+def calibrate_lights(obs: list[HighlightObservation], poses: dict[str, np.ndarray],
+                     cam_from_world: np.ndarray, K: np.ndarray, dist: np.ndarray,
+                     radius: float, count: int, heldout_views: set[str],
+                     outlier_sigma: float = 5.0) -> LightsSolution:
+    """LED positions in the world (turntable) frame from highlights in views with known
+    ``cam_from_object`` poses; views in ``heldout_views`` only validate."""
+    fit = [o for o in obs if o.view not in heldout_views and o.view in poses]
+    if not fit:
+        raise LumirigError("lights: no highlight on a chrome sphere in any posed view of the "
+                           "lights part")
+    centres = _initial_centres(fit, poses, K, dist, radius, count)
+    sphere_of = _assign(fit, poses, K, dist, centres, radius)
+    keep = sphere_of >= 0
+    fit = [o for o, k in zip(fit, keep, strict=True) if k]
+    sphere_of = sphere_of[keep]
+    world_from_cam = np.linalg.inv(cam_from_world)
+    lights = sorted({o.light for o in fit})
+    positions = {}
+    for light in lights:
+        mine = [i for i, o in enumerate(fit) if o.light == light]
+        if len(mine) < 2:
+            continue
+        positions[light] = _initial_light([fit[i] for i in mine], sphere_of[mine], poses, K,
+                                          dist, centres, radius, world_from_cam)
+    centre_blocks = [c.astype(np.float64).copy() for c in centres]
+    sigma, outliers = 1.0, 0
+    for _ in range(4):
+        problem, costs = _problem(fit, sphere_of, poses, positions, centre_blocks, radius,
+                                  cam_from_world, K, dist, sigma)
+        options = pyceres.SolverOptions()
+        options.linear_solver_type = pyceres.LinearSolverType.DENSE_QR
+        options.max_num_iterations = 100
+        summary = pyceres.SolverSummary()
+        pyceres.solve(options, problem, summary)
+        res = {light: costs[light].residuals(positions[light], centre_blocks).reshape(-1, 2)
+               * sigma for light in positions}
+        flat = np.concatenate(list(res.values()))
+        new_sigma = max(float(np.sqrt(np.mean(flat**2))), 1e-3)
+        bad = set()
+        for light, r in res.items():
+            idx = [i for i, o in enumerate(fit) if o.light == light]
+            far = np.abs(r).max(axis=1) > outlier_sigma * new_sigma
+            bad |= {idx[j] for j in np.nonzero(far)[0]}
+        converged = not bad and abs(new_sigma / sigma - 1) < 0.05
+        sigma = new_sigma
+        if bad:
+            outliers += len(bad)
+            keep = np.array([i not in bad for i in range(len(fit))])
+            fit = [o for o, k in zip(fit, keep, strict=True) if k]
+            sphere_of = sphere_of[keep]
+        if converged:
+            break
+    problem, costs = _problem(fit, sphere_of, poses, positions, centre_blocks, radius,
+                              cam_from_world, K, dist, sigma)
+    pyceres.solve(options, problem, pyceres.SolverSummary())
+    cov = pyceres.Covariance(pyceres.CovarianceOptions())
+    if not cov.compute([(positions[light], positions[light]) for light in positions], problem):
+        raise LumirigError("lights: the LED positions are not determined by the highlights "
+                           "(too few spheres or views)")
+    std = {light: np.sqrt(np.maximum(np.diag(cov.get_covariance_block(p, p)), 0.0))
+           for light, p in positions.items()}
+    flat = np.concatenate([costs[light].residuals(positions[light], centre_blocks)
+                           for light in positions]).reshape(-1, 2) * sigma
+    centres3 = np.c_[np.asarray(centre_blocks), np.full(len(centre_blocks), radius)]
+    heldout = [o for o in obs if o.view in heldout_views and o.view in poses
+               and o.light in positions]
+    errors = []
+    for o in heldout:
+        T = poses[o.view]
+        c_cam = centres3 @ T[:3, :3].T + T[:3, 3]
+        l_cam = cam_from_world[:3, :3] @ positions[o.light] + cam_from_world[:3, 3]
+        p = mirror_points(c_cam, radius, np.broadcast_to(l_cam, c_cam.shape))
+        errors.append(float(np.linalg.norm(_project(p, K, dist) - o.uv, axis=1).min()))
+    counts = {light: sum(o.light == light for o in fit) for light in positions}
+    return LightsSolution(positions, std, centres3, float(np.sqrt((flat**2).sum(axis=1).mean())),
+                          counts, outliers, errors, sigma)
+
+
+def _problem(fit, sphere_of, poses, positions, centre_blocks, radius, cam_from_world, K,
+             dist, sigma):
+    problem = pyceres.Problem()
+    costs = {}
+    for light, position in positions.items():
+        idx = [i for i, o in enumerate(fit) if o.light == light]
+        cost = LightCost(np.stack([poses[fit[i].view] for i in idx]), sphere_of[idx],
+                         np.stack([fit[i].uv for i in idx]), len(centre_blocks), radius,
+                         cam_from_world, K, dist, sigma)
+        costs[light] = cost
+        problem.add_residual_block(cost, None, [position, *centre_blocks])
+    return problem, costs
