@@ -46,10 +46,10 @@ def default_output(capture_dir: Path) -> Path:
 
 
 def run(config: CalibrationConfig, capture_dir: Path, out: Path | None = None,
-        intrinsics_from: Path | None = None, progress=None) -> Outputs:
+        intrinsics_from: Path | None = None, progress=None, force: bool = False) -> Outputs:
     """Calibrate the capture in ``capture_dir``; ``intrinsics_from`` reuses a stored
     calibration's camera instead of the capture's intrinsics part. ``progress`` (optional) is
-    called with (stage, done, total)."""
+    called with (stage, done, total); ``force`` recalibrates an up-to-date capture."""
     capture = CaptureDir.open(capture_dir)
     out = Path(out) if out is not None else default_output(capture_dir)
     tg = targets(capture)
@@ -58,7 +58,7 @@ def run(config: CalibrationConfig, capture_dir: Path, out: Path | None = None,
     stamp = {"inputs": digest, "config": config.model_dump(mode="json"),
              "software": {"lumirig": __version__},
              "intrinsics_from": None if intrinsics_from is None else str(intrinsics_from)}
-    if out.is_file():
+    if out.is_file() and not force:
         try:
             old = result.load(out)
         except LumirigError:
@@ -228,6 +228,9 @@ def _stored_camera(stored: dict[str, Any]) -> dict[str, Any]:
 def _turntable_json(rig: RigSolution) -> dict[str, Any]:
     return {
         "cam_from_axis": rig.cam_from_axis.tolist(),
+        "camera_centre_world_m": rig.camera_centre_axis_m.tolist(),
+        "camera_centre_std_m": rig.camera_centre_axis_std_m.tolist(),
+        "camera_centre_std_fixed_camera_m": rig.camera_centre_axis_std_fixed_camera_m.tolist(),
         "axis_point_cam_m": rig.axis_point_cam.tolist(),
         "axis_direction_cam": rig.axis_direction_cam.tolist(),
         "axis_direction_std_deg": float(np.degrees(rig.axis_direction_std_rad)),

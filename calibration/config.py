@@ -67,11 +67,19 @@ class Lights(StrictModel):
 
 
 class Acceptance(StrictModel):
-    """Limits a calibration check compares against."""
+    """What ``lumirig calibrate check`` accepts as unchanged."""
 
+    k_sigma: float = Field(
+        4.0, gt=0, le=100, description="a quantity drifts beyond this many combined standard "
+        "deviations of the stored and the fresh calibration"
+    )
+    min_pixel_px: float = Field(0.05, ge=0, le=10, description="intrinsics differences below "
+                                "this never drift, px")
+    min_position_m: float = Field(0.0002, ge=0, le=0.1, description="position differences "
+                                  "below this never drift, m")
+    min_angle_deg: float = Field(0.005, ge=0, le=10, description="angle differences below this "
+                                 "never drift, deg")
     max_rms_px: float = Field(0.5, gt=0, le=20, description="largest RMS reprojection error, px")
-    max_axis_tilt_deg: float = Field(0.5, gt=0, le=45, description="axis change vs stored, deg")
-    max_light_shift_m: float = Field(0.01, gt=0, le=1, description="light move vs stored, m")
 
 
 class CalibrationConfig(StrictModel):

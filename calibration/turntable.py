@@ -243,6 +243,9 @@ class RigSolution:
     axis_direction_cam: np.ndarray
     axis_direction_std_rad: float
     cam_from_axis: np.ndarray
+    camera_centre_axis_m: np.ndarray
+    camera_centre_axis_std_m: np.ndarray
+    camera_centre_axis_std_fixed_camera_m: np.ndarray
     plate_tilt_rad: np.ndarray
     plate_offset_m: np.ndarray
     angles_deg: np.ndarray
@@ -392,6 +395,15 @@ def _solution(views, boards, state: RigState, problem, sigma, outliers,
         residuals.append(r)
         view_rms.append(float(np.sqrt((r**2).sum(axis=1).mean())))
     flat = np.concatenate(residuals)
+    cov_wt = joint(0)[:6, :6]
+    centre, centre_cov = _camera_centre(state, cov_wt)
+    if refine_intrinsics:
+        # Conditional on the intrinsics (what a check against the same camera compares).
+        c_ii = np.asarray(cov.get_covariance_block(state.intr, state.intr))
+        c_iw = np.c_[np.asarray(cov.get_covariance_block(state.intr, state.w_ca)),
+                     np.asarray(cov.get_covariance_block(state.intr, state.t_ca))]
+        cov_wt = cov_wt - c_iw.T @ np.linalg.solve(c_ii, c_iw)
+    _, centre_cov_fixed = _camera_centre(state, cov_wt)
     R_ca = state.rot_ca()
     C_w = np.asarray(cov.get_covariance_block(state.w_ca, state.w_ca))
     d_dir = -hat(R_ca[:, 2]) @ left_jacobian(state.w_ca)
@@ -410,7 +422,11 @@ def _solution(views, boards, state: RigState, problem, sigma, outliers,
         centre_std_m=centre_std, axis_point_cam=state.t_ca.copy(),
         axis_direction_cam=R_ca[:, 2].copy(),
         axis_direction_std_rad=float(np.sqrt(max(np.trace(dir_cov), 0.0))),
-        cam_from_axis=cam_from_axis, plate_tilt_rad=state.tilt.copy(),
+        cam_from_axis=cam_from_axis, camera_centre_axis_m=centre,
+        camera_centre_axis_std_m=np.sqrt(np.maximum(np.diag(centre_cov), 0.0)),
+        camera_centre_axis_std_fixed_camera_m=np.sqrt(np.maximum(np.diag(centre_cov_fixed),
+                                                                 0.0)),
+        plate_tilt_rad=state.tilt.copy(),
         plate_offset_m=state.t_ap.copy(),
         angles_deg=np.degrees([float(t[0]) for t in state.theta]),
         angles_std_deg=np.degrees(theta_std),
@@ -420,6 +436,23 @@ def _solution(views, boards, state: RigState, problem, sigma, outliers,
         board_rms_px=float(np.sqrt((board_flat**2).sum(axis=1).mean())) if len(board_flat)
         else None,
     )
+
+
+def _camera_centre(state: RigState, cov_wt: np.ndarray,
+                   step: float = 1e-7) -> tuple[np.ndarray, np.ndarray]:
+    """The camera centre (3,) in the axis frame and its covariance (3, 3), from the
+    covariance (6, 6) of (w_ca, t_ca)."""
+    def centre(x: np.ndarray) -> np.ndarray:
+        R = exp_so3(x[:3]) @ state.R_ca0
+        return -R.T @ x[3:]
+
+    x0 = np.r_[state.w_ca, state.t_ca]
+    J = np.zeros((3, 6))
+    for k in range(6):
+        d = np.zeros(6)
+        d[k] = step
+        J[:, k] = (centre(x0 + d) - centre(x0 - d)) / (2 * step)
+    return centre(x0), J @ cov_wt @ J.T
 
 
 def _derived_jacobians(state: RigState, i: int, base: np.ndarray,

@@ -165,7 +165,16 @@ def led_positions(config: SceneConfig) -> np.ndarray:
     """LED positions (L, 3) in metres: explicit, or spread on the configured arc."""
     leds = config.leds
     if leds.positions_m is not None:
-        return np.asarray(leds.positions_m, dtype=np.float64)
+        out = np.asarray(leds.positions_m, dtype=np.float64)
+    else:
+        out = _arc(leds)
+    for move in leds.moves:
+        out[move.index] += move.offset_m
+    return out
+
+
+def _arc(leds) -> np.ndarray:
+    """``leds.count`` positions on the configured arc (L, 3), metres."""
     t = np.linspace(0, 1, leds.count) if leds.count > 1 else np.zeros(1)
     az = np.radians(leds.azimuth_start_deg + leds.azimuth_span_deg * t)
     el = np.radians(leds.elevation_min_deg + (leds.elevation_max_deg - leds.elevation_min_deg) * t)
@@ -188,6 +197,7 @@ def build_scene(config: SceneConfig, base: Path | None = None) -> Scene:
         [np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)]
     )
     cam_from_world = look_at(eye, target, np.array([0.0, 0.0, 1.0]))
+    cam_from_world[:3, 3] -= cam_from_world[:3, :3] @ np.asarray(cam.offset_m)
 
     obj_cfg = config.object
     if obj_cfg.mesh == "procedural":

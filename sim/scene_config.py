@@ -31,6 +31,10 @@ class SceneCamera(StrictModel):
     elevation_deg: float = Field(30.0, ge=-10, le=89, description="height angle above plate, deg")
     azimuth_deg: float = Field(-90.0, description="azimuth of the camera around +z, deg")
     look_at_m: Vec3 = Field([0.0, 0.0, 0.03], description="point the optical axis passes, m")
+    offset_m: Vec3 = Field(
+        [0.0, 0.0, 0.0], description="shift of the camera (orientation kept) in the world, m: "
+        "a camera knocked between two sessions"
+    )
 
 
 class PlatePattern(StrictModel):
@@ -65,6 +69,13 @@ class Plate(StrictModel):
     pattern: PlatePattern = Field(default_factory=PlatePattern)
 
 
+class LedMove(StrictModel):
+    """One LED shifted from where the arc or ``positions_m`` puts it."""
+
+    index: int = Field(ge=0, le=63, description="LED index, 0-based (SCPI channel - 1)")
+    offset_m: Vec3 = Field(description="shift in the world frame, m")
+
+
 class Leds(StrictModel):
     """The LEDs, fixed in the world frame; by default on an arc around and above the object."""
 
@@ -76,6 +87,7 @@ class Leds(StrictModel):
     azimuth_start_deg: float = Field(-150.0, description="azimuth of the first LED, deg")
     azimuth_span_deg: float = Field(300.0, ge=0, le=360, description="arc the LEDs span, deg")
     positions_m: list[Vec3] | None = Field(None, description="explicit LED positions, m")
+    moves: list[LedMove] = Field([], description="LEDs moved from their place, for drift tests")
     intensity_w_sr: float = Field(
         0.5, gt=0, description="radiant intensity of an LED driven at nominal_current_a, W/sr"
     )
@@ -88,6 +100,10 @@ class Leds(StrictModel):
             raise ValueError("distance_min_m must not exceed distance_max_m")
         if self.elevation_min_deg > self.elevation_max_deg:
             raise ValueError("elevation_min_deg must not exceed elevation_max_deg")
+        count = self.count if self.positions_m is None else len(self.positions_m)
+        for move in self.moves:
+            if move.index >= count:
+                raise ValueError(f"moves: LED {move.index} does not exist ({count} LEDs)")
         return self
 
 

@@ -35,6 +35,7 @@ backend = "simulated"
 [simulation]
 scene = "{scene}"
 time_scale = {time_scale}
+seed = {seed}
 """
 
 
@@ -153,14 +154,15 @@ def small_scene_file(tmp: Path) -> Path:
 
 
 def sim_rig_file(tmp: Path, time_scale: float = 50.0, scene: Path | None = None,
-                 targets: str = "") -> Path:
+                 targets: str = "", seed: int = 0) -> Path:
     """Write a simulated rig config into ``tmp`` and return its path (``targets``: TOML
-    tables appended to it)."""
+    tables appended to it; ``seed``: the simulator's noise)."""
     channels = ", ".join(f'{{ index = {i}, name = "led{i}", max_current_a = 1.0 }}'
                          for i in range(1, 9))
     path = tmp / "rig.toml"
     path.write_text(TEMPLATE.format(tmp=tmp, channels=channels, time_scale=time_scale,
-                                    scene=scene or CONFIGS / "scene" / "default.toml") + targets)
+                                    scene=scene or CONFIGS / "scene" / "default.toml",
+                                    seed=seed) + targets)
     return path
 
 

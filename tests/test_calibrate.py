@@ -22,6 +22,7 @@ from tests.rigs import (
 )
 from tests.scenes import scene
 
+SPHERES = "[spheres]\ncurrent_a = 0.02\nexposures_s = [0.000125, 0.002]\n"
 CONFIG = """kind = "calibration"
 name = "test"
 [detection]
@@ -38,7 +39,7 @@ def capture(tmp_path_factory) -> Path:
                        targets=CALIBRATION_TARGETS)
     plan = plan_file(tmp, angles=4, channels=(1, 5, 7), exposures=(0.004, 0.016),
                      parts=("intrinsics", "lights", "object"), board_poses=8,
-                     extra="[spheres]\ncurrent_a = 0.02\nexposures_s = [0.000125, 0.002]\n")
+                     extra=SPHERES)
     out = tmp / "capture"
     assert main(["capture", str(rig), str(plan), "--out", str(out)]) == 0
     assert main(["hdr", str(out)]) == 0
@@ -168,3 +169,42 @@ def test_bad_inputs_are_one_line_and_exit_2(cli, capture: Path, tmp_path: Path) 
                        "--out", str(tmp_path / "x.json"))
     assert code == 2 and "format_version" in err and str(wrong) in err
     assert "Traceback" not in err
+
+
+def _check_capture(tmp: Path, scene_text: str, seed: int) -> Path:
+    """A lights-part capture (the plate and spheres at 4 angles) of a variant of the
+    calibration scene, merged."""
+    tmp.mkdir()
+    scene_file = tmp / "scene.toml"
+    scene_file.write_text(scene_text)
+    rig = sim_rig_file(tmp, time_scale=100.0, scene=scene_file, targets=CALIBRATION_TARGETS,
+                       seed=seed)
+    plan = plan_file(tmp, angles=4, channels=(1, 5, 7), exposures=(0.016,), parts=("lights",),
+                     extra=SPHERES)
+    out = tmp / "check"
+    assert main(["capture", str(rig), str(plan), "--out", str(out)]) == 0
+    assert main(["hdr", str(out)]) == 0
+    return out
+
+
+def test_check_passes_a_second_capture_and_flags_a_camera_moved_by_1_mm(
+        capture: Path, tmp_path: Path, capsys) -> None:
+    assert main(["calibrate", str(capture), "--config", _config(capture)]) == 0
+    stored = capture / "calibration" / "calibration.json"
+    base = calibration_scene_file(tmp_path).read_text()
+    same = _check_capture(tmp_path / "same", base, seed=1)
+    capsys.readouterr()
+    code = main(["calibrate", "check", str(same), "--against", str(stored),
+                 "--config", _config(capture)])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert "DRIFT" not in out and out.count("PASS") >= 10
+    moved = base.replace("elevation_deg = 45.0\n", "elevation_deg = 45.0\n"
+                         "offset_m = [0.0, 0.0, 0.001]\n")
+    assert moved != base
+    drifted = _check_capture(tmp_path / "moved", moved, seed=1)
+    code = main(["calibrate", "check", str(drifted), "--against", str(stored),
+                 "--config", _config(capture)])
+    out = capsys.readouterr().out
+    assert code == 1
+    assert "DRIFT: camera height" in out

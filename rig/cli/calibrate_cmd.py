@@ -13,6 +13,7 @@ from rich.table import Table
 from typer.core import TyperGroup
 
 from rig.cli.config_kinds import load_any
+from rig.errors import LumirigError
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
@@ -49,8 +50,9 @@ def run(
         "--config", help="calibration config (default configs/calibration/default.toml)")] = None,
     intrinsics: Annotated[Path | None, typer.Option(
         help="reuse this calibration's camera instead of the capture's intrinsics part")] = None,
+    force: Annotated[bool, typer.Option(help="calibrate even when up to date")] = False,
 ) -> None:
-    """Calibrate intrinsics, per-view poses and the turntable axis from a capture."""
+    """Calibrate intrinsics, per-view poses, the turntable axis and the LEDs from a capture."""
     from calibration.calibrate import run as calibrate
 
     console = Console(soft_wrap=True)
@@ -64,8 +66,50 @@ def run(
                 tasks[stage] = bar.add_task(f"detecting the {stage}", total=total)
             bar.update(tasks[stage], completed=done)
 
-        outputs = calibrate(config, capture_dir, out, intrinsics, tick)
+        outputs = calibrate(config, capture_dir, out, intrinsics, tick, force)
     _summary(console, outputs)
+
+
+@app.command("check")
+def check(
+    capture_dir: Annotated[Path, typer.Argument(help="a fresh calibration capture (after hdr)")],
+    against: Annotated[Path, typer.Option(help="the stored calibration.json")],
+    config_file: Annotated[Path | None, typer.Option(
+        "--config", help="calibration config (default configs/calibration/default.toml)")] = None,
+) -> None:
+    """Calibrate CAPTURE_DIR and compare every quantity with the stored calibration: PASS or
+    DRIFT per item, exit 0 when all pass, 1 on drift, 2 on bad input. Without an intrinsics
+    part in the capture, the stored camera is used and only the rest is checked."""
+    from calibration.calibrate import run as calibrate
+    from calibration.capture_views import exr_files
+    from calibration.check import compare
+    from calibration.result import load
+    from rig.capture_dir import CaptureDir
+
+    console = Console(soft_wrap=True)
+    config = _config(config_file)
+    stored = load(against)
+    cap = CaptureDir.open(capture_dir)
+    reuse = None if exr_files(cap, "intrinsics") else against
+    outputs = calibrate(config, capture_dir, None, reuse, force=True)
+    try:
+        items = compare(stored, load(outputs.calibration), config.acceptance)
+    except KeyError as exc:
+        raise LumirigError(f"{against}: key {exc} missing: a calibration from an older lumirig? "
+                           "calibrate the reference capture again") from None
+    table = Table(title=f"{capture_dir} against {against}")
+    for col in ("quantity", "difference", "tolerance", "result"):
+        table.add_column(col)
+    for item in items:
+        style = "green" if item.passed else "bold red"
+        table.add_row(item.name, f"{item.difference:.4g} {item.unit}",
+                      f"{item.tolerance:.4g} {item.unit}", f"[{style}]{item.status}[/]")
+    console.print(table)
+    drift = [i.name for i in items if not i.passed]
+    console.print(f"DRIFT: {', '.join(drift)}" if drift else "PASS: every quantity within its "
+                  "tolerance")
+    if drift:
+        raise typer.Exit(1)
 
 
 def _summary(console: Console, outputs) -> None:
