@@ -15,7 +15,13 @@ from typing import Any
 import numpy as np
 
 from calibration import result
-from calibration.capture_views import AngleImage, angle_images, inputs_digest, targets
+from calibration.capture_views import (
+    AngleImage,
+    angle_images,
+    inputs_digest,
+    rig_config,
+    targets,
+)
 from calibration.config import CalibrationConfig
 from calibration.detect import detect_board, detect_tags
 from calibration.intrinsics import ViewPoints, calibrate_intrinsics
@@ -102,6 +108,9 @@ def run(config: CalibrationConfig, capture_dir: Path, out: Path | None = None,
     if rig.intrinsics_std.any():
         camera["json"] = _camera_json(camera["json"], rig)
     lights = _lights(capture, tg, rig, config) if tg.spheres is not None else None
+    radiometry = None
+    if lights is not None and tg.plate.paper_albedo is not None:
+        radiometry = _radiometry(capture, tg, rig, lights["lights"], camera["json"])
     plots = [view_plot(out.parent / "turntable_views.png", rig.views, rig.view_rms_px,
                        "turntable bundle adjustment: RMS per view")]
     if intr is not None:
@@ -116,6 +125,7 @@ def run(config: CalibrationConfig, capture_dir: Path, out: Path | None = None,
         "views": _views_json(rig, images),
         "lights": [] if lights is None else lights["lights"],
         "spheres": None if lights is None else lights["spheres"],
+        "radiometry": radiometry,
         "skipped_views": skipped,
         "plots": [p.name for p in plots],
     }
@@ -196,6 +206,60 @@ def _lights(capture: CaptureDir, tg, rig: RigSolution,
                     "heldout_views": sorted(held),
                     "heldout_err_px": sol.heldout_err_px},
     }
+
+
+def _radiometry(capture: CaptureDir, tg, rig: RigSolution, lights: list[dict[str, Any]],
+                camera_json: dict[str, Any]) -> dict[str, Any]:
+    """Per LED of the object part, the scale from HDR units to rho/pi cos/d^2 (see
+    calibration.radiometry), at the current it was shot with."""
+    from calibration.capture_views import exr_files
+    from calibration.radiometry import plate_samples, robust_scale, scale_from_view
+    from rig.exr import read_exr
+
+    plate = Target.of("plate", tg.plate)
+    K, dist = _camera(rig)
+    radius = rig_config(capture).geometry.plate_diameter_m / 2
+    poses = dict(zip(rig.views, rig.cam_from_object, strict=True))
+    by_light = {light["index"]: light for light in lights}
+    ratios: dict[int, list[np.ndarray]] = {}
+    meta_of: dict[int, dict[str, Any]] = {}
+    for index, paths in exr_files(capture, "object").items():
+        pose = poses.get(f"object/a{index:03d}")
+        if pose is None:
+            continue
+        obj_from_world = np.linalg.inv(pose) @ rig.cam_from_axis
+        pixels = points = None
+        for path in paths:
+            light = int(path.stem.split("_l")[1])
+            if light not in by_light:
+                continue
+            channels, meta = read_exr(path)
+            if pixels is None:
+                h, w = channels["saturated"].shape
+                pixels, points = plate_samples(pose, K, dist, w, h, plate, radius)
+            position = np.r_[by_light[light]["position_world_m"], 1.0]
+            ratios.setdefault(light, []).append(scale_from_view(
+                channels["RGB"], channels["saturated"], pixels, points,
+                (obj_from_world @ position)[:3], tg.plate.paper_albedo))
+            meta_of[light] = meta
+    out = []
+    for light, parts in sorted(ratios.items()):
+        scale = robust_scale(np.concatenate(parts))
+        pos = np.array(by_light[light]["position_world_m"])
+        d = np.linalg.norm(pos)
+        sigma_d = float(np.abs(np.asarray(by_light[light]["std_m"]) @ (pos / d)))
+        std = np.hypot(scale.std, scale.k * 2 * sigma_d / d)
+        meta = meta_of[light]
+        out.append({"index": light, "scpi_channels": sorted(meta.get("led_current_a", {})),
+                    "current_a": meta.get("led_current_a", {}),
+                    "iso": meta.get("camera", {}).get("iso"),
+                    "k_dn_per_s": scale.k.tolist(), "k_std": std.tolist(),
+                    "pixels": scale.pixels, "candidates": scale.candidates})
+    return {"units": "DN/s at the capture's ISO per unit of (rho/pi) cos(theta_i) / d^2 "
+                     "(d in m), camera RGB; divide an HDR value by it and multiply by d^2 for "
+                     "f_r cos(theta_i)",
+            "reference": f"plate white print, albedo {tg.plate.paper_albedo}",
+            "lights": out}
 
 
 def _camera(rig: RigSolution) -> tuple[np.ndarray, np.ndarray]:

@@ -22,6 +22,30 @@ def _centre(T: np.ndarray) -> np.ndarray:
     return -T[:3, :3].T @ T[:3, 3]
 
 
+def true_scale(truth: dict[str, Any], channel: int, current_a: float, iso: int) -> np.ndarray:
+    """The simulator's k (3,) in DN/s per unit of rho/pi cos/d^2: LED intensity times the
+    sensor's response per channel (docs/formats.md, simulated pixel values)."""
+    sensor = truth["scene"]["sensor"]
+    led = truth["leds"][channel - 1]
+    white = 2 ** sensor["bits"] - 1
+    gain = (white - sensor["black_level"]) / sensor["full_well_e"] * iso / sensor["base_iso"]
+    return (led["intensity_per_ampere_w_sr"] * current_a * np.asarray(sensor["quantum_colour"])
+            * sensor["electrons_per_radiance_s"] * gain)
+
+
+def _radiometry_errors(calib: dict[str, Any], truth: dict[str, Any]):
+    lights = (calib.get("radiometry") or {}).get("lights", [])
+    if not lights:
+        return None, None
+    errs, zs = [], []
+    for r in lights:
+        channel = int(r["scpi_channels"][0])
+        k_true = true_scale(truth, channel, r["current_a"][str(channel)], r["iso"])
+        errs.append(np.abs(np.asarray(r["k_dn_per_s"]) / k_true - 1).max())
+        zs.append(np.abs((np.asarray(r["k_dn_per_s"]) - k_true) / r["k_std"]).max())
+    return float(max(errs)), float(max(zs))
+
+
 def calibration_errors(calib: dict[str, Any], truth: dict[str, Any]) -> dict[str, Any]:
     """Errors of intrinsics, per-view poses, axis and LED positions (relative to the LED's
     distance from the plate centre), and how well the reported standard deviations cover
@@ -54,6 +78,7 @@ def calibration_errors(calib: dict[str, Any], truth: dict[str, Any]) -> dict[str
         light_z.append(d / np.maximum(light["std_m"], 1e-15))
     lz = np.abs(np.ravel(light_z)) if light_z else np.zeros(0)
     spheres = calib.get("spheres") or {}
+    scale_err, scale_z = _radiometry_errors(calib, truth)
     return {
         "intrinsics_rms_px": cam.get("reprojection_rms_px"),
         "reprojection_rms_px": calib["turntable"]["reprojection_rms_px"],
@@ -69,4 +94,6 @@ def calibration_errors(calib: dict[str, Any], truth: dict[str, Any]) -> dict[str
         "light_err_mm_max": float(max(light_mm)) if light_mm else None,
         "lights_within_3_sigma": float((lz < 3).mean()) if lz.size else None,
         "highlight_heldout_err_px_max": float(max(spheres.get("heldout_err_px") or [np.nan])),
+        "radiometry_err_rel_max": scale_err,
+        "radiometry_z_max": scale_z,
     }

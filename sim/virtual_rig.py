@@ -53,6 +53,8 @@ def check_targets(rig: RigConfig, scene: Scene, config_path: Path | None) -> Non
         "plate.square_m": pat.square_m, "plate.marker_m": pat.marker_m,
         "plate.first_id": pat.first_id,
     }
+    if rig.targets.plate.paper_albedo is not None:
+        expect["plate.paper_albedo"] = pat.paper_albedo
     if scene.board is not None and rig.targets.board is not None:
         b = scene.board
         expect |= {"board.squares_x": b.squares[0], "board.squares_y": b.squares[1],

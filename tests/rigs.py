@@ -124,6 +124,7 @@ squares_x = 8
 squares_y = 8
 square_m = 0.04
 marker_m = 0.03
+paper_albedo = 0.8
 
 [targets.board]
 squares_x = 7

@@ -134,6 +134,8 @@ def test_calibrating_a_simulated_capture_meets_the_truth(capture: Path) -> None:
     assert err["lights_within_3_sigma"] >= 0.85
     assert err["highlight_heldout_err_px_max"] < 1.0
     assert calib["spheres"]["heldout_views"] == ["lights/a003"]
+    # The scale inherits twice the LED distance error through 1/d^2: measured 3.6%, z 1.1.
+    assert err["radiometry_err_rel_max"] < 0.06 and err["radiometry_z_max"] < 3.0
     for plot in calib["plots"]:
         assert (path.parent / plot).stat().st_size > 10_000
 

@@ -1,0 +1,107 @@
+"""Radiometric scale: HDR units per unit of (BRDF x cosine / distance^2), per LED and channel.
+
+An HDR value (DN/s) of a surface point lit by LED l is ``k[l, c] * f_r * cos(theta_i) / d^2``,
+with ``k = s_c * I_l`` the camera's response in channel c times the LED's radiant intensity.
+The plate's white print is a Lambertian reflector of known albedo rho (``targets.plate.
+paper_albedo``), so on it ``k = value * d^2 / (rho / pi * cos(theta_i))``. Its pixels are found
+by intersecting every (second) pixel's ray with the plate plane under the calibrated pose and
+keeping those on the white margins of the marker squares, away from every edge by half a
+millimetre and from the plate's rim; pixels that in fact see the object, a sphere or a shadow
+are outliers of the per-LED ratio and are dropped by an iterated 10% window about the median.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from calibration.targets import Target
+
+EDGE_M = 0.0005
+RIM_M = 0.004
+STRIDE = 2
+WINDOW = 0.1
+
+
+@dataclass(frozen=True)
+class Scale:
+    """``k`` (3,) DN/s per (W/sr x sr^-1), i.e. per unit of rho/pi cos/d^2 of a unit LED,
+    per channel; ``std`` (3,) its standard error; ``pixels`` used of ``candidates``."""
+
+    k: np.ndarray
+    std: np.ndarray
+    pixels: int
+    candidates: int
+
+
+def white_print(plate: Target, xy: np.ndarray, radius_m: float) -> np.ndarray:
+    """Whether object-frame plate points (N, 2) lie on white print away from every edge."""
+    cfg = plate.config
+    s, m = cfg.square_m, cfg.marker_m
+    b = np.c_[xy[:, 0] + cfg.squares_x * s / 2, cfg.squares_y * s / 2 - xy[:, 1]]
+    sq = np.floor(b / s).astype(np.int64)
+    u = b - sq * s
+    centres = plate.marker_corners[..., :2].mean(axis=1)
+    cb = np.c_[centres[:, 0] + cfg.squares_x * s / 2, cfg.squares_y * s / 2 - centres[:, 1]]
+    white = np.zeros((cfg.squares_y, cfg.squares_x), bool)
+    mc = np.floor(cb / s).astype(np.int64)
+    white[mc[:, 1], mc[:, 0]] = True
+    inside = (sq >= 0).all(axis=1) & (sq[:, 0] < cfg.squares_x) & (sq[:, 1] < cfg.squares_y)
+    on_white = np.zeros(len(xy), bool)
+    on_white[inside] = white[sq[inside, 1], sq[inside, 0]]
+    lo, hi = (s - m) / 2 - EDGE_M, (s + m) / 2 + EDGE_M
+    off_marker = ((u < lo) | (u > hi)).any(axis=1)
+    off_edge = ((u > EDGE_M) & (u < s - EDGE_M)).all(axis=1)
+    on_plate = np.hypot(xy[:, 0], xy[:, 1]) < radius_m - RIM_M
+    return on_white & off_marker & off_edge & on_plate
+
+
+def plate_samples(cam_from_object: np.ndarray, K: np.ndarray, dist: np.ndarray,
+                  width: int, height: int, plate: Target, radius_m: float):
+    """Pixels (N, 2) int that see white print, and their object-frame points (N, 3)."""
+    import cv2
+
+    vv, uu = np.mgrid[0:height:STRIDE, 0:width:STRIDE]
+    uv = np.c_[uu.ravel(), vv.ravel()].astype(np.float64)
+    xy = cv2.undistortPoints(uv.reshape(-1, 1, 2), K, dist).reshape(-1, 2)
+    rays = np.c_[xy, np.ones(len(xy))] @ cam_from_object[:3, :3]  # to the object frame
+    origin = -cam_from_object[:3, :3].T @ cam_from_object[:3, 3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = -origin[2] / rays[:, 2]
+    hit = t > 0
+    points = origin + t[:, None] * rays
+    keep = hit & white_print(plate, points[:, :2], radius_m)
+    return uv[keep].astype(np.int64), points[keep]
+
+
+def scale_from_view(rgb: np.ndarray, saturated: np.ndarray, pixels: np.ndarray,
+                    points_obj: np.ndarray, light_obj: np.ndarray, albedo: float) -> np.ndarray:
+    """Per-pixel ratios (N, 3) value / (rho/pi cos/d^2) on white print; NaN where unusable."""
+    to_light = light_obj - points_obj
+    d2 = (to_light**2).sum(axis=1)
+    cos = to_light[:, 2] / np.sqrt(d2)
+    value = rgb[pixels[:, 1], pixels[:, 0]]
+    geometry = albedo / np.pi * cos / d2
+    ratio = value / geometry[:, None]
+    bad = (cos <= 0.05) | (saturated[pixels[:, 1], pixels[:, 0]] > 0)
+    ratio[bad] = np.nan
+    return ratio
+
+
+def robust_scale(ratios: np.ndarray) -> Scale:
+    """The ratios' robust mean per channel: median, then the mean within 10% of it, twice."""
+    candidates = len(ratios)
+    ok = np.isfinite(ratios).all(axis=1) & (ratios > 0).all(axis=1)
+    r = ratios[ok]
+    if len(r) == 0:
+        return Scale(np.full(3, np.nan), np.full(3, np.nan), 0, candidates)
+    centre = np.median(r, axis=0)
+    for _ in range(3):
+        near = (np.abs(r / centre - 1) < WINDOW).all(axis=1)
+        if near.sum() < 10:
+            break
+        centre = r[near].mean(axis=0)
+    used = r[near]
+    std = used.std(axis=0) / np.sqrt(max(len(used), 1))
+    return Scale(centre, std, len(used), candidates)
