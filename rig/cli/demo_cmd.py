@@ -1,9 +1,11 @@
 """``lumirig demo``: the pipeline on the simulated rig, through the real drivers, as far as it
-is built, with the accuracy of each stage against the simulator's truth."""
+is built (capture, HDR, calibration), with the accuracy of each stage against the simulator's
+truth, which the evaluation alone reads."""
 
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 from typing import Annotated
 
@@ -12,17 +14,19 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from calibration import calibrate
+from rig import __version__
+from rig.atomic import write_atomic
 from rig.capture_dir import CaptureDir
 from rig.cli import capture_cmd
 from rig.cli.config_kinds import load_any
 from rig.exr import read_exr
+from sim.calibration_errors import calibration_errors
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
 NOT_BUILT = [
-    ("calibration", "intrinsics, poses, turntable axis, lights (next issues)"),
     ("reconstruction", "lumitexels, Lafortune fit, clustering, projection (next issues)"),
-    ("intrinsics part", "ChArUco board poses in capture plans"),
 ]
 
 
@@ -38,15 +42,25 @@ def demo(
         load_any(path)
     console.print(f"[green]ok[/] {len(files)} configs valid")
     rig_file, plan_file = configs / "rig" / "sim.toml", configs / "session" / "quick.toml"
+    timings = {}
+    start = time.monotonic()
     capture_cmd.capture(rig_file, plan_file, out, dry_run=True)
     capture_cmd.capture(rig_file, plan_file, out, dry_run=False)
+    timings["capture"] = time.monotonic() - start
+    start = time.monotonic()
     capture_cmd.hdr(out, force=False)
+    timings["hdr"] = time.monotonic() - start
+    start = time.monotonic()
+    _, calib_config = load_any(configs / "calibration" / "default.toml", expect="calibration")
+    with console.status("calibrating"):
+        calibrated = calibrate.run(calib_config, out)
+    timings["calibrate"] = time.monotonic() - start
 
     cap = CaptureDir.open(out)
     truth = json.loads((out / "truth" / "truth.json").read_text())
     shots = cap.shots()
     angle_err = max(abs(((r.camera["sim_plate_angle_deg"] - truth["views"][k.angle]["angle_deg"])
-                         + 180) % 360 - 180) for k, r in shots.items())
+                         + 180) % 360 - 180) for k, r in shots.items() if k.part != "intrinsics")
     moving = sum(bool(r.camera.get("sim_plate_moving")) for r in shots.values())
     exposure_dev = max(abs(r.exposure_s / r.exposure_nominal_s - 1) for r in shots.values())
     problems = cap.verify()
@@ -66,6 +80,38 @@ def demo(
                   f"worst deviation {exposure_dev * 100:.2f}% (third-stop shutter + jitter)")
     table.add_row("HDR merge", f"{len(sat)} EXR views",
                   f"saturated-everywhere pixels: {np.mean(sat) * 100:.3f}% on average")
+    errors = calibration_errors(json.loads(calibrated.calibration.read_text()), truth)
+    table.add_row("calibration: camera", f"RMS {errors['intrinsics_rms_px']:.3f} px",
+                  f"focal {errors['focal_rel_err'] * 100:.3f}%, principal point "
+                  f"{errors['principal_point_err_px']:.2f} px")
+    table.add_row("calibration: turntable", f"{errors['views']} views, RMS "
+                  f"{errors['reprojection_rms_px']:.3f} px",
+                  f"rotation <= {errors['rotation_err_deg_max']:.4f} deg, centre <= "
+                  f"{errors['center_err_mm_max']:.3f} mm, axis {errors['axis_err_deg']:.4f} deg; "
+                  f"{errors['within_3_sigma'] * 100:.0f}% within 3 sigma")
+    table.add_row("calibration: lights", f"held-out highlights <= "
+                  f"{errors['highlight_heldout_err_px_max']:.3f} px",
+                  f"LED positions <= {errors['light_err_rel_max'] * 100:.2f}% of their distance "
+                  f"({errors['light_err_mm_max']:.2f} mm)")
+    table.add_row("calibration: radiometry", "k per LED and channel (plate white print)",
+                  f"<= {errors['radiometry_err_rel_max'] * 100:.2f}% off")
     for name, what in NOT_BUILT:
         table.add_row(name, "[yellow]not built yet[/]", what)
     console.print(table)
+    metrics = {
+        "format_version": 1, "scale": "quick", "seed": 0,
+        "software": {"lumirig": __version__},
+        "timings_s": {**timings, "reconstruct": None, "total": sum(timings.values())},
+        "calibration": {
+            "reprojection_rms_px": errors["reprojection_rms_px"],
+            "focal_rel_err": errors["focal_rel_err"],
+            "rotation_err_deg_max": errors["rotation_err_deg_max"],
+            "center_err_mm_max": errors["center_err_mm_max"],
+            "axis_err_deg": errors["axis_err_deg"],
+            "light_err_rel_max": errors["light_err_rel_max"],
+            "details": errors,
+        },
+        "reconstruction": None,
+    }
+    write_atomic(out / "metrics.json", json.dumps(metrics, indent=1).encode() + b"\n")
+    console.print(f"metrics: {out / 'metrics.json'}; calibration: {calibrated.calibration}")
