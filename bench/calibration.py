@@ -112,16 +112,17 @@ def main() -> None:
         centre.append(1000 * np.linalg.norm(T[:3, :3].T @ T[:3, 3] - Tt[:3, :3].T @ Tt[:3, 3]))
     axis_true = scene.cam_from_world[:3, 2]
     axis_err = np.degrees(np.arccos(np.clip(axis_true @ sol.axis_direction_cam, -1, 1)))
+    focal = max(abs(fx / K_true[0, 0] - 1), abs(fy / K_true[1, 1] - 1)) * 100
+    principal = np.hypot(cx - K_true[0, 2], cy - K_true[1, 2])
     print(f"accuracy: board RMS {sol.board_rms_px:.3f} px (board-only fit {intr.rms_px:.3f} px), "
-          f"focal {abs(fx / K_true[0, 0] - 1) * 100:.3f}% / {abs(fy / K_true[1, 1] - 1) * 100:.3f}%,"
-          f" principal point {np.hypot(cx - K_true[0, 2], cy - K_true[1, 2]):.2f} px, rotation <= "
+          f"focal {focal:.3f}%, principal point {principal:.2f} px, rotation <= "
           f"{max(rot):.4f} deg, centre <= {max(centre):.3f} mm, axis {axis_err:.4f} deg")
 
     t0 = time.monotonic()
     obs = []
     for angle, led, img in highlight_images:
         found = find_highlights(img, np.zeros(img.shape[:2]), cfa_2x2=None)
-        k = int(round(angle / (360.0 / ANGLES)))
+        k = round(angle / (360.0 / ANGLES))
         obs += [HighlightObservation(f"a{k}", led, uv) for uv in found.uv]
     poses = dict(zip(sol.views, sol.cam_from_object, strict=True))
     K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
