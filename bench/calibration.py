@@ -15,8 +15,12 @@ Run: .venv/bin/python bench/calibration.py
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
+
+# This file's own name would shadow the calibration package when run as a script.
+sys.path[0] = str(Path(__file__).resolve().parents[1])
 
 import cv2
 import numpy as np

@@ -111,6 +111,7 @@ def run(config: CalibrationConfig, capture_dir: Path, out: Path | None = None,
     radiometry = None
     if lights is not None and tg.plate.paper_albedo is not None:
         radiometry = _radiometry(capture, tg, rig, lights["lights"], camera["json"])
+    colmap = _colmap(capture, config, images, rig, out.parent) if config.colmap.enabled else None
     plots = [view_plot(out.parent / "turntable_views.png", rig.views, rig.view_rms_px,
                        "turntable bundle adjustment: RMS per view")]
     if intr is not None:
@@ -126,6 +127,7 @@ def run(config: CalibrationConfig, capture_dir: Path, out: Path | None = None,
         "lights": [] if lights is None else lights["lights"],
         "spheres": None if lights is None else lights["spheres"],
         "radiometry": radiometry,
+        "colmap_check": colmap,
         "skipped_views": skipped,
         "plots": [p.name for p in plots],
     }
@@ -205,6 +207,38 @@ def _lights(capture: CaptureDir, tg, rig: RigSolution,
                     "pixel_sigma_px": sol.sigma_px, "outliers": sol.outliers,
                     "heldout_views": sorted(held),
                     "heldout_err_px": sol.heldout_err_px},
+    }
+
+
+def _colmap(capture: CaptureDir, config: CalibrationConfig, images: list[AngleImage],
+            rig: RigSolution, folder: Path) -> dict[str, Any]:
+    """The feature-based cross-check of the object part's poses (calibration.colmap_check);
+    its sparse points go to ``sparse_points.npz`` beside the calibration."""
+    from calibration.colmap_check import cross_check
+
+    poses = dict(zip(rig.views, rig.cam_from_object, strict=True))
+    views = [img for img in images if img.part == "object" and img.name in poses]
+    K, dist = _camera(rig)
+    check = cross_check([v.name for v in views], [v.angle_deg for v in views],
+                        [v.image for v in views], [poses[v.name] for v in views], K, dist,
+                        rig_config(capture).geometry.plate_diameter_m / 2,
+                        config.colmap.object_height_m, config.colmap.max_step_deg)
+    if check is None:
+        return {"skipped": f"no two object views within {config.colmap.max_step_deg} deg of "
+                           "each other: features do not match across wider turns"}
+    points = folder / "sparse_points.npz"
+    folder.mkdir(parents=True, exist_ok=True)
+    tmp = folder / ".tmp-sparse_points.npz"
+    np.savez(tmp, points_object_m=check.points_object_m, track_length=check.track_length)
+    tmp.replace(points)
+    return {
+        "views": [{"name": n, "rotation_diff_deg": None if np.isnan(r) else float(r),
+                   "centre_diff_m": None if np.isnan(c) else float(c)}
+                  for n, r, c in zip(check.views, check.rotation_diff_deg, check.centre_diff_m,
+                                     strict=True)],
+        "reprojection_rms_px": check.reprojection_rms_px, "matches": check.matches,
+        "tracks": check.tracks, "points_file": points.name,
+        "poses_downstream": "tag-based (turntable adjustment); see docs/decisions/0009",
     }
 
 

@@ -66,6 +66,18 @@ class Lights(StrictModel):
     )
 
 
+class Colmap(StrictModel):
+    """The feature-based cross-check of the poses (pycolmap SIFT)."""
+
+    enabled: bool = Field(True, description="run it when views are close enough to match")
+    max_step_deg: float = Field(
+        30.0, gt=0, le=90, description="largest turn between two views whose features match"
+    )
+    object_height_m: float = Field(
+        0.3, gt=0, le=5, description="height above the plate that features may come from, m"
+    )
+
+
 class Acceptance(StrictModel):
     """What ``lumirig calibrate check`` accepts as unchanged."""
 
@@ -89,4 +101,5 @@ class CalibrationConfig(StrictModel):
     detection: Detection = Field(default_factory=Detection)
     solver: Solver = Field(default_factory=Solver)
     lights: Lights = Field(default_factory=Lights)
+    colmap: Colmap = Field(default_factory=Colmap)
     acceptance: Acceptance = Field(default_factory=Acceptance)

@@ -210,3 +210,37 @@ def test_check_passes_a_second_capture_and_flags_a_camera_moved_by_1_mm(
     out = capsys.readouterr().out
     assert code == 1
     assert "DRIFT: camera height" in out
+
+
+def test_feature_cross_check_flags_the_one_pose_that_is_off(tmp_path: Path) -> None:
+    """Six views 20 deg apart of the calibration scene with the truth poses, one of them
+    turned by 0.2 deg: its feature-based pose disagrees most, and the others agree."""
+    import cv2
+
+    from calibration.colmap_check import cross_check
+    from calibration.images import from_linear
+    from rig.configfile import load_config
+    from sim.render import SceneRenderer
+    from sim.scene import build_scene
+    from sim.scene_config import SceneConfig
+
+    sc = build_scene(load_config(calibration_scene_file(tmp_path), SceneConfig))
+    angles = [0.0, 20.0, 40.0, 60.0, 80.0, 100.0]
+    with SceneRenderer(sc) as renderer:
+        images = [from_linear(renderer.unit_image(a, 0) + renderer.unit_image(a, 4))
+                  for a in angles]
+    poses = [sc.cam_from_world @ rot_z(np.radians(a)) for a in angles]
+    poses[2] = poses[2].copy()
+    poses[2][:3, :3] = cv2.Rodrigues(np.array([0.0, np.radians(0.2), 0.0]))[0] @ poses[2][:3, :3]
+    check = cross_check([f"a{k}" for k in range(6)], angles, images, poses, sc.camera.K,
+                        sc.camera.dist, 0.15, 0.2)
+    assert check is not None and check.tracks > 200
+    assert np.nanargmax(check.rotation_diff_deg) == 2
+    assert check.rotation_diff_deg[2] > 0.1
+    assert np.nanmin(check.rotation_diff_deg) < 0.05
+    # Points lie on the plate (z = 0) or on the object above it, inside the plate's radius.
+    p = check.points_object_m
+    assert (p[:, 2] > -0.003).mean() > 0.95 and (np.hypot(p[:, 0], p[:, 1]) < 0.155).mean() > 0.95
+    wide = cross_check(["a", "b"], [0.0, 90.0], images[:2], poses[:2], sc.camera.K,
+                       sc.camera.dist, 0.15, 0.2)
+    assert wide is None
