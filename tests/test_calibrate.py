@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -171,6 +172,10 @@ def test_bad_inputs_are_one_line_and_exit_2(cli, capture: Path, tmp_path: Path) 
                        "--out", str(tmp_path / "x.json"))
     assert code == 2 and "format_version" in err and str(wrong) in err
     assert "Traceback" not in err
+    unmerged = tmp_path / "unmerged"
+    shutil.copytree(capture, unmerged, ignore=shutil.ignore_patterns("hdr", "calibration"))
+    code, _, err = cli("calibrate", str(unmerged), "--config", _config(capture))
+    assert code == 2 and "lumirig hdr" in err and "Traceback" not in err
 
 
 def _check_capture(tmp: Path, scene_text: str, seed: int) -> Path:
