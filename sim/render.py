@@ -26,6 +26,7 @@ from sim.scene import Scene, Surface
 CACHED_VIEWS = 2
 CHUNK = 1 << 20
 SPECULAR_ITERATIONS = 30
+VISIBLE_DEPTH_M = 2e-3  # a sphere sample this close in depth is the mirror point's surface
 
 
 @dataclass
@@ -305,12 +306,20 @@ class SceneRenderer:
             splat(image, uv[0][k], energy * np.ones(3))
 
     def _sees(self, view: View, point: np.ndarray, label: int) -> bool:
-        """Whether the camera sees ``point`` on surface ``label`` (not hidden behind others)."""
-        near = np.nonzero(view.label == label)[0]
-        if len(near) == 0:
+        """Whether the camera sees ``point`` on surface ``label``: the nearest surface in the
+        pixel it projects to is that surface, at its depth (not hidden behind another)."""
+        cam = self.scene.camera
+        local = transform(self.scene.cam_from_world, point[None])
+        u, v = np.rint(cam.project(local)[0]).astype(int)
+        if not (0 <= u < cam.width and 0 <= v < cam.height):
             return False
-        d = np.linalg.norm(view.point[near] - point, axis=1)
-        return bool(d.min() < 2e-3)
+        here = np.nonzero(view.pixel == v * cam.width + u)[0]
+        if len(here) == 0:
+            return False
+        depth = transform(self.scene.cam_from_world, view.point[here])[:, 2]
+        nearest = int(np.argmin(depth))
+        return bool(view.label[here[nearest]] == label
+                    and abs(depth[nearest] - local[0, 2]) < VISIBLE_DEPTH_M)
 
 
 def specular_points(

@@ -99,3 +99,25 @@ def test_ambient_light_adds_albedo_times_radiance(lambert_render) -> None:
     on_object = view.pixel[view.label == 0]
     values = image.reshape(-1, 3)[on_object]
     np.testing.assert_allclose(values, np.tile([1.2, 1.0, 0.8], (len(values), 1)), rtol=1e-6)
+
+
+def test_a_highlight_whose_mirror_point_the_object_hides_is_not_drawn() -> None:
+    """Default scene at 30 deg, LED 8: sphere 0's mirror point lies behind the object (it was
+    drawn onto object pixels, 274 W/(sr m^2) px of energy); sphere 1's is in sight."""
+    from reconstruct.camera import transform
+    from rig.configfile import load_config
+    from sim.render import specular_points
+    from sim.scene import build_scene
+    from sim.scene_config import SceneConfig
+    from tests.conftest import CONFIGS
+
+    sc = build_scene(load_config(CONFIGS / "scene" / "default.toml", SceneConfig))
+    with SceneRenderer(sc) as renderer:
+        image = renderer.unit_image(30.0, 7)
+        view = renderer.view(30.0)
+    centres = transform(view.poses[0], sc.sphere_centres)
+    points, _ = specular_points(centres, sc.sphere_radii, sc.led_positions[7], sc.eye)
+    uv = np.rint(sc.camera.project(transform(sc.cam_from_world, points))).astype(int)
+    around = [image[v - 1:v + 2, u - 1:u + 2].mean(axis=2).max() for u, v in uv]
+    assert around[0] < 5.0, f"hidden highlight drawn: {around[0]:.1f}"
+    assert around[1] > 50.0
