@@ -7,11 +7,19 @@ balance). The rest are combined with inverse-variance weights under the sensor's
 DN): a first pass pools counts over time, ``x0 = sum(v - black) / sum(t)``, the second weighs
 each frame by ``t^2 / (g x0 t + r^2)``. The result is demosaiced bilinearly and written with a
 valid-frame count and a mask of photosites saturated in every frame.
+
+A camera reports only its nominal shutter times, and a real shutter is off by a fraction of a
+percent. The frames' times relative to each other are measured from the pixels (the ratio of
+summed signal between consecutive frames over photosites well exposed and unclipped in both);
+the bracket's absolute scale is anchored so that the geometric mean of the times equals that
+of the nominal ones. What remains is one error common to the view, the shutter's relative
+error over the square root of the frame count, added to every photosite's ``sigma``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
@@ -62,20 +70,53 @@ def read_raw(path: Path, exposure_s: float) -> Frame:
 class Merged:
     """A merged bracket: ``rate`` (H, W) DN/s per photosite, ``sigma`` (H, W) its predicted
     standard deviation, ``valid`` (H, W) frames used, ``saturated`` (H, W) True where every
-    frame was saturated, ``cfa`` (H, W) channel indices."""
+    frame was saturated, ``cfa`` (H, W) channel indices, ``exposures_s`` (F,) the frames'
+    measured times."""
 
     rate: np.ndarray
     sigma: np.ndarray
     valid: np.ndarray
     saturated: np.ndarray
     cfa: np.ndarray
+    exposures_s: np.ndarray
 
 
-def merge(frames: list[Frame], noise: NoiseModel, saturation_margin: float = 0.02) -> Merged:
-    """Merge frames of one view (same size and CFA) in the raw domain."""
+MIN_RATIO_PHOTOSITES = 100
+
+
+def measured_exposures(frames: list[Frame], noise: NoiseModel,
+                       saturation_margin: float = 0.02) -> np.ndarray:
+    """Exposure times (F,) s of the frames, relative to each other from the pixels, anchored
+    to the nominal times' geometric mean (module docstring). A pair of frames without 100
+    photosites well exposed in both keeps its nominal ratio."""
+    nominal = np.array([f.exposure_s for f in frames], dtype=np.float64)
+    log_t = np.log(nominal)
+    order = np.argsort(nominal)
+    floor = 50.0 * max(noise.read_noise_dn, 1.0)
+    for a, b in pairwise(order):
+        sa, sb = frames[a].mosaic - frames[a].black, frames[b].mosaic - frames[b].black
+        limit_b = (frames[b].white - frames[b].black) * (1 - saturation_margin)
+        limit_a = (frames[a].white - frames[a].black) * (1 - saturation_margin)
+        # Selected on their mean, well inside both frames' range: a cut on one noisy frame
+        # alone would bias the ratio at the cut.
+        mean_rate = (sa / nominal[a] + sb / nominal[b]) / 2
+        both = (mean_rate * nominal[a] > floor) & (mean_rate * nominal[b] < 0.8 * limit_b) & (
+            mean_rate * nominal[a] < 0.8 * limit_a)
+        if both.sum() >= MIN_RATIO_PHOTOSITES:
+            log_t[b] = log_t[a] + np.log(sb[both].sum() / sa[both].sum())
+        else:
+            log_t[b] = log_t[a] + np.log(nominal[b] / nominal[a])
+    log_t += np.log(nominal).mean() - log_t.mean()
+    return np.exp(log_t)
+
+
+def merge(frames: list[Frame], noise: NoiseModel, saturation_margin: float = 0.02,
+          shutter_rel: float = 0.0) -> Merged:
+    """Merge frames of one view (same size and CFA) in the raw domain; ``frames`` carry
+    nominal times, ``shutter_rel`` is the shutter's relative standard deviation."""
     g, r2 = noise.gain_dn_per_e, noise.read_noise_dn**2
     signal = np.stack([f.mosaic - f.black for f in frames])
-    t = np.array([f.exposure_s for f in frames])[:, None, None]
+    t = measured_exposures(frames, noise, saturation_margin)[:, None, None]
     limit = np.stack([(f.white - f.black) * (1 - saturation_margin) for f in frames])
     ok = signal < limit
     counts = np.where(ok, signal, 0.0).sum(axis=0)
@@ -89,8 +130,10 @@ def merge(frames: list[Frame], noise: NoiseModel, saturation_margin: float = 0.0
     # Everywhere saturated: the shortest frame's clipped rate is a lower bound, flagged.
     shortest = int(np.argmin(t[:, 0, 0]))
     rate = np.where(saturated, signal[shortest] / t[shortest], rate)
-    sigma = np.where(wsum > 0, 1.0 / np.sqrt(np.maximum(wsum, 1e-300)), np.inf)
-    return Merged(rate, sigma, ok.sum(axis=0), saturated, frames[0].cfa)
+    scale_rel = shutter_rel / np.sqrt(len(frames))
+    sigma = np.where(wsum > 0, np.sqrt(1.0 / np.maximum(wsum, 1e-300) + (rate * scale_rel)**2),
+                     np.inf)
+    return Merged(rate, sigma, ok.sum(axis=0), saturated, frames[0].cfa, t[:, 0, 0])
 
 
 def demosaic(mosaic: np.ndarray, cfa: np.ndarray) -> np.ndarray:
@@ -111,7 +154,7 @@ def hdr_path(capture: CaptureDir, view: ViewKey) -> Path:
 
 
 def merge_view(capture: CaptureDir, view: ViewKey, records: list[ShotRecord],
-               noise: NoiseModel, force: bool = False) -> bool:
+               noise: NoiseModel, force: bool = False, shutter_rel: float = 0.0) -> bool:
     """Merge one view's bracket into its EXR; False if it was up to date (same raw hashes)."""
     out = hdr_path(capture, view)
     hashes = [r.sha256 for r in records]
@@ -123,7 +166,7 @@ def merge_view(capture: CaptureDir, view: ViewKey, records: list[ShotRecord],
     if problems:
         raise CaptureDirError("; ".join(problems))
     frames = [read_raw(capture.root / r.file, r.exposure_s) for r in records]
-    merged = merge(frames, noise)
+    merged = merge(frames, noise, shutter_rel=shutter_rel)
     rgb = demosaic(merged.rate, merged.cfa)
     first = records[0]
     meta = {
@@ -132,7 +175,9 @@ def merge_view(capture: CaptureDir, view: ViewKey, records: list[ShotRecord],
         "view": {"part": view.part, "angle_index": view.angle, "light_index": view.light},
         "angle_deg": first.angle_deg,
         "led_current_a": first.led_current_a,
-        "exposures_s": [r.exposure_s for r in records],
+        "exposures_nominal_s": [r.exposure_s for r in records],
+        "exposures_s": merged.exposures_s.tolist(),
+        "shutter_rel": shutter_rel,
         "raw_files": [r.file for r in records],
         "raw_sha256": hashes,
         "camera": first.camera,

@@ -98,6 +98,10 @@ class Camera(StrictModel):
     )
     timeout_s: float = Field(30.0, gt=0, le=600, description="capture-and-download timeout, s")
     busy_retries: int = Field(5, ge=0, le=50, description="retries on gphoto2 error -110 (busy)")
+    shutter_rel: float = Field(
+        0.002, ge=0, le=0.2, description="relative standard deviation of a shutter time about "
+        "its nominal value (the maker's figure, or measured)"
+    )
     busy_backoff_s: float = Field(0.2, gt=0, le=10, description="first retry delay, doubled, s")
 
 

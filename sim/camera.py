@@ -7,6 +7,7 @@ model of the scene, and an optional busy fault like gphoto2's -110.
 
 from __future__ import annotations
 
+import json
 import shutil
 import tempfile
 import threading
@@ -52,6 +53,8 @@ class SimulatedCamera:
         self._lock = threading.Lock()
         self._spool = Path(tempfile.mkdtemp(prefix="lumirig-simcam-"))
         self.shots = 0
+        self.truth: dict[str, dict[str, Any]] = {}
+        self.truth_log: Path | None = None
 
     def connect(self) -> None:
         """Prepare the renderer."""
@@ -101,9 +104,27 @@ class SimulatedCamera:
             shot = take_shot(self.renderer, angle, currents, nominal, self.config.iso, rng,
                              held, board)
             self.shots += 1
-        meta = {**self.describe(), "sim_plate_angle_deg": angle, "sim_plate_moving": moving,
-                "lit_channels": sorted(ch + 1 for ch in currents), "sim_board_pose": board}
-        return Exposure(held, shot.exposure_s, exposure_s, meta)
+        self._record_truth(label, {
+            "exposure_nominal_s": nominal, "exposure_s": shot.exposure_s,
+            "plate_angle_deg": angle, "plate_moving": moving, "board_pose": board,
+            "lit_channels": sorted(ch + 1 for ch in currents)})
+        meta = {**self.describe(), "shutter": self.shutter_choice(exposure_s)}
+        return Exposure(held, nominal, exposure_s, meta)
+
+    def shutter_choice(self, exposure_s: float) -> str:
+        """The shutter choice string a real camera would report for ``exposure_s``."""
+        if self.exact_shutter:
+            return f"{exposure_s:g}"
+        return nearest_choice(SHUTTER_CHOICES, exposure_s)[0]
+
+    def _record_truth(self, label: str, truth: dict[str, Any]) -> None:
+        """What only the simulator knows about a shot: kept by label (the latest take) and,
+        with ``truth_log`` set, appended to it as a JSON line (``truth/shots.jsonl``)."""
+        self.truth[label] = truth
+        if self.truth_log is not None:
+            self.truth_log.parent.mkdir(parents=True, exist_ok=True)
+            with self.truth_log.open("a") as fh:
+                fh.write(json.dumps({"label": label, **truth}) + "\n")
 
     def download(self, exposure: Exposure, dest: Path) -> Capture:
         """Move the held file to ``dest``."""

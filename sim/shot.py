@@ -31,11 +31,12 @@ def take_shot(
 ) -> Shot:
     """Render the scene at ``angle_deg`` lit by LEDs ``{index (0-based): current A}`` (with
     the board in pose ``board_pose``), expose for (about) ``exposure_s`` and write a DNG to
-    ``out``; ``rng`` None: noise-free."""
+    ``out`` whose ExposureTime is the nominal ``exposure_s``, as a camera writes it; ``rng``
+    None: noise-free."""
     sensor = SensorModel(renderer.scene.config.sensor)
     radiance = renderer.radiance(angle_deg, currents, board_pose)
     actual = sensor.actual_exposure(exposure_s, rng)
     mosaic = sensor.expose(radiance, actual, iso, rng)
     write_dng(out, mosaic, black_level=sensor.config.black_level, white_level=sensor.white_level,
-              exposure_s=actual, iso=iso, camera_model=CAMERA_MODEL)
+              exposure_s=exposure_s, iso=iso, camera_model=CAMERA_MODEL)
     return Shot(Path(out), actual, radiance, mosaic)

@@ -115,10 +115,11 @@ def test_100_shots_under_faults_lose_and_duplicate_nothing(tmp_path: Path) -> No
     assert cap.verify() == []
     assert virtual.ports[0].replugs >= 1
     for shot in shots:
-        meta = records[shot.key].camera
-        assert not meta["sim_plate_moving"]
-        assert meta["sim_plate_angle_deg"] == pytest.approx(shot.angle_deg, abs=1e-3)
-        assert meta["lit_channels"] == list(shot.channels)
+        truth = virtual.camera.truth[shot.key.relpath()]
+        assert not truth["plate_moving"]
+        assert truth["plate_angle_deg"] == pytest.approx(shot.angle_deg, abs=1e-3)
+        assert truth["lit_channels"] == list(shot.channels)
+        assert records[shot.key].exposure_s == truth["exposure_nominal_s"]
 
 
 def test_engine_waits_for_a_moving_plate(tmp_path: Path) -> None:
@@ -141,9 +142,9 @@ def test_engine_waits_for_a_moving_plate(tmp_path: Path) -> None:
         engine.run([shot])
         tt.close()
         led.close()
-    meta = cap.shots()[shot.key].camera
-    assert not meta["sim_plate_moving"]
-    assert meta["sim_plate_angle_deg"] == pytest.approx(shot.angle_deg, abs=1e-3)
+    truth = virtual.camera.truth[shot.key.relpath()]
+    assert not truth["plate_moving"]
+    assert truth["plate_angle_deg"] == pytest.approx(shot.angle_deg, abs=1e-3)
 
 
 def test_full_disk_stops_before_the_shot_and_keeps_what_exists(tmp_path: Path) -> None:
@@ -219,11 +220,15 @@ def test_intrinsics_part_shows_the_board_in_its_truth_poses(cli, tmp_path: Path)
                             board["marker_ids"][0])
     K = np.array(truth["camera"]["K"])
     dist = np.array(truth["camera"]["distortion_k1_k2_p1_p2_k3"])
+    shot_truth = {}
+    for line in (out / "truth" / "shots.jsonl").read_text().splitlines():
+        entry = json.loads(line)
+        shot_truth[entry["label"]] = entry
     for key, record in shots.items():
         if key.part != "intrinsics":
-            assert record.camera["sim_board_pose"] is None
+            assert shot_truth[key.relpath()]["board_pose"] is None
             continue
-        assert record.camera["sim_board_pose"] == key.angle
+        assert shot_truth[key.relpath()]["board_pose"] == key.angle
         assert sorted(record.led_current_a) == ["2", "4", "6"]
         frame = read_raw(out / record.file, record.exposure_s)
         rgb = demosaic(frame.mosaic - frame.black, frame.cfa)

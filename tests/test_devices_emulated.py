@@ -92,13 +92,14 @@ def test_a_shot_during_a_move_sees_the_angle_of_that_moment(rig) -> None:
     cam.connect()
     tt.command("G1 X180 F600")  # 10 deg/s, 500 deg/s at the test's time scale
     time.sleep(0.1)
-    shot = cam.capture(0.001, Path(virtual.ports[0].path).parent / "moving.dng")
-    angle = shot.metadata["sim_plate_angle_deg"]
-    assert shot.metadata["sim_plate_moving"] and 0 < angle < 180
+    cam.capture(0.001, Path(virtual.ports[0].path).parent / "moving.dng", label="moving")
+    truth = cam.truth["moving"]
+    assert truth["plate_moving"] and 0 < truth["plate_angle_deg"] < 180
     tt.wait_idle(5.0)
-    still = cam.capture(0.001, Path(virtual.ports[0].path).parent / "still.dng")
-    assert still.metadata["sim_plate_angle_deg"] == pytest.approx(180.0)
-    assert not still.metadata["sim_plate_moving"]
+    still = cam.capture(0.001, Path(virtual.ports[0].path).parent / "still.dng", label="still")
+    assert cam.truth["still"]["plate_angle_deg"] == pytest.approx(180.0)
+    assert not cam.truth["still"]["plate_moving"]
+    assert not any(key.startswith("sim_") for key in still.metadata)
 
 
 def run_moves(tmp_path: Path, n: int, faults: Faults, seed: int) -> None:

@@ -115,6 +115,7 @@ def capture(
                 from sim.truth import write_truth
 
                 write_truth(dev.virtual.scene, out / "truth", plan.turntable.resolved_deg())
+                dev.virtual.camera.truth_log = out / "truth" / "shots.jsonl"
             dev.camera.connect()
             _check_exposures(dev.camera, plan, plan_file)
             dev.turntable.connect()
@@ -166,6 +167,7 @@ def hdr(
 
     cap = CaptureDir.open(capture_dir)
     plan = PlanConfig.model_validate(cap.metadata()["configs"]["plan"])
+    rig_cfg = RigConfig.model_validate(cap.metadata()["configs"]["rig"])
     noise = NoiseModel()
     brackets = cap.brackets()
 
@@ -182,7 +184,7 @@ def hdr(
                   TimeRemainingColumn(), console=Console(soft_wrap=True)) as bar:
         task = bar.add_task("merging", total=len(complete))
         for view, records in complete.items():
-            if merge_view(cap, view, records, noise, force):
+            if merge_view(cap, view, records, noise, force, rig_cfg.camera.shutter_rel):
                 merged += 1
             else:
                 skipped += 1

@@ -59,10 +59,15 @@ def demo(
     cap = CaptureDir.open(out)
     truth = json.loads((out / "truth" / "truth.json").read_text())
     shots = cap.shots()
-    angle_err = max(abs(((r.camera["sim_plate_angle_deg"] - truth["views"][k.angle]["angle_deg"])
-                         + 180) % 360 - 180) for k, r in shots.items() if k.part != "intrinsics")
-    moving = sum(bool(r.camera.get("sim_plate_moving")) for r in shots.values())
-    exposure_dev = max(abs(r.exposure_s / r.exposure_nominal_s - 1) for r in shots.values())
+    shot_truth = {}
+    for line in (out / "truth" / "shots.jsonl").read_text().splitlines():
+        entry = json.loads(line)
+        shot_truth[entry["label"]] = entry
+    at = {k: shot_truth[k.relpath()] for k in shots}
+    angle_err = max(abs(((at[k]["plate_angle_deg"] - truth["views"][k.angle]["angle_deg"])
+                         + 180) % 360 - 180) for k in shots if k.part != "intrinsics")
+    moving = sum(bool(t["plate_moving"]) for t in at.values())
+    exposure_dev = max(abs(t["exposure_s"] / t["exposure_nominal_s"] - 1) for t in at.values())
     problems = cap.verify()
     sat = []
     for exr in sorted((out / "hdr").rglob("*.exr")):
