@@ -43,6 +43,8 @@ class Gphoto2Camera:
         self.camera: Any = None
         self.shutter_choices: list[str] = []
         self.summary: dict[str, Any] = {}
+        self.applied: dict[str, str] = {}
+        self.skipped: list[str] = []
 
     # -- connection ---------------------------------------------------------------------------
 
@@ -54,7 +56,14 @@ class Gphoto2Camera:
                         self.config.capture_target]}
         if self.config.aperture is not None:
             settings["aperture"] = self.config.aperture
-        self._apply(settings)
+        config = self._call(self.camera.get_config)
+        self.skipped = sorted(name for name in settings if name in self.config.skip_settings
+                              and self._widget(config, name) is None)
+        self.applied = {k: v for k, v in settings.items() if k not in self.skipped}
+        if self.skipped:
+            log.info("%s: the camera has no %s setting; skipped (camera.skip_settings)",
+                     self.device, ", ".join(self.skipped))
+        self._apply(self.applied)
         self.shutter_choices = self._choices("shutterspeed")
 
     def _init(self) -> None:
@@ -87,7 +96,8 @@ class Gphoto2Camera:
     def describe(self) -> dict[str, Any]:
         """Model, serial and the fixed settings."""
         return {**self.summary, "iso": self.config.iso, "aperture": self.config.aperture,
-                "image_format": self.config.image_format, "backend": "gphoto2"}
+                "image_format": self.config.image_format, "backend": "gphoto2",
+                "settings_applied": dict(self.applied), "settings_skipped": list(self.skipped)}
 
     # -- config tree --------------------------------------------------------------------------
 
@@ -111,7 +121,8 @@ class Gphoto2Camera:
         for name, value in settings.items():
             widget = self._widget(config, name)
             if widget is None:
-                raise CameraError(f"{self.device}: the camera has no {name!r} setting")
+                raise CameraError(f"{self.device}: the camera has no {name!r} setting (list it "
+                                  "in camera.skip_settings if the camera lacks it)")
             choices = [str(c) for c in widget.get_choices()]
             if choices and value not in choices:
                 raise CameraError(f"{self.device}: {name} {value!r} is not offered; the "

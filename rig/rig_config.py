@@ -98,6 +98,10 @@ class Camera(StrictModel):
     )
     timeout_s: float = Field(30.0, gt=0, le=600, description="capture-and-download timeout, s")
     busy_retries: int = Field(5, ge=0, le=50, description="retries on gphoto2 error -110 (busy)")
+    skip_settings: list[Literal["iso", "aperture", "imageformat", "capturetarget"]] = Field(
+        [], description="settings to leave alone when the camera has no such widget (a virtual "
+        "or fixed-setting camera); the journal records which were applied"
+    )
     shutter_rel: float = Field(
         0.002, ge=0, le=0.2, description="relative standard deviation of a shutter time about "
         "its nominal value (the maker's figure, or measured)"

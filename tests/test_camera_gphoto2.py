@@ -95,3 +95,34 @@ def test_other_errors_and_bad_settings_are_clear(tmp_path: Path) -> None:
     body.fail["capture"] = [-10]
     with pytest.raises(CameraError, match="gphoto2 error -10"):
         cam.capture(0.01, tmp_path / "a.raw")
+
+
+def test_backend_on_libgphoto2s_virtual_camera(tmp_path: Path) -> None:
+    """The real libgphoto2 and its ptp2 driver, through the wheel's virtual USB camera: the
+    missing ISO and image-format widgets are skipped as configured (and recorded), shutter
+    choices are parsed, three captures download as the camera's JPEG files."""
+    import json
+    import subprocess
+    import sys
+
+    import cv2
+    import numpy as np
+
+    images = tmp_path / "camera"
+    images.mkdir()
+    for k in range(2):
+        cv2.imwrite(str(images / f"img{k}.jpg"), np.full((48, 64, 3), 60 * k, np.uint8))
+    out = tmp_path / "out"
+    run = subprocess.run([sys.executable, "-m", "tests.vcamera_child", str(images), str(out)],
+                         capture_output=True, text=True, timeout=120,
+                         cwd=Path(__file__).resolve().parents[1])
+    assert run.returncode == 0, run.stderr[-2000:]
+    summary = json.loads(run.stdout.strip().splitlines()[-1])
+    assert "1.0000s" in summary["choices"]
+    exposures = [s["exposure_s"] for s in summary["shots"]]
+    # 0.6 s is not offered: the nearest choice in EV is 1 s.
+    assert exposures[0] <= 0.0002 and exposures[1] == pytest.approx(0.02) and exposures[2] == 1.0
+    for shot in summary["shots"]:
+        assert shot["metadata"]["settings_skipped"] == ["imageformat", "iso"]
+        assert "capturetarget" in shot["metadata"]["settings_applied"]
+        assert shot["bytes"] > 0 and cv2.imread(shot["path"]) is not None
