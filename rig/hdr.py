@@ -158,9 +158,11 @@ def merge_view(capture: CaptureDir, view: ViewKey, records: list[ShotRecord],
     """Merge one view's bracket into its EXR; False if it was up to date (same raw hashes)."""
     out = hdr_path(capture, view)
     hashes = [r.sha256 for r in records]
+    noise_meta = {"gain_dn_per_e": noise.gain_dn_per_e, "read_noise_dn": noise.read_noise_dn}
     if out.exists() and not force:
         _, meta = read_exr(out)
-        if meta.get("raw_sha256") == hashes:
+        if meta.get("raw_sha256") == hashes and meta.get("noise_model") == noise_meta and \
+                meta.get("shutter_rel") == shutter_rel:
             return False
     problems = capture.verify(records)
     if problems:
@@ -184,8 +186,7 @@ def merge_view(capture: CaptureDir, view: ViewKey, records: list[ShotRecord],
         "units": "DN/s above black at the capture's ISO, linear",
         "colour_space": "camera RGB (raw, no white balance), bilinear demosaic",
         "cfa_2x2": merged.cfa[:2, :2].tolist(),
-        "noise_model": {"gain_dn_per_e": noise.gain_dn_per_e,
-                        "read_noise_dn": noise.read_noise_dn},
+        "noise_model": noise_meta,
     }
     write_exr(out, {"RGB": rgb, "valid_frames": merged.valid.astype(np.float32),
                     "saturated": merged.saturated.astype(np.float32),

@@ -31,6 +31,9 @@ def plan_shots(plan: PlanConfig) -> list[Shot]:
     shots = []
     angles = plan.turntable.resolved_deg()
     for part in plan.parts:
+        if part == "sensor":
+            shots += sensor_shots(plan)
+            continue
         if part == "intrinsics":
             assert plan.intrinsics is not None
             ip = plan.intrinsics
@@ -45,6 +48,20 @@ def plan_shots(plan: PlanConfig) -> list[Shot]:
     return shots
 
 
+def sensor_shots(plan: PlanConfig) -> list[Shot]:
+    """The sensor part at angle 0: per exposure level ``a`` two lit frames ``(a, 0, 0)`` and
+    ``(a, 0, 1)``, then the dark pair ``(levels, 1, 0)`` and ``(levels, 1, 1)`` with every
+    light off."""
+    sp = plan.sensor
+    assert sp is not None
+    lit = tuple(sp.light_channels)
+    shots = [Shot(ShotKey("sensor", a, 0, k), 0.0, lit, sp.current_a, t)
+             for a, t in enumerate(sp.exposures_s) for k in range(2)]
+    dark = len(sp.exposures_s)
+    return shots + [Shot(ShotKey("sensor", dark, 1, k), 0.0, (), sp.current_a,
+                         sp.dark_exposure_s) for k in range(2)]
+
+
 def check_plan(plan: PlanConfig, rig: RigConfig, plan_path: str = "plan") -> list[str]:
     """Problems that must stop a session before anything moves (empty: none)."""
     problems = []
@@ -53,6 +70,9 @@ def check_plan(plan: PlanConfig, rig: RigConfig, plan_path: str = "plan") -> lis
     if "intrinsics" in plan.parts and plan.intrinsics is not None:
         groups.append(("intrinsics", "light_channels", plan.intrinsics.light_channels,
                        plan.intrinsics.current_a))
+    if "sensor" in plan.parts and plan.sensor is not None:
+        groups.append(("sensor", "light_channels", plan.sensor.light_channels,
+                       plan.sensor.current_a))
     for table, key, chans, _ in groups:
         problems += [f"{plan_path}: {table}.{key}[{i}]: channel {ch} is not in the rig's "
                      f"light.channels {sorted(channels)}"
@@ -96,6 +116,6 @@ def plan_views(plan: PlanConfig) -> list[ViewPlan]:
     """The turntable parts' views in shooting order (for metered brackets)."""
     angles = plan.turntable.resolved_deg()
     return [ViewPlan(part, a, li, angle, (ch,), plan.current_a(part))
-            for part in plan.parts if part != "intrinsics"
+            for part in plan.parts if part not in ("intrinsics", "sensor")
             for a, angle in enumerate(angles)
             for li, ch in enumerate(plan.lights.channels)]

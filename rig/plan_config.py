@@ -8,7 +8,7 @@ from pydantic import Field, model_validator
 
 from rig.configfile import StrictModel
 
-Part = Literal["intrinsics", "lights", "object"]
+Part = Literal["sensor", "intrinsics", "lights", "object"]
 
 
 class Angles(StrictModel):
@@ -96,6 +96,24 @@ class SpheresPart(StrictModel):
         return self
 
 
+class SensorPart(StrictModel):
+    """The sensor part: frame pairs of a still, lit scene at several exposures and a pair of
+    dark frames, for the photon-transfer measurement of gain, read noise and levels."""
+
+    exposures_s: list[Annotated[float, Field(gt=0, le=60)]] = Field(
+        min_length=3, description="exposure levels, s, increasing; two frames each"
+    )
+    light_channels: list[int] = Field(min_length=1, description="channels lit for the pairs")
+    current_a: float = Field(0.5, gt=0, le=10, description="current of each lit channel, A")
+    dark_exposure_s: float = Field(0.01, gt=0, le=60, description="dark pair exposure, s")
+
+    @model_validator(mode="after")
+    def _increasing(self) -> SensorPart:
+        if sorted(self.exposures_s) != list(self.exposures_s):
+            raise ValueError(f"exposures_s must be increasing, got {self.exposures_s}")
+        return self
+
+
 class IntrinsicsPart(StrictModel):
     """The intrinsics part: a board shown to the camera in several poses."""
 
@@ -112,7 +130,7 @@ class PlanConfig(StrictModel):
 
     name: str = Field(description="plan name written into every output")
     parts: list[Part] = Field(
-        min_length=1, description="parts to shoot, in order: intrinsics, lights, object"
+        min_length=1, description="parts to shoot, in order: sensor, intrinsics, lights, object"
     )
     turntable: Angles
     lights: Lights
@@ -120,6 +138,7 @@ class PlanConfig(StrictModel):
     metering: Metering = Field(default_factory=Metering)
     intrinsics: IntrinsicsPart | None = Field(None, description="required if parts has intrinsics")
     spheres: SpheresPart = Field(default_factory=SpheresPart)
+    sensor: SensorPart | None = Field(None, description="required if parts has sensor")
 
     def current_a(self, part: str) -> float:
         """LED current of a turntable part's shots, A."""
@@ -139,4 +158,6 @@ class PlanConfig(StrictModel):
             raise ValueError(f"parts must not repeat, got {self.parts}")
         if "intrinsics" in self.parts and self.intrinsics is None:
             raise ValueError("parts includes 'intrinsics' but the [intrinsics] table is missing")
+        if "sensor" in self.parts and self.sensor is None:
+            raise ValueError("parts includes 'sensor' but the [sensor] table is missing")
         return self

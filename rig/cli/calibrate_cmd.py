@@ -70,6 +70,24 @@ def run(
     _summary(console, outputs)
 
 
+@app.command("sensor")
+def sensor(
+    capture_dir: Annotated[Path, typer.Argument(help="capture directory with a sensor part")],
+    out: Annotated[Path | None, typer.Option(
+        help="file to write (default DIR/calibration/sensor.json, which lumirig hdr uses)")] = None,
+) -> None:
+    """Measure gain, read noise and levels by photon transfer from the sensor part."""
+    from calibration.sensor import default_output, measure, write
+
+    fit = measure(capture_dir)
+    path = write(out or default_output(capture_dir), fit, capture_dir)
+    console = Console(soft_wrap=True)
+    console.print(f"{path}: gain {fit.gain_dn_per_e:.4f} +- {fit.gain_std:.4f} DN/e, read noise "
+                  f"{fit.read_noise_dn:.3f} +- {fit.read_noise_std:.3f} DN, black "
+                  f"{', '.join(f'{b:.1f}' for b in fit.black_dn)} DN, white {fit.white_dn:.0f} DN"
+                  f" at ISO {fit.iso}")
+
+
 @app.command("check")
 def check(
     capture_dir: Annotated[Path, typer.Argument(help="a fresh calibration capture (after hdr)")],

@@ -35,7 +35,7 @@ def _estimate(rig: RigConfig, plan: PlanConfig, n_shots: int) -> tuple[float, in
     per_deg = 60.0 / rig.turntable.feed_deg_min
     moves = sum(((b - a) % 360) * per_deg + 0.5 + rig.turntable.settle_s
                 for a, b in zip([0.0, *angles], angles, strict=False))
-    moves *= sum(1 for p in plan.parts if p != "intrinsics")
+    moves *= sum(1 for p in plan.parts if p not in ("intrinsics", "sensor"))
     per_view = sum(plan.bracket.exposures_s) + DOWNLOAD_S[rig.camera.backend] * len(
         plan.bracket.exposures_s) + rig.light.settle_s
     views = n_shots // max(1, len(plan.bracket.exposures_s))
@@ -135,8 +135,8 @@ def capture(
                        TimeRemainingColumn()]
             with Progress(*columns, console=console) as bar:
                 if plan.metering.enabled:
-                    fixed = [s for s in shots if s.key.part == "intrinsics"]
-                    task = bar.add_task("intrinsics", total=max(1, len(fixed)))
+                    fixed = [s for s in shots if s.key.part in ("sensor", "intrinsics")]
+                    task = bar.add_task("sensor and intrinsics", total=max(1, len(fixed)))
                     taken = engine.run(fixed, lambda p: bar.update(task, completed=p.done))
                     views = plan_views(plan)
                     task = bar.add_task("metered views", total=len(views))
@@ -158,17 +158,30 @@ def capture(
                   "journaled in all")
 
 
+def _noise_model(capture_dir: Path):
+    """The measured noise model (``DIR/calibration/sensor.json`` from ``lumirig calibrate
+    sensor``), else the default with a word on where it came from."""
+    from calibration.sensor import default_output, load
+    from rig.hdr import NoiseModel
+
+    path = default_output(capture_dir)
+    if path.is_file():
+        data = load(path)
+        return NoiseModel(data["gain_dn_per_e"], data["read_noise_dn"]), f"measured, {path}"
+    return NoiseModel(), "default: run `lumirig calibrate sensor` on a sensor part to measure it"
+
+
 def hdr(
     capture_dir: Annotated[Path, typer.Argument(help="capture directory")],
     force: Annotated[bool, typer.Option(help="merge even views that are up to date")] = False,
 ) -> None:
     """Merge every complete bracket of CAPTURE_DIR into hdr/<part>/a<AAA>_l<LL>.exr."""
-    from rig.hdr import NoiseModel, merge_view
+    from rig.hdr import merge_view
 
     cap = CaptureDir.open(capture_dir)
     plan = PlanConfig.model_validate(cap.metadata()["configs"]["plan"])
     rig_cfg = RigConfig.model_validate(cap.metadata()["configs"]["rig"])
-    noise = NoiseModel()
+    noise, source = _noise_model(capture_dir)
     brackets = cap.brackets()
 
     def wanted(records) -> int:
@@ -178,7 +191,8 @@ def hdr(
         return len(records[0].bracket_s) if records[0].bracket_s else len(
             plan.exposures_s(key.part))
 
-    complete = {v: r for v, r in brackets.items() if len(r) == wanted(r)}
+    complete = {v: r for v, r in brackets.items()
+                if v.part != "sensor" and len(r) == wanted(r)}
     merged = skipped = 0
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                   TimeRemainingColumn(), console=Console(soft_wrap=True)) as bar:
@@ -190,6 +204,8 @@ def hdr(
                 skipped += 1
             bar.advance(task)
     Console(soft_wrap=True).print(
+        f"noise model: gain {noise.gain_dn_per_e:.4f} DN/e, read noise "
+        f"{noise.read_noise_dn:.3f} DN ({source})\n"
         f"{capture_dir}: {merged} views merged, {skipped} up to date, "
-        f"{len(brackets) - len(complete)} incomplete brackets left"
+        f"{sum(v.part != 'sensor' for v in brackets) - len(complete)} incomplete brackets left"
     )
