@@ -92,7 +92,10 @@ class Leds(StrictModel):
         0.5, gt=0, description="radiant intensity of an LED driven at nominal_current_a, W/sr"
     )
     nominal_current_a: float = Field(0.5, gt=0, le=10, description="current of that rating, A")
-    emitter_radius_m: float = Field(0.004, gt=0, le=0.05, description="radius of the disc, m")
+    emitter_radius_m: float = Field(
+        0.004, gt=0, le=0.05, description="radius of the emitting sphere (an isotropic emitter of "
+        "radiance I / (pi r^2)), m"
+    )
 
     @model_validator(mode="after")
     def _ranges(self) -> Leds:
@@ -153,7 +156,10 @@ class Material(StrictModel):
     """One ground-truth material; its parameters vary smoothly within its region."""
 
     family: Literal["lafortune", "ggx"] = Field(description="BRDF model of the material")
-    diffuse: Rgb = Field(description="diffuse albedo per RGB channel (rho_d * pi for Lafortune)")
+    diffuse: Rgb = Field(
+        description="diffuse albedo rho_d per RGB channel, in [0, 1]: the BRDF's diffuse term is "
+        "rho_d / pi"
+    )
     lobes: list[LafortuneLobe] = Field([], description="Lafortune lobes (lafortune only)")
     specular: Rgb = Field([0.04, 0.04, 0.04], description="GGX F0 per channel (ggx only)")
     roughness: float = Field(0.3, gt=0, le=1, description="GGX alpha (ggx only)")
@@ -202,7 +208,10 @@ class Render(StrictModel):
     supersample: int = Field(2, ge=1, le=8, description="samples per pixel along each axis")
     shadow_map_px: int = Field(1024, ge=64, le=8192, description="shadow depth map size, px")
     shadow_bias_m: float = Field(0.0015, ge=0, le=0.05, description="depth bias of shadows, m")
-    ambient: float = Field(0.0, ge=0, description="ambient radiance, W/(sr m^2)")
+    ambient: float = Field(
+        0.0, ge=0, description="ambient radiance, W/(sr m^2), reflected by the diffuse albedo "
+        "everywhere: occlusion is ignored (no ambient shadowing)"
+    )
 
 
 class SceneConfig(StrictModel):
