@@ -98,12 +98,14 @@ class WorldMesh:
 
     ``triangles`` (F, 3, 3) corner positions and ``corner_normals`` (F, 3, 3) corner normals,
     faces numbered as in the :class:`Rasterizer`; ``neighbours`` (F, N) the faces sharing a
-    vertex with each face (-1 padded).
+    vertex with each face (-1 padded); ``component`` (F,) the connected surface of each face
+    (faces joined through shared vertices), whose borders in an image are occlusion edges.
     """
 
     triangles: np.ndarray
     corner_normals: np.ndarray
     neighbours: np.ndarray
+    component: np.ndarray
 
     @classmethod
     def build(cls, parts: list[Part], normals: list[np.ndarray], poses: list[np.ndarray]):
@@ -117,8 +119,20 @@ class WorldMesh:
             cns.append(n[part.faces])
             faces.append(part.faces + offset)
             offset += len(part.vertices)
-        return cls(np.concatenate(tris), np.concatenate(cns),
-                   vertex_neighbours(np.concatenate(faces)))
+        neighbours = vertex_neighbours(np.concatenate(faces))
+        return cls(np.concatenate(tris), np.concatenate(cns), neighbours,
+                   _components(neighbours))
+
+
+def _components(neighbours: np.ndarray) -> np.ndarray:
+    """Connected component (F,) of each face in the face-neighbour graph."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    rows, cols = np.nonzero(neighbours >= 0)
+    n = len(neighbours)
+    graph = coo_matrix((np.ones(len(rows)), (rows, neighbours[rows, cols])), shape=(n, n))
+    return connected_components(graph, directed=False)[1]
 
 
 def _dilate(mask: np.ndarray) -> np.ndarray:
@@ -130,6 +144,28 @@ def _dilate(mask: np.ndarray) -> np.ndarray:
     grown[:, 1:] |= out[:, :-1]
     grown[:, :-1] |= out[:, 1:]
     return grown
+
+
+def _id_edges(ids: np.ndarray) -> np.ndarray:
+    """Texels whose 3x3 neighbourhood holds more than one value of ``ids`` (H, W): with
+    surface ids, the occlusion edges (background included)."""
+    lo, hi = ids.copy(), ids.copy()
+    for axis in (0, 1):
+        for shift in (1, -1):
+            lo = np.minimum(lo, np.roll(lo, shift, axis=axis))
+            hi = np.maximum(hi, np.roll(hi, shift, axis=axis))
+    return lo != hi
+
+
+def _take_closer(todo, valid, alt, t2, bary2, ok2, t_best, face, t, bary, ok) -> None:
+    """Adopt, in place, the hits (``ok2``) of rays ``todo[valid]`` on faces ``alt[valid]``
+    that are nearer than their best so far."""
+    closer = ok2 & (t2 < t_best[valid])
+    sel = valid[closer]
+    rays = todo[sel]
+    face[rays], t[rays], bary[rays] = alt[sel], t2[closer], bary2[closer]
+    ok[rays] = True
+    t_best[sel] = t2[closer]
 
 
 def _search_neighbours(
@@ -171,6 +207,8 @@ def render_gbuffer(
     id_image = rasterizer.face_ids(rays.id_K, cam_from_world, width, height, poses)
     ids = id_image.ravel()
     near_face = _dilate(id_image >= 0).ravel()
+    surface = np.where(id_image >= 0, mesh.component[np.maximum(id_image, 0)], -1)
+    edge = _id_edges(surface).ravel()
     world_from_cam = np.linalg.inv(cam_from_world)
     origin = world_from_cam[:3, 3]
     out: dict[str, list[np.ndarray]] = {k: [] for k in ("index", "face", "t", "bary")}
@@ -181,20 +219,36 @@ def render_gbuffer(
         dirs = rays.dirs[start + index].astype(np.float64) @ world_from_cam[:3, :3].T
         t, bary, ok = intersect(origin, dirs, mesh.triangles, np.maximum(face, 0))
         ok &= face >= 0
+        # Where the id image changes within a texel's 3x3 neighbourhood, or the own face
+        # missed, every neighbouring face is tried and the nearest hit wins: the texel's id
+        # was rasterized at its centre, not at the sample, and at an occlusion edge the first
+        # face that the ray happens to pass through may lie behind the one it sees.
+        todo = np.nonzero(~ok | edge[texel[index]])[0]
+        t_best = np.where(ok[todo], t[todo], np.inf)
+        row0, col0 = np.divmod(texel[index[todo]], width)
+        seen = [face[todo]]
         for dy, dx in _NEIGHBOURS:
-            miss = np.nonzero(~ok)[0]
-            if len(miss) == 0:
-                break
-            row, col = np.divmod(texel[index[miss]], width)
-            row, col = np.clip(row + dy, 0, height - 1), np.clip(col + dx, 0, width - 1)
+            row = np.clip(row0 + dy, 0, height - 1)
+            col = np.clip(col0 + dx, 0, width - 1)
             alt = ids[row * width + col]
-            valid = alt >= 0
-            miss, alt = miss[valid], alt[valid]
-            t2, bary2, ok2 = intersect(origin, dirs[miss], mesh.triangles, alt)
-            better = ok2
-            face[miss[better]] = alt[better]
-            t[miss[better]], bary[miss[better]] = t2[better], bary2[better]
-            ok[miss[better]] = True
+            seen.append(alt)
+            valid = np.nonzero(alt >= 0)[0]
+            t2, bary2, ok2 = intersect(origin, dirs[todo[valid]], mesh.triangles, alt[valid])
+            _take_closer(todo, valid, alt, t2, bary2, ok2, t_best, face, t, bary, ok)
+        # The face a grazing ray meets may be shown by no texel: try the mesh neighbours of
+        # the faces around it that belong to another surface than its hit so far.
+        own = np.where(ok[todo], mesh.component[face[todo]], -1)
+        for around in seen:
+            has = np.nonzero((around >= 0) & (mesh.component[np.maximum(around, 0)] != own))[0]
+            for slot in range(mesh.neighbours.shape[1]):
+                alt = np.full(len(todo), -1)
+                alt[has] = mesh.neighbours[around[has], slot]
+                valid = has[alt[has] >= 0]
+                if len(valid) == 0:
+                    break
+                t2, bary2, ok2 = intersect(origin, dirs[todo[valid]], mesh.triangles,
+                                           alt[valid])
+                _take_closer(todo, valid, alt, t2, bary2, ok2, t_best, face, t, bary, ok)
         _search_neighbours(origin, dirs, mesh, face, t, bary, ok)
         out["index"].append((start + index[ok]).astype(np.int32))
         out["face"].append(face[ok].astype(np.int32))

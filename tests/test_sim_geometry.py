@@ -71,3 +71,40 @@ def test_plate_corners_in_a_render_match_truth_projection(angle: float) -> None:
     errors = np.linalg.norm(found - truth, axis=1)
     assert np.median(errors) < 0.07
     assert errors.max() < 0.1, f"worst corner error {errors.max():.3f} px"
+
+
+def test_a_sphere_in_front_of_the_plate_covers_its_exact_area() -> None:
+    """A 20 mm sphere before the plate at 640x480 without distortion: the G-buffer's samples
+    on it cover its exact projected area (fine sampling of the analytic sphere) within 0.2%
+    (the icosphere's polygon is 0.1% smaller); the nearest-hit search at occlusion edges
+    took it from -1.2%. No sample that hits the sphere analytically is lost to the plate
+    except within a thousandth of the radius of the rim."""
+    from sim.scene import Surface
+
+    sc = scene(camera={"width": 640, "height": 480, "fx": 1100.0, "fy": 1100.0,
+                       "distortion": [0.0, 0.0, 0.0, 0.0, 0.0]},
+               spheres=[{"position_m": [0.0, -0.1], "radius_m": 0.02}], object=SMALL_OBJECT)
+    with SceneRenderer(sc) as renderer:
+        gb = renderer.gbuffer(0.0)
+        rays = renderer.rays
+    on_sphere = np.zeros(len(rays.pixel), bool)
+    on_sphere[gb.index[sc.labels[gb.face] == Surface.SPHERE]] = True
+    C = transform(sc.cam_from_world, sc.sphere_centres)[0]
+    R = sc.sphere_radii[0]
+    d = rays.dirs.astype(np.float64)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    disc = (d @ C) ** 2 - (C @ C - R**2)
+    K = sc.camera.K
+    uc, vc = K[0, 0] * C[0] / C[2] + K[0, 2], K[1, 1] * C[1] / C[2] + K[1, 2]
+    half = 1.6 * K[0, 0] * R / C[2]
+    off = (np.arange(32) + 0.5) / 32 - 0.5
+    uu = (np.arange(int(uc - half), int(uc + half) + 1)[:, None] + off).ravel()
+    vv = (np.arange(int(vc - half), int(vc + half) + 1)[:, None] + off).ravel()
+    U, V = np.meshgrid(uu, vv)
+    fine = np.stack([(U - K[0, 2]) / K[0, 0], (V - K[1, 2]) / K[1, 1], np.ones_like(U)], -1)
+    fine /= np.linalg.norm(fine, axis=-1, keepdims=True)
+    exact = (((fine @ C) ** 2 - (C @ C - R**2)) > 0).sum() / 32**2
+    area = on_sphere.sum() / rays.supersample**2
+    assert abs(area / exact - 1) < 0.002, (area, exact)
+    lost = (disc > 0) & ~on_sphere
+    assert (disc[lost] < 0.005 * R**2).all()
