@@ -111,12 +111,16 @@ def measured_exposures(frames: list[Frame], noise: NoiseModel,
 
 
 def merge(frames: list[Frame], noise: NoiseModel, saturation_margin: float = 0.02,
-          shutter_rel: float = 0.0) -> Merged:
+          shutter_rel: float = 0.0, measure: bool = True) -> Merged:
     """Merge frames of one view (same size and CFA) in the raw domain; ``frames`` carry
-    nominal times, ``shutter_rel`` is the shutter's relative standard deviation."""
+    nominal times, ``shutter_rel`` is the shutter's relative standard deviation. With
+    ``measure`` False the frames' times are taken as exact (a camera that reports the time it
+    really exposed)."""
     g, r2 = noise.gain_dn_per_e, noise.read_noise_dn**2
     signal = np.stack([f.mosaic - f.black for f in frames])
-    t = measured_exposures(frames, noise, saturation_margin)[:, None, None]
+    times = measured_exposures(frames, noise, saturation_margin) if measure else np.array(
+        [f.exposure_s for f in frames])
+    t = times[:, None, None]
     limit = np.stack([(f.white - f.black) * (1 - saturation_margin) for f in frames])
     ok = signal < limit
     counts = np.where(ok, signal, 0.0).sum(axis=0)

@@ -41,14 +41,15 @@ def test_merge_error_matches_the_predicted_noise() -> None:
     1/sqrt(sum w) that the noise model predicts (shot noise g*x*t + read noise + 1/12 DN^2
     quantisation, per unsaturated frame, inverse-variance weights). So the normalised error
     z = (merged - truth) / sigma must have mean ~0 and std ~1 over pixels not saturated in
-    every frame, and |z| < 5 everywhere but a handful of photosites. The frames carry nominal
-    times; the bracket's common scale error (its anchoring to the nominal times, tested
-    below) is divided out with the true times, so this tests the noise part alone."""
+    every frame, and |z| < 5 everywhere but a handful of photosites. The frames get their
+    true times and the merge takes them as exact, so this tests the noise part alone (the
+    measured times and the shutter's share of sigma are tested below)."""
     frames, truth, noise, _, actual = bracket([0.002, 0.008, 0.032, 0.128], seed=4)
-    merged = merge(frames, noise)
-    common = np.exp(np.log(merged.exposures_s).mean() - np.log(actual).mean())
+    exact = [Frame(f.mosaic, t, f.black, f.white, f.cfa) for f, t in zip(frames, actual,
+                                                                           strict=True)]
+    merged = merge(exact, noise, measure=False)
     usable = ~merged.saturated & (truth > 0)
-    z = (merged.rate * common - truth)[usable] / merged.sigma[usable]
+    z = (merged.rate - truth)[usable] / merged.sigma[usable]
     assert usable.sum() > 20_000
     assert abs(z.mean()) < 0.02
     assert 0.95 < z.std() < 1.05
