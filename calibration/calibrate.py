@@ -80,21 +80,12 @@ def run(config: CalibrationConfig, capture_dir: Path, out: Path | None = None,
     else:
         camera = _intrinsics(capture, tg, config, skipped, tick)
     plate = Target.of("plate", tg.plate)
-    views = []
     images = [img for part in TURNTABLE_PARTS for img in angle_images(capture, part)]
     if not images:
         raise LumirigError(f"{capture.root}: no HDR views of the lights or object parts under "
                            "hdr/ (run `lumirig hdr` first)")
-    for k, image in enumerate(images):
-        found = detect_board(image.image, detect_tags(image.image, config.detection), plate,
-                             config.detection)
-        tick("plate", k + 1, len(images))
-        if len(found.ids) < config.detection.min_board_corners:
-            skipped.append(image.name)
-            log.warning("%s: %d plate corners, skipped", image.name, len(found.ids))
-            continue
-        views.append(PlateView(image.name, image.angle_deg, plate.corners[found.ids],
-                               found.uv))
+    views = [PlateView(image.name, image.angle_deg, plate.corners[found.ids], found.uv)
+             for image, found in _detect(images, plate, config, skipped, tick)]
     if len(views) < 2:
         raise LumirigError(f"{capture.root}: {len(views)} of {len(images)} turntable views show "
                            f"at least {config.detection.min_board_corners} plate corners; at "
@@ -135,6 +126,23 @@ def run(config: CalibrationConfig, capture_dir: Path, out: Path | None = None,
     return Outputs(out, plots, skipped, False)
 
 
+def _detect(images: list[AngleImage], target: Target, config: CalibrationConfig,
+            skipped: list[str], tick):
+    """(image, corners) of the images that show at least ``min_board_corners`` corners of
+    ``target``; the others are named in ``skipped`` and the log."""
+    out = []
+    for k, image in enumerate(images):
+        found = detect_board(image.image, detect_tags(image.image, config.detection), target,
+                             config.detection)
+        tick(target.name, k + 1, len(images))
+        if len(found.ids) < config.detection.min_board_corners:
+            skipped.append(image.name)
+            log.warning("%s: %d %s corners, skipped", image.name, len(found.ids), target.name)
+            continue
+        out.append((image, found))
+    return out
+
+
 def _intrinsics(capture: CaptureDir, tg, config: CalibrationConfig, skipped: list[str],
                 tick) -> dict[str, Any]:
     if tg.board is None:
@@ -146,16 +154,8 @@ def _intrinsics(capture: CaptureDir, tg, config: CalibrationConfig, skipped: lis
         raise LumirigError(f"{capture.root}: no HDR views of the intrinsics part under "
                            "hdr/intrinsics (capture one, run `lumirig hdr`, or pass "
                            "--intrinsics CALIBRATION.json)")
-    views = []
-    for k, image in enumerate(images):
-        found = detect_board(image.image, detect_tags(image.image, config.detection), board,
-                             config.detection)
-        tick("board", k + 1, len(images))
-        if len(found.ids) < config.detection.min_board_corners:
-            skipped.append(image.name)
-            log.warning("%s: %d board corners, skipped", image.name, len(found.ids))
-            continue
-        views.append(ViewPoints(image.name, board.corners[found.ids], found.uv))
+    views = [ViewPoints(image.name, board.corners[found.ids], found.uv)
+             for image, found in _detect(images, board, config, skipped, tick)]
     first = images[0].image
     intr = calibrate_intrinsics(views, first.width, first.height,
                                 config.solver.view_outlier_factor)
