@@ -57,7 +57,8 @@ class SimulatedCamera:
         self.truth_log: Path | None = None
 
     def connect(self) -> None:
-        """Prepare the renderer."""
+        """Prepare the renderer and the folder that holds shots until their download."""
+        self._spool.mkdir(parents=True, exist_ok=True)
         if self.renderer is None:
             self.renderer = SceneRenderer(self.scene)
 
@@ -67,7 +68,6 @@ class SimulatedCamera:
             self.renderer.close()
             self.renderer = None
         shutil.rmtree(self._spool, ignore_errors=True)
-        self._spool.mkdir(parents=True, exist_ok=True)
 
     def describe(self) -> dict[str, Any]:
         """Identity and fixed settings."""

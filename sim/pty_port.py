@@ -6,11 +6,19 @@ hang-up) the emulator gets ``on_open`` (a real board resets on DTR then); bytes 
 go to ``on_bytes``; ``tick`` runs every few milliseconds for timed behaviour (motion, delayed
 replies). :meth:`PtyPort.replug` closes the pty under the client and creates a new one at the
 same path, as a USB adapter does when unplugged and plugged back in.
+
+Who serves a port path is recorded in a lock file beside it (``.<name>.lock``, holding the
+server's pid, locked with ``flock`` for as long as it serves): a port link whose lock nobody
+holds is stale (its server died) and is replaced; a path held by a live server is refused; and
+lumirig creates a port link only where nothing stands or its own stale pty link does, and
+removes only the link it created. A regular file, a folder or a link to anything but a
+pseudo-terminal at a port path is never touched.
 """
 
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import os
 import select
 import termios
@@ -36,6 +44,38 @@ class Firmware(Protocol):
         """Time passed."""
 
 
+class PortPathError(Exception):
+    """A port path that lumirig may not serve: something else stands there, or a live server
+    holds it."""
+
+
+def _lock_path(path: Path) -> Path:
+    return path.with_name(f".{path.name}.lock")
+
+
+def served_by(path: Path) -> int | None:
+    """The pid of the live process serving ``path``, or None (nobody, or a dead server)."""
+    lock = _lock_path(Path(path))
+    try:
+        fd = os.open(lock, os.O_RDONLY)
+    except FileNotFoundError:
+        return None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except BlockingIOError:
+            text = os.read(fd, 32).decode(errors="replace").strip()
+            return int(text) if text.isdigit() else -1
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return None
+    finally:
+        os.close(fd)
+
+
+def _is_pty_link(path: Path) -> bool:
+    return path.is_symlink() and os.readlink(path).startswith("/dev/pts/")
+
+
 class PtyPort:
     """One emulated serial device at ``path``; ``firmware.port`` is set to this object so the
     emulator can :meth:`send`."""
@@ -50,6 +90,40 @@ class PtyPort:
         self._thread: threading.Thread | None = None
         self._client_open = False
         self.replugs = 0
+        self._lock_fd = -1
+        self._link = ""
+
+    def _claim(self) -> None:
+        """Take the lock of the port path, and check that what stands there is ours to
+        replace (module docstring); raises PortPathError."""
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        lock = _lock_path(self.path)
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            pid = os.read(fd, 32).decode(errors="replace").strip() or "?"
+            os.close(fd)
+            raise PortPathError(f"{self.path}: served by pid {pid}") from None
+        if os.path.lexists(self.path) and not _is_pty_link(self.path):
+            lock.unlink()
+            fcntl.flock(fd, fcntl.LOCK_UN)
+            os.close(fd)
+            what = ("a link to " + os.readlink(self.path) if self.path.is_symlink()
+                    else "a folder" if self.path.is_dir() else "a file")
+            raise PortPathError(f"{self.path}: {what} stands there; lumirig creates a port link "
+                                "only where nothing is (or its own stale link)")
+        os.ftruncate(fd, 0)
+        os.write(fd, str(os.getpid()).encode())
+        self._lock_fd = fd
+
+    def _release(self) -> None:
+        if self._lock_fd >= 0:
+            with contextlib.suppress(FileNotFoundError):
+                _lock_path(self.path).unlink()
+            fcntl.flock(self._lock_fd, fcntl.LOCK_UN)
+            os.close(self._lock_fd)
+            self._lock_fd = -1
 
     def _create(self) -> None:
         master, slave = os.openpty()
@@ -63,11 +137,13 @@ class PtyPort:
             tmp.unlink()
         os.symlink(name, tmp)
         os.replace(tmp, self.path)
+        self._link = name
         self._client_open = False
 
     def start(self) -> PtyPort:
-        """Create the pty and serve it in a daemon thread."""
+        """Claim the path, create the pty and serve it in a daemon thread."""
         with self._lock:
+            self._claim()
             self._create()
         self._thread = threading.Thread(target=self._serve, name=f"pty {self.path}", daemon=True)
         self._thread.start()
@@ -82,8 +158,11 @@ class PtyPort:
             if self._master >= 0:
                 os.close(self._master)
                 self._master = -1
-        with contextlib.suppress(FileNotFoundError):
-            self.path.unlink()
+            if self._lock_fd >= 0:
+                # Only the link this port created, still as it made it.
+                if self.path.is_symlink() and os.readlink(self.path) == self._link:
+                    self.path.unlink()
+                self._release()
 
     def replug(self) -> None:
         """Close the pty under the client and serve a new one at the same path."""

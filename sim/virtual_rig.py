@@ -14,7 +14,7 @@ from sim.camera import SimulatedCamera
 from sim.faults import Faults
 from sim.grbl_emulator import GrblEmulator
 from sim.operator import SimulatedOperator
-from sim.pty_port import PtyPort
+from sim.pty_port import PortPathError, PtyPort
 from sim.scene import Scene, build_scene
 from sim.scene_config import SceneConfig
 from sim.scpi_emulator import ScpiEmulator
@@ -81,6 +81,7 @@ class VirtualRig:
             raise ConfigError(f"{config_path or 'rig config'}: simulation: required to serve a "
                               "virtual rig (this rig config describes real devices)")
         self.rig = rig
+        self.config_path = config_path
         self.faults = faults or FaultPlan()
         scene = scene if scene is not None else load_scene(rig, config_path)
         check_targets(rig, scene, config_path)
@@ -97,9 +98,21 @@ class VirtualRig:
         self.operator = SimulatedOperator(self.world, len(scene.board_poses or []))
 
     def start(self) -> VirtualRig:
-        """Create the ports and serve them."""
-        for port in self.ports:
-            port.start()
+        """Create the ports and serve them; a port path lumirig may not serve is a ConfigError
+        naming its key."""
+        started = []
+        try:
+            for key, port in zip(("turntable.port", "light.port"), self.ports, strict=True):
+                try:
+                    port.start()
+                except PortPathError as exc:
+                    raise ConfigError(f"{self.config_path or 'rig config'}: {key}: {exc}") from None
+                started.append(port)
+        except ConfigError:
+            for port in started:
+                port.stop()
+            self.camera.close()
+            raise
         return self
 
     def stop(self) -> None:

@@ -15,7 +15,7 @@ from rich.table import Table
 
 from rig.capture_dir import CaptureDir
 from rig.cli.config_kinds import load_any
-from rig.cli.rig_factory import build_devices
+from rig.cli.rig_factory import build_devices, camera_only
 from rig.engine import Engine
 from rig.errors import ConfigError
 from rig.operator import ConsoleOperator
@@ -93,9 +93,9 @@ def capture(
         table.add_row("views (angle x LED)", str(len(shots) // len(plan.bracket.exposures_s)))
         table.add_row("estimated duration", f"{seconds / 60:.1f} min")
         table.add_row("disk space", f"{size / 1024**2:.0f} MiB")
-        with build_devices(rig, rig_file, serve=rig.simulation is not None) as dev:
-            if rig.camera.backend == "simulated":
-                _check_exposures(dev.camera, plan, plan_file)
+        with camera_only(rig, rig_file) as camera:  # a dry run touches no port
+            if camera is not None:
+                _check_exposures(camera, plan, plan_file)
                 table.add_row("exposures", "all offered by the camera")
             else:
                 table.add_row("exposures", "checked when the camera is connected")

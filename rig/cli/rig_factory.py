@@ -26,8 +26,29 @@ class Devices:
 
 
 def ports_served(rig: RigConfig) -> bool:
-    """Whether the serial port paths of a simulated rig exist (served elsewhere)."""
-    return Path(rig.turntable.port).exists() and Path(rig.light.port).exists()
+    """Whether a live lumirig process (``lumirig sim serve``) serves the simulated rig's ports;
+    links left by a dead one are stale and get served anew."""
+    from sim.pty_port import served_by
+
+    return all(served_by(Path(p)) is not None for p in (rig.turntable.port, rig.light.port))
+
+
+@contextlib.contextmanager
+def camera_only(rig: RigConfig, config_path: Path) -> Iterator[Camera | None]:
+    """The simulated camera of a simulated rig, without serving or opening any port (for
+    checks such as a dry run's); None for a real camera (it is checked when connected)."""
+    if rig.camera.backend != "simulated":
+        yield None
+        return
+    from sim.camera import SimulatedCamera
+    from sim.virtual_rig import load_scene
+    from sim.world import World
+
+    camera = SimulatedCamera(rig.camera, load_scene(rig, config_path), World())
+    try:
+        yield camera
+    finally:
+        camera.close()
 
 
 @contextlib.contextmanager
