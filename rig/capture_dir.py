@@ -138,6 +138,9 @@ class CaptureDir:
             "configs": configs,
         }
         path = root / CAPTURE_FILE
+        if not path.exists() and ((root / JOURNAL_FILE).exists() or (root / "raw").exists()):
+            raise CaptureDirError(f"{root}: has a journal or raw files but no {CAPTURE_FILE}: "
+                                  "not a lumirig session, or damaged; use a new --out directory")
         if path.exists():
             found = cls.open(root).metadata()
             if found["configs"] != json.loads(json.dumps(configs)):

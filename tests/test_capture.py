@@ -337,3 +337,28 @@ def json_key(line: str) -> int:
     import json
 
     return json.loads(line)["key"]["angle"]
+
+
+def test_a_journal_without_capture_json_is_not_adopted(cli, tmp_path: Path) -> None:
+    """A directory holding a journal (or raw files) but no capture.json is someone else's
+    or damaged: refused, nothing written into it."""
+    rig = sim_rig_file(tmp_path, time_scale=100.0, scene=small_scene_file(tmp_path))
+    out = tmp_path / "out"
+    assert cli("capture", str(rig), str(plan_file(tmp_path, angles=4)), "--out", str(out))[0] == 0
+    (out / "capture.json").unlink()
+    before = {p: p.stat().st_mtime_ns for p in out.rglob("*")}
+    code, _, err = cli("capture", str(rig), str(plan_file(tmp_path, angles=2)), "--out", str(out))
+    assert code == 2 and "not a lumirig session, or damaged" in err
+    assert {p: p.stat().st_mtime_ns for p in out.rglob("*")} == before
+
+
+@pytest.mark.parametrize("value", ["", "."])
+def test_out_must_name_a_directory_of_its_own(cli, tmp_path: Path, value: str) -> None:
+    rig = sim_rig_file(tmp_path, scene=small_scene_file(tmp_path))
+    code, _, err = cli("capture", str(rig), str(plan_file(tmp_path)), "--out", value)
+    assert code == 2 and "--out" in err
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    code, _, err = cli("capture", str(rig), str(plan_file(tmp_path)), "--out", str(afile),
+                       "--dry-run")
+    assert code == 2 and "is a file" in err and afile.read_text() == "x"

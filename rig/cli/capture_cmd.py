@@ -79,6 +79,10 @@ def capture(
     """Run a capture session into OUT, or resume it: rerunning the same command continues
     from the first missing shot."""
     console = Console(soft_wrap=True)
+    if str(out) in ("", "."):
+        raise ConfigError("--out: give the session its own directory (got the current one)")
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"{out}: --out is a file, not a directory")
     _, rig = load_any(rig_file, expect="rig")
     _, plan = load_any(plan_file, expect="plan")
     require_valid(plan, rig, str(plan_file))
