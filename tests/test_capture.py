@@ -353,7 +353,9 @@ def test_a_journal_without_capture_json_is_not_adopted(cli, tmp_path: Path) -> N
 
 
 @pytest.mark.parametrize("value", ["", "."])
-def test_out_must_name_a_directory_of_its_own(cli, tmp_path: Path, value: str) -> None:
+def test_out_must_name_a_directory_of_its_own(cli, tmp_path: Path, value: str,
+                                              monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)  # were it accepted, the capture would land here
     rig = sim_rig_file(tmp_path, scene=small_scene_file(tmp_path))
     code, _, err = cli("capture", str(rig), str(plan_file(tmp_path)), "--out", value)
     assert code == 2 and "--out" in err
