@@ -98,6 +98,7 @@ class Engine:
                 if progress is not None:
                     progress(Progress(done_before + i + 1, len(shots), shot,
                                       time.monotonic() - start))
+            self._settle_download()  # the last shot too must reach the journal, or it is an error
         finally:
             self._lights_off()
         return len(todo)
@@ -127,13 +128,14 @@ class Engine:
                 if progress is not None:
                     progress(Progress(i + 1, len(views), view.shots(bracket)[-1],
                                       time.monotonic() - start))
+            self._settle_download()
         finally:
             self._lights_off()
         return taken
 
     def _lights_off(self) -> None:
-        """End of a run (also on Ctrl-C): let the shot in flight reach the journal, then
-        switch the lights off."""
+        """End of a run, also an interrupted or failed one: let a shot still in flight reach
+        the journal if it can, then switch the lights off."""
         try:
             self._settle_download()
         except LumirigError as exc:
@@ -254,20 +256,27 @@ class Engine:
 
     def _settle_download(self) -> None:
         """Wait for the shot in flight to be downloaded and journaled; retake it if that
-        failed (the plate and light are set up again for it)."""
-        if self._inflight is None:
-            return
-        shot, attempt, bracket, future = self._inflight
-        self._inflight = None
-        try:
-            future.result()
-        except CaptureDirError:
-            raise
-        except LumirigError as exc:
-            log.warning("download of %s failed (%s); taking it again", shot.key.relpath(), exc)
-            self._angle = None
-            self._lit = None
-            self._take(shot, attempt, bracket)
-            self._settle_download()
+        failed (the plate and light are set up again for it), at most ``CAPTURE_ATTEMPTS``
+        times, then stop with an error naming the shot (everything journaled is kept)."""
+        failures = 0
+        while self._inflight is not None:
+            shot, attempt, bracket, future = self._inflight
+            self._inflight = None
+            try:
+                future.result()
+            except CaptureDirError:
+                raise
+            except LumirigError as exc:
+                failures += 1
+                if failures >= CAPTURE_ATTEMPTS:
+                    raise EngineError(f"shot {shot.key.relpath()}: the download failed "
+                                      f"{failures} times ({exc}); every shot journaled before "
+                                      "it is kept, rerun to resume") from None
+                log.warning("download of %s failed (%s); taking it again", shot.key.relpath(),
+                            exc)
+                self._angle = None
+                self._lit = None
+                self._take(shot, attempt, bracket)
+        if failures:
             self._angle = None
             self._lit = None

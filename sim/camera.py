@@ -53,6 +53,7 @@ class SimulatedCamera:
         self._lock = threading.Lock()
         self._spool = Path(tempfile.mkdtemp(prefix="lumirig-simcam-"))
         self.shots = 0
+        self.downloads = 0
         self.truth: dict[str, dict[str, Any]] = {}
         self.truth_log: Path | None = None
 
@@ -128,6 +129,9 @@ class SimulatedCamera:
 
     def download(self, exposure: Exposure, dest: Path) -> Capture:
         """Move the held file to ``dest``."""
+        self.downloads += 1
+        if 0 <= self.faults.download_fail_after < self.downloads:
+            raise CameraError("camera (simulated): I/O error (-7) while downloading")
         shutil.move(exposure.handle, dest)
         return Capture(Path(dest), exposure.exposure_s, exposure.nominal_exposure_s,
                        exposure.metadata)

@@ -14,7 +14,8 @@ class Faults:
     a line of random bytes is sent before it; ``disconnect_every``: the port is unplugged and
     plugged back after every that many received lines (0: never); ``alarm_on_moves``: move
     numbers (1-based) that end in a hard-limit alarm halfway; ``camera_busy_p``: a simulated
-    capture fails as busy (gphoto2 -110); ``camera_timeout_p``: it fails as timed out (-10)
+    capture fails as busy (gphoto2 -110); ``download_fail_after``: every download after that
+    many fails (an I/O error, -1: never); ``camera_timeout_p``: it fails as timed out (-10)
     after ``camera_timeout_s``.
     """
 
@@ -27,6 +28,7 @@ class Faults:
     camera_busy_p: float = 0.0
     camera_timeout_p: float = 0.0
     camera_timeout_s: float = 0.05
+    download_fail_after: int = -1
     seed: int = 0
 
     def __post_init__(self) -> None:

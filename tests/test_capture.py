@@ -364,3 +364,18 @@ def test_out_must_name_a_directory_of_its_own(cli, tmp_path: Path, value: str,
     code, _, err = cli("capture", str(rig), str(plan_file(tmp_path)), "--out", str(afile),
                        "--dry-run")
     assert code == 2 and "is a file" in err and afile.read_text() == "x"
+
+
+def test_a_download_that_always_fails_stops_the_session_naming_the_shot(tmp_path: Path) -> None:
+    """Three downloads succeed, then every one fails: the fourth and last shot is taken again a
+    bounded number of times (it was retaken without limit, then a RecursionError; and the
+    failure of a session's last download was only logged), the error names it and the
+    journal keeps the three."""
+    from rig.engine import EngineError
+
+    faults = FaultPlan(camera=Faults(download_fail_after=3))
+    with pytest.raises(EngineError, match=r"raw/object/a001_l00_e01\.dng.*download failed") as e:
+        run_engine(tmp_path, faults, angles=2, channels=(1,), exposures=(0.004, 0.016))
+    assert "rerun to resume" in str(e.value)
+    cap = CaptureDir.open(tmp_path / "out")
+    assert len(cap.shots()) == 3 and cap.verify() == []
