@@ -274,16 +274,20 @@ def test_metering_chooses_unclipped_short_and_snr_long_exposures(cli, tmp_path: 
     assert code == 0 and "4 views merged" in out_text
 
 
-def test_ctrl_c_stops_cleanly_and_the_session_resumes(tmp_path: Path) -> None:
+@pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
+def test_a_stop_signal_stops_cleanly_and_the_session_resumes(tmp_path: Path, stop) -> None:
+    """SIGTERM and SIGHUP did no clean-up (exit 143, a real LED left lit); the child starts
+    with SIGINT ignored, as a background job of a non-interactive shell would."""
     rig = sim_rig_file(tmp_path, time_scale=100.0, scene=small_scene_file(tmp_path))
     plan = plan_file(tmp_path, angles=6, channels=(1, 4, 6), exposures=(0.004, 0.016))
     out = tmp_path / "out"
-    proc = lumirig("capture", str(rig), str(plan), "--out", str(out))
+    proc = lumirig("capture", str(rig), str(plan), "--out", str(out),
+                   preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     deadline = time.monotonic() + 60
     while journal_lines(out) < 5:
         assert time.monotonic() < deadline and proc.poll() is None
         time.sleep(0.01)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(stop)
     assert proc.wait(timeout=30) == 130
     assert "rerun the same command to resume" in proc.stderr.read()
     done = len(CaptureDir.open(out).shots())

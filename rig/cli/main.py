@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import sys
 from typing import Annotated
 
@@ -72,6 +73,19 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def _stop(signum: int, frame) -> None:
+    raise KeyboardInterrupt(signal.Signals(signum).name)
+
+
+def install_stop_handlers() -> None:
+    """SIGINT, SIGTERM and SIGHUP all stop a command the way Ctrl-C does (lights off, the shot
+    in flight journaled, a resume hint), installed explicitly: a process started with SIGINT
+    ignored (a background job of a non-interactive shell) would otherwise ignore Ctrl-C."""
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, _stop)
+
+
 def entry() -> None:
     """Console-script entry point."""
+    install_stop_handlers()
     sys.exit(main())
