@@ -383,3 +383,30 @@ def test_a_download_that_always_fails_stops_the_session_naming_the_shot(tmp_path
     assert "rerun to resume" in str(e.value)
     cap = CaptureDir.open(tmp_path / "out")
     assert len(cap.shots()) == 3 and cap.verify() == []
+
+
+def test_simultaneous_captures_on_one_directory_run_one_at_a_time(tmp_path: Path) -> None:
+    """Five starts at once with different rigs: exactly one runs, the others exit 2 naming
+    the directory and the pid that holds it; the directory is the winner's alone."""
+    scene = small_scene_file(tmp_path)
+    plan = plan_file(tmp_path, angles=4, channels=(1, 2), exposures=(0.004, 0.016))
+    out = tmp_path / "out"
+    procs = []
+    for k in range(5):
+        folder = tmp_path / f"rig{k}"
+        folder.mkdir()
+        rig = sim_rig_file(folder, time_scale=100.0, scene=scene, seed=k)
+        procs.append(lumirig("capture", str(rig), str(plan), "--out", str(out)))
+    codes = [p.wait(timeout=300) for p in procs]
+    errors = [p.stderr.read() for p in procs]
+    assert sorted(codes) == [0, 2, 2, 2, 2], errors
+    for code, err in zip(codes, errors, strict=True):
+        if code == 2:
+            assert f"{out} is in use by pid" in err and "lumirig capture" in err
+    winner = codes.index(0)
+    import json
+
+    meta = json.loads((out / "capture.json").read_text())
+    assert meta["configs"]["rig"]["simulation"]["seed"] == winner
+    assert len(CaptureDir.open(out).shots()) == 16 and CaptureDir.open(out).verify() == []
+    assert not (out / ".lumirig.lock").exists()

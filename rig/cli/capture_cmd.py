@@ -16,6 +16,7 @@ from rich.table import Table
 from rig.capture_dir import CaptureDir
 from rig.cli.config_kinds import load_any
 from rig.cli.rig_factory import build_devices, camera_only
+from rig.dir_lock import directory_lock
 from rig.engine import Engine
 from rig.errors import ConfigError
 from rig.operator import ConsoleOperator
@@ -111,6 +112,12 @@ def capture(
     if free < size:
         raise ConfigError(f"{out}: the session needs about {size / 1024**2:.0f} MiB, only "
                           f"{free / 1024**2:.0f} MiB are free")
+    with directory_lock(out, "capture"):
+        _capture(console, rig, rig_file, plan, plan_file, shots, out, configs)
+
+
+def _capture(console, rig, rig_file, plan, plan_file, shots, out, configs) -> None:
+    """The capture session proper, with the directory locked."""
     cap = CaptureDir.create(out, configs)
     handler = _session_log(out)
     try:
@@ -180,9 +187,15 @@ def hdr(
     force: Annotated[bool, typer.Option(help="merge even views that are up to date")] = False,
 ) -> None:
     """Merge every complete bracket of CAPTURE_DIR into hdr/<part>/a<AAA>_l<LL>.exr."""
+    cap = CaptureDir.open(capture_dir)
+    with directory_lock(capture_dir, "hdr"):
+        _hdr(cap, capture_dir, force)
+
+
+def _hdr(cap: CaptureDir, capture_dir: Path, force: bool) -> None:
+    """The merge proper, with the directory locked."""
     from rig.hdr import merge_view
 
-    cap = CaptureDir.open(capture_dir)
     plan = PlanConfig.model_validate(cap.metadata()["configs"]["plan"])
     rig_cfg = RigConfig.model_validate(cap.metadata()["configs"]["rig"])
     noise, source = _noise_model(capture_dir)
