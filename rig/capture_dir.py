@@ -106,6 +106,20 @@ def _entry_key(entry: dict[str, Any]) -> tuple[ShotKey, int]:
     return ShotKey(**entry["key"]), int(entry.get("attempt", 0))
 
 
+def differences(a: Any, b: Any, prefix: str = "") -> list[str]:
+    """Key paths (``rig.camera.iso``, ``plan.turntable.count``) where two JSON values differ."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        out = []
+        for key in sorted(set(a) | set(b)):
+            path = f"{prefix}.{key}" if prefix else str(key)
+            if key not in a or key not in b:
+                out.append(path)
+            else:
+                out += differences(a[key], b[key], path)
+        return out
+    return [] if a == b else [prefix or "(the whole config)"]
+
+
 def now_iso() -> str:
     """Current UTC time, ISO 8601 with microseconds."""
     return datetime.now(UTC).isoformat(timespec="microseconds")
@@ -143,15 +157,14 @@ class CaptureDir:
                                   "not a lumirig session, or damaged; use a new --out directory")
         if path.exists():
             found = cls.open(root).metadata()
-            if found["configs"] != json.loads(json.dumps(configs)):
-                changed = sorted(
-                    k
-                    for k in set(found["configs"]) | set(configs)
-                    if found["configs"].get(k) != json.loads(json.dumps(configs.get(k)))
-                )
+            wanted = json.loads(json.dumps(configs))
+            if found["configs"] != wanted:
+                changed = differences(found["configs"], wanted)
+                shown = ", ".join(changed[:6]) + (f" and {len(changed) - 6} more"
+                                                  if len(changed) > 6 else "")
                 raise CaptureDirError(
-                    f"{path}: the capture was started with other settings ({', '.join(changed)} "
-                    "differ); use a new --out directory or the original configs"
+                    f"{path}: the capture was started with other settings ({shown} differ); "
+                    "use a new --out directory or the original configs"
                 )
             return cls(root)
         root.mkdir(parents=True, exist_ok=True)

@@ -32,13 +32,19 @@ class FaultPlan:
     camera: Faults = field(default_factory=Faults)
 
 
-def load_scene(rig: RigConfig, config_path: Path | None) -> Scene:
-    """The scene of a simulated rig config (its path relative to the rig config's folder)."""
+def scene_path(rig: RigConfig, config_path: Path | None) -> Path:
+    """The scene file of a simulated rig config (relative to the rig config's folder)."""
     assert rig.simulation is not None
-    scene_path = Path(rig.simulation.scene)
-    if not scene_path.is_absolute() and config_path is not None:
-        scene_path = Path(config_path).parent / scene_path
-    return build_scene(load_config(scene_path, SceneConfig), base=scene_path.parent)
+    path = Path(rig.simulation.scene)
+    if not path.is_absolute() and config_path is not None:
+        path = Path(config_path).parent / path
+    return path
+
+
+def load_scene(rig: RigConfig, config_path: Path | None) -> Scene:
+    """The scene of a simulated rig config."""
+    path = scene_path(rig, config_path)
+    return build_scene(load_config(path, SceneConfig), base=path.parent)
 
 
 def check_targets(rig: RigConfig, scene: Scene, config_path: Path | None) -> None:

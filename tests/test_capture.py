@@ -194,7 +194,7 @@ def test_resume_refuses_changed_configs_and_retakes_damaged_files(cli, tmp_path:
     other = plan_file(tmp_path, angles=2, channels=(2,), exposures=(0.004, 0.008))
     journal = (out / "journal.jsonl").read_bytes()
     code, _, err = cli("capture", str(rig), str(other), "--out", str(out))
-    assert code == 2 and "started with other settings (plan differ)" in err
+    assert code == 2 and "started with other settings (plan.turntable.count differ)" in err
     assert (out / "journal.jsonl").read_bytes() == journal, "nothing captured is touched"
     assert journal.count(b"\n") == 3, "two shots and one retake"
 
@@ -410,3 +410,24 @@ def test_simultaneous_captures_on_one_directory_run_one_at_a_time(tmp_path: Path
     assert meta["configs"]["rig"]["simulation"]["seed"] == winner
     assert len(CaptureDir.open(out).shots()) == 16 and CaptureDir.open(out).verify() == []
     assert not (out / ".lumirig.lock").exists()
+
+
+def test_a_scene_edited_between_two_runs_is_refused_on_resume(cli, tmp_path: Path) -> None:
+    """The scene was bound by path: editing it between runs mixed old-scene and new-scene
+    shots into one session. Its resolved content is now part of the session."""
+    scene = small_scene_file(tmp_path)
+    rig = sim_rig_file(tmp_path, time_scale=100.0, scene=scene)
+    plan = plan_file(tmp_path, angles=4)
+    out = tmp_path / "out"
+    proc = lumirig("capture", str(rig), str(plan), "--out", str(out))
+    deadline = time.monotonic() + 60
+    while journal_lines(out) < 2:
+        assert time.monotonic() < deadline and proc.poll() is None
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=30) == 130
+    scene.write_text(scene.read_text().replace("diffuse = [0.5, 0.3, 0.2]",
+                                               "diffuse = [0.2, 0.3, 0.5]"))
+    code, _, err = cli("capture", str(rig), str(plan), "--out", str(out))
+    assert code == 2
+    assert "scene.config.object.materials" in err and "differ" in err

@@ -73,7 +73,8 @@ def test_journaled_file_is_never_overwritten(tmp_path: Path) -> None:
 def test_reopening_with_other_configs_is_refused(tmp_path: Path) -> None:
     CaptureDir.create(tmp_path, CONFIGS)
     CaptureDir.create(tmp_path, json.loads(json.dumps(CONFIGS)))
-    with pytest.raises(CaptureDirError, match=r"other settings \(plan differ\)"):
+    with pytest.raises(CaptureDirError,
+                       match=r"other settings \(plan\.bracket, plan\.name differ\)"):
         CaptureDir.create(tmp_path, {"rig": {"name": "r"}, "plan": {"name": "q"}})
 
 

@@ -15,7 +15,7 @@ from rich.table import Table
 
 from rig.capture_dir import CaptureDir
 from rig.cli.config_kinds import load_any
-from rig.cli.rig_factory import build_devices, camera_only
+from rig.cli.rig_factory import build_devices, camera_only, scene_snapshot
 from rig.dir_lock import directory_lock
 from rig.engine import Engine
 from rig.errors import ConfigError
@@ -90,6 +90,9 @@ def capture(
     shots = plan_shots(plan)
     seconds, size = _estimate(rig, plan, len(shots))
     configs = {"rig": rig.model_dump(mode="json"), "plan": plan.model_dump(mode="json")}
+    scene = scene_snapshot(rig, rig_file)
+    if scene is not None:
+        configs["scene"] = scene
     if dry_run:
         table = Table(title=f"dry run: {plan.name} on {rig.name}")
         table.add_column("item")

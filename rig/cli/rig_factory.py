@@ -33,6 +33,26 @@ def ports_served(rig: RigConfig) -> bool:
     return all(served_by(Path(p)) is not None for p in (rig.turntable.port, rig.light.port))
 
 
+def scene_snapshot(rig: RigConfig, config_path: Path) -> dict[str, Any] | None:
+    """What a simulated rig's captures depend on beyond the rig config: the resolved scene
+    config and the hash of its mesh file (None for a real rig)."""
+    if rig.simulation is None:
+        return None
+    from rig.atomic import sha256_file
+    from rig.configfile import load_config
+    from sim.scene_config import SceneConfig
+    from sim.virtual_rig import scene_path
+
+    path = scene_path(rig, config_path)
+    scene = load_config(path, SceneConfig)
+    snapshot: dict[str, Any] = {"file": str(path), "config": scene.model_dump(mode="json")}
+    if scene.object.mesh != "procedural":
+        mesh = Path(scene.object.mesh)
+        mesh = mesh if mesh.is_absolute() else path.parent / mesh
+        snapshot["mesh_sha256"] = sha256_file(mesh) if mesh.is_file() else None
+    return snapshot
+
+
 @contextlib.contextmanager
 def camera_only(rig: RigConfig, config_path: Path) -> Iterator[Camera | None]:
     """The simulated camera of a simulated rig, without serving or opening any port (for
