@@ -18,7 +18,6 @@ pseudo-terminal at a port path is never touched.
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import os
 import select
 import termios
@@ -27,6 +26,8 @@ import time
 import tty
 from pathlib import Path
 from typing import Protocol
+
+from rig.lock_file import Held, acquire, holder, release
 
 TICK_S = 0.002
 
@@ -55,21 +56,10 @@ def _lock_path(path: Path) -> Path:
 
 def served_by(path: Path) -> int | None:
     """The pid of the live process serving ``path``, or None (nobody, or a dead server)."""
-    lock = _lock_path(Path(path))
-    try:
-        fd = os.open(lock, os.O_RDONLY)
-    except FileNotFoundError:
+    text = holder(_lock_path(Path(path)))
+    if text is None:
         return None
-    try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
-        except BlockingIOError:
-            text = os.read(fd, 32).decode(errors="replace").strip()
-            return int(text) if text.isdigit() else -1
-        fcntl.flock(fd, fcntl.LOCK_UN)
-        return None
-    finally:
-        os.close(fd)
+    return int(text) if text.isdigit() else -1
 
 
 def _is_pty_link(path: Path) -> bool:
@@ -98,31 +88,21 @@ class PtyPort:
         replace (module docstring); raises PortPathError."""
         self.path.parent.mkdir(parents=True, exist_ok=True)
         lock = _lock_path(self.path)
-        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            pid = os.read(fd, 32).decode(errors="replace").strip() or "?"
-            os.close(fd)
-            raise PortPathError(f"{self.path}: served by pid {pid}") from None
+            fd = acquire(lock, str(os.getpid()))
+        except Held as exc:
+            raise PortPathError(f"{self.path}: served by pid {exc}") from None
         if os.path.lexists(self.path) and not _is_pty_link(self.path):
-            lock.unlink()
-            fcntl.flock(fd, fcntl.LOCK_UN)
-            os.close(fd)
+            release(lock, fd)
             what = ("a link to " + os.readlink(self.path) if self.path.is_symlink()
                     else "a folder" if self.path.is_dir() else "a file")
             raise PortPathError(f"{self.path}: {what} stands there; lumirig creates a port link "
                                 "only where nothing is (or its own stale link)")
-        os.ftruncate(fd, 0)
-        os.write(fd, str(os.getpid()).encode())
         self._lock_fd = fd
 
     def _release(self) -> None:
         if self._lock_fd >= 0:
-            with contextlib.suppress(FileNotFoundError):
-                _lock_path(self.path).unlink()
-            fcntl.flock(self._lock_fd, fcntl.LOCK_UN)
-            os.close(self._lock_fd)
+            release(_lock_path(self.path), self._lock_fd)
             self._lock_fd = -1
 
     def _create(self) -> None:

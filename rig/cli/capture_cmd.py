@@ -16,9 +16,9 @@ from rich.table import Table
 from rig.capture_dir import CaptureDir
 from rig.cli.config_kinds import load_any
 from rig.cli.rig_factory import build_devices, camera_only, scene_snapshot
-from rig.dir_lock import directory_lock
 from rig.engine import Engine
 from rig.errors import ConfigError
+from rig.lock_file import directory_lock
 from rig.operator import ConsoleOperator
 from rig.plan import plan_shots, plan_views, require_valid
 from rig.plan_config import PlanConfig
