@@ -1,8 +1,8 @@
 """The AprilTag reference detector (pupil-apriltags), run in a child process.
 
-Its C library and Mesa's EGL driver corrupt each other's heap when they share a process (seen
-as an abort at exit after render tests), so tests call :func:`reference_detect`, which runs
-this module on a folder of PNG images and reads back its JSON.
+In one pytest process with the render tests (Mesa's EGL) it aborted with heap corruption at
+exit, though neither crashed alone, so tests call :func:`reference_detect`, which runs this
+module on a folder of PNG images and reads back its JSON.
 """
 
 from __future__ import annotations
