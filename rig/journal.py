@@ -67,10 +67,12 @@ def scan(path: Path, key: Callable[[dict[str, Any]], Hashable]) -> JournalScan:
     offset = 0
     lines = data.split(b"\n")
     for number, raw in enumerate(lines, start=1):
-        is_last = number >= len(lines) - 1
         terminated = number < len(lines)
         if not raw and not terminated:
             break
+        # Only the end of the file can be torn: an unterminated fragment, or the last line
+        # when nothing follows it. A bad line with more bytes after it is damage.
+        is_last = not terminated or (number == len(lines) - 1 and lines[-1] == b"")
         entry = decode_line(raw) if terminated else None
         if entry is None:
             if is_last:

@@ -53,6 +53,31 @@ def test_damaged_interior_line_is_an_error(tmp_path: Path) -> None:
         scan(path, key)
 
 
+@pytest.mark.parametrize("fragment", [5, 400])
+def test_a_damaged_complete_line_before_a_torn_fragment_is_an_error(tmp_path: Path,
+                                                                     fragment: int) -> None:
+    """The damaged line was taken for the torn tail (and cut away by the next writer) when a
+    fragment followed it; the fragment is shorter, then longer, than the next entry."""
+    path = tmp_path / "j.jsonl"
+    damaged = encode_line({"i": 1}).replace(b'"i":1', b'"i":7')
+    tail = (encode_line({"i": 2, "pad": "x" * 500}))[:fragment]
+    path.write_bytes(encode_line({"i": 0}) + damaged + tail)
+    before = path.read_bytes()
+    with pytest.raises(JournalError, match="line 2: damaged entry"):
+        scan(path, key)
+    with pytest.raises(JournalError, match="line 2: damaged entry"):
+        JournalWriter(path, key)
+    assert path.read_bytes() == before
+
+
+def test_a_damaged_last_line_with_nothing_after_it_is_a_torn_write(tmp_path: Path) -> None:
+    path = tmp_path / "j.jsonl"
+    damaged = encode_line({"i": 1}).replace(b'"i":1', b'"i":7')
+    path.write_bytes(encode_line({"i": 0}) + damaged)
+    found = scan(path, key)
+    assert [e["i"] for e in found.entries] == [0] and found.torn_bytes == len(damaged)
+
+
 def test_duplicate_entry_is_detected(tmp_path: Path) -> None:
     path = tmp_path / "j.jsonl"
     path.write_bytes(encode_line({"i": 0}) + encode_line({"i": 1}) + encode_line({"i": 0}))
