@@ -94,6 +94,9 @@ def read_toml(path: Path) -> dict[str, Any]:
         raise ConfigError(f"{path}: is a directory, expected a TOML file") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not UTF-8 text, expected a TOML file ({exc.reason} at byte "
+                          f"{exc.start})") from None
 
 
 def validate(model: type[M], data: dict[str, Any], source: Path | str) -> M:

@@ -123,3 +123,24 @@ def test_sim_serve_ports_are_used_by_devices_check(tmp_path: Path) -> None:
         serve.send_signal(signal.SIGINT)
         assert serve.wait(timeout=10) == 0
     assert not Path(paths["turntable"]).exists()
+
+
+@pytest.mark.parametrize("args, names", [
+    (["config", "check", "{binary}"], ["binary.toml", "not UTF-8"]),
+    (["sim", "render", "{scene}", "--out", "{tmp}/x.dng", "--angle", "nan"], ["--angle"]),
+    (["sim", "render", "{scene}", "--out", "{tmp}/x.dng", "--exposure", "inf"], ["--exposure"]),
+    (["sim", "render", "{scene}", "--out", "{tmp}/x.dng", "--exposure", "1e6"], ["--exposure"]),
+    (["sim", "render", "{scene}", "--out", "{tmp}/x.dng", "--seed", "-1"], ["--seed"]),
+])
+def test_bad_input_is_one_line_and_exit_2(cli, tmp_path: Path, args, names) -> None:
+    """Each of these gave a traceback (UnicodeDecodeError, IndexError, ValueError x3)."""
+    from tests.rigs import small_scene_file
+
+    binary = tmp_path / "binary.toml"
+    binary.write_bytes(b"\xff\xfe\x00binary")
+    fill = {"binary": str(binary), "scene": str(small_scene_file(tmp_path)), "tmp": str(tmp_path)}
+    code, _, err = cli(*[a.format(**fill) for a in args])
+    assert code == 2, err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert all(n in err for n in names)
+    assert not (tmp_path / "x.dng").exists()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Annotated
 
@@ -48,8 +49,13 @@ def render(
     n_leds = len(scene.led_positions)
     if not 1 <= led <= n_leds:
         raise ConfigError(f"--led: expected 1..{n_leds} (the scene has {n_leds} LEDs), got {led}")
-    if exposure <= 0 or current < 0 or iso <= 0:
-        raise ConfigError("--exposure and --iso must be > 0 and --current >= 0")
+    checks = [("--angle", angle, math.isfinite(angle), "a finite angle in degrees"),
+              ("--exposure", exposure, 0 < exposure <= 3600, "seconds in (0, 3600]"),
+              ("--current", current, 0 <= current <= 10, "amperes in [0, 10]"),
+              ("--iso", iso, iso > 0, "> 0"), ("--seed", seed, seed >= 0, ">= 0")]
+    for name, value, ok, expected in checks:
+        if not ok:
+            raise ConfigError(f"{name}: expected {expected}, got {value}")
     if out.suffix.lower() != ".dng":
         raise ConfigError(f"--out: expected a .dng file name, got {out}")
     out.parent.mkdir(parents=True, exist_ok=True)
