@@ -27,7 +27,7 @@ from calibration.detect import detect_board, detect_tags
 from calibration.intrinsics import ViewPoints, calibrate_intrinsics
 from calibration.plots import residual_plot, view_plot
 from calibration.targets import Target
-from calibration.turntable import PlateView, RigSolution, adjust
+from calibration.turntable import PlateView, RigSolution, adjust, camera_of
 from rig import __version__
 from rig.capture_dir import CaptureDir
 from rig.errors import LumirigError
@@ -195,8 +195,9 @@ def _lights(capture: CaptureDir, tg, rig: RigSolution,
             obs += [HighlightObservation(f"lights/a{index:03d}", light, uv) for uv in found.uv]
     poses = dict(zip(rig.views, rig.cam_from_object, strict=True))
     held = {f"lights/a{max(files):03d}"} if len(files) >= 3 else set()
-    sol = calibrate_lights(obs, poses, rig.cam_from_axis, *_camera(rig), tg.spheres.radius_m,
-                           tg.spheres.count, held, config.solver.outlier_sigma)
+    sol = calibrate_lights(obs, poses, rig.cam_from_axis, *camera_of(rig.intrinsics),
+                           tg.spheres.radius_m, tg.spheres.count, held,
+                           config.solver.outlier_sigma)
     return {
         "lights": [{"index": light, "scpi_channels": channels.get(light, []),
                     "position_world_m": p.tolist(), "std_m": sol.std_m[light].tolist(),
@@ -218,7 +219,7 @@ def _colmap(capture: CaptureDir, config: CalibrationConfig, images: list[AngleIm
 
     poses = dict(zip(rig.views, rig.cam_from_object, strict=True))
     views = [img for img in images if img.part == "object" and img.name in poses]
-    K, dist = _camera(rig)
+    K, dist = camera_of(rig.intrinsics)
     check = cross_check([v.name for v in views], [v.angle_deg for v in views],
                         [v.image for v in views], [poses[v.name] for v in views], K, dist,
                         rig_config(capture).geometry.plate_diameter_m / 2,
@@ -251,7 +252,7 @@ def _radiometry(capture: CaptureDir, tg, rig: RigSolution, lights: list[dict[str
     from rig.exr import read_exr
 
     plate = Target.of("plate", tg.plate)
-    K, dist = _camera(rig)
+    K, dist = camera_of(rig.intrinsics)
     radius = rig_config(capture).geometry.plate_diameter_m / 2
     poses = dict(zip(rig.views, rig.cam_from_object, strict=True))
     by_light = {light["index"]: light for light in lights}
@@ -294,11 +295,6 @@ def _radiometry(capture: CaptureDir, tg, rig: RigSolution, lights: list[dict[str
                      "f_r cos(theta_i)",
             "reference": f"plate white print, albedo {tg.plate.paper_albedo}",
             "lights": out}
-
-
-def _camera(rig: RigSolution) -> tuple[np.ndarray, np.ndarray]:
-    fx, fy, cx, cy = rig.intrinsics[:4]
-    return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]), rig.intrinsics[4:]
 
 
 def _camera_json(first: dict[str, Any], rig: RigSolution) -> dict[str, Any]:

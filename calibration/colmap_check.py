@@ -20,6 +20,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from calibration.images import DetectionImage
+from calibration.projection import bearings, project, rays
 
 RATIO = 0.8
 MIN_TRACK_POINTS = 12
@@ -45,19 +46,16 @@ class CrossCheck:
 def _mask(pose: np.ndarray, K: np.ndarray, dist: np.ndarray, uv: np.ndarray, radius: float,
           height: float) -> np.ndarray:
     """Keypoints whose ray meets the cylinder over the plate (radius, z in [0, height])."""
-    import cv2
-
-    xy = cv2.undistortPoints(uv.reshape(-1, 1, 2).astype(np.float64), K, dist).reshape(-1, 2)
-    rays = np.c_[xy, np.ones(len(xy))] @ pose[:3, :3]
+    directions = rays(uv, K, dist) @ pose[:3, :3]
     o = -pose[:3, :3].T @ pose[:3, 3]
-    a = rays[:, 0] ** 2 + rays[:, 1] ** 2
-    b = 2 * (o[0] * rays[:, 0] + o[1] * rays[:, 1])
+    a = directions[:, 0] ** 2 + directions[:, 1] ** 2
+    b = 2 * (o[0] * directions[:, 0] + o[1] * directions[:, 1])
     c = o[0] ** 2 + o[1] ** 2 - radius**2
     disc = b**2 - 4 * a * c
     ok = disc > 0
     root = np.sqrt(np.maximum(disc, 0))
     t0, t1 = (-b - root) / (2 * a), (-b + root) / (2 * a)
-    z0, z1 = o[2] + t0 * rays[:, 2], o[2] + t1 * rays[:, 2]
+    z0, z1 = o[2] + t0 * directions[:, 2], o[2] + t1 * directions[:, 2]
     zmin, zmax = np.minimum(z0, z1), np.maximum(z0, z1)
     return ok & (zmax >= 0) & (zmin <= height)
 
@@ -122,7 +120,7 @@ def cross_check(names: list[str], angles_deg: list[float], images: list[Detectio
         tracks.setdefault(int(label[node]), []).append(int(node))
     good = [t for t in tracks.values() if len({view_of[x] for x in t}) == len(t) >= 2]
     uv_all = np.concatenate(keypoints)
-    rays_all = np.concatenate([_bearing(k, K, dist) for k in keypoints])
+    rays_all = np.concatenate([bearings(k, K, dist) for k in keypoints])
     cams = [p[:3, :] for p in poses]
 
     def triangulate(track: list[int], skip: int = -1) -> np.ndarray | None:
@@ -138,8 +136,8 @@ def cross_check(names: list[str], angles_deg: list[float], images: list[Detectio
         p = triangulate(track)
         if p is None:
             continue
-        err = [np.linalg.norm(_project(p, poses[view_of[x]], K, dist) - uv_all[x])
-               for x in track]
+        err = [np.linalg.norm(project(poses[view_of[x]][:3, :3] @ p + poses[view_of[x]][:3, 3],
+                                      K, dist)[0] - uv_all[x]) for x in track]
         if max(err) <= max_error_px:
             points.append(p)
             lengths.append(len(track))
@@ -171,19 +169,3 @@ def cross_check(names: list[str], angles_deg: list[float], images: list[Detectio
                       np.asarray(lengths, dtype=np.int64),
                       float(np.sqrt(np.mean(np.square(errors)))) if errors else float("nan"),
                       len(pairs), len(kept))
-
-
-def _bearing(uv: np.ndarray, K: np.ndarray, dist: np.ndarray) -> np.ndarray:
-    import cv2
-
-    xy = cv2.undistortPoints(uv.reshape(-1, 1, 2).astype(np.float64), K, dist).reshape(-1, 2)
-    d = np.c_[xy, np.ones(len(xy))]
-    return d / np.linalg.norm(d, axis=1, keepdims=True)
-
-
-def _project(point: np.ndarray, pose: np.ndarray, K: np.ndarray, dist: np.ndarray):
-    import cv2
-
-    X = pose[:3, :3] @ point + pose[:3, 3]
-    uv, _ = cv2.projectPoints(X.reshape(1, 1, 3), np.zeros(3), np.zeros(3), K, dist)
-    return uv.ravel()

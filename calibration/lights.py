@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import pyceres
 
+from calibration.projection import bearings, project
 from rig.errors import LumirigError
 
 MIRROR_ITERATIONS = 60
@@ -66,21 +67,6 @@ def mirror_points(centres: np.ndarray, radius: float, lights: np.ndarray) -> np.
     return centres + radius * n
 
 
-def _project(points: np.ndarray, K: np.ndarray, dist: np.ndarray) -> np.ndarray:
-    import cv2
-
-    uv, _ = cv2.projectPoints(points.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K, dist)
-    return uv.reshape(-1, 2)
-
-
-def _rays(uv: np.ndarray, K: np.ndarray, dist: np.ndarray) -> np.ndarray:
-    import cv2
-
-    xy = cv2.undistortPoints(uv.reshape(-1, 1, 2).astype(np.float64), K, dist).reshape(-1, 2)
-    d = np.c_[xy, np.ones(len(xy))]
-    return d / np.linalg.norm(d, axis=1, keepdims=True)
-
-
 class LightCost(pyceres.CostFunction):
     """Highlight residuals (2M,) of one LED in standard deviations; blocks: the LED position
     (3, world frame) and every sphere's centre (2, object frame x, y)."""
@@ -100,7 +86,7 @@ class LightCost(pyceres.CostFunction):
         c_cam = np.einsum("mij,mj->mi", self.poses[:, :3, :3], c_obj) + self.poses[:, :3, 3]
         l_cam = self.cam_from_world[:3, :3] @ light + self.cam_from_world[:3, 3]
         p = mirror_points(c_cam, self.radius, np.broadcast_to(l_cam, c_cam.shape))
-        return ((_project(p, self.K, self.dist) - self.uv) / self.sigma).ravel()
+        return ((project(p, self.K, self.dist) - self.uv) / self.sigma).ravel()
 
     def Evaluate(self, parameters, residuals, jacobians) -> bool:  # noqa: N802 (pyceres API)
         light, centres = np.array(parameters[0]), [np.array(c) for c in parameters[1:]]
@@ -128,7 +114,7 @@ def _initial_centres(obs, poses, K, dist, radius: float, count: int) -> np.ndarr
     points = []
     for o in obs:
         T = poses[o.view]
-        ray = T[:3, :3].T @ _rays(o.uv[None], K, dist)[0]
+        ray = T[:3, :3].T @ bearings(o.uv[None], K, dist)[0]
         origin = -T[:3, :3].T @ T[:3, 3]
         if abs(ray[2]) < 1e-9:
             continue
@@ -156,7 +142,7 @@ def _assign(obs, poses, K, dist, centres: np.ndarray, radius: float) -> np.ndarr
     for k, o in enumerate(obs):
         T = poses[o.view]
         c_cam = (T[:3, :3] @ np.c_[centres, np.full(len(centres), radius)].T).T + T[:3, 3]
-        uv = _project(c_cam, K, dist)
+        uv = project(c_cam, K, dist)
         image_r = K[0, 0] * radius / c_cam[:, 2]
         d = np.linalg.norm(uv - o.uv, axis=1)
         j = int(np.argmin(d))
@@ -172,7 +158,7 @@ def _initial_light(obs, sphere_of, poses, K, dist, centres, radius, world_from_c
     for o, k in zip(obs, sphere_of, strict=True):
         T = poses[o.view]
         c = T[:3, :3] @ np.r_[centres[k], radius] + T[:3, 3]
-        v = _rays(o.uv[None], K, dist)[0]
+        v = bearings(o.uv[None], K, dist)[0]
         t_c = v @ c
         disc = t_c**2 - (c @ c - radius**2)
         t = t_c - np.sqrt(disc) if disc > 0 else t_c
@@ -259,7 +245,7 @@ def calibrate_lights(obs: list[HighlightObservation], poses: dict[str, np.ndarra
         c_cam = centres3 @ T[:3, :3].T + T[:3, 3]
         l_cam = cam_from_world[:3, :3] @ positions[o.light] + cam_from_world[:3, 3]
         p = mirror_points(c_cam, radius, np.broadcast_to(l_cam, c_cam.shape))
-        errors.append(float(np.linalg.norm(_project(p, K, dist) - o.uv, axis=1).min()))
+        errors.append(float(np.linalg.norm(project(p, K, dist) - o.uv, axis=1).min()))
     counts = {light: sum(o.light == light for o in fit) for light in positions}
     return LightsSolution(positions, std, centres3, float(np.sqrt((flat**2).sum(axis=1).mean())),
                           counts, outliers, errors, sigma)

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from calibration.projection import rays
 from calibration.targets import Target
 
 EDGE_M = 0.0005
@@ -60,17 +61,14 @@ def white_print(plate: Target, xy: np.ndarray, radius_m: float) -> np.ndarray:
 def plate_samples(cam_from_object: np.ndarray, K: np.ndarray, dist: np.ndarray,
                   width: int, height: int, plate: Target, radius_m: float):
     """Pixels (N, 2) int that see white print, and their object-frame points (N, 3)."""
-    import cv2
-
     vv, uu = np.mgrid[0:height:STRIDE, 0:width:STRIDE]
     uv = np.c_[uu.ravel(), vv.ravel()].astype(np.float64)
-    xy = cv2.undistortPoints(uv.reshape(-1, 1, 2), K, dist).reshape(-1, 2)
-    rays = np.c_[xy, np.ones(len(xy))] @ cam_from_object[:3, :3]  # to the object frame
+    directions = rays(uv, K, dist) @ cam_from_object[:3, :3]  # to the object frame
     origin = -cam_from_object[:3, :3].T @ cam_from_object[:3, 3]
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = -origin[2] / rays[:, 2]
+        t = -origin[2] / directions[:, 2]
     hit = t > 0
-    points = origin + t[:, None] * rays
+    points = origin + t[:, None] * directions
     keep = hit & white_print(plate, points[:, :2], radius_m)
     return uv[keep].astype(np.int64), points[keep]
 

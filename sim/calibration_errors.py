@@ -11,6 +11,9 @@ from typing import Any
 
 import numpy as np
 
+from sim.scene_config import Sensor
+from sim.sensor import SensorModel
+
 
 def _rotvec(R: np.ndarray) -> np.ndarray:
     import cv2
@@ -25,12 +28,11 @@ def _centre(T: np.ndarray) -> np.ndarray:
 def true_scale(truth: dict[str, Any], channel: int, current_a: float, iso: int) -> np.ndarray:
     """The simulator's k (3,) in DN/s per unit of rho/pi cos/d^2: LED intensity times the
     sensor's response per channel (docs/formats.md, simulated pixel values)."""
-    sensor = truth["scene"]["sensor"]
+    sensor = SensorModel(Sensor.model_validate(truth["scene"]["sensor"]))
     led = truth["leds"][channel - 1]
-    white = 2 ** sensor["bits"] - 1
-    gain = (white - sensor["black_level"]) / sensor["full_well_e"] * iso / sensor["base_iso"]
-    return (led["intensity_per_ampere_w_sr"] * current_a * np.asarray(sensor["quantum_colour"])
-            * sensor["electrons_per_radiance_s"] * gain)
+    return (led["intensity_per_ampere_w_sr"] * current_a
+            * np.asarray(sensor.config.quantum_colour) * sensor.config.electrons_per_radiance_s
+            * sensor.gain(iso))
 
 
 def _radiometry_errors(calib: dict[str, Any], truth: dict[str, Any]):
@@ -52,8 +54,7 @@ def calibration_errors(calib: dict[str, Any], truth: dict[str, Any]) -> dict[str
     them."""
     cam, tcam = calib["camera"], truth["camera"]
     K, Kt = np.array(cam["K"]), np.array(tcam["K"])
-    views = {v["angle_deg"]: np.array(v["cam_from_object"]) for v in truth["views"]}
-    truth_by_index = list(views.values())
+    truth_by_index = [np.array(v["cam_from_object"]) for v in truth["views"]]
     rot_err, centre_err, z_rot, z_centre = [], [], [], []
     for v in calib["views"]:
         T = np.array(v["cam_from_object"])
