@@ -10,19 +10,27 @@ from rig.configfile import StrictModel
 class Lumitexels(StrictModel):
     """Resampling of radiance samples onto surface points."""
 
-    min_samples: int = Field(6, ge=3, le=10000, description="drop lumitexels with fewer samples")
+    min_samples: int = Field(
+        6, ge=1, le=10000, description="samples a lumitexel needs to take part in clustering")
     grazing_limit_deg: float = Field(
-        80.0, gt=0, le=90, description="drop samples with light or view beyond this angle, deg"
-    )
-    depth_tolerance_m: float = Field(0.002, gt=0, le=0.1, description="visibility test slack, m")
+        75.0, gt=0, le=89, description="drop samples with light or view beyond this angle, deg")
+    depth_tolerance_m: float = Field(
+        0.0005, gt=0, le=0.1,
+        description="depth test slack, m, on top of the surface's slope over a pixel")
+    shadow_map_px: int = Field(2048, ge=64, le=16384, description="shadow map edge, px")
+    shadow_bias_m: float = Field(0.0005, ge=0, le=0.1, description="shadow map depth bias, m")
 
 
 class Fitting(StrictModel):
     """Lafortune fitting with Levenberg-Marquardt."""
 
     lobes: int = Field(1, ge=1, le=3, description="Lafortune lobes per BRDF")
-    max_iterations: int = Field(50, ge=1, le=10000, description="LM iterations")
-    intensity_weight: float = Field(1.0, ge=0, description="weight s of intensity error")
+    max_iterations: int = Field(50, ge=1, le=10000, description="LM iterations per fit")
+    intensity_weight: float = Field(
+        1.0, gt=0, le=100, description="weight s of the intensity term against the colour term")
+    sigma_floor_rel: float = Field(
+        0.01, ge=0, le=1,
+        description="relative standard deviation added to every sample's (radiometric scale)")
 
 
 class Clustering(StrictModel):
@@ -30,10 +38,10 @@ class Clustering(StrictModel):
 
     materials: int = Field(2, ge=1, le=64, description="number of materials M; 2M-1 clusters")
     subset_fraction: float = Field(
-        0.1, gt=0, le=1, description="fraction of lumitexels used for clustering"
-    )
+        0.1, gt=0, le=1, description="fraction of lumitexels used for clustering")
     split_tau: float = Field(0.5, gt=0, le=10, description="split step along the eigenvector")
-    max_split_iterations: int = Field(20, ge=1, le=1000, description="reassignments per split")
+    max_split_iterations: int = Field(
+        20, ge=1, le=1000, description="assignment and refit rounds per split")
 
 
 class Projection(StrictModel):

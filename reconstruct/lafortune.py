@@ -6,6 +6,9 @@ with ``u`` the unit direction to the light and ``v`` to the viewer in the local 
 is the surface normal. Isotropy (Cx = Cy) lets everything be written with the three cosines
 ``u_z``, ``v_z`` and ``u . v``, so no tangent frame is needed. ``rho_d`` is the diffuse albedo
 (the seed's rho_d times pi). Units: 1/sr.
+
+A fitted BRDF is a parameter vector (:func:`n_params`): ``rho_d`` (3), then per lobe ``Cxy``
+(3), ``Cz`` (3) and ``N`` (3): every parameter per channel, as in the seed.
 """
 
 from __future__ import annotations
@@ -14,19 +17,45 @@ from dataclasses import dataclass
 
 import numpy as np
 
+EXPONENT_FLOOR = 1.0  # below 1 a lobe's derivative is unbounded where its base reaches 0
+
+
+def n_params(lobes: int) -> int:
+    """Length of a parameter vector with ``lobes`` lobes."""
+    return 3 + 9 * lobes
+
 
 @dataclass(frozen=True)
 class Lafortune:
     """Lafortune parameters, broadcastable over any leading shape ``...``.
 
     ``rho_d`` (..., 3) diffuse albedo, ``cxy`` and ``cz`` (..., K, 3) lobe coefficients,
-    ``n`` (..., K) lobe exponents (shared by the channels).
+    ``n`` the lobe exponents: (..., K) shared by the channels or (..., K, 3) per channel.
     """
 
     rho_d: np.ndarray
     cxy: np.ndarray
     cz: np.ndarray
     n: np.ndarray
+
+    @classmethod
+    def from_vector(cls, a: np.ndarray) -> Lafortune:
+        """The BRDF(s) of parameter vectors ``a`` (..., 3 + 9K) (per-channel exponents)."""
+        a = np.asarray(a, dtype=np.float64)
+        lobes = (a.shape[-1] - 3) // 9
+        if a.shape[-1] != n_params(lobes):
+            raise ValueError(f"a Lafortune vector has 3 + 9K entries, found {a.shape[-1]}")
+        per_lobe = a[..., 3:].reshape(*a.shape[:-1], lobes, 3, 3)
+        return cls(a[..., :3], per_lobe[..., 0, :], per_lobe[..., 1, :], per_lobe[..., 2, :])
+
+    def to_vector(self) -> np.ndarray:
+        """Parameter vector(s) (..., 3 + 9K); shared exponents are repeated per channel."""
+        n = self.n if self.n.ndim == self.cxy.ndim else np.repeat(self.n[..., None], 3, -1)
+        lobes = np.stack(np.broadcast_arrays(self.cxy, self.cz, n), axis=-2)
+        return np.concatenate([self.rho_d, lobes.reshape(*lobes.shape[:-3], -1)], axis=-1)
+
+    def _exponents(self) -> np.ndarray:
+        return self.n if self.n.ndim == self.cxy.ndim else self.n[..., None]
 
     def lobe_bases(self, cos_i: np.ndarray, cos_o: np.ndarray, cos_io: np.ndarray) -> np.ndarray:
         """The lobe bases Cxy (u.v - uz vz) + Cz uz vz, shape (..., K, 3), before clamping."""
@@ -37,5 +66,60 @@ class Lafortune:
     def eval(self, cos_i: np.ndarray, cos_o: np.ndarray, cos_io: np.ndarray) -> np.ndarray:
         """BRDF value (..., 3) in 1/sr for cosines of shape (...)."""
         base = np.maximum(self.lobe_bases(cos_i, cos_o, cos_io), 0.0)
-        lobes = base ** self.n[..., None]
+        lobes = base ** self._exponents()
         return self.rho_d / np.pi + lobes.sum(axis=-2)
+
+
+def reflectance(a: np.ndarray, cos_i: np.ndarray, cos_o: np.ndarray,
+                cos_io: np.ndarray) -> np.ndarray:
+    """``f_r cos(theta_i)`` (S, 3) in 1/sr of one parameter vector ``a`` (P,) at cosines (S,).
+
+    The plain evaluation, without derivatives: the baseline of ``bench/fit.py``.
+    """
+    lobes = (len(a) - 3) // 9
+    zz = cos_i * cos_o
+    xy = cos_io - zz
+    out = np.broadcast_to(a[:3] / np.pi, (len(cos_i), 3)).copy()
+    for k in range(lobes):
+        cxy, cz, n = a[3 + 9 * k: 6 + 9 * k], a[6 + 9 * k: 9 + 9 * k], a[9 + 9 * k: 12 + 9 * k]
+        base = np.multiply.outer(xy, cxy)
+        base += np.multiply.outer(zz, cz)
+        np.maximum(base, 0.0, out=base)
+        out += base ** n
+    out *= cos_i[:, None]
+    return out
+
+
+def reflectance_jacobian(a: np.ndarray, cos_i: np.ndarray, cos_o: np.ndarray,
+                         cos_io: np.ndarray, jac: np.ndarray) -> np.ndarray:
+    """``f_r cos(theta_i)`` (S, 3) of ``a`` (P,), and its derivatives written into ``jac``.
+
+    ``jac`` (S, 3, P) receives d value[s, c] / d a[p]; channel c depends only on its own
+    entries of ``a``, so the other entries are set to zero. A lobe whose base is not positive
+    contributes nothing and has zero derivatives (the clamp's subgradient).
+    """
+    s = len(cos_i)
+    lobes = (len(a) - 3) // 9
+    zz = cos_i * cos_o
+    xy = cos_io - zz
+    jac[...] = 0.0
+    out = np.broadcast_to(a[:3] / np.pi, (s, 3)).copy()
+    diag = np.arange(3)
+    jac[:, diag, diag] = (cos_i / np.pi)[:, None]
+    for k in range(lobes):
+        o = 3 + 9 * k
+        cxy, cz, n = a[o: o + 3], a[o + 3: o + 6], a[o + 6: o + 9]
+        base = np.multiply.outer(xy, cxy)
+        base += np.multiply.outer(zz, cz)
+        lit = base > 0.0
+        log_base = np.log(np.where(lit, base, 1.0))
+        lobe = np.exp(log_base * n)
+        lobe *= lit
+        out += lobe
+        lobe_ci = lobe * cos_i[:, None]
+        d_base = lobe_ci * n / np.where(lit, base, 1.0)
+        jac[:, diag, o + diag] = d_base * xy[:, None]
+        jac[:, diag, o + 3 + diag] = d_base * zz[:, None]
+        jac[:, diag, o + 6 + diag] = lobe_ci * log_base
+    out *= cos_i[:, None]
+    return out

@@ -11,7 +11,15 @@ from rich.console import Console
 from rich.text import Text
 
 from rig import __version__
-from rig.cli import calibrate_cmd, capture_cmd, config_cmd, demo_cmd, devices_cmd, sim_cmd
+from rig.cli import (
+    calibrate_cmd,
+    capture_cmd,
+    config_cmd,
+    demo_cmd,
+    devices_cmd,
+    reconstruct_cmd,
+    sim_cmd,
+)
 from rig.errors import LumirigError
 
 app = typer.Typer(
@@ -28,6 +36,7 @@ app.add_typer(calibrate_cmd.app, name="calibrate")
 app.command("demo")(demo_cmd.demo)
 app.command("capture")(capture_cmd.capture)
 app.command("hdr")(capture_cmd.hdr)
+app.command("reconstruct")(reconstruct_cmd.reconstruct)
 
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130

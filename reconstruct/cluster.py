@@ -1,0 +1,242 @@
+"""Split clustering of lumitexels into 2M - 1 BRDFs (Lensch et al., section 5).
+
+Start with one cluster of a subset of the lumitexels, chosen to include those that saw a
+highlight. Repeatedly take the cluster with the largest summed error, split its BRDF into two
+at ``a +- tau * sigma * e`` (``e`` the covariance's principal axis, see below), and iterate:
+assign each of its lumitexels to the better of the two, refit both, until no lumitexel moves.
+Then every subset lumitexel moves to its best cluster and the clusters are refitted, until
+stable. At 2M - 1 clusters, every lumitexel of the object is assigned to its best cluster.
+
+The step: the seed writes ``tau * lambda * e`` with ``lambda`` the covariance's largest
+eigenvalue. An eigenvalue is a variance (units of a parameter squared) and shrinks as
+1/samples, so a large cluster would split into two nearly equal BRDFs; here ``sigma`` is the
+standard deviation along ``e`` that one lumitexel's samples would give, ``sqrt(lambda * n)``
+for a cluster of ``n`` lumitexels (docs/decisions/0010-split-step.md).
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from reconstruct.brdf_error import ErrorMetric, lumitexel_errors
+from reconstruct.fit import Fit, bounds, fit_brdf
+from reconstruct.lafortune import n_params, reflectance
+from reconstruct.lumitexels import Lumitexels, Samples
+
+log = logging.getLogger("lumirig.reconstruct")
+CHUNK_SAMPLES = 1 << 20
+
+
+@dataclass
+class ClusterState:
+    """The clusters during clustering: ``fits`` (C,), ``labels`` (n,) cluster of each subset
+    lumitexel, ``first`` the one BRDF of the whole subset, and the ``history`` of splits."""
+
+    fits: list[Fit]
+    labels: np.ndarray
+    first: Fit
+    history: list[dict] = field(default_factory=list)
+
+    @property
+    def params(self) -> np.ndarray:
+        """(C, P) parameter vectors."""
+        return np.stack([f.params for f in self.fits])
+
+
+def error_matrix(params: np.ndarray, samples: Samples, n: int,
+                 metric: ErrorMetric) -> np.ndarray:
+    """E_f(L) (n, C) of every lumitexel (``samples.owner`` in ``range(n)``) under every BRDF
+    ``params`` (C, P), weighted as in fitting."""
+    w = metric.weights(samples)
+    out = np.empty((n, len(params)))
+    for c, a in enumerate(params):
+        d = reflectance(a, samples.cos_i, samples.cos_o, samples.cos_io)
+        d -= samples.value
+        d *= w
+        out[:, c] = lumitexel_errors(metric.sample_errors(d), samples.owner, n)
+    return out
+
+
+def assign_all(params: np.ndarray, lumitexels: Lumitexels, metric: ErrorMetric,
+               progress=None) -> tuple[np.ndarray, np.ndarray]:
+    """Best cluster (L,) of every lumitexel (-1 without samples) and its error (L,), in
+    chunks of about ``CHUNK_SAMPLES`` samples."""
+    tick = progress or (lambda *a: None)
+    n = len(lumitexels)
+    labels = np.full(n, -1, dtype=np.int32)
+    errors = np.full(n, np.nan)
+    chunks = _chunks(lumitexels)
+    for k, sel in enumerate(chunks):
+        e = error_matrix(params, lumitexels.samples(sel), len(sel), metric)
+        has = lumitexels.counts[sel] > 0
+        labels[sel[has]] = e[has].argmin(axis=1)
+        errors[sel[has]] = e[has].min(axis=1)
+        tick("assignment", k + 1, len(chunks))
+    return labels, errors
+
+
+def choose_subset(lumitexels: Lumitexels, fraction: float, min_samples: int,
+                  rng: np.random.Generator, minimum: int = 2000) -> np.ndarray:
+    """Lumitexel indices for clustering: half of them those whose samples came closest to
+    the mirror direction (likely highlights), the rest drawn at random; only lumitexels with
+    at least ``min_samples`` samples."""
+    eligible = np.nonzero(lumitexels.counts >= min_samples)[0]
+    size = min(len(eligible), max(round(fraction * len(lumitexels)), minimum))
+    if size == len(eligible):
+        return eligible
+    s = lumitexels.samples(eligible)
+    mirror = 2 * s.cos_i * s.cos_o - s.cos_io
+    best = np.full(len(eligible), -np.inf)
+    np.maximum.at(best, s.owner, mirror)
+    top = np.argsort(-best, kind="stable")[: size // 2]
+    rest = np.setdiff1d(np.arange(len(eligible)), top)
+    drawn = rng.choice(rest, size - len(top), replace=False)
+    return eligible[np.sort(np.r_[top, drawn])]
+
+
+@dataclass(frozen=True)
+class ClusterSettings:
+    """``clusters`` to reach (2M - 1), ``lobes``, ``tau`` the split step, ``max_rounds`` of
+    assignment and refit per split, ``max_iterations`` of LM per fit."""
+
+    clusters: int
+    lobes: int = 1
+    tau: float = 0.5
+    max_rounds: int = 20
+    max_iterations: int = 50
+
+
+def _fit(samples: Samples, n: int, members: np.ndarray, metric: ErrorMetric,
+         settings: ClusterSettings, start: np.ndarray | None) -> Fit | None:
+    mask = np.zeros(n, dtype=bool)
+    mask[members] = True
+    sub = samples.take(mask[samples.owner])
+    if 3 * len(sub) < 4 * n_params(settings.lobes) or len(members) < 2:
+        return None
+    return fit_brdf(sub, metric, settings.lobes, start=start,
+                    max_iterations=settings.max_iterations, tolerance=1e-8)
+
+
+def _split_start(fit: Fit, members: int, tau: float, lobes: int) -> tuple[np.ndarray, ...]:
+    values, vectors = np.linalg.eigh(fit.covariance)
+    lam, e = max(values[-1], 0.0), vectors[:, -1]
+    step = tau * np.sqrt(lam * members) * e
+    lower, upper = bounds(lobes)
+    return np.clip(fit.params + step, lower, upper), np.clip(fit.params - step, lower, upper), lam
+
+
+def split_cluster(samples: Samples, n: int, members: np.ndarray, fit: Fit,
+                  metric: ErrorMetric, settings: ClusterSettings) -> tuple[list, list, dict]:
+    """Split one cluster: two (members, fit) pairs and what happened; empty lists when the
+    cluster cannot be split (one side stays empty or too small to fit)."""
+    a1, a2, lam = _split_start(fit, len(members), settings.tau, settings.lobes)
+    params = np.stack([a1, a2])
+    mask = np.zeros(n, dtype=bool)
+    mask[members] = True
+    sub = samples.take(mask[samples.owner])
+    labels = None
+    fits: list[Fit | None] = [None, None]
+    rounds = 0
+    for rounds in range(1, settings.max_rounds + 1):
+        e = error_matrix(params, sub, n, metric)[members]
+        new = (e[:, 1] < e[:, 0]).astype(np.int32)
+        if labels is not None and np.array_equal(new, labels):
+            break
+        labels = new
+        groups = [members[labels == k] for k in (0, 1)]
+        fits = [_fit(sub, n, g, metric, settings, params[k]) for k, g in enumerate(groups)]
+        if any(f is None for f in fits):
+            return [], [], {"eigenvalue": lam, "rounds": rounds, "split": False}
+        params = np.stack([f.params for f in fits])
+    groups = [members[labels == k] for k in (0, 1)]
+    info = {"eigenvalue": float(lam), "rounds": rounds, "split": True,
+            "sizes": [len(g) for g in groups]}
+    return groups, fits, info
+
+
+def cluster(lumitexels: Lumitexels, subset: np.ndarray, metric: ErrorMetric,
+            settings: ClusterSettings, progress=None) -> ClusterState:
+    """Split clustering of the lumitexels ``subset`` (n,) up to ``settings.clusters``."""
+    tick = progress or (lambda *a: None)
+    samples = lumitexels.samples(subset)
+    n = len(subset)
+    first = _fit(samples, n, np.arange(n), metric, settings, None)
+    if first is None:
+        raise ValueError(f"{len(samples)} samples of {n} lumitexels are too few to fit a BRDF")
+    state = ClusterState([first], np.zeros(n, dtype=np.int32), first)
+    unsplittable: set[int] = set()
+    tick("clustering", 1, settings.clusters)
+    while len(state.fits) < settings.clusters:
+        e = error_matrix(state.params, samples, n, metric)
+        own = e[np.arange(n), state.labels]
+        totals = np.bincount(state.labels, weights=own, minlength=len(state.fits))
+        order = [c for c in np.argsort(-totals) if c not in unsplittable]
+        if not order:
+            log.warning("reconstruct: no cluster can be split further; %d clusters",
+                        len(state.fits))
+            break
+        c = int(order[0])
+        members = np.nonzero(state.labels == c)[0]
+        groups, fits, info = split_cluster(samples, n, members, state.fits[c], metric, settings)
+        info.update({"cluster": c, "error": float(totals[c])})
+        state.history.append(info)
+        if not groups:
+            unsplittable.add(c)
+            continue
+        state.fits[c] = fits[0]
+        state.fits.append(fits[1])
+        state.labels[groups[1]] = len(state.fits) - 1
+        unsplittable.clear()
+        _reassign(state, samples, n, metric, settings)
+        tick("clustering", len(state.fits), settings.clusters)
+    return state
+
+
+def _reassign(state: ClusterState, samples: Samples, n: int, metric: ErrorMetric,
+              settings: ClusterSettings) -> None:
+    """Move every lumitexel to its best cluster and refit the changed ones, until stable."""
+    for _ in range(settings.max_rounds):
+        e = error_matrix(state.params, samples, n, metric)
+        new = e.argmin(axis=1).astype(np.int32)
+        changed = np.unique(np.r_[state.labels[new != state.labels], new[new != state.labels]])
+        if len(changed) == 0:
+            return
+        state.labels = new
+        for c in changed:
+            members = np.nonzero(new == c)[0]
+            fit = _fit(samples, n, members, metric, settings, state.fits[c].params)
+            if fit is not None:
+                state.fits[c] = fit
+
+
+def _chunks(lumitexels: Lumitexels) -> list[np.ndarray]:
+    """Consecutive lumitexel ranges of about ``CHUNK_SAMPLES`` samples each."""
+    cuts = np.searchsorted(lumitexels.offsets,
+                           np.arange(0, lumitexels.n_samples + 1, CHUNK_SAMPLES))
+    bounds = np.unique(np.r_[0, cuts, len(lumitexels)])
+    return [np.arange(lo, hi) for lo, hi in itertools.pairwise(bounds)]
+
+
+def rms_under(params: np.ndarray, labels: np.ndarray, lumitexels: Lumitexels,
+              metric: ErrorMetric) -> tuple[float, float]:
+    """RMS (1/sr) and relative RMS (:mod:`reconstruct.brdf_error`) over every sample when
+    each lumitexel is represented by the BRDF ``params[labels]`` (lumitexels labelled -1
+    are left out)."""
+    total = scale = 0.0
+    count = 0
+    for sel in _chunks(lumitexels):
+        s = lumitexels.samples(sel)
+        label = labels[sel][s.owner]
+        for c in np.unique(label[label >= 0]):
+            sub = s.take(label == c)
+            d = reflectance(params[c], sub.cos_i, sub.cos_o, sub.cos_io) - sub.value
+            total += metric.sample_errors(d).sum()
+            scale += (sub.value**2).sum()
+            count += 3 * len(sub)
+    if count == 0:
+        return float("nan"), float("nan")
+    return float(np.sqrt(total / count)), float(np.sqrt(total / scale))

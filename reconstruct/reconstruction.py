@@ -1,0 +1,224 @@
+"""The reconstruction stage: HDR images, ``calibration.json`` and a mesh in; lumitexels,
+clusters and the per-lumitexel assignment out (``docs/formats.md``, "Reconstruction").
+
+Each step is skipped when its output exists with the same inputs, config and software
+version: ``lumitexels.npz`` (resampling), ``clusters.json`` with ``assignment.npz``
+(fitting and clustering). Outputs are written atomically; a file in OUT that lumirig did not
+write is never replaced.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from reconstruct.brdf_error import ErrorMetric
+from reconstruct.cluster import ClusterSettings, assign_all, choose_subset, cluster, rms_under
+from reconstruct.config import ReconstructConfig
+from reconstruct.inputs import load_inputs
+from reconstruct.lafortune import Lafortune
+from reconstruct.lumitexels import Lumitexels
+from rig import __version__
+from rig.atomic import commit, temp_path, write_atomic
+from rig.errors import LumirigError
+
+log = logging.getLogger("lumirig.reconstruct")
+FORMAT_VERSION = 1
+LUMITEXELS, CLUSTERS, ASSIGNMENT = "lumitexels.npz", "clusters.json", "assignment.npz"
+
+
+@dataclass(frozen=True)
+class Outputs:
+    """What the stage wrote: paths, which steps were up to date, and the summary."""
+
+    lumitexels: Path
+    clusters: Path
+    assignment: Path
+    redone: list[str]
+    summary: dict[str, Any]
+
+
+def load_mesh(path: Path):
+    """A triangle mesh file (PLY, OBJ, STL, glTF, ...) in the object frame, metres."""
+    import trimesh
+
+    path = Path(path)
+    if not path.is_file():
+        raise LumirigError(f"{path}: no such mesh file")
+    try:
+        mesh = trimesh.load(path, force="mesh", process=False)
+    except Exception as exc:  # trimesh raises many types for unreadable files
+        raise LumirigError(f"{path}: not a mesh file trimesh can read ({exc})") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise LumirigError(f"{path}: expected a triangle mesh, found no triangles")
+    if not np.all(np.isfinite(mesh.vertices)):
+        raise LumirigError(f"{path}: vertices: expected finite coordinates, found NaN or inf")
+    return mesh
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _guard(path: Path, ours: bool) -> None:
+    if path.exists() and not ours:
+        raise LumirigError(f"{path}: exists and was not written by lumirig reconstruct; "
+                           "choose another --out (lumirig never replaces files it did not "
+                           "create)")
+
+
+def _old_lumitexels(path: Path) -> Lumitexels | None:
+    if not path.exists():
+        return None
+    try:
+        return Lumitexels.load(path)
+    except LumirigError:
+        return None
+
+
+def _old_json(path: Path) -> dict[str, Any] | None:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
+    return data if isinstance(data, dict) and data.get("format_version") == FORMAT_VERSION \
+        else None
+
+
+def run(config: ReconstructConfig, capture_dir: Path, mesh_path: Path, out: Path | None = None,
+        calibration_path: Path | None = None, progress=None,
+        force: bool = False) -> Outputs:
+    """Resample, fit and cluster the object of ``capture_dir`` on the mesh ``mesh_path``.
+
+    ``out`` defaults to ``DIR/reconstruction``; ``calibration_path`` to the capture's
+    ``calibration/calibration.json``; ``progress`` (optional) is called with (stage, done,
+    total); ``force`` redoes every step.
+    """
+    capture_dir = Path(capture_dir)
+    out = Path(out) if out is not None else capture_dir / "reconstruction"
+    if out.exists() and not out.is_dir():
+        raise LumirigError(f"{out}: --out must be a directory, found a file")
+    out.mkdir(parents=True, exist_ok=True)
+    inputs = load_inputs(capture_dir, calibration_path)
+    mesh = load_mesh(mesh_path)
+    redone: list[str] = []
+    timings: dict[str, float] = {}
+    stamp = {"inputs": inputs.digest, "mesh_sha256": _sha256(Path(mesh_path)),
+             "config": config.lumitexels.model_dump(mode="json"),
+             "software": {"lumirig": __version__}}
+    lt_path = out / LUMITEXELS
+    old = _old_lumitexels(lt_path)
+    _guard(lt_path, old is not None)
+    if old is not None and old.meta.get("stamp") == stamp and not force:
+        lumitexels = old
+    else:
+        from reconstruct.resample import resample
+
+        t0 = time.perf_counter()
+        lumitexels = resample(mesh, inputs, config.lumitexels, progress)
+        lumitexels.meta.update({"stamp": stamp, "mesh": str(mesh_path),
+                                "capture": str(capture_dir),
+                                "skipped_images": inputs.skipped})
+        lumitexels.save(lt_path)
+        timings["resampling"] = time.perf_counter() - t0
+        redone.append("resampling")
+    if len(lumitexels) == 0 or lumitexels.n_samples == 0:
+        raise LumirigError(f"{mesh_path}: no lumitexel has a sample: does the mesh lie where "
+                           "the calibrated cameras see the object (object frame, metres)?")
+    cl_path, as_path = out / CLUSTERS, out / ASSIGNMENT
+    old_clusters = _old_json(cl_path)
+    _guard(cl_path, old_clusters is not None)
+    _guard(as_path, old_clusters is not None or not as_path.exists())
+    cl_stamp = {"lumitexels": lumitexels.meta["stamp"],
+                "lumitexels_sha256": _sha256(lt_path),
+                "config": config.model_dump(mode="json", include={"seed", "fitting",
+                                                                  "clustering", "lumitexels"}),
+                "software": {"lumirig": __version__}}
+    if old_clusters is not None and old_clusters.get("stamp") == cl_stamp and \
+            as_path.exists() and not force:
+        summary = old_clusters["summary"]
+    else:
+        t0 = time.perf_counter()
+        summary = _cluster(config, lumitexels, cl_path, as_path, cl_stamp, progress)
+        timings["clustering"] = time.perf_counter() - t0
+        redone.append("clustering")
+    summary = {**summary, "timings_s": timings or summary.get("timings_s", {})}
+    return Outputs(lt_path, cl_path, as_path, redone, summary)
+
+
+def _metric(config: ReconstructConfig) -> ErrorMetric:
+    return ErrorMetric(config.fitting.intensity_weight, config.fitting.sigma_floor_rel)
+
+
+def _cluster(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
+             as_path: Path, stamp: dict[str, Any], progress) -> dict[str, Any]:
+    metric = _metric(config)
+    rng = np.random.default_rng(config.seed)
+    subset = choose_subset(lumitexels, config.clustering.subset_fraction,
+                           config.lumitexels.min_samples, rng)
+    if len(subset) == 0:
+        raise LumirigError(f"no lumitexel has {config.lumitexels.min_samples} samples "
+                           "(lumitexels.min_samples): capture more angles or LEDs, or lower it")
+    settings = ClusterSettings(clusters=2 * config.clustering.materials - 1,
+                               lobes=config.fitting.lobes, tau=config.clustering.split_tau,
+                               max_rounds=config.clustering.max_split_iterations,
+                               max_iterations=config.fitting.max_iterations)
+    state = cluster(lumitexels, subset, metric, settings, progress)
+    params = state.params
+    labels, errors = assign_all(params, lumitexels, metric, progress)
+    one_rms = rms_under(state.first.params[None], np.where(labels >= 0, 0, -1), lumitexels,
+                        metric)
+    c_rms = rms_under(params, labels, lumitexels, metric)
+    counts = lumitexels.counts
+    summary = {
+        "T": int(lumitexels.meta.get("faces", 0)),
+        "V": len(lumitexels.meta.get("views", [])),
+        "L": len(lumitexels),
+        "R": float(counts.mean()) if len(counts) else 0.0,
+        "C": len(params),
+        "one_rms": one_rms[0], "one_rms_rel": one_rms[1],
+        "c_rms": c_rms[0], "c_rms_rel": c_rms[1],
+        "subset": len(subset),
+        "unassigned": int((labels < 0).sum()),
+        "faces_covered": lumitexels.meta.get("faces_covered"),
+    }
+    clusters = []
+    for c, fit in enumerate(state.fits):
+        brdf = Lafortune.from_vector(fit.params)
+        clusters.append({
+            "index": c, "lumitexels": int((labels == c).sum()),
+            "subset_lumitexels": int((state.labels == c).sum()),
+            "params": fit.params.tolist(),
+            "rho_d": brdf.rho_d.tolist(), "cxy": brdf.cxy.tolist(), "cz": brdf.cz.tolist(),
+            "n": brdf.n.tolist(), "covariance": fit.covariance.tolist(),
+            "reduced_chi2": fit.reduced_chi2, "converged": fit.converged,
+        })
+    doc = {
+        "format_version": FORMAT_VERSION, "software": {"lumirig": __version__},
+        "config": config.model_dump(mode="json"), "stamp": stamp,
+        "model": {"family": "lafortune", "lobes": config.fitting.lobes,
+                  "params": "rho_d RGB, then per lobe Cxy RGB, Cz RGB, N RGB",
+                  "units": "1/sr; f = rho_d / pi + sum_k max(0, Cxy (u.v - uz vz) + "
+                           "Cz uz vz)^N per channel"},
+        "error": {"intensity_weight": metric.intensity_weight,
+                  "sigma_floor_rel": metric.sigma_floor_rel,
+                  "definition": "see reconstruct.brdf_error and docs/formats.md"},
+        "clusters": clusters, "history": state.history, "summary": summary,
+    }
+    tmp = temp_path(as_path).with_suffix(".npz")
+    np.savez(tmp, labels=labels, errors=errors.astype(np.float32), subset=subset,
+             subset_labels=state.labels)
+    commit(tmp, as_path)
+    write_atomic(cl_path, json.dumps(doc, indent=1).encode() + b"\n")
+    return summary

@@ -1,0 +1,260 @@
+"""Resampling: lumitexels on the mesh and their radiance samples from every HDR image.
+
+After the seed: each triangle takes its lumitexels from its best view (the one where most
+pixel centres see it unoccluded and facing the camera), one per pixel centre that lands on it.
+Each lumitexel then gets one sample per HDR image whose camera sees it (depth test against
+the depth map of the calibrated camera, ray-cast exactly through the G-buffer), whose LED
+lights it (shadow map from the calibrated LED position), with light and view inside the
+grazing limit, the pixel footprint unsaturated and every frame's sigma known.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+
+from reconstruct.camera import Camera, transform
+from reconstruct.config import Lumitexels as LumitexelConfig
+from reconstruct.gbuffer import SampleRays, WorldMesh, render_gbuffer
+from reconstruct.inputs import ImageInput, Inputs
+from reconstruct.lumitexels import Lumitexels, to_local
+from reconstruct.rasterize import Part, Rasterizer
+from reconstruct.shadow import ShadowMap
+from rig.exr import read_exr
+
+log = logging.getLogger("lumirig.reconstruct")
+CHUNK = 1 << 20
+LIT = 0.999  # shadow-map visibility a sample must reach: penumbrae are left out
+
+
+@dataclass(frozen=True)
+class ViewHits:
+    """Pixel centres of one view that see the object: flat ``pixel`` (H,), ``face`` (H,),
+    ``bary`` (H, 3) float32, and the view's depth image (height, width) float32 of every
+    surface (object and occluders; 0 where nothing is hit)."""
+
+    pixel: np.ndarray
+    face: np.ndarray
+    bary: np.ndarray
+    depth: np.ndarray
+
+
+class Scene:
+    """The object mesh and the chrome spheres, rasterized in the object frame."""
+
+    def __init__(self, mesh: trimesh.Trimesh, occluders: list[tuple[np.ndarray, float]]):
+        self.vertices = np.asarray(mesh.vertices, dtype=np.float64)
+        self.faces = np.asarray(mesh.faces, dtype=np.int64)
+        self.vertex_normals = np.asarray(mesh.vertex_normals, dtype=np.float64)
+        parts = [Part(self.vertices, self.faces)]
+        normals = [self.vertex_normals]
+        for centre, radius in occluders:
+            sphere = trimesh.creation.icosphere(subdivisions=3, radius=radius)
+            parts.append(Part(np.asarray(sphere.vertices) + centre, np.asarray(sphere.faces)))
+            normals.append(np.asarray(sphere.vertex_normals))
+        self.parts, self.normals = parts, normals
+        self.rasterizer = Rasterizer(parts)
+        self.world = WorldMesh.build(parts, normals, [np.eye(4)] * len(parts))
+        points = np.concatenate([p.vertices for p in parts])
+        self.centre = (points.min(axis=0) + points.max(axis=0)) / 2
+        self.radius = float(np.linalg.norm(points - self.centre, axis=1).max())
+
+    @property
+    def n_faces(self) -> int:
+        """Faces of the object mesh (occluder faces are numbered after them)."""
+        return len(self.faces)
+
+    def surface(self, face: np.ndarray, bary: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Points (N, 3) and unit interpolated normals (N, 3) at barycentrics of faces."""
+        corners = self.faces[face]
+        b = bary.astype(np.float64)
+        point = np.einsum("nk,nkj->nj", b, self.vertices[corners])
+        normal = np.einsum("nk,nkj->nj", b, self.vertex_normals[corners])
+        return point, normal / np.linalg.norm(normal, axis=1, keepdims=True)
+
+
+def view_hits(scene: Scene, rays: SampleRays, cam_from_object: np.ndarray) -> ViewHits:
+    """The pixel-centre G-buffer of one view (``rays`` with one sample per pixel)."""
+    poses = [np.eye(4)] * len(scene.parts)
+    gb = render_gbuffer(rays, scene.rasterizer, scene.world, cam_from_object, poses)
+    cam = rays.camera
+    depth = np.zeros(cam.width * cam.height, dtype=np.float32)
+    depth[rays.pixel[gb.index]] = gb.depth
+    on_object = gb.face < scene.n_faces
+    return ViewHits(rays.pixel[gb.index][on_object], gb.face[on_object],
+                    gb.bary[on_object], depth.reshape(cam.height, cam.width))
+
+
+def _eye(cam_from_object: np.ndarray) -> np.ndarray:
+    return -cam_from_object[:3, :3].T @ cam_from_object[:3, 3]
+
+
+def choose_lumitexels(scene: Scene, hits: list[ViewHits], views: list[np.ndarray],
+                      cos_limit: float) -> dict[str, np.ndarray]:
+    """Per triangle its best view, and the lumitexels: that view's pixel centres on it.
+
+    Returns ``position`` (L, 3), ``normal`` (L, 3), ``face`` (L,), ``bary`` (L, 3),
+    ``best_view`` (L,).
+    """
+    counts = np.zeros((len(hits), scene.n_faces), dtype=np.int64)
+    facing = []
+    for v, (h, pose) in enumerate(zip(hits, views, strict=True)):
+        point, normal = scene.surface(h.face, h.bary)
+        to_eye = _eye(pose) - point
+        cos_o = np.einsum("ij,ij->i", normal, to_eye) / np.linalg.norm(to_eye, axis=1)
+        ok = cos_o > cos_limit
+        facing.append(ok)
+        counts[v] = np.bincount(h.face[ok], minlength=scene.n_faces)
+    best = counts.argmax(axis=0)
+    covered = counts.max(axis=0) > 0
+    parts = {k: [] for k in ("face", "bary", "best_view")}
+    for v, (h, ok) in enumerate(zip(hits, facing, strict=True)):
+        keep = ok & (best[h.face] == v) & covered[h.face]
+        parts["face"].append(h.face[keep].astype(np.int32))
+        parts["bary"].append(h.bary[keep])
+        parts["best_view"].append(np.full(int(keep.sum()), v, dtype=np.int16))
+    out = {k: np.concatenate(v) for k, v in parts.items()}
+    out["position"], normal = scene.surface(out["face"], out["bary"])
+    out["normal"] = normal.astype(np.float32)
+    return out
+
+
+def _footprint(uv: np.ndarray, width: int, height: int):
+    """Bilinear footprint of distorted pixel positions (N, 2): the top-left pixel (N,) x and
+    y, weights (N, 4) of (x, y), (x+1, y), (x, y+1), (x+1, y+1), and whether it is inside."""
+    x0 = np.floor(uv[:, 0]).astype(np.int64)
+    y0 = np.floor(uv[:, 1]).astype(np.int64)
+    inside = (x0 >= 1) & (y0 >= 1) & (x0 < width - 2) & (y0 < height - 2)
+    x0, y0 = np.clip(x0, 1, width - 3), np.clip(y0, 1, height - 3)
+    fx, fy = uv[:, 0] - x0, uv[:, 1] - y0
+    w = np.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy], axis=1)
+    return x0, y0, w, inside
+
+
+_OFFSETS = ((0, 0), (1, 0), (0, 1), (1, 1))
+_RING = [(dx, dy) for dy in (-1, 0, 1, 2) for dx in (-1, 0, 1, 2)]
+
+
+def image_samples(
+    scene: Scene, camera: Camera, cam_from_object: np.ndarray, depth: np.ndarray,
+    image: ImageInput, position: np.ndarray, normal: np.ndarray,
+    config: LumitexelConfig, shadow_px: int,
+) -> dict[str, np.ndarray]:
+    """The samples of one HDR image for lumitexels at ``position`` (L, 3) with ``normal``.
+
+    Returns ``lumitexel`` (n,) indices, ``light_dir`` and ``view_dir`` (n, 3) local, ``value``
+    and ``sigma`` (n, 3) in 1/sr.
+    """
+    cos_limit = np.cos(np.radians(config.grazing_limit_deg))
+    eye = _eye(cam_from_object)
+    to_eye = eye - position
+    to_eye /= np.linalg.norm(to_eye, axis=1, keepdims=True)
+    to_light = image.light_object_m - position
+    dist = np.linalg.norm(to_light, axis=1)
+    to_light /= dist[:, None]
+    cos_o = np.einsum("ij,ij->i", normal, to_eye)
+    cos_i = np.einsum("ij,ij->i", normal, to_light)
+    idx = np.nonzero((cos_o > cos_limit) & (cos_i > cos_limit))[0]
+    p_cam = transform(cam_from_object, position[idx])
+    uv = camera.project(p_cam)
+    x0, y0, w, inside = _footprint(uv, camera.width, camera.height)
+    z = p_cam[:, 2]
+    slope = np.sqrt(1 - cos_o[idx] ** 2) / cos_o[idx]
+    slope_px = np.sqrt(2) * z / camera.K[0, 0] * slope  # depth change over one pixel, m
+    # The footprint's pixels and their neighbours must all show this surface: a pixel
+    # integrates its whole area, so one beside an occlusion edge or the silhouette mixes in
+    # what lies beyond it.
+    seen = inside.copy()
+    for dx, dy in _RING:
+        d = depth[y0 + dy, x0 + dx]
+        reach = 1.0 + max(abs(dx - 0.5), abs(dy - 0.5))
+        seen &= (d > 0) & (np.abs(d - z) < config.depth_tolerance_m + reach * slope_px)
+    idx, x0, y0, w = idx[seen], x0[seen], y0[seen], w[seen]
+    if len(idx) == 0:
+        return _empty()
+    shadow = ShadowMap.render(scene.rasterizer, image.light_object_m, scene.centre,
+                              scene.radius, shadow_px, config.shadow_bias_m)
+    lit = shadow.visibility(position[idx], normal[idx]) >= LIT
+    idx, x0, y0, w = idx[lit], x0[lit], y0[lit], w[lit]
+    channels, meta = read_exr(image.path)
+    rgb, saturated, sigma = channels["RGB"], channels["saturated"], channels["sigma"]
+    value = np.zeros((len(idx), 3))
+    bad = np.zeros(len(idx), dtype=bool)
+    sig = np.zeros((len(idx), 3))
+    hits = np.zeros((len(idx), 3))
+    cfa = np.asarray(meta.get("cfa_2x2", [[0, 1], [1, 2]]))
+    for k, (dx, dy) in enumerate(_OFFSETS):
+        x, y = x0 + dx, y0 + dy
+        value += w[:, k, None] * rgb[y, x]
+        bad |= (saturated[y, x] > 0) | (sigma[y, x] < 0)
+        channel = cfa[y % 2, x % 2]
+        rows = np.arange(len(idx))
+        sig[rows, channel] += sigma[y, x]
+        hits[rows, channel] += 1
+    keep = ~bad & (hits > 0).all(axis=1)
+    idx = idx[keep]
+    factor = dist[idx, None] ** 2 / image.scale
+    return {
+        "lumitexel": idx,
+        "light_dir": to_local(to_light[idx], normal[idx]).astype(np.float32),
+        "view_dir": to_local(to_eye[idx], normal[idx]).astype(np.float32),
+        "value": (value[keep] * factor).astype(np.float32),
+        "sigma": (sig[keep] / np.maximum(hits[keep], 1) * factor).astype(np.float32),
+    }
+
+
+def _empty() -> dict[str, np.ndarray]:
+    z3 = np.zeros((0, 3), dtype=np.float32)
+    return {"lumitexel": np.zeros(0, dtype=np.int64), "light_dir": z3, "view_dir": z3,
+            "value": z3, "sigma": z3}
+
+
+def resample(mesh: trimesh.Trimesh, inputs: Inputs, config: LumitexelConfig,
+             progress=None) -> Lumitexels:
+    """Lumitexels of ``mesh`` (object frame, metres) from the images of ``inputs``.
+
+    ``progress`` (optional) is called with (stage, done, total).
+    """
+    tick = progress or (lambda *a: None)
+    scene = Scene(mesh, inputs.occluders)
+    rays = SampleRays.build(inputs.camera, 1)
+    poses = [pose for _, pose in inputs.views]
+    hits = []
+    for v, pose in enumerate(poses):
+        hits.append(view_hits(scene, rays, pose))
+        tick("visibility", v + 1, len(poses))
+    cos_limit = np.cos(np.radians(config.grazing_limit_deg))
+    chosen = choose_lumitexels(scene, hits, poses, cos_limit)
+    position = chosen["position"]
+    normal = chosen["normal"].astype(np.float64)
+    parts = []
+    for i, image in enumerate(inputs.images):
+        got = image_samples(scene, inputs.camera, poses[image.view], hits[image.view].depth,
+                            image, position, normal, config, config.shadow_map_px)
+        got["view"] = np.full(len(got["lumitexel"]), i, dtype=np.int16)
+        parts.append(got)
+        tick("samples", i + 1, len(inputs.images))
+    samples = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    order = np.argsort(samples["lumitexel"], kind="stable")
+    counts = np.bincount(samples["lumitexel"], minlength=len(position))
+    offsets = np.zeros(len(position) + 1, dtype=np.int64)
+    np.cumsum(counts, out=offsets[1:])
+    meta = {
+        "views": [name for name, _ in inputs.views],
+        "hdr_views": [str(image.path.name) for image in inputs.images],
+        "faces": int(scene.n_faces),
+        "faces_covered": len(np.unique(chosen["face"])),
+        "units": {"position": "m, object frame", "value": "f_r cos(theta_i), 1/sr",
+                  "directions": "unit, local frame: z normal, x tangent (world x made "
+                                "orthogonal to the normal; world y where the normal is near x)"},
+    }
+    return Lumitexels(
+        position=position, normal=chosen["normal"], face=chosen["face"],
+        bary=chosen["bary"], best_view=chosen["best_view"], offsets=offsets,
+        light_dir=samples["light_dir"][order], view_dir=samples["view_dir"][order],
+        value=samples["value"][order], sigma=samples["sigma"][order],
+        view=samples["view"][order], meta=meta,
+    )

@@ -1,0 +1,69 @@
+"""``lumirig reconstruct``: lumitexels, Lafortune fits and split clustering of a capture."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+from rich.table import Table
+
+from rig.cli.config_kinds import load_any
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+STAGES = {"visibility": "rendering the views", "samples": "sampling the HDR images",
+          "clustering": "splitting clusters", "assignment": "assigning lumitexels"}
+
+
+def reconstruct(
+    capture_dir: Annotated[Path, typer.Argument(help="capture directory (after hdr and "
+                                                     "calibrate)")],
+    mesh: Annotated[Path, typer.Option(help="the object's mesh in the calibration's object "
+                                            "frame, metres (PLY, OBJ, STL, glTF)")],
+    materials: Annotated[int | None, typer.Option(
+        min=1, max=64, help="number of materials M (2M-1 clusters; default from the config)")]
+        = None,
+    out: Annotated[Path | None, typer.Option(
+        help="output directory (default DIR/reconstruction)")] = None,
+    calibration: Annotated[Path | None, typer.Option(
+        help="calibration file (default DIR/calibration/calibration.json)")] = None,
+    config_file: Annotated[Path | None, typer.Option(
+        "--config", help="reconstruction config (default configs/reconstruct/default.toml)")]
+        = None,
+    force: Annotated[bool, typer.Option(help="redo every step even when up to date")] = False,
+) -> None:
+    """Resample lumitexels, fit Lafortune BRDFs and cluster them into 2M-1 materials."""
+    from reconstruct.config import ReconstructConfig
+    from reconstruct.reconstruction import run
+
+    console = Console(soft_wrap=True)
+    _, config = load_any(config_file or CONFIGS / "reconstruct" / "default.toml",
+                         expect="reconstruct")
+    assert isinstance(config, ReconstructConfig)
+    if materials is not None:
+        config = config.model_copy(update={"clustering": config.clustering.model_copy(
+            update={"materials": materials})})
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  console=console, transient=True) as bar:
+        tasks: dict[str, int] = {}
+
+        def tick(stage: str, done: int, total: int) -> None:
+            if stage not in tasks:
+                tasks[stage] = bar.add_task(STAGES.get(stage, stage), total=total)
+            bar.update(tasks[stage], completed=done, total=total)
+
+        outputs = run(config, capture_dir, mesh, out, calibration, tick, force)
+    s = outputs.summary
+    table = Table(title=f"reconstruction of {capture_dir}")
+    for key in ("T", "V", "L", "R", "C"):
+        table.add_column(key, justify="right")
+    table.add_column("1-RMS (rel)", justify="right")
+    table.add_column("C-RMS (rel)", justify="right")
+    table.add_row(str(s["T"]), str(s["V"]), str(s["L"]), f"{s['R']:.1f}", str(s["C"]),
+                  f"{s['one_rms']:.4f} ({s['one_rms_rel']:.3f})",
+                  f"{s['c_rms']:.4f} ({s['c_rms_rel']:.3f})")
+    console.print(table)
+    done = ", ".join(outputs.redone) if outputs.redone else "nothing (all up to date)"
+    console.print(f"redone: {done}; outputs in {outputs.clusters.parent}")

@@ -1,0 +1,74 @@
+"""A 640x480 capture of an object with three Lafortune materials, for reconstruction tests."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from calibration.result import write
+from rig.cli.main import main
+from sim.truth_calibration import truth_calibration
+from tests.rigs import plan_file, sim_rig_file
+
+THREE_MATERIALS = """\
+kind = "scene"
+name = "three materials"
+seed = 3
+
+[camera]
+width = 640
+height = 480
+fx = 1100.0
+fy = 1100.0
+distance_m = 0.55
+elevation_deg = 30.0
+
+[[spheres]]
+position_m = [0.09, 0.09]
+
+[[spheres]]
+position_m = [-0.09, -0.09]
+
+[object]
+height_m = 0.11
+subdivisions = 4
+
+[[object.materials]]
+family = "lafortune"
+diffuse = [0.55, 0.25, 0.12]
+variation = 0.1
+lobes = [{ cxy = [-0.95, -0.95, -0.95], cz = [0.95, 0.95, 0.95], n = 20.0 }]
+
+[[object.materials]]
+family = "lafortune"
+diffuse = [0.1, 0.3, 0.55]
+variation = 0.1
+lobes = [{ cxy = [-1.0, -1.0, -1.0], cz = [1.0, 1.0, 1.0], n = 60.0 }]
+
+[[object.materials]]
+family = "lafortune"
+diffuse = [0.4, 0.42, 0.38]
+variation = 0.1
+lobes = [{ cxy = [-0.9, -0.9, -0.9], cz = [0.9, 0.9, 0.9], n = 8.0 }]
+
+[render]
+supersample = 2
+shadow_map_px = 1024
+"""
+
+
+def capture_three_materials(tmp: Path, angles: int = 6,
+                            channels: tuple[int, ...] = (1, 2, 3, 4, 5, 6, 7, 8)) -> Path:
+    """Capture and merge the object part of the three-material scene; write a calibration
+    made of the truth beside it (``calibration/calibration.json``). Returns the capture."""
+    scene = tmp / "three_materials.toml"
+    scene.write_text(THREE_MATERIALS)
+    rig = sim_rig_file(tmp, time_scale=200.0, scene=scene)
+    plan = plan_file(tmp, angles=angles, channels=channels, exposures=(0.004, 0.032))
+    out = tmp / "capture"
+    assert main(["capture", str(rig), str(plan), "--out", str(out)]) == 0
+    assert main(["hdr", str(out)]) == 0
+    truth = json.loads((out / "truth" / "truth.json").read_text())
+    (out / "calibration").mkdir(exist_ok=True)
+    write(out / "calibration" / "calibration.json", truth_calibration(truth, out))
+    return out
