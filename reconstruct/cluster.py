@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from reconstruct.brdf_error import ErrorMetric, lumitexel_errors
-from reconstruct.fit import Fit, bounds, fit_brdf
+from reconstruct.fit import Fit, bounds, fit_brdf, parameter_covariance
 from reconstruct.lafortune import n_params, reflectance
 from reconstruct.lumitexels import Lumitexels, Samples
 
@@ -111,18 +111,21 @@ class ClusterSettings:
 
 
 def _fit(samples: Samples, n: int, members: np.ndarray, metric: ErrorMetric,
-         settings: ClusterSettings, start: np.ndarray | None) -> Fit | None:
+         settings: ClusterSettings, start: np.ndarray | None,
+         covariance: bool = False) -> Fit | None:
     mask = np.zeros(n, dtype=bool)
     mask[members] = True
     sub = samples.take(mask[samples.owner])
     if 3 * len(sub) < 4 * n_params(settings.lobes) or len(members) < 2:
         return None
     return fit_brdf(sub, metric, settings.lobes, start=start,
-                    max_iterations=settings.max_iterations, tolerance=1e-8)
+                    max_iterations=settings.max_iterations, tolerance=1e-8,
+                    covariance=covariance)
 
 
-def _split_start(fit: Fit, members: int, tau: float, lobes: int) -> tuple[np.ndarray, ...]:
-    values, vectors = np.linalg.eigh(fit.covariance)
+def _split_start(fit: Fit, covariance: np.ndarray, members: int, tau: float,
+                 lobes: int) -> tuple[np.ndarray, ...]:
+    values, vectors = np.linalg.eigh(covariance)
     lam, e = max(values[-1], 0.0), vectors[:, -1]
     step = tau * np.sqrt(lam * members) * e
     lower, upper = bounds(lobes)
@@ -133,11 +136,12 @@ def split_cluster(samples: Samples, n: int, members: np.ndarray, fit: Fit,
                   metric: ErrorMetric, settings: ClusterSettings) -> tuple[list, list, dict]:
     """Split one cluster: two (members, fit) pairs and what happened; empty lists when the
     cluster cannot be split (one side stays empty or too small to fit)."""
-    a1, a2, lam = _split_start(fit, len(members), settings.tau, settings.lobes)
-    params = np.stack([a1, a2])
     mask = np.zeros(n, dtype=bool)
     mask[members] = True
     sub = samples.take(mask[samples.owner])
+    cov = parameter_covariance(sub, metric, fit.params, settings.lobes) * fit.reduced_chi2
+    a1, a2, lam = _split_start(fit, cov, len(members), settings.tau, settings.lobes)
+    params = np.stack([a1, a2])
     labels = None
     fits: list[Fit | None] = [None, None]
     rounds = 0
@@ -240,3 +244,22 @@ def rms_under(params: np.ndarray, labels: np.ndarray, lumitexels: Lumitexels,
     if count == 0:
         return float("nan"), float("nan")
     return float(np.sqrt(total / count)), float(np.sqrt(total / scale))
+
+
+def refit_on_members(fits: list[Fit], labels: np.ndarray, lumitexels: Lumitexels,
+                     metric: ErrorMetric, settings: ClusterSettings, rng: np.random.Generator,
+                     per_cluster: int) -> list[Fit]:
+    """Each cluster's BRDF refitted to up to ``per_cluster`` of all its lumitexels drawn at
+    random (labels (L,) from :func:`assign_all`): the clustering subset leans towards
+    highlights by design, the object's lumitexels do not. A cluster left with too few
+    samples keeps its fit."""
+    out = []
+    for c, fit in enumerate(fits):
+        members = np.nonzero(labels == c)[0]
+        if len(members) > per_cluster:
+            members = np.sort(rng.choice(members, per_cluster, replace=False))
+        samples = lumitexels.samples(members)
+        refit = _fit(samples, len(members), np.arange(len(members)), metric, settings,
+                     fit.params, covariance=True)
+        out.append(refit if refit is not None else fit)
+    return out

@@ -42,6 +42,10 @@ class Clustering(StrictModel):
     split_tau: float = Field(0.5, gt=0, le=10, description="split step along the eigenvector")
     max_split_iterations: int = Field(
         20, ge=1, le=1000, description="assignment and refit rounds per split")
+    refit_lumitexels: int = Field(
+        20000, ge=100, le=10_000_000,
+        description="after the final assignment, each cluster's BRDF is refitted to up to "
+                    "this many of its lumitexels drawn at random")
 
 
 class Projection(StrictModel):

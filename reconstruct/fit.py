@@ -19,18 +19,20 @@ from reconstruct.lafortune import EXPONENT_FLOOR, n_params, reflectance, reflect
 from reconstruct.lumitexels import Samples
 
 EXPONENT_CEILING = 5000.0
+INITIAL_SAMPLES = 20000
 INITIAL_EXPONENTS = (1.5, 3.0, 6.0, 12.0, 25.0, 50.0, 100.0, 200.0, 500.0)
 
 
 @dataclass(frozen=True)
 class Fit:
     """A fitted BRDF: ``params`` (P,), ``covariance`` (P, P) of the parameters scaled by the
-    reduced chi-square (zero rows and columns for parameters held at a bound), ``chi2`` the
+    reduced chi-square (zero rows and columns for parameters held at a bound; None when not
+    asked for), ``chi2`` the
     sum of squared weighted residuals, ``dof`` its degrees of freedom, ``iterations`` of LM,
     ``converged`` as Ceres reports it."""
 
     params: np.ndarray
-    covariance: np.ndarray
+    covariance: np.ndarray | None
     chi2: float
     dof: int
     iterations: int
@@ -42,8 +44,61 @@ class Fit:
         return self.chi2 / max(self.dof, 1)
 
 
-class SamplesCost(pyceres.CostFunction):
-    """Residuals (3S,) of one parameter block (P,) against S samples, with the Jacobian."""
+class ChannelCost(pyceres.CostFunction):
+    """Residuals (S,) of one colour channel against S samples, for its parameter block
+    (rho_d, then Cxy, Cz, N per lobe), with the analytic Jacobian written straight into
+    Ceres' buffer. With s = 1 the error is the plain weighted RGB distance and the channels
+    are independent problems: three dense blocks instead of one two-thirds-zero one."""
+
+    def __init__(self, samples: Samples, weights: np.ndarray, channel: int, lobes: int) -> None:
+        super().__init__()
+        self.zz = samples.cos_i * samples.cos_o
+        self.xy = samples.cos_io - self.zz
+        self.wc = weights[:, channel] * samples.cos_i
+        self.target = weights[:, channel] * samples.value[:, channel]
+        self.lobes = lobes
+        self.set_num_residuals(len(samples))
+        self.set_parameter_block_sizes([1 + 3 * lobes])
+
+    def evaluate(self, b: np.ndarray, jac: np.ndarray | None) -> np.ndarray:
+        """Weighted residuals (S,) at block ``b``; fills ``jac`` (S, 1 + 3K) when given."""
+        r = self.wc * (b[0] / np.pi)
+        if jac is not None:
+            jac[:, 0] = self.wc
+            jac[:, 0] /= np.pi
+        for k in range(self.lobes):
+            cxy, cz, n = b[1 + 3 * k: 4 + 3 * k]
+            base = self.xy * cxy
+            base += self.zz * cz
+            np.maximum(base, 1e-300, out=base)  # a lobe below its base's zero gives 0, 0'
+            log_base = np.log(base)
+            lobe = log_base * n
+            np.exp(lobe, out=lobe)
+            lobe *= self.wc
+            r += lobe
+            if jac is not None:
+                np.multiply(lobe, log_base, out=jac[:, 3 + 3 * k])
+                lobe *= n
+                lobe /= base
+                np.multiply(lobe, self.xy, out=jac[:, 1 + 3 * k])
+                np.multiply(lobe, self.zz, out=jac[:, 2 + 3 * k])
+        r -= self.target
+        return r
+
+    def Evaluate(self, parameters, residuals, jacobians) -> bool:  # noqa: N802 (pyceres API)
+        jac = None
+        if jacobians is not None and jacobians[0] is not None:
+            jac = jacobians[0].reshape(-1, 1 + 3 * self.lobes)
+        r = self.evaluate(parameters[0], jac)
+        if not np.isfinite(r).all():
+            return False
+        residuals[:] = r
+        return True
+
+
+class MixedCost(pyceres.CostFunction):
+    """Residuals (3S,) of one parameter block (P,) against S samples, mixed into intensity
+    and colour (s != 1 couples the channels), with the Jacobian."""
 
     def __init__(self, samples: Samples, metric: ErrorMetric, lobes: int) -> None:
         super().__init__()
@@ -66,17 +121,21 @@ class SamplesCost(pyceres.CostFunction):
         return self.metric.mix(pred)
 
     def Evaluate(self, parameters, residuals, jacobians) -> bool:  # noqa: N802 (pyceres API)
-        a = np.asarray(parameters[0])
         jac = None
         if jacobians is not None and jacobians[0] is not None:
-            jac = np.empty((len(self.samples), 3, self.p))
-        r = self.evaluate(a, jac)
-        if not np.all(np.isfinite(r)):
+            jac = jacobians[0].reshape(len(self.samples), 3, self.p)
+        r = self.evaluate(np.asarray(parameters[0]), jac)
+        if not np.isfinite(r).all():
             return False
         residuals[:] = r.ravel()
-        if jac is not None:
-            jacobians[0][:] = jac.ravel()
         return True
+
+
+def channel_indices(lobes: int, channel: int) -> np.ndarray:
+    """Positions in a parameter vector of one channel's block: rho_d, then Cxy, Cz, N of
+    each lobe."""
+    per_lobe = [3 + 9 * k + 3 * j + channel for k in range(lobes) for j in range(3)]
+    return np.array([channel, *per_lobe])
 
 
 def initial_guess(samples: Samples, metric: ErrorMetric, lobes: int) -> np.ndarray:
@@ -85,7 +144,9 @@ def initial_guess(samples: Samples, metric: ErrorMetric, lobes: int) -> np.ndarr
     For each exponent of ``INITIAL_EXPONENTS`` the diffuse albedo and lobe amplitude c^N are
     linear, solved per channel by non-negative weighted least squares; the best exponent
     wins. Further lobes start at the next best exponents with a tenth of their amplitude.
+    Only every k-th sample is used, at most ``INITIAL_SAMPLES`` of them: this is a start.
     """
+    samples = samples.take(slice(None, None, max(1, len(samples) // INITIAL_SAMPLES)))
     w = metric.weights(samples)
     mirror = np.maximum(2 * samples.cos_i * samples.cos_o - samples.cos_io, 0.0)
     diffuse = samples.cos_i / np.pi
@@ -133,11 +194,12 @@ def _nonneg_pair(x1: np.ndarray, x2: np.ndarray, y: np.ndarray,
 
 def fit_brdf(samples: Samples, metric: ErrorMetric, lobes: int = 1,
              start: np.ndarray | None = None, max_iterations: int = 100,
-             tolerance: float = 1e-10) -> Fit:
+             tolerance: float = 1e-10, covariance: bool = True) -> Fit:
     """Fit a Lafortune BRDF with ``lobes`` lobes to ``samples`` (at least P of them).
 
     ``start`` (P,) is the initial parameter vector (:func:`initial_guess` if None);
-    ``tolerance`` is Ceres' relative function and parameter tolerance.
+    ``tolerance`` is Ceres' relative function and parameter tolerance; ``covariance``
+    False leaves :attr:`Fit.covariance` None (it costs one more Jacobian).
     """
     p = n_params(lobes)
     if 3 * len(samples) < p:
@@ -146,16 +208,26 @@ def fit_brdf(samples: Samples, metric: ErrorMetric, lobes: int = 1,
          else np.array(start, dtype=np.float64))
     lower, upper = bounds(lobes)
     a = np.clip(a, lower, upper)
-    cost = SamplesCost(samples, metric, lobes)
     problem = pyceres.Problem()
-    problem.add_residual_block(cost, None, [a])
-    for i in range(p):
-        if np.isfinite(lower[i]):
-            problem.set_parameter_lower_bound(a, i, float(lower[i]))
-        if np.isfinite(upper[i]):
-            problem.set_parameter_upper_bound(a, i, float(upper[i]))
+    if metric.intensity_weight == 1.0:
+        weights = metric.weights(samples)
+        blocks = [(channel_indices(lobes, c), a[channel_indices(lobes, c)].copy())
+                  for c in range(3)]
+        costs = [ChannelCost(samples, weights, c, lobes) for c in range(3)]
+    else:
+        blocks = [(np.arange(p), a.copy())]
+        costs = [MixedCost(samples, metric, lobes)]
+    for cost, (index, block) in zip(costs, blocks, strict=True):
+        problem.add_residual_block(cost, None, [block])
+        for i, j in enumerate(index):
+            if np.isfinite(lower[j]):
+                problem.set_parameter_lower_bound(block, i, float(lower[j]))
+            if np.isfinite(upper[j]):
+                problem.set_parameter_upper_bound(block, i, float(upper[j]))
     options = pyceres.SolverOptions()
-    options.linear_solver_type = pyceres.LinearSolverType.DENSE_NORMAL_CHOLESKY
+    # The sparse normal equations skip the copy of the Jacobian into a dense matrix; with a
+    # dozen parameters the factorization itself is free either way.
+    options.linear_solver_type = pyceres.LinearSolverType.SPARSE_NORMAL_CHOLESKY
     options.max_num_iterations = max_iterations
     options.function_tolerance = tolerance
     options.parameter_tolerance = tolerance
@@ -163,7 +235,31 @@ def fit_brdf(samples: Samples, metric: ErrorMetric, lobes: int = 1,
     options.num_threads = 1
     summary = pyceres.SolverSummary()
     pyceres.solve(options, problem, summary)
-    return _finish(cost, a, lower, upper, summary)
+    for index, block in blocks:
+        a[index] = block
+    chi2 = 2.0 * summary.final_cost
+    dof = max(3 * len(samples) - p, 1)
+    cov = parameter_covariance(samples, metric, a, lobes) * (chi2 / dof) if covariance \
+        else None
+    converged = summary.termination_type == pyceres.TerminationType.CONVERGENCE
+    return Fit(a, cov, chi2, dof, int(summary.num_successful_steps), converged)
+
+
+def parameter_covariance(samples: Samples, metric: ErrorMetric, a: np.ndarray,
+                         lobes: int) -> np.ndarray:
+    """(J^T J)^-1 (P, P) of the weighted residuals at ``a``, unscaled; zero rows and
+    columns for parameters at a bound or without influence on any sample."""
+    p = len(a)
+    lower, upper = bounds(lobes)
+    jac = np.empty((len(samples), 3, p))
+    MixedCost(samples, metric, lobes).evaluate(a, jac)
+    jac = jac.reshape(-1, p)
+    jtj = jac.T @ jac
+    free = (a > lower + 1e-12) & (a < upper - 1e-12) & (np.diag(jtj) > 0)
+    cov = np.zeros((p, p))
+    if free.any():
+        cov[np.ix_(free, free)] = np.linalg.pinv(jtj[np.ix_(free, free)])
+    return cov
 
 
 def bounds(lobes: int) -> tuple[np.ndarray, np.ndarray]:
@@ -175,21 +271,3 @@ def bounds(lobes: int) -> tuple[np.ndarray, np.ndarray]:
         o = 3 + 9 * k + 6
         lower[o: o + 3], upper[o: o + 3] = EXPONENT_FLOOR, EXPONENT_CEILING
     return lower, upper
-
-
-def _finish(cost: SamplesCost, a: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-            summary) -> Fit:
-    p = len(a)
-    jac = np.empty((len(cost.samples), 3, p))
-    r = cost.evaluate(a, jac)
-    jac = jac.reshape(-1, p)
-    chi2 = float((r**2).sum())
-    dof = max(r.size - p, 1)
-    at_bound = (a <= lower + 1e-12) | (a >= upper - 1e-12)
-    free = ~at_bound & (np.abs(jac).sum(axis=0) > 0)
-    cov = np.zeros((p, p))
-    if free.any():
-        jtj = jac[:, free].T @ jac[:, free]
-        cov[np.ix_(free, free)] = np.linalg.pinv(jtj) * (chi2 / dof)
-    converged = summary.termination_type == pyceres.TerminationType.CONVERGENCE
-    return Fit(a.copy(), cov, chi2, dof, int(summary.num_successful_steps), converged)

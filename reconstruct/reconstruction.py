@@ -20,7 +20,14 @@ from typing import Any
 import numpy as np
 
 from reconstruct.brdf_error import ErrorMetric
-from reconstruct.cluster import ClusterSettings, assign_all, choose_subset, cluster, rms_under
+from reconstruct.cluster import (
+    ClusterSettings,
+    assign_all,
+    choose_subset,
+    cluster,
+    refit_on_members,
+    rms_under,
+)
 from reconstruct.config import ReconstructConfig
 from reconstruct.inputs import load_inputs
 from reconstruct.lafortune import Lafortune
@@ -175,7 +182,10 @@ def _cluster(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
                                max_rounds=config.clustering.max_split_iterations,
                                max_iterations=config.fitting.max_iterations)
     state = cluster(lumitexels, subset, metric, settings, progress)
-    params = state.params
+    labels, _ = assign_all(state.params, lumitexels, metric, progress)
+    fits = refit_on_members(state.fits, labels, lumitexels, metric, settings, rng,
+                            config.clustering.refit_lumitexels)
+    params = np.stack([f.params for f in fits])
     labels, errors = assign_all(params, lumitexels, metric, progress)
     one_rms = rms_under(state.first.params[None], np.where(labels >= 0, 0, -1), lumitexels,
                         metric)
@@ -194,7 +204,7 @@ def _cluster(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
         "faces_covered": lumitexels.meta.get("faces_covered"),
     }
     clusters = []
-    for c, fit in enumerate(state.fits):
+    for c, fit in enumerate(fits):
         brdf = Lafortune.from_vector(fit.params)
         clusters.append({
             "index": c, "lumitexels": int((labels == c).sum()),

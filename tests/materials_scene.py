@@ -5,8 +5,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import trimesh
+
 from calibration.result import write
 from rig.cli.main import main
+from sim.procedural_mesh import procedural_object
 from sim.truth_calibration import truth_calibration
 from tests.rigs import plan_file, sim_rig_file
 
@@ -30,8 +33,8 @@ position_m = [0.09, 0.09]
 position_m = [-0.09, -0.09]
 
 [object]
+mesh = "{mesh}"
 height_m = 0.11
-subdivisions = 4
 
 [[object.materials]]
 family = "lafortune"
@@ -57,12 +60,23 @@ shadow_map_px = 1024
 """
 
 
+def two_bodies(path: Path) -> Path:
+    """The procedural gourd with a ball resting beside it: the ball hides the gourd's lower
+    part from the camera at some turntable angles and shadows it under low LEDs (6400
+    triangles)."""
+    gourd = procedural_object(0.11, 4)
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=0.025)
+    ball.apply_translation([0.075, 0.0, 0.025])
+    trimesh.util.concatenate([gourd, ball]).export(path)
+    return path
+
+
 def capture_three_materials(tmp: Path, angles: int = 6,
                             channels: tuple[int, ...] = (1, 2, 3, 4, 5, 6, 7, 8)) -> Path:
     """Capture and merge the object part of the three-material scene; write a calibration
     made of the truth beside it (``calibration/calibration.json``). Returns the capture."""
     scene = tmp / "three_materials.toml"
-    scene.write_text(THREE_MATERIALS)
+    scene.write_text(THREE_MATERIALS.replace("{mesh}", str(two_bodies(tmp / "bodies.ply"))))
     rig = sim_rig_file(tmp, time_scale=200.0, scene=scene)
     plan = plan_file(tmp, angles=angles, channels=channels, exposures=(0.004, 0.032))
     out = tmp / "capture"

@@ -1,0 +1,216 @@
+"""Resampling and clustering of a simulated three-material capture against the truth.
+
+The capture goes through the virtual rig and the HDR merge; the calibration is made of the
+simulator's truth (``sim.truth_calibration``) so that these tests see resampling and
+clustering alone. The truth is read only here, never by the stage.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from reconstruct.camera import Camera, transform
+from reconstruct.config import ReconstructConfig
+from reconstruct.lumitexels import Lumitexels
+from reconstruct.reconstruction import run
+from sim.reconstruction_errors import cluster_errors
+from sim.truth import material_field
+from tests.materials_scene import capture_three_materials
+
+CONFIG = ReconstructConfig(name="test", clustering={"materials": 3})
+
+
+@pytest.fixture(scope="module")
+def capture(tmp_path_factory) -> Path:
+    return capture_three_materials(tmp_path_factory.mktemp("three_materials"))
+
+
+@pytest.fixture(scope="module")
+def reconstruction(capture: Path):
+    return run(CONFIG, capture, capture / "truth" / "object.ply")
+
+
+def _truth(capture: Path) -> dict:
+    return json.loads((capture / "truth" / "truth.json").read_text())
+
+
+def _sample_geometry(capture: Path, lt: Lumitexels) -> dict[str, np.ndarray]:
+    """Per sample, from the truth alone: unit directions to the LED and the camera in the
+    object frame, and their distances."""
+    truth = _truth(capture)
+    names = lt.meta["hdr_views"]
+    angle_index = np.array([int(n[1:4]) for n in names])[lt.view]
+    light_index = np.array([int(n.split("_l")[1][:2]) for n in names])[lt.view]
+    angles = np.radians([v["angle_deg"] for v in truth["views"]])[angle_index]
+    c, s = np.cos(-angles), np.sin(-angles)
+
+    def to_object(p: np.ndarray) -> np.ndarray:  # world -> object frame at each angle
+        return np.stack([c * p[:, 0] - s * p[:, 1], s * p[:, 0] + c * p[:, 1], p[:, 2]], 1)
+
+    leds = np.array([led["position_world_m"] for led in truth["leds"]])
+    light = to_object(leds[light_index])  # the plan's light i is SCPI channel i + 1
+    eye = to_object(np.tile(truth["camera"]["centre_world_m"], (len(angles), 1)))
+    p = lt.position[lt.sample_owner()]
+    out = {}
+    for name, target in (("light", light), ("eye", eye)):
+        d = target - p
+        out[f"{name}_dist"] = np.linalg.norm(d, axis=1)
+        out[name] = d / out[f"{name}_dist"][:, None]
+    return out
+
+
+def _blocked(origin: np.ndarray, direction: np.ndarray, t_max: np.ndarray,
+             triangles: np.ndarray, spheres: list[tuple[np.ndarray, float]]) -> np.ndarray:
+    """Whether each ray meets a triangle or sphere before ``t_max``: brute force, all
+    triangles against all rays, independent of the rasterizer."""
+    e1, e2 = triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0]
+    out = np.zeros(len(origin), dtype=bool)
+    for k in range(0, len(origin), 256):
+        o, d = origin[k:k + 256, None], direction[k:k + 256, None]
+        p = np.cross(d, e2[None])
+        det = (e1[None] * p).sum(-1)
+        inv = 1.0 / np.where(np.abs(det) < 1e-14, 1e-14, det)
+        tv = o - triangles[None, :, 0]
+        u = (tv * p).sum(-1) * inv
+        q = np.cross(tv, e1[None])
+        v = (d * q).sum(-1) * inv
+        t = (e2[None] * q).sum(-1) * inv
+        hit = (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 1e-7) & (t < t_max[k:k + 256, None])
+        out[k:k + 256] = (hit & (np.abs(det) > 1e-14)).any(axis=1)
+    for centre, radius in spheres:
+        oc = origin - centre
+        b = (oc * direction).sum(1)
+        disc = b * b - ((oc * oc).sum(1) - radius**2)
+        t = -b - np.sqrt(np.maximum(disc, 0))
+        out |= (disc > 0) & (t > 0) & (t < t_max)
+    return out
+
+
+def test_lumitexels_sit_on_pixel_centres_of_their_best_view_on_the_surface(
+        capture: Path, reconstruction) -> None:
+    lt = Lumitexels.load(reconstruction.lumitexels)
+    truth = _truth(capture)
+    cam = truth["camera"]
+    camera = Camera(np.array(cam["K"]), np.array(cam["distortion_k1_k2_p1_p2_k3"]),
+                    cam["width"], cam["height"])
+    mesh = trimesh.load(capture / "truth" / "object.ply", process=False)
+    assert len(lt) > 50000 and lt.meta["faces_covered"] > 0.8 * len(mesh.faces)
+    for v, view in enumerate(truth["views"]):
+        on = lt.best_view == v
+        uv = camera.project(transform(np.array(view["cam_from_object"]), lt.position[on]))
+        assert np.abs(uv - np.rint(uv)).max() < 1e-3
+    assert lt.bary.min() > -1e-6
+    np.testing.assert_allclose(lt.bary.sum(axis=1), 1.0, atol=1e-6)
+    corners = np.asarray(mesh.vertices)[np.asarray(mesh.faces)[lt.face]]
+    np.testing.assert_allclose(np.einsum("nk,nkj->nj", lt.bary.astype(float), corners),
+                               lt.position, atol=1e-7)
+
+
+def test_sample_directions_match_the_truth_geometry(capture: Path, reconstruction) -> None:
+    lt = Lumitexels.load(reconstruction.lumitexels)
+    g = _sample_geometry(capture, lt)
+    n = lt.normal[lt.sample_owner()].astype(np.float64)
+    u, v = lt.light_dir.astype(np.float64), lt.view_dir.astype(np.float64)
+
+    def angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return np.degrees(np.arccos(np.clip((a * b).sum(axis=1), -1, 1)))
+
+    # Incidence, exitance and the angle between the two fix a pair up to the azimuth
+    # about the normal, which an isotropic BRDF ignores.
+    assert np.abs(np.degrees(np.arccos(np.clip(u[:, 2], -1, 1))) - angle(g["light"], n)).max() \
+        < 0.1
+    assert np.abs(np.degrees(np.arccos(np.clip(v[:, 2], -1, 1))) - angle(g["eye"], n)).max() \
+        < 0.1
+    assert np.abs(angle(u, v) - angle(g["light"], g["eye"])).max() < 0.1
+
+
+def test_no_sample_comes_from_an_occluded_or_shadowed_view(capture: Path,
+                                                          reconstruction) -> None:
+    lt = Lumitexels.load(reconstruction.lumitexels)
+    truth = _truth(capture)
+    mesh = trimesh.load(capture / "truth" / "object.ply", process=False)
+    triangles = np.asarray(mesh.vertices)[np.asarray(mesh.faces)]
+    spheres = [(np.array(s["centre_object_m"]), s["radius_m"]) for s in truth["spheres"]]
+    g = _sample_geometry(capture, lt)
+    owner = lt.sample_owner()
+    pick = np.random.default_rng(0).choice(lt.n_samples, 1500, replace=False)
+    origin = lt.position[owner[pick]] + 1e-6 * lt.normal[owner[pick]]
+    assert not _blocked(origin, g["eye"][pick], g["eye_dist"][pick], triangles, spheres).any()
+    assert not _blocked(origin, g["light"][pick], g["light_dist"][pick], triangles,
+                        spheres).any()
+    # The scene does hide and shadow: among (lumitexel, image) pairs facing camera and LED,
+    # a few percent are occluded or shadowed, and those were left out.
+    rng = np.random.default_rng(1)
+    lum, image = rng.integers(0, len(lt), 20000), rng.integers(0, len(lt.meta["hdr_views"]),
+                                                               20000)
+    fake = Lumitexels(lt.position, lt.normal, lt.face, lt.bary, lt.best_view,
+                      np.r_[0, np.cumsum(np.bincount(lum, minlength=len(lt)))],
+                      lt.light_dir, lt.view_dir, lt.value, lt.sigma,
+                      image[np.argsort(lum, kind="stable")].astype(np.int16), lt.meta)
+    fg = _sample_geometry(capture, fake)
+    lum = np.sort(lum)
+    n = lt.normal[lum].astype(np.float64)
+    limit = np.cos(np.radians(CONFIG.lumitexels.grazing_limit_deg))
+    facing = np.nonzero(((fg["light"] * n).sum(1) > limit) & ((fg["eye"] * n).sum(1) > limit))
+    facing = facing[0][:2000]
+    o = lt.position[lum[facing]] + 1e-6 * n[facing]
+    hidden = _blocked(o, fg["eye"][facing], fg["eye_dist"][facing], triangles, spheres)
+    dark = _blocked(o, fg["light"][facing], fg["light_dist"][facing], triangles, spheres)
+    assert hidden.mean() > 0.01 and dark.mean() > 0.01
+
+
+def test_sample_values_are_the_truth_brdf_within_the_noise(capture: Path,
+                                                          reconstruction) -> None:
+    """Away from material borders and highlights (where a pixel's area averages what a point
+    does not), a sample is f_r cos(theta_i) of the truth to within its sigma."""
+    lt = Lumitexels.load(reconstruction.lumitexels)
+    field = material_field(_truth(capture))
+    s = lt.samples()
+    p = lt.position[s.owner]
+    truth = field.brdf(p, s.cos_i, s.cos_o, s.cos_io) * s.cos_i[:, None]
+    border = np.abs(field.region_waves(p)[:, None] - np.array(field.region_thresholds)).min(1)
+    mirror = 2 * s.cos_i * s.cos_o - s.cos_io
+    calm = (border > 0.03) & (mirror < 0.9)
+    z = np.abs((s.value - truth) / s.sigma)[calm]
+    assert calm.mean() > 0.5
+    # 0.674 for unit normal errors; the sigma is the photosite's, a little above that of the
+    # demosaiced and interpolated value, so somewhat less is expected, never more.
+    assert 0.4 < np.median(z) < 0.75
+    assert (z < 4).mean() > 0.97
+
+
+def test_clusters_match_the_materials(capture: Path, reconstruction) -> None:
+    lt = Lumitexels.load(reconstruction.lumitexels)
+    doc = json.loads(reconstruction.clusters.read_text())
+    labels = np.load(reconstruction.assignment)["labels"]
+    params = np.array([c["params"] for c in doc["clusters"]])
+    assert len(params) == 5
+    errors = cluster_errors(params, labels, lt.position, material_field(_truth(capture)))
+    assert sorted(set(errors["mapping"])) == [0, 1, 2]
+    assert errors["ari"] >= 0.95, errors
+    assert max(errors["brdf_err_rel"]) <= 0.05, errors
+    s = reconstruction.summary
+    assert s["c_rms"] < 0.25 * s["one_rms"]
+    assert s["unassigned"] == (lt.counts == 0).sum() < 0.01 * len(lt)
+    np.testing.assert_array_equal(labels < 0, lt.counts == 0)
+
+
+def test_a_second_run_redoes_nothing_and_a_config_change_redoes_clustering(
+        capture: Path, reconstruction, tmp_path: Path) -> None:
+    t0 = time.perf_counter()
+    again = run(CONFIG, capture, capture / "truth" / "object.ply")
+    assert again.redone == [] and time.perf_counter() - t0 < 10
+    assert again.summary["C"] == reconstruction.summary["C"]
+    two = CONFIG.model_copy(update={"clustering": CONFIG.clustering.model_copy(
+        update={"materials": 2})})
+    (tmp_path / "two").mkdir()
+    shutil.copy2(reconstruction.lumitexels, tmp_path / "two" / reconstruction.lumitexels.name)
+    other = run(two, capture, capture / "truth" / "object.ply", out=tmp_path / "two")
+    assert other.redone == ["clustering"] and other.summary["C"] == 3
