@@ -26,6 +26,7 @@ from reconstruct.brdf_error import ErrorMetric, lumitexel_errors
 from reconstruct.fit import Fit, bounds, fit_brdf, parameter_covariance
 from reconstruct.lafortune import n_params, reflectance
 from reconstruct.lumitexels import Lumitexels, Samples
+from reconstruct.threads import thread_map
 
 log = logging.getLogger("lumirig.reconstruct")
 CHUNK_SAMPLES = 1 << 20
@@ -52,13 +53,17 @@ def error_matrix(params: np.ndarray, samples: Samples, n: int,
     """E_f(L) (n, C) of every lumitexel (``samples.owner`` in ``range(n)``) under every BRDF
     ``params`` (C, P), weighted as in fitting."""
     w = metric.weights(samples)
-    out = np.empty((n, len(params)))
-    for c, a in enumerate(params):
+    target = samples.value * w
+
+    def errors(a: np.ndarray) -> np.ndarray:
         d = reflectance(a, samples.cos_i, samples.cos_o, samples.cos_io)
-        d -= samples.value
         d *= w
-        out[:, c] = lumitexel_errors(metric.sample_errors(d), samples.owner, n)
-    return out
+        d -= target
+        e = np.einsum("ij,ij->i", d, d) if metric.intensity_weight == 1.0 \
+            else metric.sample_errors(d)
+        return lumitexel_errors(e, samples.owner, n)
+
+    return np.stack(thread_map(errors, params), axis=1).reshape(n, len(params))
 
 
 def assign_all(params: np.ndarray, lumitexels: Lumitexels, metric: ErrorMetric,
@@ -80,12 +85,15 @@ def assign_all(params: np.ndarray, lumitexels: Lumitexels, metric: ErrorMetric,
 
 
 def choose_subset(lumitexels: Lumitexels, fraction: float, min_samples: int,
-                  rng: np.random.Generator, minimum: int = 2000) -> np.ndarray:
-    """Lumitexel indices for clustering: half of them those whose samples came closest to
-    the mirror direction (likely highlights), the rest drawn at random; only lumitexels with
-    at least ``min_samples`` samples."""
+                  rng: np.random.Generator, minimum: int = 2000,
+                  maximum: int = 50000) -> np.ndarray:
+    """Lumitexel indices for clustering, ``fraction`` of all (between ``minimum`` and
+    ``maximum``): half of them those whose samples came closest to the mirror direction
+    (likely highlights), the rest drawn at random; only lumitexels with at least
+    ``min_samples`` samples."""
     eligible = np.nonzero(lumitexels.counts >= min_samples)[0]
-    size = min(len(eligible), max(round(fraction * len(lumitexels)), minimum))
+    size = min(len(eligible), maximum,
+               max(round(fraction * len(lumitexels)), minimum))
     if size == len(eligible):
         return eligible
     s = lumitexels.samples(eligible)
@@ -152,7 +160,8 @@ def split_cluster(samples: Samples, n: int, members: np.ndarray, fit: Fit,
             break
         labels = new
         groups = [members[labels == k] for k in (0, 1)]
-        fits = [_fit(sub, n, g, metric, settings, params[k]) for k, g in enumerate(groups)]
+        fits = thread_map(lambda k, g=groups, p=params: _fit(sub, n, g[k], metric, settings,
+                                                             p[k]), (0, 1))
         if any(f is None for f in fits):
             return [], [], {"eigenvalue": lam, "rounds": rounds, "split": False}
         params = np.stack([f.params for f in fits])
@@ -210,9 +219,12 @@ def _reassign(state: ClusterState, samples: Samples, n: int, metric: ErrorMetric
         if len(changed) == 0:
             return
         state.labels = new
-        for c in changed:
-            members = np.nonzero(new == c)[0]
-            fit = _fit(samples, n, members, metric, settings, state.fits[c].params)
+
+        def refit(c: int, labels: np.ndarray = new) -> Fit | None:
+            return _fit(samples, n, np.nonzero(labels == c)[0], metric, settings,
+                        state.fits[c].params)
+
+        for c, fit in zip(changed, thread_map(refit, changed), strict=True):
             if fit is not None:
                 state.fits[c] = fit
 
@@ -246,20 +258,23 @@ def rms_under(params: np.ndarray, labels: np.ndarray, lumitexels: Lumitexels,
     return float(np.sqrt(total / count)), float(np.sqrt(total / scale))
 
 
-def refit_on_members(fits: list[Fit], labels: np.ndarray, lumitexels: Lumitexels,
-                     metric: ErrorMetric, settings: ClusterSettings, rng: np.random.Generator,
-                     per_cluster: int) -> list[Fit]:
-    """Each cluster's BRDF refitted to up to ``per_cluster`` of all its lumitexels drawn at
-    random (labels (L,) from :func:`assign_all`): the clustering subset leans towards
+def refit_on_sample(fits: list[Fit], lumitexels: Lumitexels, metric: ErrorMetric,
+                    settings: ClusterSettings, rng: np.random.Generator,
+                    per_cluster: int) -> list[Fit]:
+    """Each cluster's BRDF refitted to the lumitexels it wins among a random sample of the
+    object's (``per_cluster`` per cluster on average): the clustering subset leans towards
     highlights by design, the object's lumitexels do not. A cluster left with too few
     samples keeps its fit."""
-    out = []
-    for c, fit in enumerate(fits):
-        members = np.nonzero(labels == c)[0]
-        if len(members) > per_cluster:
-            members = np.sort(rng.choice(members, per_cluster, replace=False))
-        samples = lumitexels.samples(members)
-        refit = _fit(samples, len(members), np.arange(len(members)), metric, settings,
-                     fit.params, covariance=True)
-        out.append(refit if refit is not None else fit)
-    return out
+    has = np.nonzero(lumitexels.counts > 0)[0]
+    size = min(len(has), per_cluster * len(fits))
+    drawn = np.sort(rng.choice(has, size, replace=False))
+    samples = lumitexels.samples(drawn)
+    labels = error_matrix(np.stack([f.params for f in fits]), samples, size,
+                          metric).argmin(axis=1)
+
+    def refit(c: int) -> Fit:
+        new = _fit(samples, size, np.nonzero(labels == c)[0], metric, settings,
+                   fits[c].params, covariance=True)
+        return new if new is not None else fits[c]
+
+    return thread_map(refit, range(len(fits)))

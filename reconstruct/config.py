@@ -39,13 +39,17 @@ class Clustering(StrictModel):
     materials: int = Field(2, ge=1, le=64, description="number of materials M; 2M-1 clusters")
     subset_fraction: float = Field(
         0.1, gt=0, le=1, description="fraction of lumitexels used for clustering")
+    subset_max: int = Field(
+        50000, ge=100, le=10_000_000,
+        description="at most this many lumitexels in the clustering subset (5 clusters of "
+                    "12 parameters need far fewer; the time grows with it)")
     split_tau: float = Field(0.5, gt=0, le=10, description="split step along the eigenvector")
     max_split_iterations: int = Field(
         20, ge=1, le=1000, description="assignment and refit rounds per split")
     refit_lumitexels: int = Field(
         20000, ge=100, le=10_000_000,
-        description="after the final assignment, each cluster's BRDF is refitted to up to "
-                    "this many of its lumitexels drawn at random")
+        description="before the final assignment, each cluster's BRDF is refitted to the "
+                    "lumitexels it wins among a random sample of this many per cluster")
 
 
 class Projection(StrictModel):

@@ -113,9 +113,10 @@ class MixedCost(pyceres.CostFunction):
         if jac is None:
             pred = reflectance(a, s.cos_i, s.cos_o, s.cos_io)
         else:
-            pred = reflectance_jacobian(a, s.cos_i, s.cos_o, s.cos_io, jac)
-            jac *= self.w[:, :, None]
+            pred = reflectance_jacobian(a, s.cos_i, s.cos_o, s.cos_io, jac, self.w)
             self.metric.mix(jac, axis=1)
+            pred -= self.w * s.value
+            return self.metric.mix(pred)
         pred -= s.value
         pred *= self.w
         return self.metric.mix(pred)

@@ -91,35 +91,43 @@ def reflectance(a: np.ndarray, cos_i: np.ndarray, cos_o: np.ndarray,
 
 
 def reflectance_jacobian(a: np.ndarray, cos_i: np.ndarray, cos_o: np.ndarray,
-                         cos_io: np.ndarray, jac: np.ndarray) -> np.ndarray:
+                         cos_io: np.ndarray, jac: np.ndarray,
+                         scale: np.ndarray | None = None) -> np.ndarray:
     """``f_r cos(theta_i)`` (S, 3) of ``a`` (P,), and its derivatives written into ``jac``.
 
     ``jac`` (S, 3, P) receives d value[s, c] / d a[p]; channel c depends only on its own
     entries of ``a``, so the other entries are set to zero. A lobe whose base is not positive
-    contributes nothing and has zero derivatives (the clamp's subgradient).
+    contributes nothing and has zero derivatives (the clamp's subgradient). ``scale`` (S, 3)
+    multiplies values and derivatives (residual weights).
     """
     s = len(cos_i)
-    lobes = (len(a) - 3) // 9
+    p = len(a)
+    lobes = (p - 3) // 9
     zz = cos_i * cos_o
     xy = cos_io - zz
-    jac[...] = 0.0
+    flat = jac.reshape(s, 3 * p)
+    flat[...] = 0.0
+
+    def entries(first: int) -> np.ndarray:  # d channel c / d a[first + c], c = 0, 1, 2
+        return flat[:, first: first + 2 * (p + 1) + 1: p + 1]
+
+    wc = np.broadcast_to(cos_i[:, None], (s, 3)) if scale is None else scale * cos_i[:, None]
     out = np.broadcast_to(a[:3] / np.pi, (s, 3)).copy()
-    diag = np.arange(3)
-    jac[:, diag, diag] = (cos_i / np.pi)[:, None]
+    entries(0)[...] = wc / np.pi
     for k in range(lobes):
         o = 3 + 9 * k
         cxy, cz, n = a[o: o + 3], a[o + 3: o + 6], a[o + 6: o + 9]
         base = np.multiply.outer(xy, cxy)
         base += np.multiply.outer(zz, cz)
-        lit = base > 0.0
-        log_base = np.log(np.where(lit, base, 1.0))
+        np.maximum(base, 1e-300, out=base)
+        log_base = np.log(base)
         lobe = np.exp(log_base * n)
-        lobe *= lit
         out += lobe
-        lobe_ci = lobe * cos_i[:, None]
-        d_base = lobe_ci * n / np.where(lit, base, 1.0)
-        jac[:, diag, o + diag] = d_base * xy[:, None]
-        jac[:, diag, o + 3 + diag] = d_base * zz[:, None]
-        jac[:, diag, o + 6 + diag] = lobe_ci * log_base
-    out *= cos_i[:, None]
+        lobe *= wc
+        np.multiply(lobe, log_base, out=entries(o + 6))
+        lobe *= n
+        lobe /= base
+        np.multiply(lobe, xy[:, None], out=entries(o))
+        np.multiply(lobe, zz[:, None], out=entries(o + 3))
+    out *= wc
     return out

@@ -25,7 +25,7 @@ from reconstruct.cluster import (
     assign_all,
     choose_subset,
     cluster,
-    refit_on_members,
+    refit_on_sample,
     rms_under,
 )
 from reconstruct.config import ReconstructConfig
@@ -173,7 +173,8 @@ def _cluster(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
     metric = _metric(config)
     rng = np.random.default_rng(config.seed)
     subset = choose_subset(lumitexels, config.clustering.subset_fraction,
-                           config.lumitexels.min_samples, rng)
+                           config.lumitexels.min_samples, rng,
+                           maximum=config.clustering.subset_max)
     if len(subset) == 0:
         raise LumirigError(f"no lumitexel has {config.lumitexels.min_samples} samples "
                            "(lumitexels.min_samples): capture more angles or LEDs, or lower it")
@@ -182,9 +183,8 @@ def _cluster(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
                                max_rounds=config.clustering.max_split_iterations,
                                max_iterations=config.fitting.max_iterations)
     state = cluster(lumitexels, subset, metric, settings, progress)
-    labels, _ = assign_all(state.params, lumitexels, metric, progress)
-    fits = refit_on_members(state.fits, labels, lumitexels, metric, settings, rng,
-                            config.clustering.refit_lumitexels)
+    fits = refit_on_sample(state.fits, lumitexels, metric, settings, rng,
+                           config.clustering.refit_lumitexels)
     params = np.stack([f.params for f in fits])
     labels, errors = assign_all(params, lumitexels, metric, progress)
     one_rms = rms_under(state.first.params[None], np.where(labels >= 0, 0, -1), lumitexels,

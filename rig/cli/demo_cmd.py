@@ -1,6 +1,6 @@
 """``lumirig demo``: the pipeline on the simulated rig, through the real drivers, as far as it
-is built (capture, HDR, calibration), with the accuracy of each stage against the simulator's
-truth, which the evaluation alone reads."""
+is built (capture, HDR, calibration, reconstruction up to clustering), with the accuracy of
+each stage against the simulator's truth, which the evaluation alone reads."""
 
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ from rich.console import Console
 from rich.table import Table
 
 from calibration import calibrate
+from reconstruct import reconstruction
 from rig import __version__
 from rig.atomic import write_atomic
 from rig.capture_dir import CaptureDir
@@ -22,11 +23,13 @@ from rig.cli import capture_cmd
 from rig.cli.config_kinds import load_any
 from rig.exr import read_exr
 from sim.calibration_errors import calibration_errors
+from sim.reconstruction_errors import cluster_errors
+from sim.truth import material_field
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
 NOT_BUILT = [
-    ("reconstruction", "lumitexels, Lafortune fit, clustering, projection (next issues)"),
+    ("reconstruction II", "basis projection, PFA, textures, relighting (issue #12)"),
 ]
 
 
@@ -55,6 +58,14 @@ def demo(
     with console.status("calibrating"):
         calibrated = calibrate.run(calib_config, out)
     timings["calibrate"] = time.monotonic() - start
+    start = time.monotonic()
+    _, rec_config = load_any(configs / "reconstruct" / "default.toml", expect="reconstruct")
+    # In simulation the object's mesh stands in for the scan a real rig registers to the
+    # turntable: it is geometry the pipeline is given, not truth it is judged by.
+    mesh = out / "truth" / "object.ply"
+    with console.status("reconstructing (resampling, fitting, clustering)"):
+        rec = reconstruction.run(rec_config, out, mesh)
+    timings["reconstruct"] = time.monotonic() - start
 
     cap = CaptureDir.open(out)
     truth = json.loads((out / "truth" / "truth.json").read_text())
@@ -100,13 +111,28 @@ def demo(
                   f"({errors['light_err_mm_max']:.2f} mm)")
     table.add_row("calibration: radiometry", "k per LED and channel (plate white print)",
                   f"<= {errors['radiometry_err_rel_max'] * 100:.2f}% off")
+    lumitexels = np.load(rec.lumitexels)["position"]
+    doc = json.loads(rec.clusters.read_text())
+    params = np.array([c["params"] for c in doc["clusters"]])
+    labels = np.load(rec.assignment)["labels"]
+    rec_err = cluster_errors(params, labels, lumitexels, material_field(truth))
+    summary = rec.summary
+    table.add_row("reconstruction: lumitexels",
+                  f"T {summary['T']}, V {summary['V']}, L {summary['L']}, R {summary['R']:.1f}",
+                  f"{summary['unassigned']} without samples")
+    brdf_max = max(e for e in rec_err["brdf_err_rel"] if e is not None)
+    table.add_row("reconstruction: clusters",
+                  f"C {summary['C']}: 1-RMS {summary['one_rms']:.4f}, C-RMS "
+                  f"{summary['c_rms']:.4f} (1/sr)",
+                  f"adjusted Rand index {rec_err['ari']:.3f}; material BRDFs <= "
+                  f"{brdf_max * 100:.1f}% off")
     for name, what in NOT_BUILT:
         table.add_row(name, "[yellow]not built yet[/]", what)
     console.print(table)
     metrics = {
         "format_version": 1, "scale": "quick", "seed": 0,
         "software": {"lumirig": __version__},
-        "timings_s": {**timings, "reconstruct": None, "total": sum(timings.values())},
+        "timings_s": {**timings, "total": sum(timings.values())},
         "calibration": {
             "reprojection_rms_px": errors["reprojection_rms_px"],
             "focal_rel_err": errors["focal_rel_err"],
@@ -116,7 +142,13 @@ def demo(
             "light_err_rel_max": errors["light_err_rel_max"],
             "details": errors,
         },
-        "reconstruction": None,
+        "reconstruction": {
+            **{k: summary[k] for k in ("T", "V", "L", "R", "C")}, "B": None,
+            "one_rms": summary["one_rms"], "c_rms": summary["c_rms"], "p_rms": None,
+            "f_rms": None, "heldout_rms": None, "noise_floor_rms": None,
+            "cluster_ari": rec_err["ari"], "brdf_err_rel": rec_err["brdf_err_rel"],
+            "details": summary,
+        },
     }
     write_atomic(out / "metrics.json", json.dumps(metrics, indent=1).encode() + b"\n")
     console.print(f"metrics: {out / 'metrics.json'}; calibration: {calibrated.calibration}")
