@@ -114,9 +114,7 @@ class Lumitexels:
         arrays = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "meta"}
         arrays["meta_json"] = np.array(json.dumps({"format_version": FORMAT_VERSION,
                                                    **self.meta}))
-        tmp = temp_path(path).with_suffix(".npz")
-        np.savez(tmp, **arrays)
-        commit(tmp, path)
+        save_npz(path, arrays)
         return path
 
     @classmethod
@@ -135,6 +133,17 @@ class Lumitexels:
         except (OSError, ValueError, KeyError) as exc:
             raise LumirigError(f"{path}: not a lumitexel file ({exc})") from None
         return cls(**arrays, meta=meta)
+
+
+def save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """Write arrays to ``path`` atomically; an interrupted write leaves no temporary file."""
+    tmp = temp_path(Path(path)).with_suffix(".npz")
+    try:
+        np.savez(tmp, **arrays)
+        commit(tmp, Path(path))
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def tangent_frame(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

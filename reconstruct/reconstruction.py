@@ -31,9 +31,9 @@ from reconstruct.cluster import (
 from reconstruct.config import ReconstructConfig
 from reconstruct.inputs import load_inputs
 from reconstruct.lafortune import Lafortune
-from reconstruct.lumitexels import Lumitexels
+from reconstruct.lumitexels import Lumitexels, save_npz
 from rig import __version__
-from rig.atomic import commit, temp_path, write_atomic
+from rig.atomic import write_atomic
 from rig.errors import LumirigError
 
 log = logging.getLogger("lumirig.reconstruct")
@@ -226,9 +226,7 @@ def _cluster(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
                   "definition": "see reconstruct.brdf_error and docs/formats.md"},
         "clusters": clusters, "history": state.history, "summary": summary,
     }
-    tmp = temp_path(as_path).with_suffix(".npz")
-    np.savez(tmp, labels=labels, errors=errors.astype(np.float32), subset=subset,
-             subset_labels=state.labels)
-    commit(tmp, as_path)
+    save_npz(as_path, {"labels": labels, "errors": errors.astype(np.float32),
+                       "subset": subset, "subset_labels": state.labels})
     write_atomic(cl_path, json.dumps(doc, indent=1).encode() + b"\n")
     return summary

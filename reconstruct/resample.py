@@ -42,7 +42,7 @@ class ViewHits:
     depth: np.ndarray
 
 
-class Scene:
+class ObjectScene:
     """The object mesh and the chrome spheres, rasterized in the object frame."""
 
     def __init__(self, mesh: trimesh.Trimesh, occluders: list[tuple[np.ndarray, float]]):
@@ -76,7 +76,7 @@ class Scene:
         return point, normal / np.linalg.norm(normal, axis=1, keepdims=True)
 
 
-def view_hits(scene: Scene, rays: SampleRays, cam_from_object: np.ndarray) -> ViewHits:
+def view_hits(scene: ObjectScene, rays: SampleRays, cam_from_object: np.ndarray) -> ViewHits:
     """The pixel-centre G-buffer of one view (``rays`` with one sample per pixel)."""
     poses = [np.eye(4)] * len(scene.parts)
     gb = render_gbuffer(rays, scene.rasterizer, scene.world, cam_from_object, poses)
@@ -92,7 +92,7 @@ def _eye(cam_from_object: np.ndarray) -> np.ndarray:
     return -cam_from_object[:3, :3].T @ cam_from_object[:3, 3]
 
 
-def choose_lumitexels(scene: Scene, hits: list[ViewHits], views: list[np.ndarray],
+def choose_lumitexels(scene: ObjectScene, hits: list[ViewHits], views: list[np.ndarray],
                       cos_limit: float) -> dict[str, np.ndarray]:
     """Per triangle its best view, and the lumitexels: that view's pixel centres on it.
 
@@ -139,7 +139,7 @@ _RING = [(dx, dy) for dy in (-1, 0, 1, 2) for dx in (-1, 0, 1, 2)]
 
 
 def image_samples(
-    scene: Scene, camera: Camera, cam_from_object: np.ndarray, depth: np.ndarray,
+    scene: ObjectScene, camera: Camera, cam_from_object: np.ndarray, depth: np.ndarray,
     image: ImageInput, position: np.ndarray, normal: np.ndarray,
     config: LumitexelConfig, shadow_px: int,
 ) -> dict[str, np.ndarray]:
@@ -219,7 +219,7 @@ def resample(mesh: trimesh.Trimesh, inputs: Inputs, config: LumitexelConfig,
     ``progress`` (optional) is called with (stage, done, total).
     """
     tick = progress or (lambda *a: None)
-    scene = Scene(mesh, inputs.occluders)
+    scene = ObjectScene(mesh, inputs.occluders)
     rays = SampleRays.build(inputs.camera, 1)
     poses = [pose for _, pose in inputs.views]
     hits = []

@@ -214,3 +214,50 @@ def test_a_second_run_redoes_nothing_and_a_config_change_redoes_clustering(
     shutil.copy2(reconstruction.lumitexels, tmp_path / "two" / reconstruction.lumitexels.name)
     other = run(two, capture, capture / "truth" / "object.ply", out=tmp_path / "two")
     assert other.redone == ["clustering"] and other.summary["C"] == 3
+
+
+def test_bad_inputs_are_one_line_and_exit_2(cli, capture: Path, reconstruction,
+                                            tmp_path: Path) -> None:
+    mesh = capture / "truth" / "object.ply"
+    code, _, err = cli("reconstruct", str(capture), "--mesh", str(tmp_path / "none.ply"))
+    assert code == 2 and "none.ply: no such mesh file" in err and len(err.splitlines()) == 1
+    (tmp_path / "bad.ply").write_text("not a mesh\n")
+    code, _, err = cli("reconstruct", str(capture), "--mesh", str(tmp_path / "bad.ply"))
+    assert code == 2 and "bad.ply" in err
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / "clusters.json").write_text('{"mine": true}\n')
+    shutil.copy2(reconstruction.lumitexels, foreign / "lumitexels.npz")
+    code, _, err = cli("reconstruct", str(capture), "--mesh", str(mesh), "--out", str(foreign))
+    assert code == 2 and "was not written by lumirig" in err
+    assert (foreign / "clusters.json").read_text() == '{"mine": true}\n'
+    calibration = json.loads((capture / "calibration" / "calibration.json").read_text())
+    calibration["radiometry"] = None
+    (tmp_path / "cal.json").write_text(json.dumps(calibration))
+    code, _, err = cli("reconstruct", str(capture), "--mesh", str(mesh), "--calibration",
+                       str(tmp_path / "cal.json"), "--out", str(tmp_path / "o"))
+    assert code == 2 and "radiometry: missing" in err
+    far = trimesh.load(mesh, process=False)
+    far.apply_translation([5.0, 0, 0])
+    far.export(tmp_path / "far.ply")
+    code, _, err = cli("reconstruct", str(capture), "--mesh", str(tmp_path / "far.ply"),
+                       "--out", str(tmp_path / "far"))
+    assert code == 2 and "no lumitexel has a sample" in err
+
+
+def test_a_terminated_run_stops_cleanly_and_leaves_no_partial_file(capture: Path,
+                                                                  tmp_path: Path) -> None:
+    import signal
+    import subprocess
+    import sys
+
+    out = tmp_path / "interrupted"
+    exe = Path(sys.executable).parent / "lumirig"
+    proc = subprocess.Popen([str(exe), "reconstruct", str(capture), "--mesh",
+                             str(capture / "truth" / "object.ply"), "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    time.sleep(4.0)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "interrupted" in err
+    assert not [p for p in out.iterdir() if p.name.startswith(".tmp-")]

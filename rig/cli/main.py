@@ -40,7 +40,8 @@ app.command("reconstruct")(reconstruct_cmd.reconstruct)
 
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
-INTERRUPTED = "interrupted: everything journaled is kept; rerun the same command to resume"
+INTERRUPTED = ("interrupted: everything finished is kept (shots are journaled, outputs written "
+               "atomically); rerun the same command to resume")
 
 
 def _version(value: bool) -> None:
