@@ -74,7 +74,7 @@ def assign_all(params: np.ndarray, lumitexels: Lumitexels, metric: ErrorMetric,
     n = len(lumitexels)
     labels = np.full(n, -1, dtype=np.int32)
     errors = np.full(n, np.nan)
-    chunks = _chunks(lumitexels)
+    chunks = sample_chunks(lumitexels)
     for k, sel in enumerate(chunks):
         e = error_matrix(params, lumitexels.samples(sel), len(sel), metric)
         has = lumitexels.counts[sel] > 0
@@ -229,7 +229,7 @@ def _reassign(state: ClusterState, samples: Samples, n: int, metric: ErrorMetric
                 state.fits[c] = fit
 
 
-def _chunks(lumitexels: Lumitexels) -> list[np.ndarray]:
+def sample_chunks(lumitexels: Lumitexels) -> list[np.ndarray]:
     """Consecutive lumitexel ranges of about ``CHUNK_SAMPLES`` samples each."""
     cuts = np.searchsorted(lumitexels.offsets,
                            np.arange(0, lumitexels.n_samples + 1, CHUNK_SAMPLES))
@@ -244,7 +244,7 @@ def rms_under(params: np.ndarray, labels: np.ndarray, lumitexels: Lumitexels,
     are left out)."""
     total = scale = 0.0
     count = 0
-    for sel in _chunks(lumitexels):
+    for sel in sample_chunks(lumitexels):
         s = lumitexels.samples(sel)
         label = labels[sel][s.owner]
         for c in np.unique(label[label >= 0]):

@@ -56,7 +56,14 @@ class Projection(StrictModel):
     """Projection of each lumitexel onto its cluster's BRDF basis."""
 
     basis_size: int = Field(4, ge=1, le=16, description="BRDFs per cluster basis")
-    pfa: bool = Field(False, description="refine the basis with principal function analysis")
+    min_samples: int = Field(
+        3, ge=1, le=1000,
+        description="a lumitexel with fewer samples keeps its plain cluster BRDF")
+    pfa: bool = Field(True, description="refine the bases by principal function analysis")
+    pfa_lumitexels: int = Field(
+        5000, ge=50, le=1_000_000,
+        description="lumitexels per cluster (drawn at random) that PFA refines the basis on")
+    pfa_rounds: int = Field(3, ge=1, le=100, description="PFA rounds of projection and refit")
 
 
 class ReconstructConfig(StrictModel):

@@ -60,8 +60,8 @@ class ChannelCost(pyceres.CostFunction):
         self.set_num_residuals(len(samples))
         self.set_parameter_block_sizes([1 + 3 * lobes])
 
-    def evaluate(self, b: np.ndarray, jac: np.ndarray | None) -> np.ndarray:
-        """Weighted residuals (S,) at block ``b``; fills ``jac`` (S, 1 + 3K) when given."""
+    def value(self, b: np.ndarray, jac: np.ndarray | None) -> np.ndarray:
+        """Weighted model values (S,) at block ``b``; fills ``jac`` (S, 1 + 3K) when given."""
         r = self.wc * (b[0] / np.pi)
         if jac is not None:
             jac[:, 0] = self.wc
@@ -82,9 +82,15 @@ class ChannelCost(pyceres.CostFunction):
                 lobe /= base
                 np.multiply(lobe, self.xy, out=jac[:, 1 + 3 * k])
                 np.multiply(lobe, self.zz, out=jac[:, 2 + 3 * k])
+        return r
+
+    def evaluate(self, b: np.ndarray, jac: np.ndarray | None) -> np.ndarray:
+        """Weighted residuals (S,) at block ``b``; fills ``jac`` (S, 1 + 3K) when given."""
+        r = self.value(b, jac)
         r -= self.target
         return r
 
+    @np.errstate(over="ignore", invalid="ignore")  # a trial step may overflow: rejected
     def Evaluate(self, parameters, residuals, jacobians) -> bool:  # noqa: N802 (pyceres API)
         jac = None
         if jacobians is not None and jacobians[0] is not None:
@@ -121,6 +127,7 @@ class MixedCost(pyceres.CostFunction):
         pred *= self.w
         return self.metric.mix(pred)
 
+    @np.errstate(over="ignore", invalid="ignore")  # a trial step may overflow: rejected
     def Evaluate(self, parameters, residuals, jacobians) -> bool:  # noqa: N802 (pyceres API)
         jac = None
         if jacobians is not None and jacobians[0] is not None:

@@ -39,6 +39,7 @@ from rig.errors import LumirigError
 log = logging.getLogger("lumirig.reconstruct")
 FORMAT_VERSION = 1
 LUMITEXELS, CLUSTERS, ASSIGNMENT = "lumitexels.npz", "clusters.json", "assignment.npz"
+PROJECTION, BASES = "projection.npz", "bases.json"
 
 
 @dataclass(frozen=True)
@@ -48,6 +49,8 @@ class Outputs:
     lumitexels: Path
     clusters: Path
     assignment: Path
+    projection: Path
+    bases: Path
     redone: list[str]
     summary: dict[str, Any]
 
@@ -160,8 +163,76 @@ def run(config: ReconstructConfig, capture_dir: Path, mesh_path: Path, out: Path
         summary = _cluster(config, lumitexels, cl_path, as_path, cl_stamp, progress)
         timings["clustering"] = time.perf_counter() - t0
         redone.append("clustering")
-    summary = {**summary, "timings_s": timings or summary.get("timings_s", {})}
-    return Outputs(lt_path, cl_path, as_path, redone, summary)
+    pj_path, bs_path = out / PROJECTION, out / BASES
+    old_bases = _old_json(bs_path)
+    _guard(bs_path, old_bases is not None)
+    _guard(pj_path, old_bases is not None or not pj_path.exists())
+    pj_stamp = {"clusters_sha256": _sha256(cl_path), "assignment_sha256": _sha256(as_path),
+                "config": config.projection.model_dump(mode="json"),
+                "software": {"lumirig": __version__}}
+    if old_bases is not None and old_bases.get("stamp") == pj_stamp and pj_path.exists() \
+            and not force:
+        projected = old_bases["summary"]
+    else:
+        t0 = time.perf_counter()
+        projected = _project(config, lumitexels, cl_path, as_path, pj_path, bs_path,
+                             pj_stamp, progress)
+        timings["projection"] = time.perf_counter() - t0
+        redone.append("projection")
+    summary = {**summary, **projected, "timings_s": timings}
+    return Outputs(lt_path, cl_path, as_path, pj_path, bs_path, redone, summary)
+
+
+def _project(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
+             as_path: Path, pj_path: Path, bs_path: Path, stamp: dict[str, Any],
+             progress) -> dict[str, Any]:
+    from reconstruct.pfa import pfa
+    from reconstruct.projection import cluster_bases, project
+
+    metric = _metric(config)
+    pc = config.projection
+    params = np.array([c["params"] for c in json.loads(cl_path.read_text())["clusters"]])
+    labels = np.load(as_path)["labels"]
+    initial = cluster_bases(params, pc.basis_size)
+    first = project(lumitexels, labels, initial, metric, pc.min_samples, progress)
+    bases, refined = initial, []
+    if pc.pfa and metric.intensity_weight == 1.0:
+        rng = np.random.default_rng(config.seed)
+        bases = initial.copy()
+        for j in range(len(bases)):
+            members = np.nonzero((labels == j) & (lumitexels.counts >= pc.min_samples))[0]
+            if len(members) < 2 * pc.basis_size:
+                continue
+            if len(members) > pc.pfa_lumitexels:
+                members = np.sort(rng.choice(members, pc.pfa_lumitexels, replace=False))
+            result = pfa(initial[j], lumitexels.samples(members), len(members), metric,
+                         max_rounds=pc.pfa_rounds)
+            bases[j] = result.basis
+            refined.append({"cluster": j, "lumitexels": len(members), "rounds": result.rounds,
+                            "error_before": result.error_before,
+                            "error_after": result.error_after})
+            if progress:
+                progress("pfa", j + 1, len(bases))
+        final = project(lumitexels, labels, bases, metric, pc.min_samples, progress)
+    elif pc.pfa:
+        log.warning("reconstruct: PFA skipped: it needs fitting.intensity_weight = 1")
+        final = first
+    else:
+        final = first
+    summary = {"B": pc.basis_size, "p_rms": first.rms, "p_rms_rel": first.rms_rel,
+               "f_rms": final.rms, "f_rms_rel": final.rms_rel,
+               "fallback": int(final.fallback.sum())}
+    save_npz(pj_path, {"labels": labels, "weights": final.weights.astype(np.float32),
+                       "weights_before_pfa": first.weights.astype(np.float32),
+                       "fallback": final.fallback})
+    doc = {"format_version": FORMAT_VERSION, "software": {"lumirig": __version__},
+           "config": config.model_dump(mode="json"), "stamp": stamp,
+           "model": "Lafortune vectors as in clusters.json; a lumitexel's BRDF is "
+                    "sum_k weights[k] * bases[cluster][k]",
+           "bases": bases.tolist(), "bases_initial": initial.tolist(), "pfa": refined,
+           "summary": summary}
+    write_atomic(bs_path, json.dumps(doc, indent=1).encode() + b"\n")
+    return summary
 
 
 def _metric(config: ReconstructConfig) -> ErrorMetric:

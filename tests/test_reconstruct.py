@@ -202,18 +202,33 @@ def test_clusters_match_the_materials(capture: Path, reconstruction) -> None:
     np.testing.assert_array_equal(labels < 0, lt.counts == 0)
 
 
+def test_projection_and_pfa_lower_the_error_in_the_seeds_order(reconstruction) -> None:
+    """F-RMS <= P-RMS <= C-RMS <= 1-RMS, and projection clearly helps: every material varies
+    by 10% within itself, which one BRDF per cluster cannot follow."""
+    s = reconstruction.summary
+    assert s["f_rms"] <= s["p_rms"] <= s["c_rms"] <= s["one_rms"]
+    assert s["p_rms"] < 0.8 * s["c_rms"]
+    bases = json.loads(reconstruction.bases.read_text())
+    projection = np.load(reconstruction.projection)
+    assert np.array(bases["bases"]).shape == (5, CONFIG.projection.basis_size, 12)
+    assert projection["weights"].shape == (s["L"], CONFIG.projection.basis_size)
+    assert np.all(projection["weights"] >= 0)
+    assert all(p["error_after"] <= p["error_before"] for p in bases["pfa"])
+
+
 def test_a_second_run_redoes_nothing_and_a_config_change_redoes_clustering(
         capture: Path, reconstruction, tmp_path: Path) -> None:
     t0 = time.perf_counter()
     again = run(CONFIG, capture, capture / "truth" / "object.ply")
     assert again.redone == [] and time.perf_counter() - t0 < 10
     assert again.summary["C"] == reconstruction.summary["C"]
-    two = CONFIG.model_copy(update={"clustering": CONFIG.clustering.model_copy(
-        update={"materials": 2})})
+    two = CONFIG.model_copy(update={
+        "clustering": CONFIG.clustering.model_copy(update={"materials": 2}),
+        "projection": CONFIG.projection.model_copy(update={"pfa": False})})
     (tmp_path / "two").mkdir()
     shutil.copy2(reconstruction.lumitexels, tmp_path / "two" / reconstruction.lumitexels.name)
     other = run(two, capture, capture / "truth" / "object.ply", out=tmp_path / "two")
-    assert other.redone == ["clustering"] and other.summary["C"] == 3
+    assert other.redone == ["clustering", "projection"] and other.summary["C"] == 3
 
 
 def test_bad_inputs_are_one_line_and_exit_2(cli, capture: Path, reconstruction,

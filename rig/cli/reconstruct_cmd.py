@@ -14,7 +14,8 @@ from rig.cli.config_kinds import load_any
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 STAGES = {"visibility": "rendering the views", "samples": "sampling the HDR images",
-          "clustering": "splitting clusters", "assignment": "assigning lumitexels"}
+          "clustering": "splitting clusters", "assignment": "assigning lumitexels",
+          "projection": "projecting onto the bases", "pfa": "refining the bases (PFA)"}
 
 
 def reconstruct(
@@ -34,7 +35,8 @@ def reconstruct(
         = None,
     force: Annotated[bool, typer.Option(help="redo every step even when up to date")] = False,
 ) -> None:
-    """Resample lumitexels, fit Lafortune BRDFs and cluster them into 2M-1 materials."""
+    """Resample lumitexels, fit Lafortune BRDFs, cluster them into 2M-1 materials, project
+    every lumitexel onto its cluster's basis and refine the bases (PFA)."""
     from reconstruct.config import ReconstructConfig
     from reconstruct.reconstruction import run
 
@@ -59,11 +61,12 @@ def reconstruct(
     table = Table(title=f"reconstruction of {capture_dir}")
     for key in ("T", "V", "L", "R", "C"):
         table.add_column(key, justify="right")
-    table.add_column("1-RMS (rel)", justify="right")
-    table.add_column("C-RMS (rel)", justify="right")
+    table.add_column("B", justify="right")
+    for name in ("1", "C", "P", "F"):
+        table.add_column(f"{name}-RMS (rel)", justify="right")
     table.add_row(str(s["T"]), str(s["V"]), str(s["L"]), f"{s['R']:.1f}", str(s["C"]),
-                  f"{s['one_rms']:.4f} ({s['one_rms_rel']:.3f})",
-                  f"{s['c_rms']:.4f} ({s['c_rms_rel']:.3f})")
+                  str(s["B"]), *(f"{s[k + '_rms']:.4f} ({s[k + '_rms_rel']:.3f})"
+                                 for k in ("one", "c", "p", "f")))
     console.print(table)
     done = ", ".join(outputs.redone) if outputs.redone else "nothing (all up to date)"
     console.print(f"redone: {done}; outputs in {outputs.clusters.parent}")

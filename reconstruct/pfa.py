@@ -1,0 +1,127 @@
+"""Principal function analysis (Lensch et al., 6): refine a cluster's basis BRDFs.
+
+Alternate until the error stops falling: project the lumitexels onto the basis (weights
+``t``), then fit every basis BRDF at once by Levenberg-Marquardt with the weights held, the
+model of a sample being ``sum_k t_k f_k``. One Ceres cost per colour channel carries all the
+samples, with one parameter block per basis BRDF (the error's s must be 1: the channels are
+then independent).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pyceres
+
+from reconstruct.brdf_error import ErrorMetric
+from reconstruct.fit import ChannelCost, bounds, channel_indices
+from reconstruct.lafortune import reflectance
+from reconstruct.lumitexels import Samples
+from reconstruct.projection import project_samples
+
+
+class BasisChannelCost(pyceres.CostFunction):
+    """Residuals (S,) of one channel of ``sum_k t_k f_k`` against the samples, for the B
+    blocks (one per basis BRDF, that channel's rho_d, Cxy, Cz, N)."""
+
+    def __init__(self, samples: Samples, weights: np.ndarray, channel: int, lobes: int,
+                 t: np.ndarray) -> None:
+        super().__init__()
+        self.model = ChannelCost(samples, weights, channel, lobes)
+        self.t = t
+        self.lobes = lobes
+        self.set_num_residuals(len(samples))
+        self.set_parameter_block_sizes([1 + 3 * lobes] * t.shape[1])
+
+    @np.errstate(over="ignore", invalid="ignore")  # a trial step may overflow: rejected
+    def Evaluate(self, parameters, residuals, jacobians) -> bool:  # noqa: N802 (pyceres API)
+        r = -self.model.target
+        for k, block in enumerate(parameters):
+            jac = None
+            if jacobians is not None and jacobians[k] is not None:
+                jac = jacobians[k].reshape(-1, 1 + 3 * self.lobes)
+            r = r + self.t[:, k] * self.model.value(block, jac)
+            if jac is not None:
+                jac *= self.t[:, k, None]
+        if not np.isfinite(r).all():
+            return False
+        residuals[:] = r
+        return True
+
+
+def refine_basis(basis: np.ndarray, samples: Samples, t: np.ndarray, metric: ErrorMetric,
+                 max_iterations: int = 10) -> np.ndarray:
+    """Basis BRDFs (B, P) refitted to ``samples`` with per-lumitexel weights ``t`` (n, B)
+    held (``samples.owner`` indexes ``t``)."""
+    size, p = basis.shape
+    lobes = (p - 3) // 9
+    lower, upper = bounds(lobes)
+    weights = metric.weights(samples)
+    per_sample = t[samples.owner]
+    problem = pyceres.Problem()
+    out = basis.copy()
+    blocks = []
+    for c in range(3):
+        index = channel_indices(lobes, c)
+        channel_blocks = [out[k, index].copy() for k in range(size)]
+        problem.add_residual_block(BasisChannelCost(samples, weights, c, lobes, per_sample),
+                                   None, channel_blocks)
+        for block in channel_blocks:
+            for i, j in enumerate(index):
+                if np.isfinite(lower[j]):
+                    problem.set_parameter_lower_bound(block, i, float(lower[j]))
+                if np.isfinite(upper[j]):
+                    problem.set_parameter_upper_bound(block, i, float(upper[j]))
+        blocks.append((index, channel_blocks))
+    options = pyceres.SolverOptions()
+    options.linear_solver_type = pyceres.LinearSolverType.SPARSE_NORMAL_CHOLESKY
+    options.max_num_iterations = max_iterations
+    options.function_tolerance = 1e-8
+    options.num_threads = 1
+    summary = pyceres.SolverSummary()
+    pyceres.solve(options, problem, summary)
+    for index, channel_blocks in blocks:
+        for k, block in enumerate(channel_blocks):
+            out[k, index] = block
+    return out
+
+
+@dataclass(frozen=True)
+class Refined:
+    """A refined basis (B, P), the weighted error before and after, and the rounds run."""
+
+    basis: np.ndarray
+    error_before: float
+    error_after: float
+    rounds: int
+
+
+def _error(basis: np.ndarray, samples: Samples, t: np.ndarray, metric: ErrorMetric) -> float:
+    pred = np.einsum("bsc,sb->sc", np.stack([reflectance(a, samples.cos_i, samples.cos_o,
+                                                         samples.cos_io) for a in basis]),
+                     t[samples.owner])
+    d = (pred - samples.value) * metric.weights(samples)
+    return float(metric.sample_errors(d).sum())
+
+
+def pfa(basis: np.ndarray, samples: Samples, n: int, metric: ErrorMetric,
+        max_rounds: int = 5, min_gain: float = 1e-3) -> Refined:
+    """Alternate projection and basis refinement on ``n`` lumitexels' ``samples`` until the
+    weighted error falls by less than ``min_gain`` (relative) in a round."""
+    if metric.intensity_weight != 1.0:
+        raise ValueError("PFA needs the error's intensity weight s = 1")
+    t = project_samples(basis, samples, n, metric)
+    first = best = _error(basis, samples, t, metric)
+    rounds = 0
+    while rounds < max_rounds:
+        rounds += 1
+        candidate = refine_basis(basis, samples, t, metric)
+        t_new = project_samples(candidate, samples, n, metric)
+        err = _error(candidate, samples, t_new, metric)
+        if err >= best * (1 - min_gain):
+            if err < best:
+                basis, best = candidate, err
+            break
+        basis, t, best = candidate, t_new, err
+    return Refined(basis, first, best, rounds)

@@ -1,0 +1,139 @@
+"""Projection of every lumitexel onto its cluster's basis of BRDFs (Lensch et al., 6).
+
+A lumitexel's BRDF is ``sum_k t_k f_k`` over its cluster's basis with ``t >= 0``: a linear
+least-squares problem per lumitexel (weighted and mixed like the fits), set up for all
+lumitexels of a cluster at once as normal equations (one bincount per entry) and solved
+exactly by the batched NNLS of :mod:`reconstruct.nnls`. A lumitexel with fewer than
+``min_samples`` samples keeps the plain cluster BRDF (``t = (1, 0, ...)``).
+
+The basis of cluster j: its BRDF, the same with the diffuse albedo halved and with the
+exponents times 1.5 (the seed's two derived BRDFs), then the other clusters' BRDFs, most
+similar first (L1 distance of f_r cos over :func:`reconstruct.directions.direction_pairs`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from reconstruct.brdf_error import ErrorMetric
+from reconstruct.cluster import sample_chunks
+from reconstruct.directions import direction_pairs
+from reconstruct.lafortune import reflectance
+from reconstruct.lumitexels import Lumitexels, Samples
+from reconstruct.nnls import nnls_normal
+from reconstruct.threads import thread_map
+
+DIFFUSE_FACTOR = 0.5
+EXPONENT_FACTOR = 1.5
+
+
+def cluster_bases(params: np.ndarray, size: int) -> np.ndarray:
+    """Initial bases (C, size, P) of clusters with BRDFs ``params`` (C, P)."""
+    lobes = (params.shape[1] - 3) // 9
+    cos = direction_pairs(24)
+    values = np.stack([reflectance(a, *cos).ravel() for a in params])
+    out = np.empty((len(params), size, params.shape[1]))
+    for j, a in enumerate(params):
+        diffuse, sharper = a.copy(), a.copy()
+        diffuse[:3] *= DIFFUSE_FACTOR
+        for k in range(lobes):
+            sharper[9 + 9 * k: 12 + 9 * k] *= EXPONENT_FACTOR
+        others = np.argsort(np.abs(values - values[j]).sum(axis=1), kind="stable")
+        candidates = [a, diffuse, sharper, *(params[c] for c in others if c != j)]
+        while len(candidates) < size:  # a lone cluster: more perturbations of its own BRDF
+            extra = candidates[-1].copy()
+            extra[:3] *= DIFFUSE_FACTOR
+            candidates.append(extra)
+        out[j] = np.stack(candidates[:size])
+    return out
+
+
+@dataclass(frozen=True)
+class Projected:
+    """Per lumitexel (L): ``weights`` (L, B) over its cluster's basis (0 without samples),
+    ``fallback`` (L,) whether it kept the plain cluster BRDF; the RMS (1/sr) and relative
+    RMS over all samples (:mod:`reconstruct.brdf_error`)."""
+
+    weights: np.ndarray
+    fallback: np.ndarray
+    rms: float
+    rms_rel: float
+
+
+def _design(basis: np.ndarray, s: Samples) -> np.ndarray:
+    """Model values (B, S, 3) of each basis BRDF at the samples: f_r cos(theta_i), 1/sr."""
+    return np.stack([reflectance(a, s.cos_i, s.cos_o, s.cos_io) for a in basis])
+
+
+def project_samples(basis: np.ndarray, s: Samples, n: int,
+                    metric: ErrorMetric) -> np.ndarray:
+    """NNLS weights (n, B) of ``n`` lumitexels (``s.owner`` in ``range(n)``) over ``basis``
+    (B, P), weighted and mixed as in fitting."""
+    size = len(basis)
+    w = metric.weights(s)
+    M = _design(basis, s) * w
+    for k in range(size):
+        metric.mix(M[k])
+    target = metric.mix(s.value * w)
+    A = np.empty((size, size, n))
+    b = np.empty((size, n))
+    for k in range(size):
+        b[k] = np.bincount(s.owner, np.einsum("ij,ij->i", M[k], target), minlength=n)
+        for m in range(k, size):
+            A[k, m] = A[m, k] = np.bincount(s.owner, np.einsum("ij,ij->i", M[k], M[m]),
+                                            minlength=n)
+    return nnls_normal(A, b).T
+
+
+def project(lumitexels: Lumitexels, labels: np.ndarray, bases: np.ndarray,
+            metric: ErrorMetric, min_samples: int, progress=None) -> Projected:
+    """Project every lumitexel (``labels`` (L,), -1: none) onto its cluster's basis
+    ``bases`` (C, B, P), in chunks of lumitexels."""
+    tick = progress or (lambda *a: None)
+    n, size = len(lumitexels), bases.shape[1]
+    weights = np.zeros((n, size))
+    fallback = (lumitexels.counts < min_samples) & (labels >= 0)
+    weights[fallback, 0] = 1.0
+    totals = np.zeros(3)  # error, squared values, sample components
+    chunks = sample_chunks(lumitexels)
+    for step, sel in enumerate(chunks):
+        s = lumitexels.samples(sel)
+        label = labels[sel]
+
+        def one(j: int, s: Samples = s, sel: np.ndarray = sel,
+                label: np.ndarray = label) -> np.ndarray:
+            members = np.nonzero((label == j) & ~fallback[sel])[0]
+            local = np.full(len(sel), -1)
+            local[members] = np.arange(len(members))
+            keep = local[s.owner] >= 0
+            sub = s.take(keep)
+            sub = Samples(sub.cos_i, sub.cos_o, sub.cos_io, sub.value, sub.sigma,
+                          local[sub.owner])
+            t = project_samples(bases[j], sub, len(members), metric)
+            weights[sel[members]] = t
+            return members
+
+        thread_map(one, range(len(bases)))
+        totals += _errors(bases, weights[sel], label, s, metric)
+        tick("projection", step + 1, len(chunks))
+    rms = float(np.sqrt(totals[0] / max(totals[2], 1)))
+    rel = float(np.sqrt(totals[0] / totals[1])) if totals[1] > 0 else float("nan")
+    return Projected(weights, fallback, rms, rel)
+
+
+def _errors(bases: np.ndarray, weights: np.ndarray, label: np.ndarray, s: Samples,
+            metric: ErrorMetric) -> np.ndarray:
+    """Summed sample error, summed squared value and sample components of one chunk."""
+    own = label[s.owner]
+    out = np.zeros(3)
+    for j in range(len(bases)):
+        rows = np.nonzero(own == j)[0]
+        if len(rows) == 0:
+            continue
+        sub = s.take(rows)
+        pred = np.einsum("bsc,sb->sc", _design(bases[j], sub), weights[sub.owner])
+        out += [metric.sample_errors(pred - sub.value).sum(), (sub.value**2).sum(),
+                3 * len(rows)]
+    return out

@@ -1,0 +1,89 @@
+"""Batched NNLS against SciPy's, projection onto a basis, and PFA on synthetic samples."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.optimize import nnls
+
+from reconstruct.brdf_error import ErrorMetric
+from reconstruct.lafortune import reflectance
+from reconstruct.lumitexels import Samples
+from reconstruct.nnls import nnls_normal
+from reconstruct.pfa import pfa
+from reconstruct.projection import cluster_bases, project_samples
+from tests.test_fit import TRUE, directions
+
+
+def _normal(M: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return np.einsum("nrb,nrc->bcn", M, M), np.einsum("nrb,nr->bn", M, r)
+
+
+@pytest.mark.parametrize("size", [1, 3, 6])
+def test_batched_nnls_matches_scipy(size: int) -> None:
+    rng = np.random.default_rng(size)
+    n, rows = 3000, 18
+    M = rng.random((n, rows, size))
+    M[:, :, 1:] += 0.7 * M[:, :, :1]  # correlated columns: many solutions touch the bound
+    truth = np.maximum(rng.normal(size=(n, size)), 0)
+    r = np.einsum("nrb,nb->nr", M, truth) + 0.1 * rng.normal(size=(n, rows))
+    r[:50] = -np.abs(r[:50])  # nothing positive fits these: t = 0
+    if size > 1:
+        M[50:100, :, -1] = M[50:100, :, 0]  # duplicate columns: singular normal equations
+    t = nnls_normal(*_normal(M, r)).T
+    ref = np.array([nnls(M[i], r[i])[0] for i in range(n)])
+    assert np.all(t >= 0) and np.all(t[:50] == 0)
+
+    def cost(x: np.ndarray) -> np.ndarray:
+        return ((np.einsum("nrb,nb->nr", M, x) - r) ** 2).sum(axis=1)
+
+    np.testing.assert_allclose(cost(t), cost(ref), rtol=1e-9, atol=1e-12)
+    unique = np.ones(n, dtype=bool)
+    unique[50:100] = False
+    np.testing.assert_allclose(t[unique], ref[unique], atol=1e-7)
+
+
+def _lumitexel_samples(n: int, per: int, seed: int) -> Samples:
+    rng = np.random.default_rng(seed)
+    s = n * per
+    u, v = directions(s, rng), directions(s, rng)
+    value = np.zeros((s, 3))
+    return Samples(u[:, 2], v[:, 2], np.einsum("ij,ij->i", u, v), value,
+                   np.full((s, 3), 1e-3), np.repeat(np.arange(n), per))
+
+
+def test_projection_recovers_the_weights_of_exact_combinations() -> None:
+    other = TRUE * np.r_[[1.2] * 3, [1.0] * 6, [0.4] * 3]  # a broader lobe
+    basis = cluster_bases(np.stack([TRUE, other]), 4)[0]
+    s = _lumitexel_samples(500, 12, 1)
+    weights = np.random.default_rng(2).uniform(0, 1, (500, 4))
+    weights[::3, 2] = 0.0
+    model = np.stack([reflectance(a, s.cos_i, s.cos_o, s.cos_io) for a in basis])
+    value = np.einsum("bsc,sb->sc", model, weights[s.owner])
+    s = Samples(s.cos_i, s.cos_o, s.cos_io, value, s.sigma, s.owner)
+    t = project_samples(basis, s, 500, ErrorMetric(sigma_floor_rel=0.0))
+    # Away from highlights the basis BRDFs differ little, so some weights are ill determined
+    # (condition numbers near 1e9); what must come back exactly is the BRDF they make.
+    np.testing.assert_allclose(np.einsum("bsc,sb->sc", model, t[s.owner]), value, rtol=2e-5,
+                               atol=1e-9)
+    assert np.all(t >= 0)
+
+
+def test_pfa_lowers_the_error_of_a_misplaced_basis() -> None:
+    truth = cluster_bases(TRUE[None], 3)[0]
+    s = _lumitexel_samples(400, 15, 3)
+    weights = np.random.default_rng(4).uniform(0.2, 1, (400, 3))
+    model = np.stack([reflectance(a, s.cos_i, s.cos_o, s.cos_io) for a in truth])
+    clean = np.einsum("bsc,sb->sc", model, weights[s.owner])
+    sigma = 0.002 * clean + 1e-5
+    value = clean + sigma * np.random.default_rng(5).normal(size=clean.shape)
+    s = Samples(s.cos_i, s.cos_o, s.cos_io, value, sigma, s.owner)
+    start = truth.copy()
+    start[:, 9:] *= 0.4  # every exponent far too low
+    metric = ErrorMetric(sigma_floor_rel=0.0)
+    refined = pfa(start, s, 400, metric, max_rounds=5)
+    noise = s.value.size  # the error a perfect basis leaves: chi-square of the noise
+    assert refined.error_before > 10 * noise
+    assert refined.error_after < 0.3 * refined.error_before
+    with pytest.raises(ValueError, match="s = 1"):
+        pfa(start, s, 400, ErrorMetric(intensity_weight=0.5, sigma_floor_rel=0.0))
