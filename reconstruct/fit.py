@@ -96,7 +96,7 @@ class ChannelCost(pyceres.CostFunction):
         if jacobians is not None and jacobians[0] is not None:
             jac = jacobians[0].reshape(-1, 1 + 3 * self.lobes)
         r = self.evaluate(parameters[0], jac)
-        if not np.isfinite(r).all():
+        if not np.all(np.abs(r) < 1e100):  # inf, NaN, or a square that would overflow
             return False
         residuals[:] = r
         return True
@@ -133,7 +133,7 @@ class MixedCost(pyceres.CostFunction):
         if jacobians is not None and jacobians[0] is not None:
             jac = jacobians[0].reshape(len(self.samples), 3, self.p)
         r = self.evaluate(np.asarray(parameters[0]), jac)
-        if not np.isfinite(r).all():
+        if not np.all(np.abs(r) < 1e100):  # inf, NaN, or a square that would overflow
             return False
         residuals[:] = r.ravel()
         return True

@@ -1,8 +1,9 @@
 """Principal function analysis (Lensch et al., 6): refine a cluster's basis BRDFs.
 
 Alternate until the error stops falling: project the lumitexels onto the basis (weights
-``t``), then fit every basis BRDF at once by Levenberg-Marquardt with the weights held, the
-model of a sample being ``sum_k t_k f_k``. One Ceres cost per colour channel carries all the
+``t``), then fit every basis BRDF but the first (the cluster's own, which lumitexels with too
+few samples fall back to) at once by Levenberg-Marquardt with the weights held, the model of
+a sample being ``sum_k t_k f_k``. One Ceres cost per colour channel carries all the
 samples, with one parameter block per basis BRDF (the error's s must be 1: the channels are
 then independent).
 """
@@ -44,7 +45,7 @@ class BasisChannelCost(pyceres.CostFunction):
             r = r + self.t[:, k] * self.model.value(block, jac)
             if jac is not None:
                 jac *= self.t[:, k, None]
-        if not np.isfinite(r).all():
+        if not np.all(np.abs(r) < 1e100):  # inf, NaN, or a square that would overflow
             return False
         residuals[:] = r
         return True
@@ -53,7 +54,8 @@ class BasisChannelCost(pyceres.CostFunction):
 def refine_basis(basis: np.ndarray, samples: Samples, t: np.ndarray, metric: ErrorMetric,
                  max_iterations: int = 10) -> np.ndarray:
     """Basis BRDFs (B, P) refitted to ``samples`` with per-lumitexel weights ``t`` (n, B)
-    held (``samples.owner`` indexes ``t``)."""
+    held (``samples.owner`` indexes ``t``). The first, the cluster's own BRDF, stays: it is
+    what a lumitexel with too few samples falls back to."""
     size, p = basis.shape
     lobes = (p - 3) // 9
     lower, upper = bounds(lobes)
@@ -67,7 +69,8 @@ def refine_basis(basis: np.ndarray, samples: Samples, t: np.ndarray, metric: Err
         channel_blocks = [out[k, index].copy() for k in range(size)]
         problem.add_residual_block(BasisChannelCost(samples, weights, c, lobes, per_sample),
                                    None, channel_blocks)
-        for block in channel_blocks:
+        problem.set_parameter_block_constant(channel_blocks[0])
+        for block in channel_blocks[1:]:
             for i, j in enumerate(index):
                 if np.isfinite(lower[j]):
                     problem.set_parameter_lower_bound(block, i, float(lower[j]))
@@ -95,6 +98,12 @@ class Refined:
     error_before: float
     error_after: float
     rounds: int
+
+
+def projection_error(basis: np.ndarray, samples: Samples, n: int,
+                     metric: ErrorMetric) -> float:
+    """The summed weighted error of ``n`` lumitexels' samples projected onto ``basis``."""
+    return _error(basis, samples, project_samples(basis, samples, n, metric), metric)
 
 
 def _error(basis: np.ndarray, samples: Samples, t: np.ndarray, metric: ErrorMetric) -> float:

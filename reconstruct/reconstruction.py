@@ -186,7 +186,7 @@ def run(config: ReconstructConfig, capture_dir: Path, mesh_path: Path, out: Path
 def _project(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
              as_path: Path, pj_path: Path, bs_path: Path, stamp: dict[str, Any],
              progress) -> dict[str, Any]:
-    from reconstruct.pfa import pfa
+    from reconstruct.pfa import pfa, projection_error
     from reconstruct.projection import cluster_bases, project
 
     metric = _metric(config)
@@ -201,16 +201,24 @@ def _project(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
         bases = initial.copy()
         for j in range(len(bases)):
             members = np.nonzero((labels == j) & (lumitexels.counts >= pc.min_samples))[0]
-            if len(members) < 2 * pc.basis_size:
+            if len(members) < 4 * pc.basis_size:
                 continue
-            if len(members) > pc.pfa_lumitexels:
-                members = np.sort(rng.choice(members, pc.pfa_lumitexels, replace=False))
-            result = pfa(initial[j], lumitexels.samples(members), len(members), metric,
+            # Half refines the basis, half judges it: with few samples per lumitexel the
+            # weights can follow noise, and a basis tuned to that would generalize worse.
+            members = rng.permutation(members)[: 2 * pc.pfa_lumitexels]
+            fit_on, judge = np.sort(members[::2]), np.sort(members[1::2])
+            result = pfa(initial[j], lumitexels.samples(fit_on), len(fit_on), metric,
                          max_rounds=pc.pfa_rounds)
-            bases[j] = result.basis
-            refined.append({"cluster": j, "lumitexels": len(members), "rounds": result.rounds,
+            held = lumitexels.samples(judge)
+            before = projection_error(initial[j], held, len(judge), metric)
+            after = projection_error(result.basis, held, len(judge), metric)
+            if after < before:
+                bases[j] = result.basis
+            refined.append({"cluster": j, "lumitexels": len(fit_on), "rounds": result.rounds,
                             "error_before": result.error_before,
-                            "error_after": result.error_after})
+                            "error_after": result.error_after,
+                            "heldout_error_before": before, "heldout_error_after": after,
+                            "kept": bool(after < before)})
             if progress:
                 progress("pfa", j + 1, len(bases))
         final = project(lumitexels, labels, bases, metric, pc.min_samples, progress)

@@ -1,5 +1,5 @@
 """``lumirig demo``: the pipeline on the simulated rig, through the real drivers, as far as it
-is built (capture, HDR, calibration, reconstruction up to clustering), with the accuracy of
+is built (capture, HDR, calibration, reconstruction up to PFA), with the accuracy of
 each stage against the simulator's truth, which the evaluation alone reads."""
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from sim.truth import material_field
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
 NOT_BUILT = [
-    ("reconstruction II", "basis projection, PFA, textures, relighting (issue #12)"),
+    ("reconstruction II", "textures, glTF, relighting, held-out error, report (issue #12)"),
 ]
 
 
@@ -63,7 +63,7 @@ def demo(
     # In simulation the object's mesh stands in for the scan a real rig registers to the
     # turntable: it is geometry the pipeline is given, not truth it is judged by.
     mesh = out / "truth" / "object.ply"
-    with console.status("reconstructing (resampling, fitting, clustering)"):
+    with console.status("reconstructing (resampling, fitting, clustering, projection)"):
         rec = reconstruction.run(rec_config, out, mesh)
     timings["reconstruct"] = time.monotonic() - start
 
@@ -126,6 +126,11 @@ def demo(
                   f"{summary['c_rms']:.4f} (1/sr)",
                   f"adjusted Rand index {rec_err['ari']:.3f}; material BRDFs <= "
                   f"{brdf_max * 100:.1f}% off")
+    table.add_row("reconstruction: projection",
+                  f"B {summary['B']}: P-RMS {summary['p_rms']:.4f}, after PFA F-RMS "
+                  f"{summary['f_rms']:.4f} (1/sr)",
+                  f"P-RMS / C-RMS {summary['p_rms'] / summary['c_rms']:.2f} (the seed's bird: "
+                  "0.62)")
     for name, what in NOT_BUILT:
         table.add_row(name, "[yellow]not built yet[/]", what)
     console.print(table)
@@ -143,9 +148,9 @@ def demo(
             "details": errors,
         },
         "reconstruction": {
-            **{k: summary[k] for k in ("T", "V", "L", "R", "C")}, "B": None,
-            "one_rms": summary["one_rms"], "c_rms": summary["c_rms"], "p_rms": None,
-            "f_rms": None, "heldout_rms": None, "noise_floor_rms": None,
+            **{k: summary[k] for k in ("T", "V", "L", "R", "C", "B")},
+            **{k: summary[k] for k in ("one_rms", "c_rms", "p_rms", "f_rms")},
+            "heldout_rms": None, "noise_floor_rms": None,
             "cluster_ari": rec_err["ari"], "brdf_err_rel": rec_err["brdf_err_rel"],
             "details": summary,
         },
