@@ -67,16 +67,17 @@ def at_scale(n_lumitexels: int) -> None:
     bases = cluster_bases(params, 4)
     labels = np.array([0, 1, 2])[material]
     t0 = time.perf_counter()
-    first = project(lt, labels, bases, metric, 3)
+    first = project(lt, labels, bases, metric, 3, 0.01)
     t_project = time.perf_counter() - t0
     t0 = time.perf_counter()
     rng = np.random.default_rng(0)
     for j in range(3):
         members = np.sort(rng.choice(np.nonzero(labels == j)[0], 5000, replace=False))
-        bases[j] = pfa(bases[j], lt.samples(members), len(members), metric, max_rounds=3).basis
+        bases[j] = pfa(bases[j], lt.samples(members), len(members), metric, max_rounds=3,
+                       prior=0.01).basis
     t_pfa = time.perf_counter() - t0
     t0 = time.perf_counter()
-    final = project(lt, labels, bases, metric, 3)
+    final = project(lt, labels, bases, metric, 3, 0.01)
     t_again = time.perf_counter() - t0
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2
     print(f"{len(lt)} lumitexels, {lt.n_samples} samples: projection {t_project:.1f} s "

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from rig.configfile import StrictModel
 
@@ -19,6 +19,17 @@ class Lumitexels(StrictModel):
         description="depth test slack, m, on top of the surface's slope over a pixel")
     shadow_map_px: int = Field(2048, ge=64, le=16384, description="shadow map edge, px")
     shadow_bias_m: float = Field(0.0005, ge=0, le=0.1, description="shadow map depth bias, m")
+    heldout_every: int = Field(
+        0, ge=0, le=1000,
+        description="keep every k-th HDR image (angle and LED) out of fitting, to measure "
+                    "relighting on images the fit never saw; 0: none")
+
+    @field_validator("heldout_every")
+    @classmethod
+    def _some_left(cls, value: int) -> int:
+        if value == 1:
+            raise ValueError("1 would hold out every image: use 0 (none) or 2 or more")
+        return value
 
 
 class Fitting(StrictModel):
@@ -59,6 +70,10 @@ class Projection(StrictModel):
     min_samples: int = Field(
         3, ge=1, le=1000,
         description="a lumitexel with fewer samples keeps its plain cluster BRDF")
+    weight_prior: float = Field(
+        0.01, ge=0, le=100,
+        description="pull of each lumitexel's weights towards its plain cluster BRDF, "
+                    "relative to its data (holds weights its few samples leave open)")
     pfa: bool = Field(True, description="refine the bases by principal function analysis")
     pfa_lumitexels: int = Field(
         5000, ge=50, le=1_000_000,

@@ -100,33 +100,38 @@ class Refined:
     rounds: int
 
 
-def projection_error(basis: np.ndarray, samples: Samples, n: int,
-                     metric: ErrorMetric) -> float:
-    """The summed weighted error of ``n`` lumitexels' samples projected onto ``basis``."""
-    return _error(basis, samples, project_samples(basis, samples, n, metric), metric)
+def projection_error(basis: np.ndarray, samples: Samples, n: int, metric: ErrorMetric,
+                     weighted: bool = True, prior: float = 0.0) -> float:
+    """The summed error of ``n`` lumitexels' samples projected onto ``basis``: weighted as
+    in fitting, or in plain 1/sr as the RMS figures are."""
+    return _error(basis, samples, project_samples(basis, samples, n, metric, prior), metric,
+                  weighted)
 
 
-def _error(basis: np.ndarray, samples: Samples, t: np.ndarray, metric: ErrorMetric) -> float:
+def _error(basis: np.ndarray, samples: Samples, t: np.ndarray, metric: ErrorMetric,
+           weighted: bool = True) -> float:
     pred = np.einsum("bsc,sb->sc", np.stack([reflectance(a, samples.cos_i, samples.cos_o,
                                                          samples.cos_io) for a in basis]),
                      t[samples.owner])
-    d = (pred - samples.value) * metric.weights(samples)
+    d = pred - samples.value
+    if weighted:
+        d *= metric.weights(samples)
     return float(metric.sample_errors(d).sum())
 
 
 def pfa(basis: np.ndarray, samples: Samples, n: int, metric: ErrorMetric,
-        max_rounds: int = 5, min_gain: float = 1e-3) -> Refined:
+        max_rounds: int = 5, min_gain: float = 1e-3, prior: float = 0.0) -> Refined:
     """Alternate projection and basis refinement on ``n`` lumitexels' ``samples`` until the
     weighted error falls by less than ``min_gain`` (relative) in a round."""
     if metric.intensity_weight != 1.0:
         raise ValueError("PFA needs the error's intensity weight s = 1")
-    t = project_samples(basis, samples, n, metric)
+    t = project_samples(basis, samples, n, metric, prior)
     first = best = _error(basis, samples, t, metric)
     rounds = 0
     while rounds < max_rounds:
         rounds += 1
         candidate = refine_basis(basis, samples, t, metric)
-        t_new = project_samples(candidate, samples, n, metric)
+        t_new = project_samples(candidate, samples, n, metric, prior)
         err = _error(candidate, samples, t_new, metric)
         if err >= best * (1 - min_gain):
             if err < best:

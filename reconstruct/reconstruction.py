@@ -39,6 +39,7 @@ from rig.errors import LumirigError
 log = logging.getLogger("lumirig.reconstruct")
 FORMAT_VERSION = 1
 LUMITEXELS, CLUSTERS, ASSIGNMENT = "lumitexels.npz", "clusters.json", "assignment.npz"
+HELDOUT = "heldout.npz"
 PROJECTION, BASES = "projection.npz", "bases.json"
 
 
@@ -136,10 +137,16 @@ def run(config: ReconstructConfig, capture_dir: Path, mesh_path: Path, out: Path
         from reconstruct.resample import resample
 
         t0 = time.perf_counter()
-        lumitexels = resample(mesh, inputs, config.lumitexels, progress)
-        lumitexels.meta.update({"stamp": stamp, "mesh": str(mesh_path),
-                                "capture": str(capture_dir),
-                                "skipped_images": inputs.skipped})
+        lumitexels, heldout = resample(mesh, inputs, config.lumitexels, progress)
+        extra = {"stamp": stamp, "mesh": str(mesh_path), "capture": str(capture_dir),
+                 "skipped_images": inputs.skipped}
+        if heldout is not None:
+            _guard(out / HELDOUT, _old_lumitexels(out / HELDOUT) is not None)
+            heldout.meta.update(extra)
+            heldout.save(out / HELDOUT)
+        elif (out / HELDOUT).exists() and _old_lumitexels(out / HELDOUT) is not None:
+            (out / HELDOUT).unlink()  # ours, and stale: this run holds nothing out
+        lumitexels.meta.update(extra)
         lumitexels.save(lt_path)
         timings["resampling"] = time.perf_counter() - t0
         redone.append("resampling")
@@ -179,7 +186,8 @@ def run(config: ReconstructConfig, capture_dir: Path, mesh_path: Path, out: Path
                              pj_stamp, progress)
         timings["projection"] = time.perf_counter() - t0
         redone.append("projection")
-    summary = {**summary, **projected, "timings_s": timings}
+    summary = {**summary, **projected, **_heldout(out, pj_path, bs_path, config),
+               "timings_s": timings}
     return Outputs(lt_path, cl_path, as_path, pj_path, bs_path, redone, summary)
 
 
@@ -194,7 +202,8 @@ def _project(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
     params = np.array([c["params"] for c in json.loads(cl_path.read_text())["clusters"]])
     labels = np.load(as_path)["labels"]
     initial = cluster_bases(params, pc.basis_size)
-    first = project(lumitexels, labels, initial, metric, pc.min_samples, progress)
+    first = project(lumitexels, labels, initial, metric, pc.min_samples, pc.weight_prior,
+                    progress)
     bases, refined = initial, []
     if pc.pfa and metric.intensity_weight == 1.0:
         rng = np.random.default_rng(config.seed)
@@ -203,15 +212,18 @@ def _project(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
             members = np.nonzero((labels == j) & (lumitexels.counts >= pc.min_samples))[0]
             if len(members) < 4 * pc.basis_size:
                 continue
-            # Half refines the basis, half judges it: with few samples per lumitexel the
-            # weights can follow noise, and a basis tuned to that would generalize worse.
+            # Half refines the basis, half judges it (by the plain error the RMS figures
+            # report): with few samples per lumitexel the weights can follow noise, and a
+            # basis tuned to that would generalize worse.
             members = rng.permutation(members)[: 2 * pc.pfa_lumitexels]
             fit_on, judge = np.sort(members[::2]), np.sort(members[1::2])
             result = pfa(initial[j], lumitexels.samples(fit_on), len(fit_on), metric,
-                         max_rounds=pc.pfa_rounds)
+                         max_rounds=pc.pfa_rounds, prior=pc.weight_prior)
             held = lumitexels.samples(judge)
-            before = projection_error(initial[j], held, len(judge), metric)
-            after = projection_error(result.basis, held, len(judge), metric)
+            before = projection_error(initial[j], held, len(judge), metric, False,
+                                      pc.weight_prior)
+            after = projection_error(result.basis, held, len(judge), metric, False,
+                                     pc.weight_prior)
             if after < before:
                 bases[j] = result.basis
             refined.append({"cluster": j, "lumitexels": len(fit_on), "rounds": result.rounds,
@@ -221,7 +233,8 @@ def _project(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
                             "kept": bool(after < before)})
             if progress:
                 progress("pfa", j + 1, len(bases))
-        final = project(lumitexels, labels, bases, metric, pc.min_samples, progress)
+        final = project(lumitexels, labels, bases, metric, pc.min_samples, pc.weight_prior,
+                        progress)
     elif pc.pfa:
         log.warning("reconstruct: PFA skipped: it needs fitting.intensity_weight = 1")
         final = first
@@ -241,6 +254,26 @@ def _project(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
            "summary": summary}
     write_atomic(bs_path, json.dumps(doc, indent=1).encode() + b"\n")
     return summary
+
+
+def _heldout(out: Path, pj_path: Path, bs_path: Path,
+             config: ReconstructConfig) -> dict[str, Any]:
+    """RMS of the reconstruction's prediction against the held-out images' samples."""
+    from reconstruct.relight import predict
+
+    path = out / HELDOUT
+    if config.lumitexels.heldout_every == 0 or not path.exists():
+        return {"heldout_rms": None, "heldout_rms_rel": None, "heldout_samples": 0}
+    heldout = Lumitexels.load(path)
+    projection = np.load(pj_path)
+    bases = np.array(json.loads(bs_path.read_text())["bases"])
+    predicted, known = predict(heldout, projection["labels"], projection["weights"], bases)
+    value = heldout.value[known].astype(np.float64)
+    d = predicted - value
+    rms = float(np.sqrt((d**2).mean())) if len(d) else float("nan")
+    scale = float(np.sqrt((value**2).mean())) if len(d) else float("nan")
+    return {"heldout_rms": rms, "heldout_rms_rel": rms / scale if scale > 0 else None,
+            "heldout_samples": int(known.sum()), "heldout_views": heldout.meta["heldout_views"]}
 
 
 def _metric(config: ReconstructConfig) -> ErrorMetric:

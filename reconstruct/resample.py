@@ -212,9 +212,20 @@ def _empty() -> dict[str, np.ndarray]:
             "value": z3, "sigma": z3}
 
 
+def heldout_images(count: int, every: int) -> np.ndarray:
+    """Whether each of ``count`` images (sorted by angle, then LED) is kept out of fitting:
+    one in each stretch of ``every``, shifted by one from stretch to stretch, so that with
+    as many LEDs as ``every`` each angle gives up a different LED (none when 0)."""
+    if every == 0:
+        return np.zeros(count, dtype=bool)
+    index = np.arange(count)
+    return (index + index // every) % every == every // 2
+
+
 def resample(mesh: trimesh.Trimesh, inputs: Inputs, config: LumitexelConfig,
-             progress=None) -> Lumitexels:
-    """Lumitexels of ``mesh`` (object frame, metres) from the images of ``inputs``.
+             progress=None) -> tuple[Lumitexels, Lumitexels | None]:
+    """Lumitexels of ``mesh`` (object frame, metres) from the images of ``inputs``, and the
+    same lumitexels with the samples of the held-out images (None without any).
 
     ``progress`` (optional) is called with (stage, done, total).
     """
@@ -230,18 +241,14 @@ def resample(mesh: trimesh.Trimesh, inputs: Inputs, config: LumitexelConfig,
     chosen = choose_lumitexels(scene, hits, poses, cos_limit)
     position = chosen["position"]
     normal = chosen["normal"].astype(np.float64)
-    parts = []
+    held = heldout_images(len(inputs.images), config.heldout_every)
+    parts: list[dict[str, np.ndarray]] = []
     for i, image in enumerate(inputs.images):
         got = image_samples(scene, inputs.camera, poses[image.view], hits[image.view].depth,
                             image, position, normal, config, config.shadow_map_px)
         got["view"] = np.full(len(got["lumitexel"]), i, dtype=np.int16)
         parts.append(got)
         tick("samples", i + 1, len(inputs.images))
-    samples = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-    order = np.argsort(samples["lumitexel"], kind="stable")
-    counts = np.bincount(samples["lumitexel"], minlength=len(position))
-    offsets = np.zeros(len(position) + 1, dtype=np.int64)
-    np.cumsum(counts, out=offsets[1:])
     meta = {
         "views": [name for name, _ in inputs.views],
         "hdr_views": [str(image.path.name) for image in inputs.images],
@@ -250,11 +257,25 @@ def resample(mesh: trimesh.Trimesh, inputs: Inputs, config: LumitexelConfig,
         "units": {"position": "m, object frame", "value": "f_r cos(theta_i), 1/sr",
                   "directions": "unit, local frame: z normal, x tangent (world x made "
                                 "orthogonal to the normal; world y where the normal is near x)"},
+        "heldout_views": [str(image.path.name) for image, h in zip(inputs.images, held,
+                                                                    strict=True) if h],
     }
-    return Lumitexels(
-        position=position, normal=chosen["normal"], face=chosen["face"],
-        bary=chosen["bary"], best_view=chosen["best_view"], offsets=offsets,
-        light_dir=samples["light_dir"][order], view_dir=samples["view_dir"][order],
-        value=samples["value"][order], sigma=samples["sigma"][order],
-        view=samples["view"][order], meta=meta,
-    )
+
+    def gather(images: list[dict[str, np.ndarray]], role: str) -> Lumitexels:
+        samples = {k: np.concatenate([p[k] for p in images]) for k in parts[0]}
+        order = np.argsort(samples["lumitexel"], kind="stable")
+        counts = np.bincount(samples["lumitexel"], minlength=len(position))
+        offsets = np.zeros(len(position) + 1, dtype=np.int64)
+        np.cumsum(counts, out=offsets[1:])
+        return Lumitexels(
+            position=position, normal=chosen["normal"], face=chosen["face"],
+            bary=chosen["bary"], best_view=chosen["best_view"], offsets=offsets,
+            light_dir=samples["light_dir"][order], view_dir=samples["view_dir"][order],
+            value=samples["value"][order], sigma=samples["sigma"][order],
+            view=samples["view"][order], meta={**meta, "samples": role},
+        )
+
+    fitted = gather([p for p, h in zip(parts, held, strict=True) if not h], "fit")
+    heldout = gather([p for p, h in zip(parts, held, strict=True) if h], "heldout") \
+        if held.any() else None
+    return fitted, heldout

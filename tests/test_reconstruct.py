@@ -20,11 +20,14 @@ from reconstruct.camera import Camera, transform
 from reconstruct.config import ReconstructConfig
 from reconstruct.lumitexels import Lumitexels
 from reconstruct.reconstruction import run
+from reconstruct.relight import predict
 from sim.reconstruction_errors import cluster_errors
+from sim.relight_errors import relight_errors
 from sim.truth import material_field
 from tests.materials_scene import capture_three_materials
 
-CONFIG = ReconstructConfig(name="test", clustering={"materials": 3})
+CONFIG = ReconstructConfig(name="test", clustering={"materials": 3},
+                           lumitexels={"heldout_every": 8})
 
 
 @pytest.fixture(scope="module")
@@ -214,6 +217,25 @@ def test_projection_and_pfa_lower_the_error_in_the_seeds_order(reconstruction) -
     assert projection["weights"].shape == (s["L"], CONFIG.projection.basis_size)
     assert np.all(projection["weights"] >= 0)
     assert all(p["error_after"] <= p["error_before"] for p in bases["pfa"])
+
+
+def test_held_out_relighting_is_within_twice_the_noise_floor(capture: Path,
+                                                              reconstruction) -> None:
+    """One image in 8 (a different LED at each angle) is kept out of fitting; the relit
+    prediction there, against the simulator's noise-free radiance, is at most twice as far
+    off as the measured HDR samples themselves are (the noise floor)."""
+    s = reconstruction.summary
+    assert len(s["heldout_views"]) == 6
+    assert len({name.split("_")[1] for name in s["heldout_views"]}) == 6
+    heldout = Lumitexels.load(reconstruction.lumitexels.parent / "heldout.npz")
+    projection = np.load(reconstruction.projection)
+    bases = np.array(json.loads(reconstruction.bases.read_text())["bases"])
+    predicted, known = predict(heldout, projection["labels"], projection["weights"], bases)
+    errors = relight_errors(capture, heldout, predicted, known)
+    assert errors["samples"] > 20000
+    assert errors["ratio_to_floor"] <= 2.0, errors
+    assert s["heldout_rms"] == pytest.approx(
+        float(np.sqrt(((predicted - heldout.value[known]) ** 2).mean())), rel=1e-6)
 
 
 def test_a_second_run_redoes_nothing_and_a_config_change_redoes_clustering(
