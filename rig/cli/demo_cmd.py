@@ -16,6 +16,8 @@ from rich.table import Table
 
 from calibration import calibrate
 from reconstruct import reconstruction
+from reconstruct.lumitexels import Lumitexels
+from reconstruct.relight import predict
 from rig import __version__
 from rig.atomic import write_atomic
 from rig.capture_dir import CaptureDir
@@ -24,12 +26,13 @@ from rig.cli.config_kinds import load_any
 from rig.exr import read_exr
 from sim.calibration_errors import calibration_errors
 from sim.reconstruction_errors import cluster_errors
+from sim.relight_errors import relight_errors
 from sim.truth import material_field
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
 NOT_BUILT = [
-    ("reconstruction II", "textures, glTF, relighting, held-out error, report (issue #12)"),
+    ("reconstruction II", "textures, glTF, rendered images, report (issue #12)"),
 ]
 
 
@@ -131,6 +134,19 @@ def demo(
                   f"{summary['f_rms']:.4f} (1/sr)",
                   f"P-RMS / C-RMS {summary['p_rms'] / summary['c_rms']:.2f} (the seed's bird: "
                   "0.62)")
+    relit = None
+    if summary.get("heldout_samples"):
+        heldout = Lumitexels.load(rec.lumitexels.parent / "heldout.npz")
+        projection = np.load(rec.projection)
+        bases = np.array(json.loads(rec.bases.read_text())["bases"])
+        predicted, known = predict(heldout, projection["labels"], projection["weights"], bases)
+        relit = relight_errors(out, heldout, predicted, known)
+        table.add_row("reconstruction: relighting",
+                      f"{len(summary['heldout_views'])} held-out images: RMS "
+                      f"{summary['heldout_rms']:.4f} against them",
+                      f"{relit['heldout_vs_noise_free_rms']:.4f} against the noise-free "
+                      f"radiance, {relit['ratio_to_floor']:.2f}x the noise floor "
+                      f"{relit['noise_floor_rms']:.4f}")
     for name, what in NOT_BUILT:
         table.add_row(name, "[yellow]not built yet[/]", what)
     console.print(table)
@@ -150,7 +166,9 @@ def demo(
         "reconstruction": {
             **{k: summary[k] for k in ("T", "V", "L", "R", "C", "B")},
             **{k: summary[k] for k in ("one_rms", "c_rms", "p_rms", "f_rms")},
-            "heldout_rms": None, "noise_floor_rms": None,
+            "heldout_rms": None if relit is None else relit["heldout_vs_noise_free_rms"],
+            "heldout_rms_vs_captured": summary.get("heldout_rms"),
+            "noise_floor_rms": None if relit is None else relit["noise_floor_rms"],
             "cluster_ari": rec_err["ari"], "brdf_err_rel": rec_err["brdf_err_rel"],
             "details": summary,
         },
