@@ -10,6 +10,7 @@ write is never replaced.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import logging
 import time
@@ -41,6 +42,7 @@ FORMAT_VERSION = 1
 LUMITEXELS, CLUSTERS, ASSIGNMENT = "lumitexels.npz", "clusters.json", "assignment.npz"
 HELDOUT = "heldout.npz"
 PROJECTION, BASES = "projection.npz", "bases.json"
+TEXTURES, BASE_COLOUR, GLB = "textures.exr", "base_colour.png", "object.glb"
 
 
 @dataclass(frozen=True)
@@ -186,7 +188,23 @@ def run(config: ReconstructConfig, capture_dir: Path, mesh_path: Path, out: Path
                              pj_stamp, progress)
         timings["projection"] = time.perf_counter() - t0
         redone.append("projection")
-    summary = {**summary, **projected, **_heldout(out, pj_path, bs_path, config),
+    tx_stamp = {"projection_sha256": _sha256(pj_path), "bases_sha256": _sha256(bs_path),
+                "mesh_sha256": stamp["mesh_sha256"], "texture_size": config.texture_size,
+                "software": {"lumirig": __version__}}
+    tx_path = out / TEXTURES
+    old_meta = _old_exr_meta(tx_path)
+    _guard(tx_path, old_meta is not None)
+    for name in (BASE_COLOUR, GLB):
+        _guard(out / name, old_meta is not None or not (out / name).exists())
+    if old_meta is not None and old_meta.get("stamp") == tx_stamp and not force and \
+            all((out / n).exists() for n in (BASE_COLOUR, GLB)):
+        textured = old_meta["summary"]
+    else:
+        t0 = time.perf_counter()
+        textured = _textures(config, mesh, lumitexels, pj_path, bs_path, out, tx_stamp)
+        timings["textures"] = time.perf_counter() - t0
+        redone.append("textures")
+    summary = {**summary, **projected, **textured, **_heldout(out, pj_path, bs_path, config),
                "timings_s": timings}
     return Outputs(lt_path, cl_path, as_path, pj_path, bs_path, redone, summary)
 
@@ -253,6 +271,62 @@ def _project(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
            "bases": bases.tolist(), "bases_initial": initial.tolist(), "pfa": refined,
            "summary": summary}
     write_atomic(bs_path, json.dumps(doc, indent=1).encode() + b"\n")
+    return summary
+
+
+def _old_exr_meta(path: Path) -> dict[str, Any] | None:
+    from rig.exr import read_exr
+
+    if not path.is_file():
+        return None
+    try:
+        _, meta = read_exr(path)
+    except Exception:  # not an EXR at all: not ours
+        return None
+    return meta if meta.get("format_version") == FORMAT_VERSION and "stamp" in meta else None
+
+
+def _textures(config: ReconstructConfig, mesh, lumitexels: Lumitexels, pj_path: Path,
+              bs_path: Path, out: Path, stamp: dict[str, Any]) -> dict[str, Any]:
+    from PIL import Image
+
+    from reconstruct.textures import (
+        Atlas,
+        base_colour_image,
+        nearest_lumitexel,
+        texels,
+        texture_maps,
+        textured_mesh,
+    )
+    from rig.exr import write_exr
+
+    projection = np.load(pj_path)
+    bases = np.array(json.loads(bs_path.read_text())["bases"])
+    atlas = Atlas.of(mesh)
+    grid = texels(mesh, atlas, config.texture_size)
+    maps = texture_maps(grid, nearest_lumitexel(lumitexels.position, grid.point),
+                        projection["labels"], projection["weights"], bases)
+    unknown_faces = np.setdiff1d(np.arange(len(mesh.faces)),
+                                 np.unique(grid.face[maps["known"].ravel()[grid.index] > 0]))
+    summary = {"texture_size": config.texture_size, "texels_on_mesh": len(grid.index),
+               "texels_unknown": int(maps["unknown_on_mesh"].sum()),
+               "faces_unknown": len(unknown_faces)}
+    channels: dict[str, np.ndarray] = {"cluster": maps["cluster"], "known": maps["known"]}
+    for k in range(maps["weights"].shape[2]):
+        channels[f"weight{k}"] = maps["weights"][:, :, k]
+    for name in ("diffuse", "cxy", "cz", "n"):
+        for c, letter in enumerate("RGB"):
+            channels[f"{name}.{letter}"] = maps[name][:, :, c]
+    write_exr(out / TEXTURES, channels, {
+        "format_version": FORMAT_VERSION, "software": {"lumirig": __version__},
+        "config": config.model_dump(mode="json"), "stamp": stamp, "summary": summary,
+        "layout": "row 0 is v = 1 (top), column 0 is u = 0; see docs/formats.md"})
+    image = base_colour_image(maps)
+    png = io.BytesIO()
+    Image.fromarray(image).save(png, format="PNG")
+    write_atomic(out / BASE_COLOUR, png.getvalue())
+    glb = textured_mesh(mesh, atlas, image).export(file_type="glb")
+    write_atomic(out / GLB, glb)
     return summary
 
 

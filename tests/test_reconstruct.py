@@ -21,6 +21,8 @@ from reconstruct.config import ReconstructConfig
 from reconstruct.lumitexels import Lumitexels
 from reconstruct.reconstruction import run
 from reconstruct.relight import predict
+from reconstruct.textures import Atlas, texels
+from rig.exr import read_exr
 from sim.reconstruction_errors import cluster_errors
 from sim.relight_errors import relight_errors
 from sim.truth import material_field
@@ -238,6 +240,38 @@ def test_held_out_relighting_is_within_twice_the_noise_floor(capture: Path,
         float(np.sqrt(((predicted - heldout.value[known]) ** 2).mean())), rel=1e-6)
 
 
+def test_texture_maps_show_the_materials_and_mark_what_no_view_saw(capture: Path,
+                                                                   reconstruction) -> None:
+    out = reconstruction.lumitexels.parent
+    channels, meta = read_exr(out / "textures.exr")
+    size = CONFIG.texture_size
+    assert channels["cluster"].shape == (size, size) and meta["stamp"]["texture_size"] == size
+    mesh = trimesh.load(capture / "truth" / "object.ply", process=False)
+    grid = texels(mesh, Atlas.of(mesh), size)
+    on = np.zeros(size * size, dtype=bool)
+    on[grid.index] = True
+    np.testing.assert_array_equal(channels["cluster"].ravel() >= 0, on & (
+        channels["known"].ravel() > 0))
+    known = channels["known"].ravel()[grid.index] > 0
+    cluster = channels["cluster"].ravel()[grid.index].astype(int)
+    doc = json.loads(reconstruction.clusters.read_text())
+    labels = np.load(reconstruction.assignment)["labels"]
+    lt = Lumitexels.load(reconstruction.lumitexels)
+    field = material_field(_truth(capture))
+    mapping = np.array(cluster_errors(np.array([c["params"] for c in doc["clusters"]]), labels,
+                                      lt.position, field)["mapping"])
+    agree = mapping[cluster[known]] == field.region(grid.point[known])
+    assert agree.mean() > 0.95
+    # The undersides touch the plate: no camera sees them, so their texels are unknown.
+    low = grid.point[:, 2] < 0.001
+    assert low.any() and not known[low].any()
+    assert reconstruction.summary["texels_unknown"] == (~known).sum() > 0
+    scene = trimesh.load(out / "object.glb")
+    textured = next(iter(scene.geometry.values()))
+    assert len(textured.faces) == len(mesh.faces)
+    assert textured.visual.material.baseColorTexture.size == (size, size)
+
+
 def test_a_second_run_redoes_nothing_and_a_config_change_redoes_clustering(
         capture: Path, reconstruction, tmp_path: Path) -> None:
     t0 = time.perf_counter()
@@ -250,7 +284,8 @@ def test_a_second_run_redoes_nothing_and_a_config_change_redoes_clustering(
     (tmp_path / "two").mkdir()
     shutil.copy2(reconstruction.lumitexels, tmp_path / "two" / reconstruction.lumitexels.name)
     other = run(two, capture, capture / "truth" / "object.ply", out=tmp_path / "two")
-    assert other.redone == ["clustering", "projection"] and other.summary["C"] == 3
+    assert other.redone == ["clustering", "projection", "textures"]
+    assert other.summary["C"] == 3
 
 
 def test_bad_inputs_are_one_line_and_exit_2(cli, capture: Path, reconstruction,
