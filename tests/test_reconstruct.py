@@ -272,6 +272,25 @@ def test_texture_maps_show_the_materials_and_mark_what_no_view_saw(capture: Path
     assert textured.visual.material.baseColorTexture.size == (size, size)
 
 
+def test_rendering_a_captured_view_matches_the_capture(cli, capture: Path,
+                                                     reconstruction) -> None:
+    out = reconstruction.lumitexels.parent
+    code, stdout, _ = cli("render", str(out), "--view", "object/a001", "--light", "2")
+    assert code == 0 and "RMS against the captured image" in stdout
+    rendered, meta = read_exr(out / "renders" / "object_a001_l02.exr")
+    captured, _ = read_exr(capture / "hdr" / "object" / "a001_l02.exr")
+    known = (rendered["known"] > 0) & (captured["saturated"] == 0)
+    for axis in (0, 1):  # interior pixels: a border pixel of the capture mixes in the plate
+        for shift in (-2, -1, 1, 2):
+            known &= np.roll(known, shift, axis=axis)
+    assert known.sum() > 5000 and meta["units"].startswith("DN/s")
+    rgb, ref = rendered["RGB"][known], captured["RGB"][known]
+    assert np.sqrt(((rgb - ref) ** 2).mean()) < 0.08 * np.sqrt((ref**2).mean())
+    assert (out / "renders" / "object_a001_l02_compare.png").stat().st_size > 1000
+    code, _, err = cli("render", str(out), "--view", "object/a099", "--light", "2")
+    assert code == 2 and "--view: expected one of" in err
+
+
 def test_a_second_run_redoes_nothing_and_a_config_change_redoes_clustering(
         capture: Path, reconstruction, tmp_path: Path) -> None:
     t0 = time.perf_counter()

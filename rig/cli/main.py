@@ -37,6 +37,7 @@ app.command("demo")(demo_cmd.demo)
 app.command("capture")(capture_cmd.capture)
 app.command("hdr")(capture_cmd.hdr)
 app.command("reconstruct")(reconstruct_cmd.reconstruct)
+app.command("render")(reconstruct_cmd.render)
 
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130

@@ -70,3 +70,20 @@ def reconstruct(
     console.print(table)
     done = ", ".join(outputs.redone) if outputs.redone else "nothing (all up to date)"
     console.print(f"redone: {done}; outputs in {outputs.clusters.parent}")
+
+
+def render(
+    out: Annotated[Path, typer.Argument(help="a reconstruction's output directory")],
+    view: Annotated[str, typer.Option(help="calibrated view, e.g. object/a002")],
+    light: Annotated[int, typer.Option(help="LED (the plan's light index) to light it with")],
+) -> None:
+    """Render the reconstructed object under a calibrated view and LED (EXR in the HDR
+    images' units, tone-mapped PNG, and captured | rendered | error side by side)."""
+    from reconstruct.relit_views import render_view
+
+    console = Console(soft_wrap=True)
+    with console.status(f"rendering {view} under LED {light}"):
+        rendered = render_view(out, view, light)
+    console.print(f"{rendered.exr}\n{rendered.png}\n{rendered.compare}")
+    if rendered.rms_vs_captured is not None:
+        console.print(f"RMS against the captured image: {rendered.rms_vs_captured:.4g} DN/s")

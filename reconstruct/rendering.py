@@ -1,0 +1,96 @@
+"""Rendering the reconstructed SVBRDF: any calibrated view, any calibrated LED.
+
+The rasterizer finds the surface behind every pixel centre (exact ray-triangle hits, as
+in resampling); each hit takes the BRDF of its nearest lumitexel (its cluster's basis with
+its weights); shading is ``k f_r cos(theta_i) / d^2`` with the LED's calibrated position and
+radiometric scale ``k``, times the shadow-map visibility, so a rendering is in the HDR
+images' units (DN/s) and compares with a captured image pixel by pixel.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+
+from reconstruct.camera import Camera
+from reconstruct.gbuffer import SampleRays, render_gbuffer
+from reconstruct.lafortune import reflectance
+from reconstruct.resample import ObjectScene
+from reconstruct.shadow import ShadowMap
+from reconstruct.textures import nearest_lumitexel
+
+
+@dataclass(frozen=True)
+class Reconstruction:
+    """What rendering needs of a reconstruction: lumitexel ``positions`` (L, 3), their
+    ``labels`` (L,) and ``weights`` (L, B), the cluster ``bases`` (C, B, P)."""
+
+    positions: np.ndarray
+    labels: np.ndarray
+    weights: np.ndarray
+    bases: np.ndarray
+
+
+@dataclass(frozen=True)
+class Rendering:
+    """``rgb`` (H, W, 3) in DN/s (0 off the object), ``known`` (H, W) pixels with a BRDF,
+    ``on_object`` (H, W) pixels that see the object."""
+
+    rgb: np.ndarray
+    known: np.ndarray
+    on_object: np.ndarray
+
+
+def render(mesh: trimesh.Trimesh, rec: Reconstruction, camera: Camera,
+           cam_from_object: np.ndarray, light_object_m: np.ndarray, scale: np.ndarray,
+           occluders: list[tuple[np.ndarray, float]], shadow_px: int = 2048,
+           shadow_bias_m: float = 0.0005) -> Rendering:
+    """Render the object seen from ``cam_from_object`` (4, 4), lit by an LED at
+    ``light_object_m`` (3,) with radiometric scale ``scale`` (3,)."""
+    scene = ObjectScene(mesh, occluders)
+    rays = SampleRays.build(camera, 1)
+    gb = render_gbuffer(rays, scene.rasterizer, scene.world, cam_from_object,
+                        [np.eye(4)] * len(scene.parts))
+    on = gb.face < scene.n_faces
+    pixel = rays.pixel[gb.index[on]]
+    point, normal = scene.surface(gb.face[on], gb.bary[on])
+    eye = -cam_from_object[:3, :3].T @ cam_from_object[:3, 3]
+    to_eye = eye - point
+    to_eye /= np.linalg.norm(to_eye, axis=1, keepdims=True)
+    to_light = light_object_m - point
+    d2 = (to_light**2).sum(axis=1)
+    to_light /= np.sqrt(d2)[:, None]
+    cos_i = np.einsum("ij,ij->i", normal, to_light)
+    cos_o = np.einsum("ij,ij->i", normal, to_eye)
+    cos_io = np.einsum("ij,ij->i", to_light, to_eye)
+    lit = (cos_i > 0) & (cos_o > 0)
+    shadow = ShadowMap.render(scene.rasterizer, light_object_m, scene.centre, scene.radius,
+                              shadow_px, shadow_bias_m)
+    visible = np.where(lit, shadow.visibility(point, normal), 0.0)
+    nearest = nearest_lumitexel(rec.positions, point)
+    label = np.where(nearest >= 0, rec.labels[np.maximum(nearest, 0)], -1)
+    value = np.zeros((len(point), 3))
+    for j in np.unique(label[label >= 0]):
+        rows = np.nonzero((label == j) & (visible > 0))[0]
+        w = rec.weights[nearest[rows]]
+        for k, a in enumerate(rec.bases[j]):
+            value[rows] += w[:, k, None] * reflectance(
+                a, np.maximum(cos_i[rows], 0), cos_o[rows], cos_io[rows])
+    value *= (visible / d2)[:, None] * scale
+    h, w_ = camera.height, camera.width
+    rgb = np.zeros((h * w_, 3), dtype=np.float32)
+    rgb[pixel] = value
+    known = np.zeros(h * w_, dtype=bool)
+    known[pixel] = label >= 0
+    on_object = np.zeros(h * w_, dtype=bool)
+    on_object[pixel] = True
+    return Rendering(rgb.reshape(h, w_, 3), known.reshape(h, w_), on_object.reshape(h, w_))
+
+
+def tone_map(rgb: np.ndarray, white: float) -> np.ndarray:
+    """8-bit sRGB (H, W, 3) of linear ``rgb`` with ``white`` mapped to 1."""
+    x = np.clip(rgb / max(white, 1e-30), 0.0, 1.0)
+    srgb = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
+    return np.round(srgb * 255).astype(np.uint8)
