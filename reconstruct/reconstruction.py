@@ -206,6 +206,14 @@ def run(config: ReconstructConfig, capture_dir: Path, mesh_path: Path, out: Path
         redone.append("textures")
     summary = {**summary, **projected, **textured, **_heldout(out, pj_path, bs_path, config),
                "timings_s": timings}
+    old_report = _old_json(out / "report.json")
+    _guard(out / "report.json", old_report is not None)
+    _guard(out / "report.html", old_report is not None or not (out / "report.html").exists())
+    if redone or old_report is None or not (out / "report.html").exists():
+        t0 = time.perf_counter()
+        _report(out, summary, config, inputs)
+        timings["report"] = time.perf_counter() - t0
+        redone.append("report")
     return Outputs(lt_path, cl_path, as_path, pj_path, bs_path, redone, summary)
 
 
@@ -272,6 +280,21 @@ def _project(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
            "summary": summary}
     write_atomic(bs_path, json.dumps(doc, indent=1).encode() + b"\n")
     return summary
+
+
+def _report(out: Path, summary: dict[str, Any], config: ReconstructConfig, inputs) -> None:
+    """Render the held-out images (or the first image, when none is held out) beside their
+    captures, and write report.json and report.html."""
+    from reconstruct.relit_views import render_view
+    from reconstruct.report import write_report
+
+    names = summary.get("heldout_views") or [inputs.images[0].path.name]
+    renders = []
+    for name in names[:4]:
+        view, light = f"object/{name[:4]}", int(name.split("_l")[1][:2])
+        rendered = render_view(out, view, light)
+        renders.append((f"{view}, LED {light}", rendered.compare, rendered.rms_vs_captured))
+    write_report(out, summary, config.model_dump(mode="json"), renders)
 
 
 def _old_exr_meta(path: Path) -> dict[str, Any] | None:

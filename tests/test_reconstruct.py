@@ -291,6 +291,19 @@ def test_rendering_a_captured_view_matches_the_capture(cli, capture: Path,
     assert code == 2 and "--view: expected one of" in err
 
 
+def test_the_report_has_the_seeds_table_and_the_pictures(reconstruction) -> None:
+    out = reconstruction.lumitexels.parent
+    report = json.loads((out / "report.json").read_text())
+    assert [row["model"] for row in report["table"]] == ["this run", "angels", "bird", "bust"]
+    ours = report["table"][0]
+    assert ours["C"] == 5 and ours["f_rms"] == reconstruction.summary["f_rms"]
+    assert len(report["renders"]) == 4  # the held-out images, captured against rendered
+    page = (out / "report.html").read_text()
+    assert '<table id="errors">' in page and "0.0387" in page
+    assert page.count("<img ") == 3 + len(report["renders"])
+    assert page.count('src="data:image/png;base64,') == page.count("<img ")
+
+
 def test_a_second_run_redoes_nothing_and_a_config_change_redoes_clustering(
         capture: Path, reconstruction, tmp_path: Path) -> None:
     t0 = time.perf_counter()
@@ -303,7 +316,7 @@ def test_a_second_run_redoes_nothing_and_a_config_change_redoes_clustering(
     (tmp_path / "two").mkdir()
     shutil.copy2(reconstruction.lumitexels, tmp_path / "two" / reconstruction.lumitexels.name)
     other = run(two, capture, capture / "truth" / "object.ply", out=tmp_path / "two")
-    assert other.redone == ["clustering", "projection", "textures"]
+    assert other.redone == ["clustering", "projection", "textures", "report"]
     assert other.summary["C"] == 3
 
 
