@@ -8,6 +8,7 @@ model of the scene, and an optional busy fault like gphoto2's -110.
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import tempfile
 import threading
@@ -37,6 +38,24 @@ SHUTTER_CHOICES = [
 ]
 
 
+SPOOL_PREFIX = "lumirig-simcam-"
+
+
+def _remove_stale_spools() -> None:
+    """Remove spool folders of simulated cameras whose process is gone (killed before it
+    could close): their names carry the pid, so a live process's folder is never touched."""
+    for path in Path(tempfile.gettempdir()).glob(f"{SPOOL_PREFIX}*-*"):
+        pid = path.name[len(SPOOL_PREFIX):].split("-", 1)[0]
+        if not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            shutil.rmtree(path, ignore_errors=True)
+        except PermissionError:  # another user's live process
+            continue
+
+
 class SimulatedCamera:
     """A camera looking at the simulated world; thread-safe."""
 
@@ -51,7 +70,7 @@ class SimulatedCamera:
         self.exact_shutter = exact_shutter
         self.renderer: SceneRenderer | None = None
         self._lock = threading.Lock()
-        self._spool = Path(tempfile.mkdtemp(prefix="lumirig-simcam-"))
+        self._spool: Path | None = None  # made on connect, removed on close
         self.shots = 0
         self.downloads = 0
         self.truth: dict[str, dict[str, Any]] = {}
@@ -59,7 +78,9 @@ class SimulatedCamera:
 
     def connect(self) -> None:
         """Prepare the renderer and the folder that holds shots until their download."""
-        self._spool.mkdir(parents=True, exist_ok=True)
+        if self._spool is None:
+            _remove_stale_spools()
+            self._spool = Path(tempfile.mkdtemp(prefix=f"{SPOOL_PREFIX}{os.getpid()}-"))
         if self.renderer is None:
             self.renderer = SceneRenderer(self.scene)
 
@@ -68,7 +89,9 @@ class SimulatedCamera:
         if self.renderer is not None:
             self.renderer.close()
             self.renderer = None
-        shutil.rmtree(self._spool, ignore_errors=True)
+        if self._spool is not None:
+            shutil.rmtree(self._spool, ignore_errors=True)
+            self._spool = None
 
     def describe(self) -> dict[str, Any]:
         """Identity and fixed settings."""
@@ -90,7 +113,7 @@ class SimulatedCamera:
             time.sleep(self.faults.camera_timeout_s)
             raise CameraError("camera (simulated): timeout (-10) waiting for the capture")
         self.connect()
-        assert self.renderer is not None
+        assert self.renderer is not None and self._spool is not None
         nominal = self.exposure_for(exposure_s)
         with self._lock:
             now = time.monotonic()

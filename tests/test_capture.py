@@ -431,3 +431,31 @@ def test_a_scene_edited_between_two_runs_is_refused_on_resume(cli, tmp_path: Pat
     code, _, err = cli("capture", str(rig), str(plan), "--out", str(out))
     assert code == 2
     assert "scene.config.object.materials" in err and "differ" in err
+
+
+def test_a_capture_and_a_dry_run_leave_no_temporary_folder(cli, tmp_path: Path) -> None:
+    """The simulated camera holds shots in a temporary folder until their download; it is
+    made when the camera connects and removed when it closes, and a folder whose process was
+    killed is removed by the next camera, so nothing is left behind."""
+    import tempfile
+
+    def spools() -> set[str]:
+        return {p.name for p in Path(tempfile.gettempdir()).glob("lumirig-simcam-*")}
+
+    done = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)
+    dead = Path(tempfile.gettempdir()) / f"lumirig-simcam-{done.stdout.strip()}-killed"
+    alive = Path(tempfile.gettempdir()) / "lumirig-simcam-1-alive"
+    dead.mkdir(exist_ok=True)
+    alive.mkdir(exist_ok=True)
+    before = spools() - {dead.name}
+    rig = sim_rig_file(tmp_path, time_scale=200.0, scene=small_scene_file(tmp_path))
+    plan = plan_file(tmp_path, angles=1, channels=(1,), exposures=(0.004,))
+    out = tmp_path / "capture"
+    assert cli("capture", str(rig), str(plan), "--out", str(out), "--dry-run")[0] == 0
+    code, stdout, _ = cli("capture", str(rig), str(plan), "--out", str(out))
+    assert code == 0 and "1 shot taken this run" in stdout
+    assert len(CaptureDir.open(out).shots()) == 1
+    assert spools() - before == set()
+    assert not dead.exists() and alive.exists()  # a killed run's folder goes, a live one stays
+    alive.rmdir()

@@ -117,3 +117,15 @@ def test_bad_option_exits_2(cli) -> None:
     code, _, err = cli("config", "check", "--no-such-option")
     assert code == 2
     assert "No such option" in err
+
+
+def test_debug_shows_the_traceback_before_or_after_the_subcommand(tmp_path) -> None:
+    from rig.cli.main import main
+    from rig.errors import LumirigError
+
+    missing = str(tmp_path / "missing.toml")
+    assert main(["config", "check", missing]) == 2
+    for args in (["--debug", "config", "check", missing], ["config", "check", missing,
+                                                           "--debug"]):
+        with pytest.raises(LumirigError):
+            main(args)

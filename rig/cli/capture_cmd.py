@@ -168,8 +168,13 @@ def _capture(console, rig, rig_file, plan, plan_file, shots, out, configs) -> No
         cap.close()
         logging.getLogger("lumirig").removeHandler(handler)
         handler.close()
-    console.print(f"{out}: {taken} shots taken this run, {len(CaptureDir.open(out).shots())} "
-                  "journaled in all")
+    console.print(f"{out}: {_count(taken, 'shot')} taken this run, "
+                  f"{len(CaptureDir.open(out).shots())} journaled in all")
+
+
+def _count(n: int, noun: str) -> str:
+    """``1 shot``, ``2 shots``."""
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
 
 
 def _noise_model(capture_dir: Path):
@@ -226,6 +231,7 @@ def _hdr(cap: CaptureDir, capture_dir: Path, force: bool) -> None:
     Console(soft_wrap=True).print(
         f"noise model: gain {noise.gain_dn_per_e:.4f} DN/e, read noise "
         f"{noise.read_noise_dn:.3f} DN ({source})\n"
-        f"{capture_dir}: {merged} views merged, {skipped} up to date, "
-        f"{sum(v.part != 'sensor' for v in brackets) - len(complete)} incomplete brackets left"
+        f"{capture_dir}: {_count(merged, 'view')} merged, {skipped} up to date, "
+        f"{_count(sum(v.part != 'sensor' for v in brackets) - len(complete), 'incomplete bracket')}"
+        " left"
     )

@@ -64,7 +64,9 @@ def root(
 
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI; bad input is one message on stderr and exit code 2."""
-    args = sys.argv[1:] if argv is None else argv
+    args = list(sys.argv[1:] if argv is None else argv)
+    if "--debug" in args[1:]:  # a root option, accepted after the subcommand too
+        args = ["--debug", *(a for a in args if a != "--debug")]
     err = Console(stderr=True, highlight=False, soft_wrap=True)
     try:
         app(args=args, prog_name="lumirig")
