@@ -26,6 +26,7 @@ class Angles(StrictModel):
         for a in self.angles_deg or []:
             if not 0 <= a < 360:
                 raise ValueError(f"angles must be in [0, 360) deg, found {a}")
+        _distinct(self.angles_deg or [], "angles_deg")
         return self
 
     def resolved_deg(self) -> list[float]:
@@ -44,6 +45,20 @@ class Lights(StrictModel):
     )
     current_a: float = Field(gt=0, le=10, description="drive current of the lit channel, A")
 
+    @model_validator(mode="after")
+    def _distinct_channels(self) -> Lights:
+        _distinct(self.channels, "channels")
+        return self
+
+
+def _distinct(values: list, key: str) -> None:
+    """A list where each value may appear once (a repeat would shoot the same view twice)."""
+    seen = set()
+    for v in values:
+        if v in seen:
+            raise ValueError(f"{key}: {v} appears more than once in {values}")
+        seen.add(v)
+
 
 class Bracket(StrictModel):
     """The exposure bracket shot per view and light; only the shutter varies."""
@@ -56,6 +71,7 @@ class Bracket(StrictModel):
     def _increasing(self) -> Bracket:
         if sorted(self.exposures_s) != list(self.exposures_s):
             raise ValueError(f"exposures_s must be increasing, got {self.exposures_s}")
+        _distinct(self.exposures_s, "exposures_s")
         return self
 
 
@@ -93,6 +109,7 @@ class SpheresPart(StrictModel):
     def _increasing(self) -> SpheresPart:
         if self.exposures_s is not None and sorted(self.exposures_s) != list(self.exposures_s):
             raise ValueError(f"exposures_s must be increasing, got {self.exposures_s}")
+        _distinct(self.exposures_s or [], "exposures_s")
         return self
 
 

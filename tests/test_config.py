@@ -129,3 +129,22 @@ def test_debug_shows_the_traceback_before_or_after_the_subcommand(tmp_path) -> N
                                                            "--debug"]):
         with pytest.raises(LumirigError):
             main(args)
+
+
+@pytest.mark.parametrize(("table", "key"), [
+    ('[turntable]\nangles_deg = [0.0, 90.0, 0.0]\n', "angles_deg"),
+    ('[turntable]\ncount = 2\n[lights]\nchannels = [1, 3, 1]\ncurrent_a = 0.5\n', "channels"),
+    ('[turntable]\ncount = 2\n[bracket]\nexposures_s = [0.01, 0.01]\n', "exposures_s"),
+])
+def test_a_plan_that_repeats_a_view_is_refused(cli, tmp_path: Path, table: str,
+                                               key: str) -> None:
+    base = {"lights": '[lights]\nchannels = [1]\ncurrent_a = 0.5\n',
+            "bracket": '[bracket]\nexposures_s = [0.01]\n'}
+    text = 'kind = "plan"\nname = "dup"\nparts = ["object"]\n' + table
+    for name, default in base.items():
+        if f"[{name}]" not in table:
+            text += default
+    path = tmp_path / "plan.toml"
+    path.write_text(text)
+    code, _, err = cli("config", "check", str(path))
+    assert code == 2 and key in err and "more than once" in err
