@@ -131,6 +131,7 @@ class CaptureDir:
     def __init__(self, root: Path) -> None:
         self.root = Path(root)
         self._writer: JournalWriter | None = None
+        self.rebound: list[str] = []  # config keys changed when an empty session was rebound
 
     @property
     def journal_path(self) -> Path:
@@ -142,7 +143,10 @@ class CaptureDir:
         """Start a new capture directory holding the resolved ``configs`` (name -> dict).
 
         An existing directory with the same configs is reopened; one with different configs
-        is refused, so nothing captured under other settings gets mixed in.
+        is refused, so nothing captured under other settings gets mixed in, unless nothing was
+        captured at all (no journaled shot, no raw file: a start that failed before its first
+        shot): that session is bound to the new configs, and :attr:`rebound` names what
+        changed.
         """
         root = Path(root)
         snapshot = {
@@ -151,25 +155,41 @@ class CaptureDir:
             "created": now_iso(),
             "configs": configs,
         }
+        how, changed = cls.binding(root, configs)
+        if how == "resume":
+            return cls(root)
+        root.mkdir(parents=True, exist_ok=True)
+        write_atomic(root / CAPTURE_FILE,
+                     json.dumps(snapshot, indent=2, sort_keys=True).encode() + b"\n")
+        fresh = cls(root)
+        fresh.rebound = changed
+        return fresh
+
+    @classmethod
+    def binding(cls, root: Path | str, configs: dict[str, Any]) -> tuple[str, list[str]]:
+        """What :meth:`create` would do with ``root``, without writing: ``("new", [])``,
+        ``("resume", [])`` or ``("rebind", changed keys)``; a directory it would refuse
+        raises :class:`CaptureDirError` with the reason."""
+        root = Path(root)
         path = root / CAPTURE_FILE
         if not path.exists() and ((root / JOURNAL_FILE).exists() or (root / "raw").exists()):
             raise CaptureDirError(f"{root}: has a journal or raw files but no {CAPTURE_FILE}: "
                                   "not a lumirig session, or damaged; use a new --out directory")
-        if path.exists():
-            found = cls.open(root).metadata()
-            wanted = json.loads(json.dumps(configs))
-            if found["configs"] != wanted:
-                changed = differences(found["configs"], wanted)
-                shown = ", ".join(changed[:6]) + (f" and {len(changed) - 6} more"
-                                                  if len(changed) > 6 else "")
-                raise CaptureDirError(
-                    f"{path}: the capture was started with other settings ({shown} differ); "
-                    "use a new --out directory or the original configs"
-                )
-            return cls(root)
-        root.mkdir(parents=True, exist_ok=True)
-        write_atomic(path, json.dumps(snapshot, indent=2, sort_keys=True).encode() + b"\n")
-        return cls(root)
+        if not path.exists():
+            return "new", []
+        found = cls.open(root).metadata()
+        wanted = json.loads(json.dumps(configs))
+        if found["configs"] == wanted:
+            return "resume", []
+        changed = differences(found["configs"], wanted)
+        if not cls(root).shots() and not any(p.is_file() for p in (root / "raw").rglob("*")):
+            return "rebind", changed
+        shown = ", ".join(changed[:6]) + (f" and {len(changed) - 6} more"
+                                          if len(changed) > 6 else "")
+        raise CaptureDirError(
+            f"{path}: the capture was started with other settings ({shown} differ); "
+            "use a new --out directory or the original configs"
+        )
 
     @classmethod
     def open(cls, root: Path | str) -> CaptureDir:

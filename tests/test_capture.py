@@ -459,3 +459,22 @@ def test_a_capture_and_a_dry_run_leave_no_temporary_folder(cli, tmp_path: Path) 
     assert spools() - before == set()
     assert not dead.exists() and alive.exists()  # a killed run's folder goes, a live one stays
     alive.rmdir()
+
+
+def test_a_dry_run_checks_out_as_a_capture_would(cli, tmp_path: Path) -> None:
+    rig = sim_rig_file(tmp_path, time_scale=200.0, scene=small_scene_file(tmp_path))
+    plan = plan_file(tmp_path, angles=1, channels=(1,), exposures=(0.004,))
+    out = tmp_path / "capture"
+    code, stdout, _ = cli("capture", str(rig), str(plan), "--out", str(out), "--dry-run")
+    assert code == 0 and "a new session" in stdout and not out.exists()
+    assert cli("capture", str(rig), str(plan), "--out", str(out))[0] == 0
+    code, stdout, _ = cli("capture", str(rig), str(plan), "--out", str(out), "--dry-run")
+    assert code == 0 and "resumes (1 shot journaled)" in stdout
+    (tmp_path / "other").mkdir()
+    other = plan_file(tmp_path / "other", angles=2, channels=(1,), exposures=(0.004,))
+    code, _, err = cli("capture", str(rig), str(other), "--out", str(out), "--dry-run")
+    assert code == 2 and "plan.turntable.count differ" in err
+    foreign = tmp_path / "foreign"
+    (foreign / "raw").mkdir(parents=True)
+    code, _, err = cli("capture", str(rig), str(plan), "--out", str(foreign), "--dry-run")
+    assert code == 2 and "not a lumirig session" in err

@@ -70,12 +70,28 @@ def test_journaled_file_is_never_overwritten(tmp_path: Path) -> None:
     assert (tmp_path / key.relpath()).read_bytes() == b"first"
 
 
-def test_reopening_with_other_configs_is_refused(tmp_path: Path) -> None:
-    CaptureDir.create(tmp_path, CONFIGS)
-    CaptureDir.create(tmp_path, json.loads(json.dumps(CONFIGS)))
+def test_reopening_with_other_configs_is_refused_once_a_shot_exists(tmp_path: Path) -> None:
+    cap = CaptureDir.create(tmp_path, CONFIGS)
+    assert CaptureDir.create(tmp_path, json.loads(json.dumps(CONFIGS))).rebound == []
+    shoot(cap, ShotKey("object", 0, 0, 0), b"raw")
+    cap.close()
     with pytest.raises(CaptureDirError,
                        match=r"other settings \(plan\.bracket, plan\.name differ\)"):
         CaptureDir.create(tmp_path, {"rig": {"name": "r"}, "plan": {"name": "q"}})
+
+
+def test_a_session_without_shots_takes_the_new_configs(tmp_path: Path) -> None:
+    """A start that failed before its first shot (a camera absent, a port mistyped) must not
+    hold the directory to the broken settings."""
+    CaptureDir.create(tmp_path, CONFIGS)
+    fixed = {"rig": {"name": "r2"}, "plan": CONFIGS["plan"]}
+    cap = CaptureDir.create(tmp_path, fixed)
+    assert cap.rebound == ["rig.name"]
+    assert json.loads((tmp_path / "capture.json").read_text())["configs"] == fixed
+    (tmp_path / "raw" / "object").mkdir(parents=True)
+    (tmp_path / "raw" / "object" / "a000_l00_e00.dng").write_bytes(b"unjournaled")
+    with pytest.raises(CaptureDirError, match="other settings"):
+        CaptureDir.create(tmp_path, CONFIGS)  # a raw file exists: something was taken
 
 
 def test_open_requires_a_capture_directory(tmp_path: Path) -> None:

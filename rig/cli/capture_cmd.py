@@ -108,6 +108,14 @@ def capture(
             else:
                 table.add_row("exposures", "checked when the camera is connected")
         table.add_row("LED currents", f"{plan.lights.current_a} A within every channel's limit")
+        how, changed = CaptureDir.binding(out, configs)  # refuses what a capture would
+        if how == "resume":
+            state = f"resumes ({_count(len(CaptureDir.open(out).shots()), 'shot')} journaled)"
+        elif how == "rebind":
+            state = f"an empty session, rebound to these settings ({', '.join(changed[:6])})"
+        else:
+            state = "a new session"
+        table.add_row("--out", state)
         console.print(table)
         return
     out.mkdir(parents=True, exist_ok=True)
@@ -122,6 +130,9 @@ def capture(
 def _capture(console, rig, rig_file, plan, plan_file, shots, out, configs) -> None:
     """The capture session proper, with the directory locked."""
     cap = CaptureDir.create(out, configs)
+    if cap.rebound:
+        console.print(f"{out}: no shot had been taken, so the session now uses the new "
+                      f"settings ({', '.join(cap.rebound[:6])} changed)")
     handler = _session_log(out)
     try:
         with build_devices(rig, rig_file) as dev:
