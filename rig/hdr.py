@@ -55,15 +55,19 @@ def read_raw(path: Path, exposure_s: float) -> Frame:
     """Decode a raw file with rawpy, keeping the file's own black and white levels."""
     import rawpy
 
-    with rawpy.imread(str(path)) as raw:
-        mosaic = raw.raw_image_visible.astype(np.float64)
-        colors = raw.raw_colors_visible
-        desc = raw.color_desc.decode()
-        black_per = np.asarray(raw.black_level_per_channel, dtype=np.float64)
-        black = black_per[colors]
-        cfa = np.array(["RGB".index(desc[c]) if desc[c] in "RGB" else 1
-                        for c in range(len(desc))])[colors]
-        return Frame(mosaic, exposure_s, black, float(raw.white_level), cfa)
+    try:
+        with rawpy.imread(str(path)) as raw:
+            mosaic = raw.raw_image_visible.astype(np.float64)
+            colors = raw.raw_colors_visible
+            desc = raw.color_desc.decode()
+            black_per = np.asarray(raw.black_level_per_channel, dtype=np.float64)
+            white = float(raw.white_level)
+    except rawpy.LibRawError as exc:
+        detail = exc.args[0].decode() if exc.args and isinstance(exc.args[0], bytes) else exc
+        raise CaptureDirError(f"{path}: not a readable raw file (LibRaw: {detail})") from None
+    cfa = np.array(["RGB".index(desc[c]) if desc[c] in "RGB" else 1
+                    for c in range(len(desc))])[colors]
+    return Frame(mosaic, exposure_s, black_per[colors], white, cfa)
 
 
 @dataclass(frozen=True)

@@ -17,6 +17,7 @@ from rig.configfile import load_config
 from rig.engine import Engine
 from rig.errors import CaptureDirError
 from rig.exr import read_exr
+from rig.journal import encode_line
 from rig.light import ScpiLight
 from rig.plan import plan_shots
 from rig.plan_config import PlanConfig
@@ -478,3 +479,32 @@ def test_a_dry_run_checks_out_as_a_capture_would(cli, tmp_path: Path) -> None:
     (foreign / "raw").mkdir(parents=True)
     code, _, err = cli("capture", str(rig), str(plan), "--out", str(foreign), "--dry-run")
     assert code == 2 and "not a lumirig session" in err
+
+
+def test_hdr_reports_a_raw_libraw_cannot_read_and_merges_the_other_views(
+        cli, tmp_path: Path) -> None:
+    """A camera that delivered a truncated file: its hash is the journal's, so only LibRaw
+    finds it out. One line naming it, exit 2, and every other view merged."""
+    import hashlib
+    import json
+
+    rig = sim_rig_file(tmp_path, time_scale=200.0, scene=small_scene_file(tmp_path))
+    plan = plan_file(tmp_path, angles=2, channels=(1,), exposures=(0.004,))
+    out = tmp_path / "capture"
+    assert cli("capture", str(rig), str(plan), "--out", str(out))[0] == 0
+    raw = out / "raw" / "object" / "a001_l00_e00.dng"
+    raw.write_bytes(raw.read_bytes()[:5000])
+    lines = []
+    for line in (out / "journal.jsonl").read_text().splitlines():
+        entry = json.loads(line)
+        entry.pop("crc32")
+        if entry.get("file") == "raw/object/a001_l00_e00.dng":
+            entry["sha256"] = hashlib.sha256(raw.read_bytes()).hexdigest()
+            entry["size_bytes"] = raw.stat().st_size
+        lines.append(encode_line(entry))
+    (out / "journal.jsonl").write_bytes(b"".join(lines))
+    code, _, err = cli("hdr", str(out))
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert "a001_l00_e00.dng: not a readable raw file (LibRaw" in err and "Traceback" not in err
+    assert (out / "hdr" / "object" / "a000_l00.exr").is_file()
+    assert not (out / "hdr" / "object" / "a001_l00.exr").exists()

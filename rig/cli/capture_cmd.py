@@ -17,7 +17,7 @@ from rig.capture_dir import CaptureDir
 from rig.cli.config_kinds import load_any
 from rig.cli.rig_factory import build_devices, camera_only, scene_snapshot
 from rig.engine import Engine
-from rig.errors import ConfigError
+from rig.errors import CaptureDirError, ConfigError
 from rig.lock_file import directory_lock
 from rig.operator import ConsoleOperator
 from rig.plan import plan_shots, plan_views, require_valid
@@ -230,14 +230,18 @@ def _hdr(cap: CaptureDir, capture_dir: Path, force: bool) -> None:
     complete = {v: r for v, r in brackets.items()
                 if v.part != "sensor" and len(r) == wanted(r)}
     merged = skipped = 0
+    failed: list[str] = []
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                   TimeRemainingColumn(), console=Console(soft_wrap=True)) as bar:
         task = bar.add_task("merging", total=len(complete))
         for view, records in complete.items():
-            if merge_view(cap, view, records, noise, force, rig_cfg.camera.shutter_rel):
-                merged += 1
-            else:
-                skipped += 1
+            try:  # a damaged raw stops its own view, not the others
+                if merge_view(cap, view, records, noise, force, rig_cfg.camera.shutter_rel):
+                    merged += 1
+                else:
+                    skipped += 1
+            except CaptureDirError as exc:
+                failed.append(str(exc))
             bar.advance(task)
     Console(soft_wrap=True).print(
         f"noise model: gain {noise.gain_dn_per_e:.4f} DN/e, read noise "
@@ -246,3 +250,7 @@ def _hdr(cap: CaptureDir, capture_dir: Path, force: bool) -> None:
         f"{_count(sum(v.part != 'sensor' for v in brackets) - len(complete), 'incomplete bracket')}"
         " left"
     )
+    if failed:
+        more = f" (and {len(failed) - 1} more views)" if len(failed) > 1 else ""
+        raise CaptureDirError(f"{failed[0]}{more}; those views were not merged: retake them "
+                              "(move the damaged raw files away and rerun lumirig capture)")
