@@ -2,9 +2,35 @@
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
+
+from rig.errors import DiskFullError
+
+FULL = (errno.ENOSPC, errno.EDQUOT)
+
+
+@contextmanager
+def removing_on_failure(tmp: Path, path: Path) -> Iterator[None]:
+    """Remove the temporary file ``tmp`` if the write of ``path`` fails, and turn a full
+    disk into a :class:`DiskFullError` naming ``path``."""
+    try:
+        yield
+    except BaseException as exc:
+        tmp.unlink(missing_ok=True)
+        if is_disk_full(exc):
+            raise DiskFullError(f"{path}: no space left on the device") from None
+        raise
+
+
+def is_disk_full(exc: BaseException) -> bool:
+    """Whether an exception says the device is full (some libraries lose the errno)."""
+    return isinstance(exc, DiskFullError) or (isinstance(exc, OSError) and exc.errno in FULL) \
+        or "No space left on device" in str(exc)
 
 
 def fsync_dir(path: Path) -> None:
@@ -31,12 +57,13 @@ def write_atomic(path: Path, data: bytes) -> str:
     """
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = temp_path(path)
-    with tmp.open("wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-    fsync_dir(path.parent)
+    with removing_on_failure(tmp, path):
+        with tmp.open("wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+        fsync_dir(path.parent)
     return hashlib.sha256(data).hexdigest()
 
 
@@ -58,7 +85,8 @@ def adopt_atomic(src: Path, path: Path) -> str:
     """
     path.parent.mkdir(parents=True, exist_ok=True)
     digest = sha256_file(src)
-    commit(src, path)
+    with removing_on_failure(src, path):
+        commit(src, path)
     return digest
 
 

@@ -19,3 +19,7 @@ class CaptureDirError(LumirigError):
 
 class JournalError(CaptureDirError):
     """A journal with a corrupt interior line or a duplicated shot."""
+
+
+class DiskFullError(LumirigError):
+    """A write that found no space left on the device (ENOSPC or a quota)."""

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from rig.atomic import commit, temp_path
+from rig.atomic import commit, removing_on_failure, temp_path
 from rig.errors import LumirigError
 
 METADATA_KEY = "lumirig"
@@ -32,8 +32,9 @@ def write_exr(path: Path, channels: dict[str, np.ndarray], metadata: dict[str, A
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = temp_path(path).with_suffix(".exr")
-    OpenEXR.File(header, data).write(str(tmp))
-    commit(tmp, path)
+    with removing_on_failure(tmp, path):
+        OpenEXR.File(header, data).write(str(tmp))
+        commit(tmp, path)
 
 
 def read_exr(path: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:

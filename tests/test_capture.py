@@ -508,3 +508,66 @@ def test_hdr_reports_a_raw_libraw_cannot_read_and_merges_the_other_views(
     assert "a001_l00_e00.dng: not a readable raw file (LibRaw" in err and "Traceback" not in err
     assert (out / "hdr" / "object" / "a000_l00.exr").is_file()
     assert not (out / "hdr" / "object" / "a001_l00.exr").exists()
+
+
+def _fail_fsync_after(monkeypatch, calls: int) -> None:
+    """From the ``calls``-th fsync on, the disk is full (ENOSPC), as on a real full disk."""
+    import errno
+    import os
+
+    real, count = os.fsync, [0]
+
+    def fsync(fd: int) -> None:
+        count[0] += 1
+        if count[0] >= calls:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real(fd)
+
+    monkeypatch.setattr(os, "fsync", fsync)
+
+
+def test_a_full_disk_mid_capture_is_one_message_and_the_resume_completes(
+        cli, tmp_path: Path, monkeypatch) -> None:
+    rig = sim_rig_file(tmp_path, time_scale=200.0, scene=small_scene_file(tmp_path))
+    plan = plan_file(tmp_path, angles=2, channels=(1, 2), exposures=(0.004,))
+    out = tmp_path / "capture"
+    with monkeypatch.context() as m:
+        _fail_fsync_after(m, 20)
+        code, _, err = cli("capture", str(rig), str(plan), "--out", str(out))
+    assert code == 2 and "no space left" in err.lower()
+    assert "journaled and safe; free space and rerun" in err
+    assert "Traceback" not in err and "Logging error" not in err
+    assert len([line for line in err.splitlines() if line.strip()]) <= 2
+    assert not list(out.rglob(".tmp-*"))
+    safe = len(CaptureDir.open(out).shots())
+    assert 0 < safe < 4
+    assert cli("capture", str(rig), str(plan), "--out", str(out))[0] == 0
+    assert len(CaptureDir.open(out).shots()) == 4 and CaptureDir.open(out).verify() == []
+
+
+def test_a_full_disk_during_hdr_is_one_message_and_leaves_no_temporary_file(
+        cli, tmp_path: Path, monkeypatch) -> None:
+    import errno
+
+    import rig.exr
+
+    rig_file = sim_rig_file(tmp_path, time_scale=200.0, scene=small_scene_file(tmp_path))
+    plan = plan_file(tmp_path, angles=2, channels=(1,), exposures=(0.004,))
+    out = tmp_path / "capture"
+    assert cli("capture", str(rig_file), str(plan), "--out", str(out))[0] == 0
+    real, count = rig.exr.commit, [0]
+
+    def commit(src, path):
+        count[0] += 1
+        if count[0] >= 2:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real(src, path)
+
+    with monkeypatch.context() as m:
+        m.setattr(rig.exr, "commit", commit)
+        code, _, err = cli("hdr", str(out))
+    assert code == 2 and "no space left on the device" in err and "rerun lumirig hdr" in err
+    assert len(err.strip().splitlines()) == 1
+    assert len(list((out / "hdr").rglob("*.exr"))) == 1
+    assert not list(out.rglob(".tmp-*"))
+    assert cli("hdr", str(out))[0] == 0 and len(list((out / "hdr").rglob("*.exr"))) == 2

@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import math
 import shutil
+import sys
 from pathlib import Path
 from typing import Annotated
 
@@ -13,11 +14,12 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
+from rig.atomic import is_disk_full
 from rig.capture_dir import CaptureDir
 from rig.cli.config_kinds import load_any
 from rig.cli.rig_factory import build_devices, camera_only, scene_snapshot
 from rig.engine import Engine
-from rig.errors import CaptureDirError, ConfigError
+from rig.errors import CaptureDirError, ConfigError, DiskFullError
 from rig.lock_file import directory_lock
 from rig.operator import ConsoleOperator
 from rig.plan import plan_shots, plan_views, require_valid
@@ -60,9 +62,22 @@ def _check_exposures(camera, plan: PlanConfig, plan_file: Path) -> None:
                 )
 
 
+class _SessionLogHandler(logging.FileHandler):
+    """The session log: a failed write (a full disk) must not fail the run or print a
+    traceback per record; the first failure is said once on stderr, then it stays quiet."""
+
+    failed = False
+
+    def handleError(self, record: logging.LogRecord) -> None:  # noqa: N802 (logging API)
+        if not self.failed:
+            self.failed = True
+            sys.stderr.write(f"warning: cannot write {self.baseFilename}; the session log "
+                             "stops here\n")
+
+
 def _session_log(out: Path) -> logging.Handler:
     (out / "log").mkdir(parents=True, exist_ok=True)
-    handler = logging.FileHandler(out / "log" / "session.log")
+    handler = _SessionLogHandler(out / "log" / "session.log")
     handler.setFormatter(logging.Formatter("%(asctime)s %(name)s %(levelname)s %(message)s"))
     handler.setLevel(logging.DEBUG)
     root = logging.getLogger("lumirig")
@@ -124,7 +139,15 @@ def capture(
         raise ConfigError(f"{out}: the session needs about {size / 1024**2:.0f} MiB, only "
                           f"{free / 1024**2:.0f} MiB are free")
     with directory_lock(out, "capture"):
-        _capture(console, rig, rig_file, plan, plan_file, shots, out, configs)
+        try:
+            _capture(console, rig, rig_file, plan, plan_file, shots, out, configs)
+        except (DiskFullError, OSError) as exc:
+            if not is_disk_full(exc):
+                raise
+            safe = len(CaptureDir.open(out).shots())
+            where = str(exc) if isinstance(exc, DiskFullError) else f"{out}: {exc.strerror}"
+            raise DiskFullError(f"{where}: {_count(safe, 'shot')} journaled and safe; free "
+                                "space and rerun the same command to resume") from None
 
 
 def _capture(console, rig, rig_file, plan, plan_file, shots, out, configs) -> None:
@@ -208,7 +231,14 @@ def hdr(
     """Merge every complete bracket of CAPTURE_DIR into hdr/<part>/a<AAA>_l<LL>.exr."""
     cap = CaptureDir.open(capture_dir)
     with directory_lock(capture_dir, "hdr"):
-        _hdr(cap, capture_dir, force)
+        try:
+            _hdr(cap, capture_dir, force)
+        except (DiskFullError, OSError) as exc:
+            if not is_disk_full(exc):
+                raise
+            where = str(exc) if isinstance(exc, DiskFullError) else f"{capture_dir}: {exc}"
+            raise DiskFullError(f"{where}; the views merged before it are kept: free space "
+                                "and rerun lumirig hdr") from None
 
 
 def _hdr(cap: CaptureDir, capture_dir: Path, force: bool) -> None:
