@@ -148,3 +148,20 @@ def test_a_plan_that_repeats_a_view_is_refused(cli, tmp_path: Path, table: str,
     path.write_text(text)
     code, _, err = cli("config", "check", str(path))
     assert code == 2 and key in err and "more than once" in err
+
+
+def test_a_rig_whose_scene_file_is_missing_is_invalid_and_json_says_so(cli,
+                                                                      tmp_path: Path) -> None:
+    import json
+
+    from tests.rigs import sim_rig_file
+
+    rig = sim_rig_file(tmp_path, scene=tmp_path / "gone.toml")
+    code, _, err = cli("config", "check", str(rig))
+    assert code == 2 and "simulation.scene: no such file" in err and "gone.toml" in err
+    code, out, _ = cli("config", "check", "--json", str(rig), str(CONFIGS / "rig" / "sim.toml"))
+    assert code == 2
+    doc = json.loads(out)
+    assert doc["valid"] is False
+    assert [f["valid"] for f in doc["files"]] == [False, True]
+    assert doc["files"][1]["kind"] == "rig" and "turntable" in doc["files"][1]["config"]
