@@ -14,9 +14,10 @@ M = TypeVar("M", bound=BaseModel)
 
 
 class StrictModel(BaseModel):
-    """Base of every config model: unknown keys and wrong types are errors, values are frozen."""
+    """Base of every config model: unknown keys, wrong types and NaN or infinite numbers are
+    errors, values are frozen."""
 
-    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, allow_inf_nan=False)
 
 
 def key_path(loc: tuple[str | int, ...]) -> str:

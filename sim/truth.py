@@ -109,7 +109,7 @@ def write_truth(scene: Scene, out: Path, angles_deg: list[float]) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     data = truth_dict(scene, angles_deg)
     path = out / "truth.json"
-    write_atomic(path, json.dumps(data, indent=1).encode() + b"\n")
+    write_atomic(path, json.dumps(data, indent=1, allow_nan=False).encode() + b"\n")
     write_atomic(out / "object.ply", scene.object_mesh.export(file_type="ply"))
     v = np.asarray(scene.object_mesh.vertices)
     arrays: dict[str, np.ndarray] = {"vertices_m": v, "region": scene.field.region(v)}

@@ -165,3 +165,14 @@ def test_a_rig_whose_scene_file_is_missing_is_invalid_and_json_says_so(cli,
     assert doc["valid"] is False
     assert [f["valid"] for f in doc["files"]] == [False, True]
     assert doc["files"][1]["kind"] == "rig" and "turntable" in doc["files"][1]["config"]
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "-inf"])
+def test_nan_and_infinity_are_refused_in_any_config(cli, tmp_path: Path, value: str) -> None:
+    """They would reach truth.json and calibration outputs as invalid JSON."""
+    path = tmp_path / "scene.toml"
+    path.write_text(f'kind = "scene"\nname = "s"\n[camera]\nfx = {value}\n'
+                    '[[object.materials]]\nfamily = "lafortune"\ndiffuse = [0.5, 0.5, 0.5]\n'
+                    'lobes = [{ cxy = [-1.0, -1.0, -1.0], cz = [1.0, 1.0, 1.0], n = 10.0 }]\n')
+    code, _, err = cli("config", "check", str(path))
+    assert code == 2 and "camera.fx" in err
