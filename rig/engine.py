@@ -69,6 +69,7 @@ class Engine:
         self._readback: dict[str, float] = {}
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="download")
         self._inflight: tuple[Shot, int, list[float] | None, Future] | None = None
+        self.retaken: dict[str, str] = {}  # raw file -> why it was taken again
 
     def pending(self, shots: list[Shot]) -> tuple[list[Shot], dict]:
         """Shots still to take (missing, or damaged on disk) and the damaged ones' attempts."""
@@ -83,6 +84,7 @@ class Engine:
         for record, why in self.capture.damaged():
             log.warning("will retake %s: %s", record.key.relpath(), why)
             damaged[record.key] = record.attempt + 1
+            self.retaken[record.key.relpath()] = why
         return damaged
 
     def run(self, shots: list[Shot], progress: Callable[[Progress], None] | None = None) -> int:
@@ -274,6 +276,7 @@ class Engine:
                                       "it is kept, rerun to resume") from None
                 log.warning("download of %s failed (%s); taking it again", shot.key.relpath(),
                             exc)
+                self.retaken[shot.key.relpath()] = f"download failed: {exc}"
                 self._angle = None
                 self._lit = None
                 self._take(shot, attempt, bracket)

@@ -188,8 +188,9 @@ def test_resume_refuses_changed_configs_and_retakes_damaged_files(cli, tmp_path:
     first = sorted((out / "raw").rglob("*.dng"))[0]
     original = first.read_bytes()
     first.write_bytes(b"corrupt")
-    code, _, err = cli("capture", str(rig), str(plan), "--out", str(out))
+    code, stdout, err = cli("capture", str(rig), str(plan), "--out", str(out))
     assert code == 0, err
+    assert f"1 shot taken again: {first.relative_to(out)} (" in stdout  # the console says so
     assert first.read_bytes() == original, "the damaged shot was retaken identically"
     assert CaptureDir.open(out).verify() == []
     other = plan_file(tmp_path, angles=2, channels=(2,), exposures=(0.004, 0.008))

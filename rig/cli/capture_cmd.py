@@ -204,6 +204,11 @@ def _capture(console, rig, rig_file, plan, plan_file, shots, out, configs) -> No
         handler.close()
     console.print(f"{out}: {_count(taken, 'shot')} taken this run, "
                   f"{len(CaptureDir.open(out).shots())} journaled in all")
+    if engine.retaken:
+        shown = "; ".join(f"{f} ({why})" for f, why in list(engine.retaken.items())[:5])
+        more = f"; and {len(engine.retaken) - 5} more" if len(engine.retaken) > 5 else ""
+        console.print(f"{_count(len(engine.retaken), 'shot')} taken again: {shown}{more} "
+                      "(details in log/session.log)")
 
 
 def _count(n: int, noun: str) -> str:
