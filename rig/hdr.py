@@ -171,6 +171,11 @@ def merge_view(capture: CaptureDir, view: ViewKey, records: list[ShotRecord],
         _, meta = read_exr(out)
         if meta.get("raw_sha256") == hashes and meta.get("noise_model") == noise_meta and \
                 meta.get("shutter_rel") == shutter_rel:
+            gone = [r.file for r in records if not (capture.root / r.file).is_file()
+                    or (capture.root / r.file).stat().st_size != r.size_bytes]
+            if gone:  # the merged view stays valid, but the session has lost its raw data
+                raise CaptureDirError(f"{capture.root / gone[0]}: missing or changed since "
+                                      f"it was merged into {out.name} (kept)")
             return False
     problems = capture.verify(records)
     if problems:

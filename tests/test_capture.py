@@ -572,3 +572,30 @@ def test_a_full_disk_during_hdr_is_one_message_and_leaves_no_temporary_file(
     assert len(list((out / "hdr").rglob("*.exr"))) == 1
     assert not list(out.rglob(".tmp-*"))
     assert cli("hdr", str(out))[0] == 0 and len(list((out / "hdr").rglob("*.exr"))) == 2
+
+
+def test_hdr_tells_what_is_left_and_a_raw_gone_from_a_merged_view(cli, tmp_path: Path) -> None:
+    rig = sim_rig_file(tmp_path, time_scale=200.0, scene=small_scene_file(tmp_path))
+    small = plan_file(tmp_path, angles=2, channels=(1,), exposures=(0.004,))
+    out = tmp_path / "capture"
+    assert cli("capture", str(rig), str(small), "--out", str(out))[0] == 0
+    code, stdout, _ = cli("hdr", str(out))
+    assert code == 0 and "2 views merged, 0 up to date; every planned view captured" in stdout
+    (out / "raw" / "object" / "a001_l00_e00.dng").unlink()
+    code, stdout, err = cli("hdr", str(out))
+    assert code == 2 and "a001_l00_e00.dng: missing or changed since it was merged" in err
+    assert (out / "hdr" / "object" / "a001_l00.exr").is_file()
+    assert "1 up to date" in stdout
+
+
+def test_hdr_of_a_partial_session_counts_the_views_not_captured(cli, tmp_path: Path) -> None:
+    rig = sim_rig_file(tmp_path, time_scale=200.0, scene=small_scene_file(tmp_path))
+    plan = plan_file(tmp_path, angles=2, channels=(1,), exposures=(0.004, 0.008))
+    out = tmp_path / "capture"
+    assert cli("capture", str(rig), str(plan), "--out", str(out))[0] == 0
+    lines = (out / "journal.jsonl").read_bytes().splitlines(keepends=True)
+    (out / "journal.jsonl").write_bytes(b"".join(lines[:1]))  # as if it stopped after one
+    code, stdout, _ = cli("hdr", str(out))
+    assert code == 0
+    assert "0 views merged, 0 up to date; 1 incomplete bracket and 1 view not captured yet" \
+        in stdout

@@ -278,12 +278,18 @@ def _hdr(cap: CaptureDir, capture_dir: Path, force: bool) -> None:
             except CaptureDirError as exc:
                 failed.append(str(exc))
             bar.advance(task)
+    planned = {(s.key.part, s.key.angle, s.key.light) for s in plan_shots(plan)
+               if s.key.part != "sensor"}
+    begun = {(v.part, v.angle, v.light) for v in brackets if v.part != "sensor"}
+    incomplete = len(begun) - len(complete)
+    not_started = len(planned - begun)
+    left = (f"{_count(incomplete, 'incomplete bracket')} and {_count(not_started, 'view')} "
+            "not captured yet (rerun lumirig capture to finish)") if incomplete or not_started \
+        else "every planned view captured"
     Console(soft_wrap=True).print(
         f"noise model: gain {noise.gain_dn_per_e:.4f} DN/e, read noise "
         f"{noise.read_noise_dn:.3f} DN ({source})\n"
-        f"{capture_dir}: {_count(merged, 'view')} merged, {skipped} up to date, "
-        f"{_count(sum(v.part != 'sensor' for v in brackets) - len(complete), 'incomplete bracket')}"
-        " left"
+        f"{capture_dir}: {_count(merged, 'view')} merged, {skipped} up to date; {left}"
     )
     if failed:
         more = f" (and {len(failed) - 1} more views)" if len(failed) > 1 else ""
