@@ -15,6 +15,7 @@ import pytest
 from rig.errors import JournalError
 from rig.journal import JournalWriter, encode_line, scan
 from tests.conftest import ROOT
+from tests.journal_child import SHORT, payload
 
 
 def key(entry: dict) -> int:
@@ -94,11 +95,48 @@ def test_writer_refuses_a_second_entry_for_a_key(tmp_path: Path) -> None:
     assert len(scan(path, key).entries) == 1
 
 
-def run_child(path: Path, start: int, stop: int) -> subprocess.Popen[str]:
+def run_child(path: Path, start: int, stop: int, *mode: str) -> subprocess.Popen[str]:
     return subprocess.Popen(
-        [sys.executable, "-m", "tests.journal_child", str(path), str(start), str(stop)],
+        [sys.executable, "-m", "tests.journal_child", str(path), str(start), str(stop), *mode],
         stdout=subprocess.PIPE, cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)), text=True,
     )
+
+
+def test_sigkill_in_the_middle_of_a_line_tears_it_and_the_resume_cuts_it(
+        tmp_path: Path) -> None:
+    """Lines written in two parts, kills at random moments: some kills land between the
+    parts (counted); the torn fragment is ignored, and the next run cuts it before it
+    appends, also when what it appends is shorter than the fragment."""
+    path = tmp_path / "j.jsonl"
+    rng = random.Random(99)
+    torn = 0
+    acknowledged: set[int] = set()
+    for kill in range(40):
+        start = len(scan(path, key).entries)
+        child = run_child(path, start, 10**9, "torn")
+        time.sleep(rng.uniform(0.25, 0.6))
+        child.send_signal(signal.SIGKILL)
+        out, _ = child.communicate(timeout=60)
+        acknowledged |= {int(x) for x in out.split()}
+        found = scan(path, key)
+        indices = [e["i"] for e in found.entries]
+        assert indices == list(range(len(indices))) and acknowledged <= set(indices)
+        torn += found.torn_bytes > 0
+        n = len(indices)
+        short = encode_line({"i": n, "payload": SHORT, "sq": n * n})
+        if kill >= 15 and found.torn_bytes > len(short):
+            break
+    else:
+        pytest.fail("no kill left a torn fragment longer than a short entry")
+    assert torn >= 4, f"only {torn} kills tore a line"
+    done = len(found.entries)
+    child = run_child(path, done, done + 1, "short")  # one line, shorter than the fragment
+    child.communicate(timeout=60)
+    assert child.returncode == 0
+    entries = scan(path, key).entries
+    assert [e["i"] for e in entries] == list(range(done + 1))
+    assert all(e["payload"] == (payload(e["i"]) if e["i"] < done else SHORT) for e in entries)
+    assert path.read_bytes().endswith(b"\n") and scan(path, key).torn_bytes == 0
 
 
 def test_sigkill_while_appending_never_loses_or_tears_an_entry(tmp_path: Path) -> None:
@@ -118,7 +156,8 @@ def test_sigkill_while_appending_never_loses_or_tears_an_entry(tmp_path: Path) -
         indices = [e["i"] for e in entries]
         assert indices == list(range(len(indices))), "entries must be a gap-free prefix"
         assert acknowledged <= set(indices), "an acknowledged entry was lost"
-        assert all(e == {"i": e["i"], "payload": "x" * 300, "sq": e["i"] ** 2} for e in entries)
+        assert all(e == {"i": e["i"], "payload": payload(e["i"]), "sq": e["i"] ** 2}
+               for e in entries)
     done = len(scan(path, key).entries)
     assert done > 0
     child = run_child(path, done, done + 50)
