@@ -10,7 +10,6 @@ write is never replaced.
 from __future__ import annotations
 
 import hashlib
-import io
 import json
 import logging
 import time
@@ -311,8 +310,7 @@ def _old_exr_meta(path: Path) -> dict[str, Any] | None:
 
 def _textures(config: ReconstructConfig, mesh, lumitexels: Lumitexels, pj_path: Path,
               bs_path: Path, out: Path, stamp: dict[str, Any]) -> dict[str, Any]:
-    from PIL import Image
-
+    from reconstruct.picture import png_bytes
     from reconstruct.textures import (
         Atlas,
         base_colour_image,
@@ -345,9 +343,7 @@ def _textures(config: ReconstructConfig, mesh, lumitexels: Lumitexels, pj_path: 
         "config": config.model_dump(mode="json"), "stamp": stamp, "summary": summary,
         "layout": "row 0 is v = 1 (top), column 0 is u = 0; see docs/formats.md"})
     image = base_colour_image(maps)
-    png = io.BytesIO()
-    Image.fromarray(image).save(png, format="PNG")
-    write_atomic(out / BASE_COLOUR, png.getvalue())
+    write_atomic(out / BASE_COLOUR, png_bytes(image))
     glb = textured_mesh(mesh, atlas, image).export(file_type="glb")
     write_atomic(out / GLB, glb)
     return summary

@@ -3,7 +3,6 @@ EXR (HDR units) and tone-mapped PNG, beside the captured image where there is on
 
 from __future__ import annotations
 
-import io
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -12,8 +11,9 @@ import numpy as np
 
 from reconstruct.inputs import load_inputs
 from reconstruct.lumitexels import Lumitexels
+from reconstruct.picture import png_bytes, srgb8
 from reconstruct.reconstruction import BASES, LUMITEXELS, PROJECTION, load_mesh
-from reconstruct.rendering import Reconstruction, render, tone_map
+from reconstruct.rendering import Reconstruction, render
 from rig import __version__
 from rig.atomic import write_atomic
 from rig.errors import LumirigError
@@ -66,22 +66,14 @@ def render_view(out: Path, view: str, light: int) -> Rendered:
     white = float(np.percentile(captured[rendering.on_object], 99.5)) \
         if rendering.on_object.any() else 1.0
     png = target / f"{stem}.png"
-    write_atomic(png, _png(tone_map(rendering.rgb, white)))
+    write_atomic(png, png_bytes(srgb8(rendering.rgb, white)))
     both = rendering.known & (channels["saturated"] == 0)
     d = (rendering.rgb - captured)[both]
     rms = float(np.sqrt((d**2).mean())) if len(d) else None
     error = np.abs(rendering.rgb - captured).sum(axis=2) * both
-    panel = np.concatenate([tone_map(captured, white), tone_map(rendering.rgb, white),
-                            tone_map(np.repeat(error[..., None], 3, axis=2),
+    panel = np.concatenate([srgb8(captured, white), srgb8(rendering.rgb, white),
+                            srgb8(np.repeat(error[..., None], 3, axis=2),
                                      max(white * 0.25, 1e-30))], axis=1)
     compare = target / f"{stem}_compare.png"
-    write_atomic(compare, _png(panel))
+    write_atomic(compare, png_bytes(panel))
     return Rendered(exr, png, compare, rms)
-
-
-def _png(image: np.ndarray) -> bytes:
-    from PIL import Image
-
-    buffer = io.BytesIO()
-    Image.fromarray(image).save(buffer, format="PNG")
-    return buffer.getvalue()

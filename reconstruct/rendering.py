@@ -87,10 +87,3 @@ def render(mesh: trimesh.Trimesh, rec: Reconstruction, camera: Camera,
     on_object = np.zeros(h * w_, dtype=bool)
     on_object[pixel] = True
     return Rendering(rgb.reshape(h, w_, 3), known.reshape(h, w_), on_object.reshape(h, w_))
-
-
-def tone_map(rgb: np.ndarray, white: float) -> np.ndarray:
-    """8-bit sRGB (H, W, 3) of linear ``rgb`` with ``white`` mapped to 1."""
-    x = np.clip(rgb / max(white, 1e-30), 0.0, 1.0)
-    srgb = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
-    return np.round(srgb * 255).astype(np.uint8)

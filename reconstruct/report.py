@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from reconstruct.picture import png_bytes
 from rig import __version__
 from rig.atomic import write_atomic
 
@@ -30,14 +31,6 @@ COLUMNS = ["T", "V", "L", "R", "C", "B", "one_rms", "c_rms", "p_rms", "f_rms"]
 HEADERS = ["T", "V", "L", "R", "C", "B", "1-RMS", "C-RMS", "P-RMS", "F-RMS"]
 CLUSTER_COLOURS = np.array([[230, 159, 0], [86, 180, 233], [0, 158, 115], [240, 228, 66],
                             [0, 114, 178], [213, 94, 0], [204, 121, 167], [120, 120, 120]])
-
-
-def _png(image: np.ndarray) -> bytes:
-    from PIL import Image
-
-    buffer = io.BytesIO()
-    Image.fromarray(image).save(buffer, format="PNG")
-    return buffer.getvalue()
 
 
 def cluster_map(cluster: np.ndarray) -> np.ndarray:
@@ -127,7 +120,7 @@ def write_report(out: Path, summary: dict[str, Any], config: dict[str, Any],
                    for r in doc["table"])
     pictures = [_img((out / "base_colour.png").read_bytes(),
                      "diffuse albedo over the UV atlas (magenta: no view saw it)"),
-                _img(_png(cluster_map(channels["cluster"])), "cluster membership"),
+                _img(png_bytes(cluster_map(channels["cluster"])), "cluster membership"),
                 _img(lobe_plot(bases), "each cluster's BRDF in the plane of incidence, light "
                                        "at 30 deg (solid) and 60 deg (dashed)")]
     pictures += [_img(p.read_bytes(), f"{n}: captured | rendered | error x4"

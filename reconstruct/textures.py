@@ -17,6 +17,7 @@ import numpy as np
 import trimesh
 
 from reconstruct.lafortune import Lafortune
+from reconstruct.picture import srgb8
 from reconstruct.rasterize import Part, Rasterizer
 
 GAP = 3.0
@@ -148,11 +149,9 @@ def texture_maps(t: Texels, lumitexel_of: np.ndarray, labels: np.ndarray,
 
 def base_colour_image(maps: dict[str, np.ndarray]) -> np.ndarray:
     """An 8-bit sRGB image (size, size, 3) of the diffuse albedo, magenta where unknown."""
-    linear = np.clip(maps["diffuse"], 0.0, 1.0)
-    srgb = np.where(linear <= 0.0031308, 12.92 * linear,
-                    1.055 * np.power(linear, 1 / 2.4) - 0.055)
-    srgb[maps["unknown_on_mesh"]] = UNKNOWN_RGB
-    return np.round(srgb * 255).astype(np.uint8)
+    image = srgb8(maps["diffuse"])
+    image[maps["unknown_on_mesh"]] = np.round(np.array(UNKNOWN_RGB) * 255).astype(np.uint8)
+    return image
 
 
 def textured_mesh(mesh: trimesh.Trimesh, atlas: Atlas, image: np.ndarray) -> trimesh.Trimesh:
