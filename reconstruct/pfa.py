@@ -1,7 +1,9 @@
 """Principal function analysis (Lensch et al., 6): refine a cluster's basis BRDFs.
 
-Alternate until the error stops falling: project the lumitexels onto the basis (weights
-``t``), then fit every basis BRDF but the first (the cluster's own, which lumitexels with too
+Alternate until the error stops falling (or a basis BRDF's peak over the whole hemisphere
+would grow beyond ``PEAK_GROWTH`` times the initial basis's: samples do not hold a lobe where
+none looked): project the lumitexels onto the basis (weights ``t``), then fit every basis BRDF
+but the first (the cluster's own, which lumitexels with too
 few samples fall back to) at once by Levenberg-Marquardt with the weights held, the model of
 a sample being ``sum_k t_k f_k``. One Ceres cost per colour channel carries all the
 samples, with one parameter block per basis BRDF (the error's s must be 1: the channels are
@@ -16,6 +18,7 @@ import numpy as np
 import pyceres
 
 from reconstruct.brdf_error import ErrorMetric
+from reconstruct.directions import direction_pairs
 from reconstruct.fit import ChannelCost, bounds, channel_indices
 from reconstruct.lafortune import reflectance
 from reconstruct.lumitexels import Samples
@@ -100,6 +103,16 @@ class Refined:
     rounds: int
 
 
+PEAK_GROWTH = 3.0
+
+
+def peak(basis: np.ndarray) -> float:
+    """The largest f_r cos(theta_i) (1/sr) of any basis BRDF over the fixed direction pairs:
+    refining a basis on samples may grow a lobe without bound where no sample looked."""
+    cos = direction_pairs(24, max_deg=85.0)
+    return float(max(reflectance(a, *cos).max() for a in basis))
+
+
 def projection_error(basis: np.ndarray, samples: Samples, n: int, metric: ErrorMetric,
                      weighted: bool = True, prior: float = 0.0) -> float:
     """The summed error of ``n`` lumitexels' samples projected onto ``basis``: weighted as
@@ -127,10 +140,13 @@ def pfa(basis: np.ndarray, samples: Samples, n: int, metric: ErrorMetric,
         raise ValueError("PFA needs the error's intensity weight s = 1")
     t = project_samples(basis, samples, n, metric, prior)
     first = best = _error(basis, samples, t, metric)
+    ceiling = PEAK_GROWTH * peak(basis)
     rounds = 0
     while rounds < max_rounds:
         rounds += 1
         candidate = refine_basis(basis, samples, t, metric)
+        if peak(candidate) > ceiling:  # a lobe grown huge where no sample looked
+            break
         t_new = project_samples(candidate, samples, n, metric, prior)
         err = _error(candidate, samples, t_new, metric)
         if err >= best * (1 - min_gain):

@@ -67,3 +67,26 @@ def cluster_errors(params: np.ndarray, labels: np.ndarray, positions: np.ndarray
         errors.append(float(np.abs(fit_f - true_f).sum() / true_f.sum()))
     return {"mapping": mapping.tolist(), "ari": float(ari), "table": table.tolist(),
             "brdf_err_rel": errors}
+
+
+def lumitexel_brdf_errors(positions: np.ndarray, labels: np.ndarray, weights: np.ndarray,
+                          bases: np.ndarray, field: MaterialField, count: int = 2000,
+                          seed: int = 0) -> dict[str, Any]:
+    """Each lumitexel's own reconstructed BRDF (its weights over its cluster's basis)
+    against the truth at its position: the relative L1 distance of f_r cos over
+    :func:`direction_pairs`, for ``count`` lumitexels drawn at random; median and 90th
+    percentile."""
+    cos = direction_pairs(20)
+    known = np.nonzero(labels >= 0)[0]
+    pick = np.random.default_rng(seed).choice(known, min(count, len(known)), replace=False)
+    region = field.region(positions[pick])
+    errors = np.empty(len(pick))
+    for n, (i, m) in enumerate(zip(pick, region, strict=True)):
+        truth = field.params(int(m), positions[[i]])
+        one = type(truth)(*(np.asarray(getattr(truth, f))[0] for f in vars(truth)))
+        true_f = one.eval(*cos) * cos[0][:, None]
+        fit_f = sum(w * reflectance(a, *cos) for w, a in zip(weights[i], bases[labels[i]],
+                                                             strict=True))
+        errors[n] = np.abs(fit_f - true_f).sum() / true_f.sum()
+    return {"lumitexels": len(pick), "median": float(np.median(errors)),
+            "p90": float(np.percentile(errors, 90))}

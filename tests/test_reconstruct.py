@@ -23,7 +23,7 @@ from reconstruct.reconstruction import run
 from reconstruct.relight import predict
 from reconstruct.textures import Atlas, texels
 from rig.exr import read_exr
-from sim.reconstruction_errors import cluster_errors
+from sim.reconstruction_errors import cluster_errors, lumitexel_brdf_errors
 from sim.relight_errors import relight_errors
 from sim.truth import material_field
 from tests.materials_scene import capture_three_materials
@@ -219,6 +219,23 @@ def test_projection_and_pfa_lower_the_error_in_the_seeds_order(reconstruction) -
     assert projection["weights"].shape == (s["L"], CONFIG.projection.basis_size)
     assert np.all(projection["weights"] >= 0)
     assert all(p["error_after"] <= p["error_before"] for p in bases["pfa"])
+
+
+def test_projection_follows_the_variation_within_each_material(capture: Path,
+                                                                reconstruction) -> None:
+    """Per lumitexel, its projected BRDF is nearer the truth at its point than its cluster's
+    BRDF is (the truth varies by 10% within each material)."""
+    lt = Lumitexels.load(reconstruction.lumitexels)
+    projection = np.load(reconstruction.projection)
+    bases = np.array(json.loads(reconstruction.bases.read_text())["bases"])
+    field = material_field(_truth(capture))
+    own = lumitexel_brdf_errors(lt.position, projection["labels"], projection["weights"],
+                                bases, field)
+    plain = np.zeros_like(projection["weights"])
+    plain[:, 0] = 1.0
+    cluster = lumitexel_brdf_errors(lt.position, projection["labels"], plain, bases, field)
+    assert own["median"] < 0.8 * cluster["median"], (own, cluster)
+    assert own["median"] < 0.04
 
 
 def test_held_out_relighting_is_within_twice_the_noise_floor(capture: Path,

@@ -25,7 +25,7 @@ from rig.cli import capture_cmd
 from rig.cli.config_kinds import load_any
 from rig.exr import read_exr
 from sim.calibration_errors import calibration_errors
-from sim.reconstruction_errors import cluster_errors
+from sim.reconstruction_errors import cluster_errors, lumitexel_brdf_errors
 from sim.relight_errors import relight_errors
 from sim.truth import material_field
 
@@ -134,11 +134,17 @@ def demo(
                   f"{summary['f_rms']:.4f} (1/sr)",
                   f"P-RMS / C-RMS {summary['p_rms'] / summary['c_rms']:.2f} (the seed's bird: "
                   "0.62)")
+    projection = np.load(rec.projection)
+    bases = np.array(json.loads(rec.bases.read_text())["bases"])
+    own = lumitexel_brdf_errors(lumitexels, projection["labels"], projection["weights"],
+                                bases, material_field(truth))
+    table.add_row("reconstruction: BRDF per lumitexel",
+                  f"{own['lumitexels']} lumitexels drawn at random",
+                  f"median {own['median'] * 100:.1f}% off the truth at their point, 90th "
+                  f"percentile {own['p90'] * 100:.1f}%")
     relit = None
     if summary.get("heldout_samples"):
         heldout = Lumitexels.load(rec.lumitexels.parent / "heldout.npz")
-        projection = np.load(rec.projection)
-        bases = np.array(json.loads(rec.bases.read_text())["bases"])
         predicted, known = predict(heldout, projection["labels"], projection["weights"], bases)
         relit = relight_errors(out, heldout, predicted, known)
         table.add_row("reconstruction: relighting",
@@ -170,6 +176,7 @@ def demo(
             "heldout_rms_vs_captured": summary.get("heldout_rms"),
             "noise_floor_rms": None if relit is None else relit["noise_floor_rms"],
             "cluster_ari": rec_err["ari"], "brdf_err_rel": rec_err["brdf_err_rel"],
+            "brdf_err_lumitexel_median": own["median"], "brdf_err_lumitexel_p90": own["p90"],
             "details": summary,
         },
     }
