@@ -284,14 +284,15 @@ def _project(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
 def _report(out: Path, summary: dict[str, Any], config: ReconstructConfig, inputs) -> None:
     """Render the held-out images (or the first image, when none is held out) beside their
     captures, and write report.json and report.html."""
-    from reconstruct.relit_views import render_view
+    from reconstruct.relit_views import Relightable, render_view
     from reconstruct.report import write_report
 
     names = summary.get("heldout_views") or [inputs.images[0].path.name]
+    source = Relightable.load(out, inputs)
     renders = []
     for name in names[:4]:
         view, light = f"object/{name[:4]}", int(name.split("_l")[1][:2])
-        rendered = render_view(out, view, light)
+        rendered = render_view(source, view, light)
         renders.append((f"{view}, LED {light}", rendered.compare, rendered.rms_vs_captured))
     write_report(out, summary, config.model_dump(mode="json"), renders)
 

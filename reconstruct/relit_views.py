@@ -9,11 +9,12 @@ from pathlib import Path
 
 import numpy as np
 
-from reconstruct.inputs import load_inputs
-from reconstruct.lumitexels import Lumitexels
+from reconstruct.gbuffer import SampleRays
+from reconstruct.inputs import Inputs, load_inputs
 from reconstruct.picture import png_bytes, srgb8
 from reconstruct.reconstruction import BASES, LUMITEXELS, PROJECTION, load_mesh
 from reconstruct.rendering import Reconstruction, render
+from reconstruct.resample import ObjectScene
 from rig import __version__
 from rig.atomic import write_atomic
 from rig.errors import LumirigError
@@ -22,23 +23,50 @@ from rig.exr import read_exr, write_exr
 
 @dataclass(frozen=True)
 class Rendered:
-    """The files written, and the RMS against the captured image (DN/s) where there is one
-    (pixels known in both, unsaturated)."""
+    """The files written, and the RMS against the captured image (DN/s) over the pixels
+    known in both and unsaturated (None where there are none)."""
 
     exr: Path
     png: Path
-    compare: Path | None
+    compare: Path
     rms_vs_captured: float | None
 
 
-def render_view(out: Path, view: str, light: int) -> Rendered:
-    """Render the reconstruction in ``out`` for calibrated ``view`` (``object/aAAA``) and
-    the plan's LED index ``light``; files go to ``out/renders/``."""
+@dataclass(frozen=True)
+class Relightable:
+    """A reconstruction ready to render, loaded once for any number of views: its output
+    directory, inputs (calibration and HDR images), the rasterized mesh and occluders, the
+    camera's pixel-centre rays and the per-lumitexel BRDFs."""
 
-    out = Path(out)
-    meta = Lumitexels.load(out / LUMITEXELS).meta
-    capture = Path(meta["capture"])
-    inputs = load_inputs(capture, Path(meta["stamp"]["inputs"]["calibration"]))
+    out: Path
+    inputs: Inputs
+    scene: ObjectScene
+    rays: SampleRays
+    rec: Reconstruction
+
+    @classmethod
+    def load(cls, out: Path, inputs: Inputs | None = None) -> Relightable:
+        """Read the outputs of ``lumirig reconstruct`` in ``out`` (``inputs``: the ones
+        reconstruction already loaded; else read again from the capture and calibration
+        recorded in the lumitexels)."""
+        out = Path(out)
+        with np.load(out / LUMITEXELS) as data:
+            meta = json.loads(str(data["meta_json"]))
+            positions = data["position"]
+        if inputs is None:
+            inputs = load_inputs(Path(meta["capture"]),
+                                 Path(meta["stamp"]["inputs"]["calibration"]))
+        projection = np.load(out / PROJECTION)
+        rec = Reconstruction(positions, projection["labels"], projection["weights"],
+                             np.array(json.loads((out / BASES).read_text())["bases"]))
+        return cls(out, inputs, ObjectScene(load_mesh(Path(meta["mesh"])), inputs.occluders),
+                   SampleRays.build(inputs.camera, 1), rec)
+
+
+def render_view(source: Relightable, view: str, light: int) -> Rendered:
+    """Render ``source`` for calibrated ``view`` (``object/aAAA``) and the plan's LED index
+    ``light``; files go to ``renders/`` in its output directory."""
+    inputs = source.inputs
     names = [name for name, _ in inputs.views]
     if view not in names:
         raise LumirigError(f"--view: expected one of {', '.join(names)}, found {view!r}")
@@ -49,12 +77,9 @@ def render_view(out: Path, view: str, light: int) -> Rendered:
     if image is None:
         raise LumirigError(f"--light: expected one of {lights} (LEDs with a calibrated "
                            f"position and scale, captured at {view}), found {light}")
-    projection = np.load(out / PROJECTION)
-    rec = Reconstruction(np.load(out / LUMITEXELS)["position"], projection["labels"],
-                         projection["weights"],
-                         np.array(json.loads((out / BASES).read_text())["bases"]))
-    rendering = render(load_mesh(Path(meta["mesh"])), rec, inputs.camera, pose,
-                       image.light_object_m, image.scale, inputs.occluders)
+    rendering = render(source.scene, source.rays, source.rec, pose, image.light_object_m,
+                       image.scale)
+    out = source.out
     stem = f"{view.replace('/', '_')}_l{light:02d}"
     target = out / "renders"
     exr = target / f"{stem}.exr"

@@ -12,9 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import trimesh
 
-from reconstruct.camera import Camera
 from reconstruct.gbuffer import SampleRays, render_gbuffer
 from reconstruct.lafortune import reflectance
 from reconstruct.resample import ObjectScene
@@ -43,14 +41,13 @@ class Rendering:
     on_object: np.ndarray
 
 
-def render(mesh: trimesh.Trimesh, rec: Reconstruction, camera: Camera,
+def render(scene: ObjectScene, rays: SampleRays, rec: Reconstruction,
            cam_from_object: np.ndarray, light_object_m: np.ndarray, scale: np.ndarray,
-           occluders: list[tuple[np.ndarray, float]], shadow_px: int = 2048,
-           shadow_bias_m: float = 0.0005) -> Rendering:
-    """Render the object seen from ``cam_from_object`` (4, 4), lit by an LED at
-    ``light_object_m`` (3,) with radiometric scale ``scale`` (3,)."""
-    scene = ObjectScene(mesh, occluders)
-    rays = SampleRays.build(camera, 1)
+           shadow_px: int = 2048, shadow_bias_m: float = 0.0005) -> Rendering:
+    """Render the object of ``scene`` (mesh and occluders) through the pixel-centre ``rays``
+    of a camera at ``cam_from_object`` (4, 4), lit by an LED at ``light_object_m`` (3,) with
+    radiometric scale ``scale`` (3,)."""
+    camera = rays.camera
     gb = render_gbuffer(rays, scene.rasterizer, scene.world, cam_from_object,
                         [np.eye(4)] * len(scene.parts))
     on = gb.face < scene.n_faces

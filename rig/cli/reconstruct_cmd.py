@@ -79,11 +79,11 @@ def render(
 ) -> None:
     """Render the reconstructed object under a calibrated view and LED (EXR in the HDR
     images' units, tone-mapped PNG, and captured | rendered | error side by side)."""
-    from reconstruct.relit_views import render_view
+    from reconstruct.relit_views import Relightable, render_view
 
     console = Console(soft_wrap=True)
     with console.status(f"rendering {view} under LED {light}"):
-        rendered = render_view(out, view, light)
+        rendered = render_view(Relightable.load(out), view, light)
     console.print(f"{rendered.exr}\n{rendered.png}\n{rendered.compare}")
     if rendered.rms_vs_captured is not None:
         console.print(f"RMS against the captured image: {rendered.rms_vs_captured:.4g} DN/s")
