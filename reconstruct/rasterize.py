@@ -146,5 +146,7 @@ class Rasterizer:
     ) -> np.ndarray:
         """Linear camera z in metres per pixel (H, W) float32, 0 where nothing is hit."""
         self._setup(K, cam_from_world, width, height, poses, znear, zfar)
-        flags = self._pr.RenderFlags.DEPTH_ONLY | self._pr.RenderFlags.SKIP_CULL_FACES
-        return _shared_renderer(width, height).render(self.scene, flags=flags)
+        # Not DEPTH_ONLY: pyrender 0.1.45 culls back faces in that pass whatever the flags and
+        # the material say, so triangles wound away from the camera would be missing.
+        flags = self._pr.RenderFlags.FLAT | self._pr.RenderFlags.SKIP_CULL_FACES
+        return _shared_renderer(width, height).render(self.scene, flags=flags)[1]

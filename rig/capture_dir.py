@@ -71,7 +71,9 @@ class ShotRecord:
     ``exposure_s`` is the exposure the camera reports having used, ``angle_deg`` the turntable
     position the firmware reported, ``led_current_a`` the current read back per lit channel,
     ``attempt`` 0 for the first take and n for the n-th retake of a damaged file,
-    ``bracket_s`` the nominal exposures metering chose for the view (None: the plan's).
+    ``bracket_s`` the nominal exposures metering chose for the view (None: the plan's),
+    ``plate_zero`` what the turntable's zero (MPos 0) was: ``"homed"`` (the homing switch) or
+    ``"power-up"`` (homing off: where the plate stood when the firmware started).
     """
 
     key: ShotKey
@@ -87,6 +89,7 @@ class ShotRecord:
     camera: dict[str, Any] = field(default_factory=dict)
     attempt: int = 0
     bracket_s: list[float] | None = None
+    plate_zero: str | None = None
 
     def to_entry(self) -> dict[str, Any]:
         """The journal entry (a JSON object) for this record."""

@@ -28,7 +28,7 @@ from rig.metering import choose_bracket
 from rig.operator import Operator
 from rig.plan import Shot, ViewPlan
 from rig.plan_config import Metering
-from rig.turntable import GrblTurntable
+from rig.turntable import GrblTurntable, PositionLost
 
 log = logging.getLogger("lumirig.engine")
 
@@ -201,10 +201,10 @@ class Engine:
 
     def _ensure_still(self, shot: Shot) -> float:
         """The plate must stand still at the target when the shutter opens."""
-        tol = self.turntable.config.position_tolerance_deg
+        tol = self.turntable.tolerance_deg
         for _ in range(STILL_POLLS):
             status = self.turntable.status()
-            angle = status.mpos[self.turntable.axis_index] % 360.0
+            angle = self.turntable.angle_of(status)
             off = min(abs(angle - shot.angle_deg % 360), 360 - abs(angle - shot.angle_deg % 360))
             if status.state == "Idle" and off < tol:
                 return angle
@@ -235,7 +235,7 @@ class Engine:
             except CameraBusy as exc:
                 last = exc
                 time.sleep(0.1)
-            except CaptureDirError:
+            except (CaptureDirError, PositionLost):
                 raise
             except LumirigError as exc:
                 last = exc
@@ -253,7 +253,7 @@ class Engine:
             key=shot.key, file=rel, sha256=digest, size_bytes=size,
             exposure_s=got.exposure_s, exposure_nominal_s=shot.exposure_s, angle_deg=angle,
             led_current_a=readback, t_start=t_start, t_end=now_iso(), camera=got.metadata,
-            attempt=attempt, bracket_s=bracket,
+            attempt=attempt, bracket_s=bracket, plate_zero=self.turntable.zero,
         ))
 
     def _settle_download(self) -> None:

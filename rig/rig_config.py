@@ -3,6 +3,7 @@ calibration targets."""
 
 from __future__ import annotations
 
+import re
 from typing import Literal
 
 from pydantic import Field, model_validator
@@ -50,6 +51,22 @@ class Turntable(SerialPort):
         0.01, gt=0, le=1, description="largest accepted difference of reported and target angle"
     )
     settle_s: float = Field(0.2, ge=0, le=10, description="wait after motion stops, s")
+    firmware: dict[str, float] = Field(
+        default_factory=dict,
+        description="GRBL settings the rig needs, e.g. \"$100\" = 40.0 (steps per degree); "
+        "checked at connect, written by `lumirig devices configure --write`",
+    )
+
+    @model_validator(mode="after")
+    def _firmware_keys(self) -> Turntable:
+        for key in self.firmware:
+            if not re.fullmatch(r"\$\d{1,3}", key):
+                raise ValueError(f"firmware: key {key!r} is not a GRBL setting such as \"$100\"")
+        return self
+
+    def firmware_settings(self) -> dict[int, float]:
+        """``firmware`` keyed by setting number."""
+        return {int(k[1:]): v for k, v in self.firmware.items()}
 
 
 class LedChannel(StrictModel):
@@ -127,6 +144,17 @@ class Simulation(StrictModel):
         1.0, gt=0, le=1000, description="simulated seconds per wall-clock second"
     )
     seed: int = Field(0, ge=0, description="seed of every random choice in the simulator")
+    firmware: Literal["configured", "factory", "blank"] = Field(
+        "configured", description="what the emulated GRBL's EEPROM holds: the factory defaults "
+        "with turntable.firmware written (as a lab sets up a board once), the factory defaults, "
+        "or nothing (the first boot says error:7 and restores the defaults)",
+    )
+    plate_start_deg: float = Field(
+        0.0, ge=0, lt=360, description="physical plate angle at power-up, deg"
+    )
+    switch_deg: float = Field(
+        0.0, ge=0, lt=360, description="physical plate angle where the homing switch closes, deg"
+    )
 
 
 class RigConfig(StrictModel):

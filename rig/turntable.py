@@ -4,13 +4,22 @@ The driver keeps one line outstanding at a time (send, then wait for ``ok``/``er
 128-byte receive buffer is never overrun, and it decides that a move has finished from status
 reports (``?``), never from ``ok``, which only means "queued". Moves always turn the plate in
 the configured approach direction (forward modulo 360 degrees), so every target is approached
-from the same side and gear backlash cancels; GRBL has no rotary mode, so positions grow and
-the driver re-homes before they get large enough to lose float precision in the firmware.
+from the same side and gear backlash cancels; after a motion the other way (the homing
+pull-off, an unwind) the final approach is at least ``backlash_deg`` long. Targets are snapped
+to the firmware's step grid (1/``$100``), and the angle reached is what the driver returns.
+
+The plate's zero is the machine origin, MPos 0: with homing on, the switch point (after
+``$H`` the plate stands at MPos -``$27``); with homing off, where the plate stood when the
+firmware powered up. GRBL has no rotary mode, so positions grow; before they get large enough
+to lose float precision in the firmware the driver re-homes, or without homing turns back by
+whole turns.
 
 Faults are recovered inside :meth:`GrblTurntable.move_to`: a reply that never came is resolved
-from the reported position, an alarm or a reset leads to a soft reset and re-homing, a port
-that vanished is reopened; after each, the move is re-planned from the position the firmware
-reports, so a move is never executed twice.
+from the reported position, an alarm or a reset leads to a soft reset and re-homing (without
+homing, an unlock: the firmware keeps counting steps through a soft reset), a port that
+vanished is reopened; after each, the move is re-planned from the position the firmware
+reports, so a move is never executed twice. Without homing, a firmware that powered up again
+(unplugged, power cycled) has lost the plate's zero: that is :class:`PositionLost`.
 """
 
 from __future__ import annotations
@@ -40,33 +49,82 @@ from rig.transport import LineLink, LinkSettings, LinkTimeout, PortLost, Transpo
 log = logging.getLogger("lumirig.turntable")
 
 POLL_S = 0.02
+HOMING_POLL_S = 0.25
+HOMING_MARGIN = 1.5
 MAX_UNWRAPPED_DEG = 3600.0
 MOVE_ATTEMPTS = 6
+PRINT_DEG = 0.0005
+SEARCH_SCALAR = 1.5
+LOCATE_SCALAR = 5.0
 
 
 class TurntableError(LumirigError):
     """The turntable did not do what was asked, after retries."""
 
 
+class PositionLost(TurntableError):
+    """Without homing, the firmware restarted and no longer knows where the plate stands: a
+    capture must stop (nothing taken is lost) until the plate is back at its zero."""
+
+
+def move_time_s(distance: float, rate_per_min: float, accel: float) -> float:
+    """Time of a rest-to-rest trapezoidal move of ``distance`` at ``rate_per_min`` (units/min)
+    with acceleration ``accel`` (units/s^2), s."""
+    v = rate_per_min / 60.0
+    d = abs(distance)
+    if d * accel < v * v:
+        return 2.0 * (d / accel) ** 0.5
+    return d / v + v / accel
+
+
 @dataclass
 class MotionSettings:
-    """What the firmware reports: steps per degree ($100), max rate in deg/min ($110),
-    acceleration in deg/s^2 ($120), max travel in degrees ($130), homing enabled ($22)."""
+    """What the firmware reports for the plate's axis: steps per degree ($100), max rate in
+    deg/min ($110), acceleration in deg/s^2 ($120), max travel in degrees ($130), homing
+    enabled ($22); ``values`` holds every ``$$`` setting."""
 
     steps_per_deg: float
     max_rate_deg_min: float
     accel_deg_s2: float
     max_travel_deg: float
     homing: bool
+    values: dict[int, float]
+
+    @property
+    def step_deg(self) -> float:
+        """One motor step, deg."""
+        return 1.0 / self.steps_per_deg
+
+    @property
+    def pulloff_deg(self) -> float:
+        """Homing pull-off ($27): after homing the plate stands at MPos minus this."""
+        return self.values.get(27, 1.0)
+
+    def on_grid(self, deg: float) -> float:
+        """``deg`` rounded to the nearest whole step."""
+        return round(deg * self.steps_per_deg) / self.steps_per_deg
 
     def move_time_s(self, distance_deg: float, feed_deg_min: float) -> float:
         """Time of a rest-to-rest trapezoidal move, s (before any simulation time scale)."""
-        v = min(feed_deg_min, self.max_rate_deg_min) / 60.0
-        a = self.accel_deg_s2
-        d = abs(distance_deg)
-        if d * a < v * v:
-            return 2.0 * (d / a) ** 0.5
-        return d / v + v / a
+        return move_time_s(distance_deg, min(feed_deg_min, self.max_rate_deg_min),
+                           self.accel_deg_s2)
+
+    def homing_time_s(self) -> float:
+        """Longest homing cycle the settings allow, s: the default build homes Z, then X and
+        Y together; each axis searches 1.5 x ``$13x`` at ``$25``, pulls off ``$27`` at
+        ``$25``, locates within 5 x ``$27`` at ``$24``, pulls off again, with the debounce
+        delay ``$26`` after every move."""
+        v = self.values
+        seek, feed, pulloff = v.get(25, 500.0), v.get(24, 25.0), v.get(27, 1.0)
+
+        def axis(i: int) -> float:
+            accel = v.get(120 + i, 10.0)
+            return (move_time_s(SEARCH_SCALAR * v.get(130 + i, 200.0), seek, accel)
+                    + 2 * move_time_s(pulloff, seek, accel)
+                    + move_time_s(LOCATE_SCALAR * pulloff, feed, accel)
+                    + 4 * v.get(26, 250.0) / 1000.0)
+
+        return axis(2) + max(axis(0), axis(1))
 
 
 class GrblTurntable:
@@ -82,12 +140,26 @@ class GrblTurntable:
         self.motion: MotionSettings | None = None
         self.last_status: Status | None = None
         self.messages: list[str] = []
+        self.zero: str | None = None
         self._replies: deque[str] = deque()
+        self._last_dir = 0.0
+        self._known: tuple[float, bool] | None = None
 
     # -- connection ---------------------------------------------------------------------------
 
     def connect(self) -> None:
-        """Open the port, wait for the boot banner, read settings, home if configured."""
+        """Open the port, wait for the boot banner, read and check the settings, home if
+        configured (or, without homing, take the plate's zero as where it stands)."""
+        self.open()
+        try:
+            self.check_settings()
+            self._ready()
+        except (TransportError, LumirigError):
+            self.link.close()
+            raise
+
+    def open(self) -> None:
+        """Open the port and read the settings, nothing more (``devices configure``)."""
         self.link.open()
         try:
             self._boot()
@@ -100,34 +172,65 @@ class GrblTurntable:
         self.link.close()
 
     def _boot(self) -> None:
-        """After opening (a DTR reset on most boards) or a reset: banner, settings, state."""
+        """After opening (a DTR reset on most boards) or a reset: banner, then settings."""
         self._replies.clear()
-        half = self.config.connect_timeout_s / 2
-        if not self._wait_banner(half):
+        timeout = self.config.connect_timeout_s
+        if not self._wait_banner(timeout):
             self.link.write(RESET)
-            if not self._wait_banner(half):
+            if not self._wait_banner(timeout):
                 seen = "; received " + repr(self.messages[-3:]) if self.messages else ""
                 raise TransportError(
-                    f"{self.device}: no GRBL banner within {self.config.connect_timeout_s} s "
-                    "after opening and after a soft reset; is a GRBL board on this port, at "
-                    f"turntable.baudrate {self.config.baudrate}?{seen}"
+                    f"{self.device}: no GRBL banner within {timeout} s after opening and "
+                    "within as long again after a soft reset; is a GRBL board on this port, "
+                    f"at turntable.baudrate {self.config.baudrate}?{seen}"
                 )
-        self.link.drain(0.05)
         self.motion = self._read_settings()
+
+    def _ready(self) -> None:
+        """After boot: home, or unlock after a reset in motion, or stop on a lost position."""
+        assert self.motion is not None
         status = self.status()
-        if status.state == "Alarm":
-            if self.config.homing and self.motion.homing:
+        if self.config.homing:
+            if status.state == "Alarm":
                 self.home()
-            else:
-                raise TurntableError(
-                    f"{self.device}: the firmware is in alarm after boot and turntable.homing "
-                    "is off; home or unlock the machine first"
+                status = self.status()
+        else:
+            lost = self._known is not None and not self._same_place(status)
+            if lost:
+                raise PositionLost(
+                    f"{self.device}: the firmware restarted (power cycle, unplug or reset) "
+                    f"with homing off, so it no longer knows where the plate stands (it now "
+                    f"reports {self.angle_of(status):.3f} deg, last known "
+                    f"{self._known[0] % 360.0:.3f} deg). Nothing taken is lost: turn the "
+                    "plate back to its zero mark, power-cycle the turntable controller, and "
+                    "rerun the same command to resume"
                 )
+            if status.state == "Alarm":
+                if "ALARM:3" not in self.messages[-4:]:
+                    raise TurntableError(
+                        f"{self.device}: the firmware is in alarm after boot and "
+                        "turntable.homing is off; see its messages "
+                        f"{self.messages[-3:]!r}, clear the cause and reset it"
+                    )
+                log.warning("%s: reset while moving with homing off: unlocking; the step count "
+                            "survives a soft reset, but steps lost in the sudden stop are not "
+                            "seen without a homing switch", self.device)
+                self.unlock()
+                status = self.status()
+            if self.zero is None:
+                self.zero = "power-up"
+                self._last_dir = 0.0
+        self._known = (status.mpos[self.axis_index], status.state == "Idle")
         self.command("G90", attempts=3)
 
+    def _same_place(self, status: Status) -> bool:
+        assert self._known is not None
+        mpos, idle = self._known
+        return idle and abs(status.mpos[self.axis_index] - mpos) < self.tolerance_deg
+
     def _wait_banner(self, timeout_s: float) -> bool:
-        """Read until the GRBL banner; lines before it (a settings dump after error:7, noise
-        while the board boots) are kept in :attr:`messages`."""
+        """Read until the GRBL banner; lines before it (a settings dump after error:7, an
+        ``ALARM:3`` before the banner of a reset in motion) are kept in :attr:`messages`."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             try:
@@ -143,14 +246,19 @@ class GrblTurntable:
         return False
 
     def _read_settings(self) -> MotionSettings:
+        """``$$``, read again if a banner comes first: a reset sent while the board was
+        still booting may land after the first banner, at any time."""
         for attempt in range(3):
             try:
                 return self._read_settings_once()
+            except GrblReset:
+                log.info("%s: the firmware reset again while booting; reading the settings "
+                         "anew", self.device)
             except LinkTimeout:
                 if attempt == 2:
                     raise
                 self.link.drain(self.config.timeout_s)
-        raise AssertionError("unreachable")
+        return self._read_settings_once()
 
     def _read_settings_once(self) -> MotionSettings:
         self.link.send_line("$$")
@@ -172,9 +280,50 @@ class GrblTurntable:
                 accel_deg_s2=values[120 + axis],
                 max_travel_deg=values[130 + axis],
                 homing=bool(values.get(22, 0)),
+                values=values,
             )
         except KeyError as exc:
             raise TransportError(f"{self.device}: $$ did not list setting ${exc.args[0]}") from None
+
+    def differences(self) -> list[tuple[int, float, float | None]]:
+        """Settings ``turntable.firmware`` asks for that the firmware holds otherwise:
+        ``(number, wanted, found)``, found None where ``$$`` lacks it."""
+        assert self.motion is not None
+        found = self.motion.values
+        return [(k, v, found.get(k)) for k, v in sorted(self.config.firmware_settings().items())
+                if found.get(k) is None or abs(found[k] - v) > 1e-6 * max(1.0, abs(v))]
+
+    def check_settings(self) -> None:
+        """Refuse firmware settings that differ from ``turntable.firmware`` or contradict the
+        rig config (homing asked with ``$22=0``, status reports without MPos)."""
+        assert self.motion is not None
+        problems = [f"${k}={found} (turntable.firmware wants {want:g})"
+                    for k, want, found in self.differences()]
+        values = self.motion.values
+        if self.config.homing and not self.motion.homing:
+            problems.append("$22=0 (homing disabled) while turntable.homing is true")
+        if int(values.get(10, 1)) & 1 == 0:
+            problems.append(f"$10={int(values[10])}: status reports give WPos, the driver reads "
+                            "MPos (set $10=1)")
+        if problems:
+            blank = any(m.startswith("error:7") for m in self.messages)
+            why = (" The firmware said error:7 at boot: its EEPROM was blank or corrupt and "
+                   "it restored its factory defaults." if blank else "")
+            raise TurntableError(
+                f"{self.device}: the firmware's settings do not match the rig config: "
+                f"{'; '.join(problems)}.{why} Run `lumirig devices configure RIG --write` to "
+                "write the rig config's settings, or change the rig config"
+            )
+
+    def write_settings(self) -> list[int]:
+        """Write every setting in :meth:`differences` (``$N=V``), then read ``$$`` again;
+        returns the numbers written."""
+        written = []
+        for key, want, _ in self.differences():
+            self.command(f"${key}={want:.6f}".rstrip("0").rstrip("."), attempts=3)
+            written.append(key)
+        self.motion = self._read_settings()
+        return written
 
     # -- line protocol ------------------------------------------------------------------------
 
@@ -198,6 +347,7 @@ class GrblTurntable:
                 code = int(line[6:])
             except ValueError:
                 return "garbage"
+            self.messages.append(line)
             raise GrblAlarm(self.device, code)
         if BANNER.match(line):
             raise GrblReset(f"{self.device}: the firmware reset unexpectedly ({line!r})")
@@ -221,7 +371,7 @@ class GrblTurntable:
 
         If no reply comes in time, late replies are awaited for one more timeout and counted
         for this line, so they cannot be taken for the next line's reply. Lines that may be
-        repeated safely (modes, settings, homing) are resent up to ``attempts`` times.
+        repeated safely (modes, settings) are resent up to ``attempts`` times.
         """
         timeout = self.config.timeout_s if timeout_s is None else timeout_s
         for attempt in range(attempts):
@@ -279,35 +429,76 @@ class GrblTurntable:
         """Index of the turntable's axis in status positions (X 0, Y 1, Z 2)."""
         return "XYZ".index(self.axis)
 
+    @property
+    def tolerance_deg(self) -> float:
+        """Largest accepted difference of reported and target angle: the configured
+        tolerance, but never below half a step plus the 3-decimal print rounding."""
+        step = self.motion.step_deg if self.motion is not None else 0.0
+        return max(self.config.position_tolerance_deg, 0.5 * step + PRINT_DEG)
+
+    def angle_of(self, status: Status) -> float:
+        """The plate angle in [0, 360) degrees of a status report (MPos 0 is the zero)."""
+        return status.mpos[self.axis_index] % 360.0
+
     def position_deg(self) -> float:
         """The plate angle in [0, 360) degrees, from the firmware's machine position."""
-        return self.status().mpos[self.axis_index] % 360.0
+        return self.angle_of(self.status())
+
+    def _homed_at(self, status: Status) -> bool:
+        assert self.motion is not None
+        return status.state == "Idle" and abs(
+            status.mpos[self.axis_index] + self.motion.pulloff_deg) < self.tolerance_deg
 
     def home(self) -> None:
-        """Run the homing cycle ($H); the plate is at 0 degrees afterwards.
+        """Run the homing cycle ($H); the plate stands at MPos -``$27`` afterwards.
 
-        GRBL answers ``ok`` only when homing has finished; the driver polls status meanwhile,
-        so a lost ``ok`` is recognised from the firmware standing Idle at 0.
+        GRBL sends no status report while homing: queued ``?`` get one ``<Home|...>`` just
+        before the ``ok``. The driver waits for the ``ok`` within the longest cycle the homing
+        settings allow, polling ``?`` only so that a lost ``ok`` shows (a ``<Home|...>`` or an
+        Idle report at the homed position with no ``ok`` after it).
         """
         assert self.motion is not None
-        timeout = self.motion.move_time_s(360.0, self.motion.max_rate_deg_min) * 3 + 5.0
+        before = self.status()
+        if self._homed_at(before) and self.zero == "homed":
+            return
+        budget = self.motion.homing_time_s() * HOMING_MARGIN + self.config.timeout_s
+        deadline = time.monotonic() + budget
         self.link.send_line("$H")
-        deadline = time.monotonic() + timeout
-        idle_polls = 0
-        while time.monotonic() < deadline:
-            status = self.status()
-            if self._replies:
-                reply = self._replies.popleft()
-                if reply.startswith("error:"):
-                    raise GrblError(self.device, int(reply[6:]), "$H")
-                return
-            idle = status.state == "Idle" and abs(status.mpos[self.axis_index]) < 1e-6
-            idle_polls = idle_polls + 1 if idle else 0
-            if idle_polls * POLL_S > self.config.timeout_s:
-                log.warning("%s: homing finished but its ok was lost", self.device)
-                return
-            time.sleep(POLL_S)
-        raise TurntableError(f"{self.device}: homing did not finish within {timeout:.1f} s")
+        ended: float | None = None
+        next_poll = time.monotonic() + HOMING_POLL_S
+        try:
+            while True:
+                if self._replies:
+                    reply = self._replies.popleft()
+                    if reply.startswith("error:"):
+                        raise GrblError(self.device, int(reply[6:]), "$H")
+                    break
+                now = time.monotonic()
+                if ended is not None and now > ended + self.config.timeout_s:
+                    if not self._homed_at(self.status()):
+                        raise TurntableError(f"{self.device}: homing ended without ok and the "
+                                             "plate is not at the homed position")
+                    log.warning("%s: homing finished but its ok was lost", self.device)
+                    break
+                if now > deadline:
+                    raise TurntableError(
+                        f"{self.device}: homing did not finish within {budget:.1f} s (the "
+                        "longest cycle $25, $24, $26, $27 and $130-$132 allow, with margin)")
+                if now >= next_poll and ended is None:
+                    self.link.write(STATUS_QUERY)
+                    next_poll = now + HOMING_POLL_S
+                for kind in self._scan(POLL_S * 2):
+                    if kind == "status" and ended is None and (
+                            self.last_status.state == "Home" or self._homed_at(self.last_status)):
+                        ended = time.monotonic()
+        except GrblAlarm as exc:
+            self._wait_banner(self.config.connect_timeout_s)
+            raise TurntableError(
+                f"{self.device}: homing failed: {exc}. Check the switch and its wiring, "
+                "$23 (homing direction), $27 (pull-off) and $130 (search distance)") from exc
+        self.zero = "homed"
+        self._last_dir = -1.0
+        self._known = (-self.motion.pulloff_deg, True)
 
     def unlock(self) -> None:
         """Clear an alarm without homing ($X): only if the position is known to be right."""
@@ -322,15 +513,16 @@ class GrblTurntable:
         self.link.write(CYCLE_START)
 
     def soft_reset(self) -> None:
-        """Reset the firmware (0x18) and go through boot again (home if it comes up locked)."""
+        """Reset the firmware (0x18) and go through boot again: re-home if homing is on and it
+        comes up locked; without homing, unlock after a reset in motion."""
         self.link.write(RESET)
         self._replies.clear()
         if not self._wait_banner(self.config.connect_timeout_s):
             raise TransportError(f"{self.device}: no banner after a soft reset")
-        self.link.drain(0.05)
-        if self.status().state == "Alarm":
-            self.home()
-        self.command("G90", attempts=3)
+        self.motion = self._read_settings()
+        status = self.status()
+        self._known = (status.mpos[self.axis_index], True)
+        self._ready()
 
     def wait_idle(self, timeout_s: float) -> Status:
         """Poll status until the firmware reports Idle; returns that status."""
@@ -338,6 +530,7 @@ class GrblTurntable:
         while True:
             status = self.status()
             if status.state == "Idle":
+                self._known = (status.mpos[self.axis_index], True)
                 return status
             if status.state == "Alarm":
                 raise TurntableError(f"{self.device}: the firmware went into alarm while moving")
@@ -348,21 +541,25 @@ class GrblTurntable:
             time.sleep(POLL_S)
 
     def _target(self, current: float, angle_deg: float) -> float:
-        """Machine position of ``angle_deg`` reached by turning in the approach direction."""
-        angle = angle_deg % 360.0
-        tol = self.config.position_tolerance_deg
-        if self.config.approach == "positive":
-            delta = (angle - current) % 360.0
-            return current if delta < tol or 360.0 - delta < tol else current + delta
-        delta = (current - angle) % 360.0
-        return current if delta < tol or 360.0 - delta < tol else current - delta
+        """Machine position of ``angle_deg`` reached by turning in the approach direction,
+        on the step grid."""
+        assert self.motion is not None
+        sign = 1.0 if self.config.approach == "positive" else -1.0
+        delta = (sign * (angle_deg % 360.0 - current)) % 360.0
+        target = self.motion.on_grid(current + sign * delta)
+        if abs(target - current) < 0.5 * self.motion.step_deg + PRINT_DEG:
+            return current
+        if 360.0 - delta < 0.5 * self.motion.step_deg:
+            return current
+        return target
 
     def move_to(self, angle_deg: float) -> float:
-        """Turn the plate to ``angle_deg`` and wait until it has settled there.
+        """Turn the plate to ``angle_deg`` (snapped to the step grid) and wait until it has
+        settled there.
 
         Returns the angle the firmware reports, in [0, 360). Transient faults are recovered
         (see the module docstring); after :data:`MOVE_ATTEMPTS` failures a
-        :class:`TurntableError` is raised.
+        :class:`TurntableError` is raised; :class:`PositionLost` at once.
         """
         last: Exception | None = None
         for _ in range(MOVE_ATTEMPTS):
@@ -370,7 +567,7 @@ class GrblTurntable:
                 return self._move_once(angle_deg)
             except (GrblAlarm, GrblReset) as exc:
                 last = exc
-                log.warning("%s: %s; resetting and re-homing", self.device, exc)
+                log.warning("%s: %s; resetting", self.device, exc)
                 self._recover_reset()
             except PortLost as exc:
                 last = exc
@@ -390,36 +587,53 @@ class GrblTurntable:
     def _recover_port(self) -> None:
         self.link.reconnect()
         self._boot()
+        self._ready()
+
+    def _go(self, target: float, current: float) -> Status:
+        """One move to machine position ``target`` and the wait for it."""
+        timeout = self._move_timeout(target - current)
+        self._known = (current, False)
+        try:
+            self.command(f"G1 {self.axis}{target:.4f} F{self.config.feed_deg_min:.1f}")
+        except LinkTimeout:
+            log.warning("%s: no reply to the move; following the reported position",
+                        self.device)
+        status = self.wait_idle(timeout)
+        self._last_dir = 1.0 if target > current else -1.0
+        reached = status.mpos[self.axis_index]
+        if abs(reached - target) >= self.tolerance_deg:
+            raise LinkTimeout(f"{self.device}: stopped at {reached:.4f} deg, expected "
+                              f"{target:.4f}")
+        return status
 
     def _move_once(self, angle_deg: float) -> float:
         assert self.motion is not None
         status = self.status()
         if status.state == "Alarm":
-            raise GrblReset(f"{self.device}: the firmware is locked in alarm; re-homing")
+            raise GrblReset(f"{self.device}: the firmware is locked in alarm; resetting")
         if status.state != "Idle":
             status = self.wait_idle(self._move_timeout(360.0))
         current = status.mpos[self.axis_index]
+        sign = 1.0 if self.config.approach == "positive" else -1.0
         if abs(current) > MAX_UNWRAPPED_DEG:
-            self.home()
-            current = self.status().mpos[self.axis_index]
+            if self.config.homing:
+                self.home()
+                current = self.status().mpos[self.axis_index]
+            else:
+                turns = round(current / 360.0)
+                back = self.motion.on_grid(
+                    current - turns * 360.0 - sign * self.config.backlash_deg)
+                current = self._go(back, current).mpos[self.axis_index]
         target = self._target(current, angle_deg)
-        tol = self.config.position_tolerance_deg
-        if abs(target - current) >= tol:
-            timeout = self._move_timeout(target - current)
-            try:
-                self.command(f"G1 {self.axis}{target:.4f} F{self.config.feed_deg_min:.1f}")
-            except LinkTimeout:
-                log.warning("%s: no reply to the move; following the reported position",
-                            self.device)
-            status = self.wait_idle(timeout)
-            reached = status.mpos[self.axis_index]
-            if abs(reached - target) >= tol:
-                raise LinkTimeout(
-                    f"{self.device}: stopped at {reached:.4f} deg, expected {target:.4f}"
-                )
+        if target != current and self._last_dir != sign and \
+                abs(target - current) < self.config.backlash_deg:
+            back = self.motion.on_grid(target - sign * self.config.backlash_deg)
+            current = self._go(back, current).mpos[self.axis_index]
+        if target != current:
+            self._go(target, current)
         if self.config.settle_s > 0:
             time.sleep(self.config.settle_s)
-        return self.status().mpos[self.axis_index] % 360.0
+        return self.position_deg()
 
     def _move_timeout(self, distance_deg: float) -> float:
         assert self.motion is not None

@@ -16,7 +16,8 @@ class Faults:
     numbers (1-based) that end in a hard-limit alarm halfway; ``camera_busy_p``: a simulated
     capture fails as busy (gphoto2 -110); ``download_fail_after``: every download after that
     many fails (an I/O error, -1: never); ``camera_timeout_p``: it fails as timed out (-10)
-    after ``camera_timeout_s``.
+    after ``camera_timeout_s``; ``drop_ok_of``: lines (as the firmware normalises them, e.g.
+    ``"$H"``) whose ``ok`` is never sent.
     """
 
     drop_p: float = 0.0
@@ -25,6 +26,7 @@ class Faults:
     garbage_p: float = 0.0
     disconnect_every: int = 0
     alarm_on_moves: set[int] = field(default_factory=set)
+    drop_ok_of: set[str] = field(default_factory=set)
     camera_busy_p: float = 0.0
     camera_timeout_p: float = 0.0
     camera_timeout_s: float = 0.05

@@ -1,44 +1,63 @@
-"""A GRBL 1.1 firmware emulator for a one-axis turntable (degrees), behind a pseudo-terminal.
+"""A GRBL 1.1h firmware emulator for a one-axis turntable (degrees), behind a pseudo-terminal.
 
-It behaves like the firmware where a driver can tell: a boot banner after the port opens (DTR
-reset) with the position reset to 0 and, with homing enabled, an alarm lock; ``ok``/``error:N``
-per line, ``ok`` meaning queued; realtime ``?``, ``!``, ``~``, 0x18 and 0x85; a 128-byte
-receive buffer that drops what overflows; a planner of 16 blocks; rest-to-rest trapezoidal
-motion at ``$110``/``$120`` (GRBL blends junctions; a one-at-a-time driver never sees that);
-homing to the switch; ``ALARM:3`` on a reset while moving; a hard limit that leaves the firmware
-mute until a soft reset. Time runs ``time_scale`` times faster than the wall clock.
+It follows the firmware (default build, measured on 1.1h) where a driver can tell: a boot
+banner after the port opens (DTR reset) with the position reset to 0 and, with homing enabled,
+an alarm lock; on a blank EEPROM ``error:7`` and the restored settings before the banner;
+``ok``/``error:N`` per line, ``ok`` meaning queued; realtime ``?``, ``!``, ``~``, 0x18 and 0x85;
+a 128-byte receive buffer that drops what overflows; a planner of 16 blocks; rest-to-rest
+trapezoidal motion at ``$110``/``$120`` on whole steps (1/``$100``), printed with 3 decimals;
+status reports with the live rate, ``Pn:`` while a switch is closed, ``WCO:`` and ``Ov:`` every
+few reports; the homing cycle of :mod:`sim.grbl_homing`, during which ``?`` gets no answer
+until one ``<Home|...>`` just before the ``ok`` (or the alarm); ``ALARM:3`` at once on a reset
+while moving and the banner 0.55 s later; a hard limit that leaves the firmware mute until a
+soft reset; ``[MSG:Check Limits]`` after a reset with a switch closed and hard limits on.
+Time runs ``time_scale`` times faster than the wall clock.
 
-The physical plate angle is kept apart from the machine position (MPos): a reset zeroes MPos
-where the plate stands, and only homing ties them together again, as on a real rig.
+The physical plate angle is kept apart from the machine position (MPos): a power-up (DTR
+reset) zeroes MPos where the plate stands, and only homing ties them together again, as on a
+real rig. The plate's switch closes at a configurable physical angle.
 """
 
 from __future__ import annotations
 
 import logging
-import math
 import re
 from collections import deque
 from dataclasses import dataclass
 
 from sim.faults import Faults, Outbox
-from sim.motion import Stop, Trapezoid
+from sim.grbl_homing import Switch, plan_homing
+from sim.motion import Chain, Stop, Trapezoid
 from sim.world import World
 
 log = logging.getLogger("lumirig.sim.grbl")
 
 VERSION = "1.1h"
+BUILD = "20190830"
 BANNER = f"Grbl {VERSION} ['$' for help]"
 RX_BUFFER = 128
 PLANNER_BLOCKS = 16
 LINE_MAX = 80
-DEFAULT_SETTINGS = {
+RESET_BANNER_DELAY_S = 0.55
+LATE_RESET_S = 0.1
+FACTORY_SETTINGS = {
     0: 10.0, 1: 25.0, 2: 0.0, 3: 0.0, 4: 0.0, 5: 0.0, 6: 0.0, 10: 1.0, 11: 0.010,
-    12: 0.002, 13: 0.0, 20: 0.0, 21: 0.0, 22: 1.0, 23: 0.0, 24: 1800.0, 25: 7200.0,
+    12: 0.002, 13: 0.0, 20: 0.0, 21: 0.0, 22: 0.0, 23: 0.0, 24: 25.0, 25: 500.0,
     26: 250.0, 27: 1.0, 30: 1000.0, 31: 0.0, 32: 0.0,
-    100: 80.0, 101: 250.0, 102: 250.0, 110: 7200.0, 111: 500.0, 112: 500.0,
-    120: 180.0, 121: 10.0, 122: 10.0, 130: 100000.0, 131: 200.0, 132: 200.0,
+    100: 250.0, 101: 250.0, 102: 250.0, 110: 500.0, 111: 500.0, 112: 500.0,
+    120: 10.0, 121: 10.0, 122: 10.0, 130: 200.0, 131: 200.0, 132: 200.0,
 }
+FLOAT_SETTINGS = {11, 12, 24, 25, 27}
 WORD = re.compile(r"([A-Z])([-+]?\d*\.?\d+)")
+NUMBER = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)")
+BUSY = ("Run", "Home", "Hold", "Jog")
+
+
+def setting_text(key: int, value: float) -> str:
+    """One ``$$`` line: floats with 3 decimals, flags, masks and counts as integers."""
+    if key in FLOAT_SETTINGS or key >= 100:
+        return f"${key}={value:.3f}"
+    return f"${key}={int(value)}"
 
 
 @dataclass
@@ -54,19 +73,36 @@ class MoveRecord:
 
 
 class GrblEmulator:
-    """The firmware; :class:`sim.pty_port.PtyPort` feeds it bytes and time."""
+    """The firmware; :class:`sim.pty_port.PtyPort` feeds it bytes and time.
+
+    ``settings`` is what the EEPROM holds (None: blank, so the first boot restores the factory
+    defaults and says ``error:7``); ``plate_start_deg`` where the plate stands at power-up;
+    ``switch_deg`` the physical plate angle where its homing switch closes (``switch_width_deg``
+    wide; None: no switch); ``aux_switch_mm`` where the Y and Z switches the default build also
+    homes close, from their power-up positions.
+    """
 
     def __init__(self, world: World, time_scale: float = 1.0, boot_delay_s: float = 0.05,
-                 faults: Faults | None = None, homing: bool = True) -> None:
+                 faults: Faults | None = None, settings: dict[int, float] | None = None,
+                 plate_start_deg: float = 0.0, switch_deg: float | None = 0.0,
+                 switch_width_deg: float = 1.0,
+                 aux_switch_mm: dict[str, float | None] | None = None) -> None:
         self.world = world
         self.scale = time_scale
         self.boot_delay_s = boot_delay_s
         self.faults = faults or Faults()
-        self.settings = dict(DEFAULT_SETTINGS)
-        self.settings[22] = 1.0 if homing else 0.0
+        self.blank_eeprom = settings is None
+        self.settings = dict(FACTORY_SETTINGS if settings is None else settings)
+        aux = {"Y": 3.0, "Z": 3.0} if aux_switch_mm is None else aux_switch_mm
+        self.switches: dict[str, Switch | None] = {
+            "X": None if switch_deg is None else Switch(switch_deg, switch_width_deg, 360.0),
+            **{k: None if v is None else Switch(v, float("inf")) for k, v in aux.items()},
+        }
         self.port = None
-        self.physical = 0.0
-        self.offset = 0.0
+        self.physical = plate_start_deg
+        self.offset = plate_start_deg
+        self.aux = {"Y": 0.0, "Z": 0.0}
+        self.aux_offset = {"Y": 0.0, "Z": 0.0}
         self.state = "Sleep"
         self.mute = False
         self.rx = bytearray()
@@ -74,19 +110,25 @@ class GrblEmulator:
         self.lines_received = 0
         self.moves_started = 0
         self.queue: deque[tuple[str, float, str]] = deque()
-        self.segment: Trapezoid | Stop | None = None
+        self.segment: Trapezoid | Stop | Chain | None = None
         self.segment_t0 = 0.0
         self.segment_kind = ""
         self.segment_target = 0.0
         self.segment_start = 0.0
+        self.homing_alarm: int | None = None
+        self.homing_aux: dict[str, float] = {}
+        self.home_queries = 0
         self.alarm_at: float | None = None
-        self.pending_ok_after_motion: list[str] = []
         self.dwell_until: float | None = None
         self.outbox = Outbox(self.faults)
         self.boot_at: float | None = None
+        self.boot_locked = False
+        self.reset_at: float | None = None
         self.record: list[MoveRecord] = []
         self.feed = 0.0
         self.absolute = True
+        self.wco_counter = 0
+        self.ovr_counter = 0
         world.plate_angle_at = self._angle_at
         world.plate_moving_at = self._moving_at
 
@@ -104,9 +146,24 @@ class GrblEmulator:
         return self._physical_at(now)[1] > 0
 
     @property
+    def steps_per_deg(self) -> float:
+        """``$100``: the plate axis moves in whole steps of 1/``$100`` deg."""
+        return self.settings[100]
+
+    def _on_step(self, deg: float) -> float:
+        return round(deg * self.steps_per_deg) / self.steps_per_deg
+
+    @property
     def mpos(self) -> float:
         """Machine position (deg) where the axis stands, or last stood."""
-        return self.physical - self.offset
+        return self._on_step(self.physical - self.offset)
+
+    def pressed(self, now: float) -> str:
+        """The axes whose switch is closed now (``Pn:`` letters)."""
+        plate, _ = self._physical_at(now)
+        where = {"X": plate, **self.aux}
+        return "".join(a for a in "XYZ"
+                       if self.switches.get(a) is not None and self.switches[a].pressed(where[a]))
 
     # -- output -------------------------------------------------------------------------------
 
@@ -121,26 +178,40 @@ class GrblEmulator:
     # -- boot and reset -----------------------------------------------------------------------
 
     def on_open(self, now: float) -> None:
-        """A client opened the port: DTR resets the board, which boots after a delay."""
+        """A client opened the port: DTR resets the board, which boots after a delay at MPos 0
+        wherever the plate stands."""
         self._hard_stop(now)
         self.offset = self.physical
+        self.aux_offset = dict(self.aux)
         self.state = "Sleep"
         self.mute = False
         self.rx.clear()
         self.queue.clear()
         self.outbox.clear()
         self.boot_at = now + self.boot_delay_s
+        self.boot_locked = False
+        self.reset_at = None
 
-    def _boot(self, now: float, after_motion_reset: bool = False) -> None:
+    def _boot(self, now: float) -> None:
         self.boot_at = None
         self.mute = False
+        self.wco_counter = self.ovr_counter = 0
+        if self.blank_eeprom:
+            self.blank_eeprom = False
+            self._send("error:7", now, reply=False)
+            for k in sorted(self.settings):
+                self._send(setting_text(k, self.settings[k]), now, reply=False)
         self._send("", now, reply=False)
         self._send(BANNER, now, reply=False)
-        if after_motion_reset or self.settings[22]:
+        if self.boot_locked or self.settings[22]:
             self.state = "Alarm"
             self._send("[MSG:'$H'|'$X' to unlock]", now, reply=False)
         else:
             self.state = "Idle"
+        if self.settings[21] and self.pressed(now):
+            self.state = "Alarm"
+            self._send("[MSG:Check Limits]", now, reply=False)
+        self.boot_locked = False
 
     def _hard_stop(self, now: float) -> bool:
         """Stop motion at once (position kept where the axis is); True if it was moving."""
@@ -152,17 +223,24 @@ class GrblEmulator:
             self.physical = pos
             self.segment = None
         self.queue.clear()
-        self.pending_ok_after_motion.clear()
         self.dwell_until = None
         self.alarm_at = None
+        self.home_queries = 0
         return moving
 
     def _soft_reset(self, now: float) -> None:
+        homing = self.state == "Home"
         was_moving = self._hard_stop(now)
         self.rx.clear()
-        if was_moving:
-            self._send("ALARM:3", now, reply=False)
-        self._boot(now, after_motion_reset=was_moving or self.state == "Alarm")
+        locked = was_moving or homing or self.state == "Alarm"
+        if homing or was_moving:
+            self._send("ALARM:6" if homing else "ALARM:3", now, reply=False)
+            self.state = "Alarm"
+            self.boot_locked = True
+            self.boot_at = now + RESET_BANNER_DELAY_S / self.scale
+            return
+        self.boot_locked = locked
+        self._boot(now)
 
     # -- input --------------------------------------------------------------------------------
 
@@ -173,11 +251,18 @@ class GrblEmulator:
             if b == b"\x18":
                 if self.boot_at is None:
                     self._soft_reset(now)
+                elif self.reset_at is None:
+                    # Still booting: the byte waits in the UART and resets the firmware just
+                    # after it has started, so a second banner follows the first.
+                    self.reset_at = self.boot_at + LATE_RESET_S / self.scale
                 continue
             if self.mute or self.boot_at is not None:
                 continue
             if b == b"?":
-                self._send(self._status(now), now)
+                if self.state == "Home":
+                    self.home_queries += 1
+                else:
+                    self._send(self._status(now), now)
             elif b == b"!":
                 self._hold(now)
             elif b == b"~":
@@ -206,6 +291,10 @@ class GrblEmulator:
                 self.port.replug()
                 return
 
+    def _ok(self, line: str, now: float) -> None:
+        if line not in self.faults.drop_ok_of:
+            self._send("ok", now)
+
     def _line(self, line: str, now: float) -> None:
         if len(line) > LINE_MAX:
             return self._send("error:11", now)
@@ -220,12 +309,10 @@ class GrblEmulator:
     def _system(self, line: str, now: float) -> None:
         if line == "$$":
             for k in sorted(self.settings):
-                value = self.settings[k]
-                text = f"{int(value)}" if value == int(value) and k < 100 else f"{value:.3f}"
-                self._send(f"${k}={text}", now, reply=False)
+                self._send(setting_text(k, self.settings[k]), now, reply=False)
             return self._send("ok", now)
         if line == "$I":
-            self._send(f"[VER:{VERSION}.20190825:]", now, reply=False)
+            self._send(f"[VER:{VERSION}.{BUILD}:]", now, reply=False)
             self._send("[OPT:V,15,128]", now, reply=False)
             return self._send("ok", now)
         if line == "$X":
@@ -239,14 +326,18 @@ class GrblEmulator:
             if self.state not in ("Idle", "Alarm"):
                 return self._send("error:8", now)
             return self._home(now)
-        m = re.fullmatch(r"\$(\d+)=([-+]?\d*\.?\d+)", line)
+        m = re.fullmatch(r"\$(\d+)=(.*)", line)
         if m:
-            key = int(m.group(1))
+            if not NUMBER.fullmatch(m.group(2)):
+                return self._send("error:2", now)
+            key, value = int(m.group(1)), float(m.group(2))
+            if value < 0:
+                return self._send("error:4", now)
             if key not in self.settings:
                 return self._send("error:3", now)
             if self.state != "Idle" and self.state != "Alarm":
                 return self._send("error:8", now)
-            self.settings[key] = float(m.group(2))
+            self.settings[key] = value
             return self._send("ok", now)
         self._send("error:3", now)
 
@@ -291,9 +382,9 @@ class GrblEmulator:
             return self._send("ok", now)
         if motion == 1 and self.feed <= 0:
             return self._send("error:22", now)
-        goal = target if self.absolute else self._queued_end() + target
+        goal = self._on_step(target if self.absolute else self._queued_end() + target)
         self.queue.append(("move", goal, line))
-        self._send("ok", now)
+        self._ok(line, now)
         self._start_next(now)
 
     def _queued_end(self) -> float:
@@ -326,13 +417,34 @@ class GrblEmulator:
 
     def _home(self, now: float) -> None:
         self._hard_stop(now)
-        switch = math.ceil(self.physical / 360.0 - 1e-9) * 360.0
-        rate = self.settings[25] / 60.0
-        self.segment = Trapezoid(self.physical, switch, rate, self.settings[120])
+        plan = plan_homing(self.settings, self.physical, self.switches, self.aux)
+        self.segment = plan.plate
         self.segment_t0, self.segment_kind = now, "home"
-        self.segment_target, self.segment_start = 0.0, self.physical
+        self.segment_target, self.segment_start = -self.settings[27], self.physical
+        self.homing_alarm = plan.alarm
+        self.homing_aux = plan.aux
         self.state = "Home"
-        self.pending_ok_after_motion.append("home")
+
+    def _end_homing(self, now: float) -> None:
+        self.aux = dict(self.homing_aux)
+        homed = self.homing_alarm is None
+        self.record.append(MoveRecord("home", self.segment_target, self.segment_start,
+                                      self.physical, homed))
+        if homed:
+            pulloff = self.settings[27]
+            self.offset = self.physical + pulloff
+            self.aux_offset = {k: v + pulloff for k, v in self.aux.items()}
+        if self.home_queries:
+            self._send(self._status(now), now)
+            self.home_queries = 0
+        if not homed:
+            self._send(f"ALARM:{self.homing_alarm}", now, reply=False)
+            self.state = "Alarm"
+            self.boot_locked = True
+            self.boot_at = now + RESET_BANNER_DELAY_S / self.scale
+            return
+        self.state = "Idle"
+        self._ok("$H", now)
 
     def _hold(self, now: float) -> None:
         if self.segment is None or self.state != "Run":
@@ -355,18 +467,38 @@ class GrblEmulator:
         self._process_lines(now)
 
     def _status(self, now: float) -> str:
-        pos, _ = self._physical_at(now)
+        pos, speed = self._physical_at(now)
         state = self.state
         if state == "Hold":
             state = "Hold:1" if self.segment is not None and now < self.segment_t0 + \
                 self.segment.duration / self.scale else "Hold:0"
-        feed = self._rate() * 60 if self.segment is not None else 0
-        return f"<{state}|MPos:{pos - self.offset:.3f},0.000,0.000|FS:{feed:.0f},0>"
+        mpos = self._on_step(pos - self.offset)
+        aux = [self.aux[a] - self.aux_offset[a] for a in "YZ"]
+        fields = [state, f"MPos:{mpos:.3f},{aux[0]:.3f},{aux[1]:.3f}", f"FS:{speed * 60:.0f},0"]
+        pins = self.pressed(now)
+        if pins:
+            fields.append(f"Pn:{pins}")
+        busy = self.state in BUSY
+        if self.wco_counter > 0:
+            self.wco_counter -= 1
+        else:
+            self.wco_counter = 29 if busy else 9
+            self.ovr_counter = self.ovr_counter or 1
+            fields.append("WCO:0.000,0.000,0.000")
+        if self.ovr_counter > 0:
+            self.ovr_counter -= 1
+        else:
+            self.ovr_counter = 19 if busy else 9
+            fields.append("Ov:100,100,100")
+        return "<" + "|".join(fields) + ">"
 
     def tick(self, now: float) -> None:
         """Advance motion, homing, dwells, scheduled alarms and delayed output."""
         if self.boot_at is not None and now >= self.boot_at:
             self._boot(now)
+        if self.reset_at is not None and self.boot_at is None and now >= self.reset_at:
+            self.reset_at = None
+            self._soft_reset(now)
         if self.alarm_at is not None and now >= self.alarm_at:
             self._hard_stop(now)
             self.state = "Alarm"
@@ -380,12 +512,7 @@ class GrblEmulator:
             if self.state == "Hold":
                 pass
             elif self.segment_kind == "home":
-                self.record.append(MoveRecord("home", 0.0, self.segment_start, self.physical, True))
-                self.physical %= 360.0
-                self.offset = self.physical
-                self.state = "Idle"
-                self.pending_ok_after_motion.clear()
-                self._send("ok", now)
+                self._end_homing(now)
             else:
                 self.record.append(MoveRecord("move", self.segment_target, self.segment_start,
                                               self.physical, True))

@@ -12,7 +12,7 @@ from rig.errors import ConfigError
 from rig.rig_config import RigConfig
 from sim.camera import SimulatedCamera
 from sim.faults import Faults
-from sim.grbl_emulator import GrblEmulator
+from sim.grbl_emulator import FACTORY_SETTINGS, GrblEmulator
 from sim.operator import SimulatedOperator
 from sim.pty_port import PortPathError, PtyPort
 from sim.scene import Scene, build_scene
@@ -20,7 +20,7 @@ from sim.scene_config import SceneConfig
 from sim.scpi_emulator import ScpiEmulator
 from sim.world import World
 
-BOOT_DELAY_S = 1.5  # simulated seconds from DTR reset to banner, as on an Arduino
+BOOT_DELAY_S = 2.0  # simulated seconds from DTR reset to banner, as measured on an Arduino
 
 
 @dataclass
@@ -78,6 +78,18 @@ def check_targets(rig: RigConfig, scene: Scene, config_path: Path | None) -> Non
                               f"scene has {value}, the rig config says {found}")
 
 
+def eeprom(rig: RigConfig) -> dict[int, float] | None:
+    """What the emulated GRBL's EEPROM holds (``simulation.firmware``): the factory defaults
+    with the rig's ``turntable.firmware`` written, the bare defaults, or nothing (blank)."""
+    assert rig.simulation is not None
+    if rig.simulation.firmware == "blank":
+        return None
+    settings = dict(FACTORY_SETTINGS)
+    if rig.simulation.firmware == "configured":
+        settings |= rig.turntable.firmware_settings()
+    return settings
+
+
 class VirtualRig:
     """Serves a simulated rig config (one with a ``[simulation]`` table)."""
 
@@ -95,7 +107,8 @@ class VirtualRig:
         self.world = World()
         sim = rig.simulation
         self.grbl = GrblEmulator(self.world, sim.time_scale, BOOT_DELAY_S / sim.time_scale,
-                                 self.faults.turntable, homing=rig.turntable.homing)
+                                 self.faults.turntable, eeprom(rig),
+                                 plate_start_deg=sim.plate_start_deg, switch_deg=sim.switch_deg)
         channels = max(len(scene.led_positions), max(c.index for c in rig.light.channels))
         self.scpi = ScpiEmulator(self.world, channels, self.faults.light)
         self.ports = [PtyPort(Path(rig.turntable.port), self.grbl),

@@ -20,6 +20,16 @@ settle_s = 0.0
 reconnect_delay_s = 0.05
 feed_deg_min = 7200.0
 
+[turntable.firmware]
+"$22" = 1
+"$24" = 600.0
+"$25" = 1800.0
+"$27" = 6.0
+"$100" = 40.0
+"$110" = 7200.0
+"$120" = 720.0
+"$130" = 360.0
+
 [light]
 port = "{tmp}/light"
 identity = "LED8-SIM"

@@ -55,7 +55,9 @@ def test_scpi_device_on_the_turntable_port(tmp_path: Path) -> None:
         start = time.monotonic()
         with pytest.raises(TransportError, match=r"no GRBL banner within 0.8 s.*turntable"):
             tt.connect()
-        assert time.monotonic() - start < 0.8 + 0.3
+        # the banner is awaited once after opening and once after a soft reset; the margin
+        # holds on a loaded 2-core machine
+        assert time.monotonic() - start < 2 * 0.8 + 1.0
     finally:
         tt.close()
         port.stop()
@@ -80,7 +82,8 @@ def test_device_that_never_answers(tmp_path: Path, kind: str) -> None:
         start = time.monotonic()
         with pytest.raises((TransportError, LightError), match=rf"{kind} \({kind}.port"):
             driver.connect()
-        assert time.monotonic() - start < 0.8 + 0.5
+        waits = 2 if kind == "turntable" else 1  # GRBL: after opening and after a reset
+        assert time.monotonic() - start < waits * 0.8 + 1.0
     finally:
         driver.close()
         port.stop()

@@ -15,6 +15,8 @@ from sim.faults import Faults
 from sim.virtual_rig import FaultPlan, VirtualRig
 from tests.rigs import sim_rig
 
+STEPS_PER_DEG = 40.0  # tests.rigs: $100
+
 
 @pytest.fixture
 def rig(tmp_path: Path):
@@ -39,8 +41,8 @@ def test_moves_reach_their_targets_in_the_world(rig) -> None:
 
 def test_feed_hold_resume_and_soft_reset(rig) -> None:
     _, virtual, tt = rig
-    tt.command("G1 X300 F7200")
-    time.sleep(0.02)
+    tt.command("G1 X300 F600")  # 10 deg/s, 500 deg/s at the test's time scale: 0.6 s long
+    time.sleep(0.05)
     tt.feed_hold()
     time.sleep(0.1)
     held = tt.status()
@@ -50,8 +52,8 @@ def test_feed_hold_resume_and_soft_reset(rig) -> None:
     assert tt.status().mpos == held.mpos, "a held axis stands still"
     tt.resume()
     assert tt.wait_idle(5.0).mpos[0] == pytest.approx(300.0)
-    tt.command("G1 X20 F7200")
-    time.sleep(0.02)
+    tt.command("G1 X20 F600")  # 28 s simulated, 0.56 s here: a reset lands mid-move
+    time.sleep(0.05)
     tt.soft_reset()  # reset while moving: ALARM:3, re-homed by the driver
     assert tt.status().state == "Idle"
     record = virtual.grbl.record
@@ -110,10 +112,11 @@ def run_moves(tmp_path: Path, n: int, faults: Faults, seed: int) -> None:
         rng = np.random.default_rng(seed)
         current = 0.0
         for _ in range(n):
-            target = float(np.round((current + rng.uniform(5, 355)) % 360, 2))
+            asked = float(np.round((current + rng.uniform(5, 355)) % 360, 2))
+            target = round(asked * STEPS_PER_DEG) / STEPS_PER_DEG % 360
             before = len(virtual.grbl.record)
-            reported = tt.move_to(target)
-            assert reported == pytest.approx(target, abs=1e-3), f"reported {reported} for {target}"
+            reported = tt.move_to(asked)
+            assert reported == pytest.approx(target, abs=1e-3), f"reported {reported} for {asked}"
             assert virtual.world.plate_angle(time.monotonic()) == pytest.approx(target, abs=1e-3)
             new = virtual.grbl.record[before:]
             done = [m for m in new if m.kind == "move" and m.completed]

@@ -25,8 +25,9 @@ BOOT = [
     (b"", BANNER + b"[MSG:'$H'|'$X' to unlock]\r\n"),
     (b"$$\n", SETTINGS),
     (b"?", status("Alarm", 0.0)),
-    (b"$H\n", b"ok\r\n"),
-    (b"?", status("Idle", 0.0)),
+    (b"?", status("Alarm", 0.0)),
+    (b"$H\n", status("Home", -1.0) + b"ok\r\n"),
+    (b"?", status("Idle", -1.0)),
     (b"G90\n", b"ok\r\n"),
 ]
 
@@ -88,6 +89,45 @@ def test_grbl_transcript_catches_an_unexpected_byte(tmp_path: Path) -> None:
             peer.verify()
 
 
+class LateFirstReport:
+    """Answers the first ``?`` 1.5 timeouts late, the later ones after 0.2 s."""
+
+    def __init__(self) -> None:
+        self.port = None
+        self.queries = 0
+        self.due: list[tuple[float, bytes]] = []
+
+    def on_open(self, now: float) -> None:
+        pass
+
+    def on_bytes(self, data: bytes, now: float) -> None:
+        for byte in data:
+            if byte == ord("?"):
+                self.queries += 1
+                late = 0.45 if self.queries == 1 else 0.2
+                self.due.append((now + late, status("Idle", float(self.queries))))
+
+    def tick(self, now: float) -> None:
+        for item in [d for d in self.due if d[0] <= now]:
+            self.port.send(item[1])
+            self.due.remove(item)
+
+
+def test_grbl_a_late_status_report_does_not_answer_the_next_query(tmp_path: Path) -> None:
+    """The first report arrives after the timeout: it must be drained, not taken for the
+    answer to the second query (which comes later still)."""
+    from sim.pty_port import PtyPort
+
+    port = PtyPort(tmp_path / "tt", LateFirstReport()).start()
+    tt = turntable(tmp_path / "tt")
+    try:
+        tt.link.open()
+        assert tt.status().mpos[0] == 2.0
+    finally:
+        tt.close()
+        port.stop()
+
+
 def light(path: Path) -> ScpiLight:
     return ScpiLight(Light(port=str(path), identity="LED8", timeout_s=0.3, settle_s=0.0,
                            connect_timeout_s=1.0,
@@ -129,6 +169,27 @@ def test_scpi_connect_light_one_channel_and_read_back(tmp_path: Path) -> None:
         led.connect()
         assert led.identity == "ACME,LED8,SN42,2.1"
         assert led.light_only(2, 0.5) == {"2": 0.5}
+        peer.verify()
+
+
+def test_scpi_a_current_read_back_wrong_is_an_error(tmp_path: Path) -> None:
+    pairs = [
+        *SCPI_CONNECT,
+        (b"OUTP1 OFF\n", b""),
+        (b"SYST:ERR?\n", NO_ERROR),
+        (b"SOUR2:CURR 0.5000\n", b""),
+        (b"SYST:ERR?\n", NO_ERROR),
+        (b"OUTP2 ON\n", b""),
+        (b"SYST:ERR?\n", NO_ERROR),
+        (b"*OPC?\n", b"1\n"),
+        (b"OUTP2?\n", b"1\n"),
+        (b"SOUR2:CURR?\n", b"0.4000\n"),
+    ]
+    led = light(tmp_path / "led")
+    with session(tmp_path / "led", pairs, led) as peer:
+        led.connect()
+        with pytest.raises(LightError, match=r"channel 2 reads back 0.4 A, set 0.5 A"):
+            led.light_only(2, 0.5)
         peer.verify()
 
 

@@ -112,6 +112,11 @@ def test_saturated_everywhere_is_flagged() -> None:
     assert clipped_in_all.sum() > 0
     assert np.all(merged.saturated[clipped_in_all])
     assert not np.any(merged.saturated[truth * 0.05 < limit * 0.5])
+    # There the value is the shortest frame's clipped rate: a lower bound, with no sigma.
+    clipped_rate = (sensor.white_level - sensor.config.black_level) / 0.05
+    np.testing.assert_allclose(merged.rate[clipped_in_all], clipped_rate, rtol=0.01)
+    assert np.all(merged.rate[clipped_in_all] < truth[clipped_in_all])
+    assert np.all(np.isinf(merged.sigma[clipped_in_all]))
 
 
 def test_demosaic_keeps_measured_photosites_and_interpolates_flat_fields() -> None:

@@ -108,3 +108,21 @@ def test_a_sphere_in_front_of_the_plate_covers_its_exact_area() -> None:
     assert abs(area / exact - 1) < 0.002, (area, exact)
     lost = (disc > 0) & ~on_sphere
     assert (disc[lost] < 0.005 * R**2).all()
+
+
+def test_both_rasterizer_passes_put_pixel_centres_at_integers() -> None:
+    """Edges at u = 40.25 and v = 30.25 cover pixels 41 and 31 but not 40 and 30, in the depth
+    pass (shadow maps) as in the face-id pass; without pyrender's half-pixel shift the edges
+    would move half a pixel. Both windings: pyrender's depth-only pass culls back faces."""
+    from reconstruct.rasterize import Part, Rasterizer
+
+    K = np.array([[100.0, 0.0, 32.0], [0.0, 100.0, 24.0], [0.0, 0.0, 1.0]])
+    x0, y0 = (40.25 - 32.0) / 100.0, (30.25 - 24.0) / 100.0
+    quad = np.array([[x0, y0, 1.0], [2.0, y0, 1.0], [2.0, 2.0, 1.0], [x0, 2.0, 1.0]])
+    for faces in ([[0, 1, 2], [0, 2, 3]], [[0, 2, 1], [0, 3, 2]]):  # either winding
+        r = Rasterizer([Part(quad, np.array(faces))])
+        depth = r.depth(K, np.eye(4), 64, 48)
+        ids = r.face_ids(K, np.eye(4), 64, 48)
+        assert np.all(depth[:, 40] == 0) and np.all(depth[:31, :] == 0)
+        np.testing.assert_allclose(depth[31:, 41:], 1.0, atol=1e-4)
+        assert np.all(ids[:, 40] == -1) and np.all(ids[31:, 41:] >= 0)

@@ -70,6 +70,32 @@ def test_lambertian_sphere_matches_closed_form(lambert_render) -> None:
     assert rel.max() < 0.005, f"worst relative error {rel.max():.4f}"
 
 
+def test_led_radiance_is_linear_in_current_and_the_dark_side_is_black(lambert_render) -> None:
+    """Half the nominal current gives half the radiance everywhere (an intensity growing with
+    current squared would give a quarter); sphere pixels facing away from the LED are black."""
+    sc, renderer, image = lambert_render
+    half = renderer.radiance(0.0, {0: 0.25})
+    lit = image > 1e-6
+    assert lit.sum() > 1000
+    np.testing.assert_allclose(half[lit], 0.5 * image[lit], rtol=1e-6)
+    rays = renderer.rays
+    world_from_cam = np.linalg.inv(sc.cam_from_world)
+    dirs = rays.dirs @ world_from_cam[:3, :3].T
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    t, hit = ray_sphere(sc.eye, dirs)
+    to_light = LIGHT - hit
+    cos_i = np.einsum("ij,ij->i", (hit - CENTRE) / RADIUS, to_light) / np.linalg.norm(
+        to_light, axis=1)
+    n_pix = sc.camera.width * sc.camera.height
+    ss2 = rays.supersample**2
+    hits = np.bincount(rays.pixel, weights=np.isfinite(t), minlength=n_pix)
+    max_cos = np.full(n_pix, -np.inf)
+    np.maximum.at(max_cos, rays.pixel, np.where(np.isfinite(cos_i), cos_i, np.inf))
+    dark = (hits == ss2) & (max_cos < -0.1)
+    assert dark.sum() > 200
+    assert np.all(image.reshape(-1, 3)[dark] == 0.0)
+
+
 def test_point_in_cast_shadow_receives_no_direct_light(lambert_render) -> None:
     """Plate samples whose path to the LED crosses the sphere are dark; clear ones are lit."""
     _, renderer, _ = lambert_render

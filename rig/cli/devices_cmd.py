@@ -1,4 +1,5 @@
-"""``lumirig devices check``: connect to every device of a rig config and report its state."""
+"""``lumirig devices check``: connect to every device of a rig config and report its state;
+``lumirig devices configure``: the turntable firmware's settings against the rig config's."""
 
 from __future__ import annotations
 
@@ -57,6 +58,55 @@ def check(
     Console(width=None if sys.stdout.isatty() else 160).print(table)
     if failures:
         raise DevicesFailed("\n".join(failures))
+
+
+@app.command("configure")
+def configure(
+    rig_file: Annotated[Path, typer.Argument(help="rig config (TOML)")],
+    write: Annotated[bool, typer.Option(
+        "--write", help="write the settings that differ (GRBL keeps them in its EEPROM)")] = False,
+    serve: Annotated[bool | None, typer.Option(
+        "--serve/--no-serve",
+        help="simulated rig: serve it in this process (default: only if its ports are absent)",
+    )] = None,
+) -> None:
+    """Show the GRBL settings the rig config asks for (turntable.firmware) against the
+    firmware's; with --write, write those that differ. Exit 0 only if all match at the end."""
+    from rig.grbl_protocol import SETTING_NAMES
+
+    _, rig = load_any(rig_file, expect="rig")
+    wanted = rig.turntable.firmware_settings()
+    if not wanted:
+        raise DevicesFailed(f"{rig_file}: turntable.firmware: no settings listed, nothing to "
+                            "compare (add the $ settings the rig needs, e.g. \"$100\" = 40.0)")
+    with build_devices(rig, rig_file, serve) as dev:
+        tt = dev.turntable
+        try:
+            tt.open()
+            before = dict(tt.motion.values)
+            written = tt.write_settings() if write else []
+            after = tt.motion.values
+            left = tt.differences()
+        finally:
+            tt.close()
+    table = Table(title=f"GRBL {tt.version} settings of {rig.name} ({rig.turntable.port})")
+    for col in ("setting", "meaning", "firmware", "rig config", "result"):
+        table.add_column(col)
+    for key, want in sorted(wanted.items()):
+        found = before.get(key)
+        if key in written:
+            result = f"[green]written[/] (now {after.get(key)})"
+        elif any(k == key for k, _, _ in left):
+            result = "[red]differs[/]"
+        else:
+            result = "[green]same[/]"
+        table.add_row(f"${key}", SETTING_NAMES.get(key, "?"),
+                      "-" if found is None else f"{found:g}", f"{want:g}", result)
+    Console(width=None if sys.stdout.isatty() else 160).print(table)
+    if left:
+        hint = "" if write else "; rerun with --write to write them"
+        raise DevicesFailed(f"{rig.turntable.port}: {len(left)} of {len(wanted)} settings "
+                            f"differ from turntable.firmware{hint}")
 
 
 def _turntable(tt) -> tuple[str, str]:
