@@ -39,7 +39,7 @@ RX_BUFFER = 128
 PLANNER_BLOCKS = 16
 LINE_MAX = 80
 RESET_BANNER_DELAY_S = 0.55
-LATE_RESET_S = 0.1
+LATE_RESET_S = 0.03
 FACTORY_SETTINGS = {
     0: 10.0, 1: 25.0, 2: 0.0, 3: 0.0, 4: 0.0, 5: 0.0, 6: 0.0, 10: 1.0, 11: 0.010,
     12: 0.002, 13: 0.0, 20: 0.0, 21: 0.0, 22: 0.0, 23: 0.0, 24: 25.0, 25: 500.0,
@@ -246,6 +246,9 @@ class GrblEmulator:
 
     def on_bytes(self, data: bytes, now: float) -> None:
         """Realtime bytes act at once; the rest goes to the 128-byte receive buffer."""
+        if self.reset_at is not None and self.boot_at is None:
+            self.reset_at = None  # the waiting reset byte came first
+            self._soft_reset(now)
         for byte in data:
             b = bytes([byte])
             if b == b"\x18":

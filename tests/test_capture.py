@@ -21,7 +21,7 @@ from rig.journal import encode_line
 from rig.light import ScpiLight
 from rig.plan import plan_shots
 from rig.plan_config import PlanConfig
-from rig.turntable import GrblTurntable
+from rig.turntable import GrblTurntable, PositionLost
 from sim.faults import Faults
 from sim.virtual_rig import FaultPlan, VirtualRig
 from tests.conftest import ROOT
@@ -121,6 +121,48 @@ def test_100_shots_under_faults_lose_and_duplicate_nothing(tmp_path: Path) -> No
         assert truth["plate_angle_deg"] == pytest.approx(shot.angle_deg, abs=1e-3)
         assert truth["lit_channels"] == list(shot.channels)
         assert records[shot.key].exposure_s == truth["exposure_nominal_s"]
+
+
+def test_a_power_cycle_without_homing_stops_the_capture_which_resumes(tmp_path: Path) -> None:
+    """Homing off, the controller unplugged with the plate at 180 deg: it comes back at MPos 0
+    there. The capture stops with PositionLost (lights off, journal intact) instead of shooting
+    every later angle 180 deg off; after the plate is back at zero it resumes."""
+    base = sim_rig(tmp_path, time_scale=100.0, scene=small_scene_file(tmp_path))
+    tt_config = base.turntable.model_copy(update={
+        "homing": False, "firmware": base.turntable.firmware | {"$22": 0.0}})
+    config = base.model_copy(update={"turntable": tt_config})
+    plan = load_config(plan_file(tmp_path, 2, (1,), (0.004, 0.016)), PlanConfig)
+    shots = plan_shots(plan)
+    cap = CaptureDir.create(tmp_path / "out", {"rig": config.model_dump(mode="json")})
+    lit_at_end = []
+
+    def session(unplug_after: int | None):
+        with VirtualRig(config) as virtual:  # a fresh controller: the plate at its zero
+            tt, led = GrblTurntable(config.turntable), ScpiLight(config.light)
+            tt.connect()
+            led.connect()
+            engine = Engine(tt, led, virtual.camera, cap)
+
+            def progress(p) -> None:
+                if p.done == unplug_after:
+                    virtual.ports[0].replug()
+
+            try:
+                engine.run(shots, progress)
+            finally:
+                lit_at_end.append(virtual.world.lit())
+                tt.close()
+                led.close()
+            return virtual
+
+    with pytest.raises(PositionLost, match="turn the plate back to its zero mark"):
+        session(unplug_after=3)
+    assert len(cap.shots()) == 3 and cap.verify() == []
+    session(unplug_after=None)
+    assert set(cap.shots()) == {s.key for s in shots}
+    assert len((cap.root / "journal.jsonl").read_text().splitlines()) == 4
+    assert lit_at_end == [{}, {}], "lights off at the stop and at the end"
+    assert {r.plate_zero for r in cap.shots().values()} == {"power-up"}
 
 
 def test_engine_waits_for_a_moving_plate(tmp_path: Path) -> None:
