@@ -20,7 +20,7 @@ from sim.pty_port import PtyPort
 from sim.world import World
 
 ROTARY = {22: 1.0, 24: 600.0, 25: 1800.0, 27: 6.0, 100: 40.0, 110: 7200.0, 120: 720.0,
-          130: 360.0}
+          121: 500.0, 122: 500.0, 130: 360.0}
 
 
 def settings(**changes: float) -> dict[int, float]:
@@ -126,7 +126,7 @@ def test_driver_homes_without_status_replies(tmp_path: Path, port_stack) -> None
 
 @pytest.mark.slow
 def test_driver_homes_with_the_shipped_timeouts(tmp_path: Path, port_stack) -> None:
-    port, _ = serve(tmp_path, 2.0, plate_start_deg=200.0)
+    port, _ = serve(tmp_path, 1.5, plate_start_deg=200.0)  # 9.7 s simulated: 6.5 s here
     port_stack.append(port)
     tt = GrblTurntable(Turntable(port=str(tmp_path / "tt")))
     port_stack.append(tt)
