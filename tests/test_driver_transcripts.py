@@ -151,8 +151,9 @@ SCPI_CONNECT = [
 ]
 
 
-def test_scpi_connect_light_one_channel_and_read_back(tmp_path: Path) -> None:
-    pairs = [
+def light_channel_2(read_back: bytes) -> list[tuple[bytes, bytes]]:
+    """Connect, then light channel 2 alone at 0.5 A, the device reading back ``read_back``."""
+    return [
         *SCPI_CONNECT,
         (b"OUTP1 OFF\n", b""),
         (b"SYST:ERR?\n", NO_ERROR),
@@ -162,8 +163,12 @@ def test_scpi_connect_light_one_channel_and_read_back(tmp_path: Path) -> None:
         (b"SYST:ERR?\n", NO_ERROR),
         (b"*OPC?\n", b"1\n"),
         (b"OUTP2?\n", b"1\n"),
-        (b"SOUR2:CURR?\n", b"0.5000\n"),
+        (b"SOUR2:CURR?\n", read_back),
     ]
+
+
+def test_scpi_connect_light_one_channel_and_read_back(tmp_path: Path) -> None:
+    pairs = light_channel_2(b"0.5000\n")
     led = light(tmp_path / "led")
     with session(tmp_path / "led", pairs, led) as peer:
         led.connect()
@@ -173,18 +178,7 @@ def test_scpi_connect_light_one_channel_and_read_back(tmp_path: Path) -> None:
 
 
 def test_scpi_a_current_read_back_wrong_is_an_error(tmp_path: Path) -> None:
-    pairs = [
-        *SCPI_CONNECT,
-        (b"OUTP1 OFF\n", b""),
-        (b"SYST:ERR?\n", NO_ERROR),
-        (b"SOUR2:CURR 0.5000\n", b""),
-        (b"SYST:ERR?\n", NO_ERROR),
-        (b"OUTP2 ON\n", b""),
-        (b"SYST:ERR?\n", NO_ERROR),
-        (b"*OPC?\n", b"1\n"),
-        (b"OUTP2?\n", b"1\n"),
-        (b"SOUR2:CURR?\n", b"0.4000\n"),
-    ]
+    pairs = light_channel_2(b"0.4000\n")
     led = light(tmp_path / "led")
     with session(tmp_path / "led", pairs, led) as peer:
         led.connect()

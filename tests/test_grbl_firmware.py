@@ -47,7 +47,7 @@ class Raw:
     def __init__(self, path: Path) -> None:
         self.s = serial.Serial(str(path), 115200, timeout=0.005)
 
-    def lines(self, seconds: float) -> list[tuple[float, str]]:
+    def _read(self, seconds: float, stop: str | None) -> list[tuple[float, str]]:
         out, end, t0 = [], time.monotonic() + seconds, time.monotonic()
         buf = b""
         while time.monotonic() < end:
@@ -56,20 +56,19 @@ class Raw:
                 line, buf = buf.split(b"\n", 1)
                 if line.strip():
                     out.append((time.monotonic() - t0, line.strip().decode()))
+                    if stop is not None and out[-1][1].startswith(stop):
+                        return out
+        if stop is not None:
+            raise AssertionError(f"no {stop!r} within {seconds} s: {out}")
         return out
 
+    def lines(self, seconds: float) -> list[tuple[float, str]]:
+        """Every line for ``seconds``, with its arrival time."""
+        return self._read(seconds, None)
+
     def until(self, text: str, seconds: float) -> list[tuple[float, str]]:
-        out, end, t0 = [], time.monotonic() + seconds, time.monotonic()
-        buf = b""
-        while time.monotonic() < end:
-            buf += self.s.read(256)
-            while b"\n" in buf:
-                line, buf = buf.split(b"\n", 1)
-                if line.strip():
-                    out.append((time.monotonic() - t0, line.strip().decode()))
-                    if out[-1][1].startswith(text):
-                        return out
-        raise AssertionError(f"no {text!r} within {seconds} s: {out}")
+        """Lines up to one starting with ``text``, which must come within ``seconds``."""
+        return self._read(seconds, text)
 
     def send(self, data: bytes) -> None:
         self.s.write(data)
