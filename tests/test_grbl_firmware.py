@@ -226,11 +226,12 @@ def test_power_cycle_with_homing_off_is_a_lost_position(tmp_path: Path, port_sta
     assert emu.physical == pytest.approx(140.0), "the plate was not moved blind"
 
 
+@pytest.mark.parametrize("homing", [False, True])
 def test_positions_past_3600_unwind_without_homing_and_re_home_with(
-        tmp_path: Path, port_stack) -> None:
-    port, emu = serve(tmp_path, 200.0, settings=settings(**{"$22": 0.0}))
+        tmp_path: Path, port_stack, homing: bool) -> None:
+    port, emu = serve(tmp_path, 200.0, settings=settings(**{"$22": float(homing)}))
     port_stack.append(port)
-    tt = driver(tmp_path, homing=False)
+    tt = driver(tmp_path, homing=homing)
     port_stack.append(tt)
     tt.connect()
     angle = 0.0
@@ -240,23 +241,11 @@ def test_positions_past_3600_unwind_without_homing_and_re_home_with(
     assert tt.move_to(angle + 10.0) == pytest.approx((angle + 10.0) % 360)
     assert tt.status().mpos[0] < 360.0
     assert emu.physical % 360 == pytest.approx((angle + 10.0) % 360)
-    back = [m for m in emu.record if m.kind == "move" and m.end_deg < m.start_deg]
-    assert len(back) == 1 and back[0].start_deg - back[0].end_deg > 3240
-
-
-def test_3600_re_home_with_homing_on(tmp_path: Path, port_stack) -> None:
-    port, emu = serve(tmp_path, 200.0)
-    port_stack.append(port)
-    tt = driver(tmp_path)
-    port_stack.append(tt)
-    tt.connect()
-    angle = 0.0
-    while tt.status().mpos[0] <= 3600.0:
-        angle = (angle + 350.0) % 360.0
-        tt.move_to(angle)
-    assert tt.move_to(angle + 10.0) == pytest.approx((angle + 10.0) % 360)
-    assert sum(m.kind == "home" for m in emu.record) == 2
-    assert emu.physical % 360 == pytest.approx((angle + 10.0) % 360)
+    if homing:
+        assert sum(m.kind == "home" for m in emu.record) == 2
+    else:
+        back = [m for m in emu.record if m.kind == "move" and m.end_deg < m.start_deg]
+        assert len(back) == 1 and back[0].start_deg - back[0].end_deg > 3240
 
 
 # -- boot, pushes, settings, status -----------------------------------------------------------
