@@ -60,6 +60,20 @@ def test_busy_is_retried_with_backoff(tmp_path: Path) -> None:
     assert body.calls.count("capture") == 3
 
 
+def test_a_busy_download_waits_with_doubling_backoff(tmp_path: Path, monkeypatch) -> None:
+    """A download that fails busy is retried only after the back-off (a camera still writing
+    its card needs the time; retrying at once would burn the retries in microseconds)."""
+    cam, body = camera()
+    cam.connect()
+    slept: list[float] = []
+    monkeypatch.setattr("rig.camera_gphoto2.time.sleep", slept.append)
+    body.fail["file_get"] = [-110, -110]
+    cam.capture(0.01, tmp_path / "a.raw")
+    backoff = cam.config.busy_backoff_s
+    assert slept == [backoff, 2 * backoff]
+    assert (tmp_path / "a.raw").read_bytes() == b"raw 1 at 1/125"
+
+
 def test_busy_too_long_is_an_error(tmp_path: Path) -> None:
     cam, body = camera(busy_retries=2)
     cam.connect()

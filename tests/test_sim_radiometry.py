@@ -35,31 +35,43 @@ def lambert_render(tmp_path_factory: pytest.TempPathFactory):
         yield sc, renderer, image
 
 
+def closed_form(sc, rays) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per supersample the analytic sphere's ray discriminant (> 0: inside its disc, in m^2)
+    and cosine to the LED; per pixel the closed-form radiance rho/pi I cos / d^2 (n_pix, 3)."""
+    world_from_cam = np.linalg.inv(sc.cam_from_world)
+    dirs = rays.dirs @ world_from_cam[:3, :3].T
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    oc = sc.eye - CENTRE
+    disc = (dirs @ oc) ** 2 - (oc @ oc - RADIUS**2)
+    _, hit = ray_sphere(sc.eye, dirs)
+    to_light = LIGHT - hit
+    d2 = np.einsum("ij,ij->i", to_light, to_light)
+    cos_i = np.einsum("ij,ij->i", (hit - CENTRE) / RADIUS, to_light) / np.sqrt(d2)
+    rho = np.array([0.6, 0.5, 0.4])
+    sample = rho[None] / np.pi * 0.8 * (np.maximum(cos_i, 0) / d2)[:, None]
+    n_pix = sc.camera.width * sc.camera.height
+    expected = np.stack([
+        np.bincount(rays.pixel, weights=np.nan_to_num(sample[:, c]), minlength=n_pix)
+        for c in range(3)
+    ], axis=1) / rays.supersample**2
+    return disc, cos_i, expected
+
+
+def per_pixel(rays, values: np.ndarray, reduce) -> np.ndarray:
+    """``reduce`` (np.minimum or np.maximum) of per-supersample ``values`` over each pixel."""
+    out = np.full(int(rays.pixel.max()) + 1, np.inf if reduce is np.minimum else -np.inf)
+    reduce.at(out, rays.pixel, values)
+    return out
+
+
 def test_lambertian_sphere_matches_closed_form(lambert_render) -> None:
     """rho/pi * I * cos(theta) / d^2 per pixel within 0.5%, away from silhouette and terminator."""
     sc, renderer, image = lambert_render
     rays = renderer.rays
-    world_from_cam = np.linalg.inv(sc.cam_from_world)
-    dirs = rays.dirs @ world_from_cam[:3, :3].T
-    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-    t, hit = ray_sphere(sc.eye, dirs)
-    normal = (hit - CENTRE) / RADIUS
-    to_light = LIGHT - hit
-    d2 = np.einsum("ij,ij->i", to_light, to_light)
-    cos_i = np.einsum("ij,ij->i", normal, to_light) / np.sqrt(d2)
-    rho = np.array([0.6, 0.5, 0.4])
-    expected_sample = rho[None] / np.pi * 0.8 * (np.maximum(cos_i, 0) / d2)[:, None]
-    n_pix = sc.camera.width * sc.camera.height
-    ss2 = rays.supersample**2
-    per_pixel_hits = np.bincount(rays.pixel, weights=np.isfinite(t), minlength=n_pix)
-    min_cos = np.full(n_pix, np.inf)
-    np.minimum.at(min_cos, rays.pixel, np.where(np.isfinite(cos_i), cos_i, -1))
-    expected = np.stack([
-        np.bincount(rays.pixel, weights=np.nan_to_num(expected_sample[:, c]), minlength=n_pix)
-        for c in range(3)
-    ], axis=1) / ss2
+    disc, cos_i, expected = closed_form(sc, rays)
+    min_cos = per_pixel(rays, np.where(np.isfinite(cos_i), cos_i, -1), np.minimum)
     # Full pixels well inside the disc, lit at more than 0.15 of normal incidence.
-    interior = (per_pixel_hits == ss2) & (min_cos > 0.15)
+    interior = (per_pixel(rays, disc, np.minimum) > 0) & (min_cos > 0.15)
     grid = interior.reshape(sc.camera.height, sc.camera.width)
     for _ in range(2):  # two pixels away from the silhouette, where mesh and sphere differ
         grid[1:-1, 1:-1] &= grid[:-2, 1:-1] & grid[2:, 1:-1] & grid[1:-1, :-2] & grid[1:-1, 2:]
@@ -68,6 +80,22 @@ def test_lambertian_sphere_matches_closed_form(lambert_render) -> None:
     got = image.reshape(-1, 3)[mask]
     rel = np.abs(got / expected[mask] - 1)
     assert rel.max() < 0.005, f"worst relative error {rel.max():.4f}"
+
+
+def test_no_pixel_inside_the_sphere_is_off_at_its_occlusion_edge(lambert_render) -> None:
+    """Every pixel whose supersamples all lie inside the analytic disc (to 0.99 of the radius)
+    and are lit, the rim pixels before the plate included, within 1% of the closed form: the
+    icosphere's facets leave 0.61% there, a supersample that took the plate behind or was
+    dropped without reweighting costs 25% or more."""
+    sc, renderer, image = lambert_render
+    rays = renderer.rays
+    disc, cos_i, expected = closed_form(sc, rays)
+    inside = per_pixel(rays, disc, np.minimum) > 0.02 * RADIUS**2
+    lit = per_pixel(rays, np.where(np.isfinite(cos_i), cos_i, -1), np.minimum) > 0.15
+    mask = inside & lit
+    assert mask.sum() > 5000
+    rel = np.abs(image.reshape(-1, 3)[mask] / expected[mask] - 1)
+    assert rel.max() < 0.01, f"worst relative error {rel.max():.4f}"
 
 
 def test_led_radiance_is_linear_in_current_and_the_dark_side_is_black(lambert_render) -> None:
@@ -79,19 +107,10 @@ def test_led_radiance_is_linear_in_current_and_the_dark_side_is_black(lambert_re
     assert lit.sum() > 1000
     np.testing.assert_allclose(half[lit], 0.5 * image[lit], rtol=1e-6)
     rays = renderer.rays
-    world_from_cam = np.linalg.inv(sc.cam_from_world)
-    dirs = rays.dirs @ world_from_cam[:3, :3].T
-    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-    t, hit = ray_sphere(sc.eye, dirs)
-    to_light = LIGHT - hit
-    cos_i = np.einsum("ij,ij->i", (hit - CENTRE) / RADIUS, to_light) / np.linalg.norm(
-        to_light, axis=1)
-    n_pix = sc.camera.width * sc.camera.height
-    ss2 = rays.supersample**2
-    hits = np.bincount(rays.pixel, weights=np.isfinite(t), minlength=n_pix)
-    max_cos = np.full(n_pix, -np.inf)
-    np.maximum.at(max_cos, rays.pixel, np.where(np.isfinite(cos_i), cos_i, np.inf))
-    dark = (hits == ss2) & (max_cos < -0.1)
+    disc, cos_i, _ = closed_form(sc, rays)
+    on_sphere = per_pixel(rays, disc, np.minimum) > 0
+    dark = on_sphere & (per_pixel(rays, np.where(np.isfinite(cos_i), cos_i, np.inf),
+                                  np.maximum) < -0.1)
     assert dark.sum() > 200
     assert np.all(image.reshape(-1, 3)[dark] == 0.0)
 
