@@ -641,3 +641,34 @@ def test_hdr_of_a_partial_session_counts_the_views_not_captured(cli, tmp_path: P
     assert code == 0
     assert "0 views merged, 0 up to date; 1 incomplete bracket and 1 view not captured yet" \
         in stdout
+
+
+@pytest.fixture
+def small_fs(tmp_path: Path):
+    """A tmpfs of its own, above the 200 MiB a session keeps free (needs the right to mount:
+    skipped where there is none)."""
+    where = tmp_path / "fs"
+    where.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=256m", "tmpfs", str(where)],
+                      capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a filesystem here")
+    yield where
+    subprocess.run(["umount", "-l", str(where)], check=False)
+
+
+def test_read_only_filesystems_are_one_line_and_exit_2(cli, tmp_path: Path, small_fs) -> None:
+    """--out on a read-only filesystem, and hdr of a session whose filesystem went read-only:
+    one message naming the path, exit 2, nothing changed (both were tracebacks)."""
+    rig = sim_rig_file(tmp_path, scene=small_scene_file(tmp_path))
+    plan = plan_file(tmp_path, angles=1, channels=(1,), exposures=(0.004,))
+    out = small_fs / "session"
+    code, _, err = cli("capture", str(rig), str(plan), "--out", str(out))
+    assert code == 0, err
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    subprocess.run(["mount", "-o", "remount,ro", str(small_fs)], check=True)
+    code, _, err = cli("hdr", str(out))
+    assert code == 2 and "Read-only file system" in err and str(out) in err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+    code, _, err = cli("capture", str(rig), str(plan), "--out", str(small_fs / "new"))
+    assert code == 2 and "Read-only file system" in err and "Traceback" not in err
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before

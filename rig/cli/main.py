@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import signal
 import sys
 from typing import Annotated
@@ -62,6 +63,9 @@ def root(
     """lumirig: a capture rig for spatially varying materials (SVBRDFs)."""
 
 
+UNWRITABLE = (errno.EROFS, errno.EACCES, errno.EPERM, errno.ENOSPC, errno.EDQUOT)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI; bad input is one message on stderr and exit code 2."""
     args = list(sys.argv[1:] if argv is None else argv)
@@ -74,6 +78,14 @@ def main(argv: list[str] | None = None) -> int:
         if "--debug" in args:
             raise
         err.print(Text("error: ", style="bold red") + Text(str(exc)))
+        return EXIT_BAD_INPUT
+    except OSError as exc:
+        if exc.errno not in UNWRITABLE or "--debug" in args:
+            raise
+        where = exc.filename or "lumirig"
+        err.print(Text("error: ", style="bold red") + Text(
+            f"{where}: {exc.strerror}: lumirig cannot write there; nothing already written was "
+            "changed. Choose a writable place (--out) or free space, and rerun"))
         return EXIT_BAD_INPUT
     except SystemExit as exc:
         code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
