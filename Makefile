@@ -4,8 +4,8 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
-# Headless OpenGL for pyrender: Mesa's llvmpipe through EGL.
-SYS_PKGS := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libopengl0
+# Headless OpenGL for pyrender: Mesa's llvmpipe through EGL; Chromium for the report tests.
+SYS_PKGS := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libopengl0 chromium
 export PYOPENGL_PLATFORM := egl
 
 .PHONY: test test-slow demo lint venv system-deps bench wheel-check clean

@@ -93,11 +93,7 @@ def write_report(out: Path, summary: dict[str, Any], config: dict[str, Any],
                  renders: list[tuple[str, Path, float | None]]) -> tuple[Path, Path]:
     """Write ``report.json`` and ``report.html`` into ``out`` from the reconstruction's
     ``summary``, its resolved ``config`` and ``renders`` (name, compare PNG, RMS)."""
-    from rig.exr import read_exr
-
     out = Path(out)
-    bases = np.array(json.loads((out / "bases.json").read_text())["bases"])
-    channels, _ = read_exr(out / "textures.exr")
     ours = {"model": "this run", **{k: summary.get(k) for k in COLUMNS}}
     doc = {
         "format_version": FORMAT_VERSION, "software": {"lumirig": __version__},
@@ -115,42 +111,61 @@ def write_report(out: Path, summary: dict[str, Any], config: dict[str, Any],
     }
     json_path = out / "report.json"
     write_atomic(json_path, json.dumps(doc, indent=1, default=float).encode() + b"\n")
-    rows = "".join("<tr>" + f"<td>{html.escape(str(r['model']))}</td>"
-                   + "".join(_cell(k, r.get(k)) for k in COLUMNS) + "</tr>"
-                   for r in doc["table"])
-    pictures = [_img((out / "base_colour.png").read_bytes(),
-                     "diffuse albedo over the UV atlas (magenta: no view saw it)"),
-                _img(png_bytes(cluster_map(channels["cluster"])), "cluster membership"),
-                _img(lobe_plot(bases), "each cluster's BRDF in the plane of incidence, light "
-                                       "at 30 deg (solid) and 60 deg (dashed)")]
-    pictures += [_img(p.read_bytes(), f"{n}: captured | rendered | error x4"
-                      + (f" (RMS {r:.4g} DN/s)" if r is not None else ""))
-                 for n, p, r in renders]
-    held = doc["heldout"]
-    heldout_line = ("no images held out" if not held.get("heldout_samples") else
-                    f"{len(held['heldout_views'])} images held out of fitting; prediction RMS "
-                    f"{held['heldout_rms']:.4f} 1/sr ({held['heldout_rms_rel']:.3f} relative) "
-                    f"over {held['heldout_samples']} samples")
     page = f"""<!doctype html>
 <html lang="en"><head><meta charset="utf-8"><title>lumirig reconstruction</title>
-<style>body{{font-family:sans-serif;margin:2em;max-width:1400px}}
-table{{border-collapse:collapse}}td,th{{border:1px solid #999;padding:3px 8px;text-align:right}}
-figure{{display:inline-block;margin:0.5em}}img{{max-width:100%}}</style></head><body>
+<style>{STYLE}</style></head><body>
 <h1>Reconstruction</h1>
-<p>lumirig {html.escape(__version__)}; {summary.get('L')} lumitexels on {summary.get('T')}
-triangles from {summary.get('V')} views; {summary.get('C')} clusters, {summary.get('B')} BRDFs
-per basis.</p>
-<h2>Error table (after Lensch et al.)</h2>
-<table id="errors"><tr><th>model</th>{''.join(f'<th>{h}</th>' for h in HEADERS)}</tr>{rows}
-</table><p>RMS of f_r cos(theta_i) in 1/sr here; the seed's rows in its own units. P-RMS /
-C-RMS: {_fmt(doc['ratios']['p_over_c'])} (seed's bird: 0.62).</p>
-<h2>Held-out relighting</h2><p>{html.escape(heldout_line)}</p>
-<h2>Pictures</h2>{''.join(pictures)}
+{body(out, doc)}
 </body></html>
 """
     html_path = out / "report.html"
     write_atomic(html_path, page.encode())
     return json_path, html_path
+
+
+STYLE = ("body{font-family:sans-serif;margin:2em;max-width:1400px}"
+         "table{border-collapse:collapse;margin:0.5em 0}"
+         "td,th{border:1px solid #999;padding:3px 8px;text-align:right}"
+         "figure{display:inline-block;margin:0.5em;vertical-align:top}img{max-width:100%}")
+
+
+def body(out: Path, doc: dict[str, Any]) -> str:
+    """The report's sections as HTML (error table with the seed's rows, held-out relighting,
+    pictures) from a reconstruction folder ``out`` and its ``report.json`` content ``doc``;
+    the demo's page embeds them too."""
+    from rig.exr import read_exr
+
+    out = Path(out)
+    summary = doc["summary"]
+    rows = "".join("<tr>" + f"<td>{html.escape(str(r['model']))}</td>"
+                   + "".join(_cell(k, r.get(k)) for k in COLUMNS) + "</tr>"
+                   for r in doc["table"])
+    bases = np.array(json.loads((out / "bases.json").read_text())["bases"])
+    channels, _ = read_exr(out / "textures.exr")
+    pictures = [_img((out / "base_colour.png").read_bytes(),
+                     "diffuse albedo over the UV atlas (magenta: no view saw it)"),
+                _img(png_bytes(cluster_map(channels["cluster"])), "cluster membership"),
+                _img(lobe_plot(bases), "each cluster's BRDF in the plane of incidence, light "
+                                       "at 30 deg (solid) and 60 deg (dashed)")]
+    pictures += [_img((out / r["compare"]).read_bytes(), f"{r['name']}: captured | rendered | "
+                      "error x4" + (f" (RMS {r['rms_dn_per_s']:.4g} DN/s)"
+                                     if r["rms_dn_per_s"] is not None else ""))
+                 for r in doc["renders"]]
+    held = doc["heldout"]
+    heldout_line = ("no images held out" if not held.get("heldout_samples") else
+                    f"{len(held['heldout_views'])} images held out of fitting; prediction RMS "
+                    f"{held['heldout_rms']:.4f} 1/sr ({held['heldout_rms_rel']:.3f} relative) "
+                    f"over {held['heldout_samples']} samples")
+    return f"""<p>lumirig {html.escape(doc['software']['lumirig'])}; {summary.get('L')}
+lumitexels on {summary.get('T')} triangles from {summary.get('V')} views; {summary.get('C')}
+clusters, {summary.get('B')} BRDFs per basis; {summary.get('texels_unknown')} texels no view
+saw.</p>
+<h2>Error table (after Lensch et al.)</h2>
+<table id="errors"><tr><th>model</th>{''.join(f'<th>{h}</th>' for h in HEADERS)}</tr>{rows}
+</table><p>RMS of f_r cos(theta_i) in 1/sr here; the seed's rows in its own units. P-RMS /
+C-RMS: {_fmt(doc['ratios']['p_over_c'])} (seed's bird: 0.62).</p>
+<h2>Held-out relighting</h2><p>{html.escape(heldout_line)}</p>
+<h2>Pictures</h2>{''.join(pictures)}"""
 
 
 def _ratio(a: float | None, b: float | None) -> float | None:

@@ -21,14 +21,13 @@ from dataclasses import dataclass
 
 from rig.camera import Camera, CameraBusy, Exposure
 from rig.capture_dir import CaptureDir, ShotRecord, now_iso
+from rig.devices import Light, PositionLost, Turntable
 from rig.errors import CaptureDirError, LumirigError
 from rig.hdr import read_raw
-from rig.light import ScpiLight
 from rig.metering import choose_bracket
 from rig.operator import Operator
 from rig.plan import Shot, ViewPlan
 from rig.plan_config import Metering
-from rig.turntable import GrblTurntable, PositionLost
 
 log = logging.getLogger("lumirig.engine")
 
@@ -53,7 +52,7 @@ class Progress:
 class Engine:
     """Takes the shots of a plan that a capture directory does not hold yet."""
 
-    def __init__(self, turntable: GrblTurntable, light: ScpiLight, camera: Camera,
+    def __init__(self, turntable: Turntable, light: Light, camera: Camera,
                  capture: CaptureDir, min_free_bytes: int = 200 * 1024**2,
                  operator: Operator | None = None) -> None:
         self.turntable = turntable
@@ -89,32 +88,18 @@ class Engine:
 
     def run(self, shots: list[Shot], progress: Callable[[Progress], None] | None = None) -> int:
         """Take every pending shot; returns how many were taken. Lights are off at the end."""
-        todo, retakes = self.pending(shots)
-        done_before = len(shots) - len(todo)
-        start = time.monotonic()
         boards = sum(1 for s in shots if s.board_pose is not None)
-        try:
-            for i, shot in enumerate(todo):
-                self._board_for(shot, boards)
-                self._take(shot, retakes.get(shot.key, 0))
-                if progress is not None:
-                    progress(Progress(done_before + i + 1, len(shots), shot,
-                                      time.monotonic() - start))
-            self._settle_download()  # the last shot too must reach the journal, or it is an error
-        finally:
-            self._lights_off()
-        return len(todo)
+        steps = [lambda s=s: ([s], None) for s in shots]
+        return self._run(steps, self.capture.shots(), boards, progress)
 
     def run_metered(self, views: list[ViewPlan], metering: Metering, start_s: float,
                     progress: Callable[[Progress], None] | None = None) -> int:
         """Take every view with a bracket chosen by metering when the view is reached; a view
         already begun keeps the bracket its journal entries record. Returns shots taken."""
         journaled = self.capture.shots()
-        damaged = self._retakes()
-        taken = 0
-        start = time.monotonic()
-        try:
-            for i, view in enumerate(views):
+
+        def step(view: ViewPlan) -> Callable[[], tuple[list[Shot], list[float]]]:
+            def shots() -> tuple[list[Shot], list[float]]:
                 begun = [r for k, r in journaled.items()
                          if (k.part, k.angle, k.light) == (view.part, view.angle_index,
                                                            view.light_index)]
@@ -122,15 +107,30 @@ class Engine:
                     bracket = begun[0].bracket_s
                 else:
                     bracket = self._meter_view(view, metering, start_s)
-                for shot in view.shots(bracket):
+                return view.shots(bracket), bracket
+            return shots
+
+        return self._run([step(v) for v in views], journaled, 0, progress)
+
+    def _run(self, steps: list[Callable[[], tuple[list[Shot], list[float] | None]]],
+             journaled: dict, boards: int, progress: Callable[[Progress], None] | None) -> int:
+        """The one step loop: each step yields its shots (and their bracket) when reached;
+        shots journaled and intact are skipped, damaged ones retaken; progress per step."""
+        damaged = self._retakes()
+        taken = 0
+        start = time.monotonic()
+        try:
+            for i, step in enumerate(steps):
+                shots, bracket = step()
+                for shot in shots:
                     if shot.key in journaled and shot.key not in damaged:
                         continue
+                    self._board_for(shot, boards)
                     self._take(shot, damaged.get(shot.key, 0), bracket)
                     taken += 1
                 if progress is not None:
-                    progress(Progress(i + 1, len(views), view.shots(bracket)[-1],
-                                      time.monotonic() - start))
-            self._settle_download()
+                    progress(Progress(i + 1, len(steps), shots[-1], time.monotonic() - start))
+            self._settle_download()  # the last shot too must reach the journal, or it is an error
         finally:
             self._lights_off()
         return taken
@@ -203,12 +203,11 @@ class Engine:
         """The plate must stand still at the target when the shutter opens."""
         tol = self.turntable.tolerance_deg
         for _ in range(STILL_POLLS):
-            status = self.turntable.status()
-            angle = self.turntable.angle_of(status)
+            angle, still = self.turntable.where()
             off = min(abs(angle - shot.angle_deg % 360), 360 - abs(angle - shot.angle_deg % 360))
-            if status.state == "Idle" and off < tol:
+            if still and off < tol:
                 return angle
-            if status.state == "Idle":
+            if still:
                 self._angle = None  # the plate is somewhere else: move again
                 self._position(shot)
             else:

@@ -19,7 +19,8 @@ from the reported position, an alarm or a reset leads to a soft reset and re-hom
 homing, an unlock: the firmware keeps counting steps through a soft reset), a port that
 vanished is reopened; after each, the move is re-planned from the position the firmware
 reports, so a move is never executed twice. Without homing, a firmware that powered up again
-(unplugged, power cycled) has lost the plate's zero: that is :class:`PositionLost`.
+(unplugged, power cycled) has lost the plate's zero: that is
+:class:`rig.devices.PositionLost`.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass
 
+from rig.devices import PositionLost
 from rig.errors import LumirigError
 from rig.grbl_protocol import (
     BANNER,
@@ -60,11 +62,6 @@ LOCATE_SCALAR = 5.0
 
 class TurntableError(LumirigError):
     """The turntable did not do what was asked, after retries."""
-
-
-class PositionLost(TurntableError):
-    """Without homing, the firmware restarted and no longer knows where the plate stands: a
-    capture must stop (nothing taken is lost) until the plate is back at its zero."""
 
 
 def move_time_s(distance: float, rate_per_min: float, accel: float) -> float:
@@ -439,6 +436,11 @@ class GrblTurntable:
     def angle_of(self, status: Status) -> float:
         """The plate angle in [0, 360) degrees of a status report (MPos 0 is the zero)."""
         return status.mpos[self.axis_index] % 360.0
+
+    def where(self) -> tuple[float, bool]:
+        """The plate angle in [0, 360) degrees now, and whether the firmware reports Idle."""
+        status = self.status()
+        return self.angle_of(status), status.state == "Idle"
 
     def position_deg(self) -> float:
         """The plate angle in [0, 360) degrees, from the firmware's machine position."""

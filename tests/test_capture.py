@@ -14,6 +14,7 @@ import pytest
 
 from rig.capture_dir import CaptureDir
 from rig.configfile import load_config
+from rig.devices import PositionLost
 from rig.engine import Engine
 from rig.errors import CaptureDirError
 from rig.exr import read_exr
@@ -21,7 +22,7 @@ from rig.journal import encode_line
 from rig.light import ScpiLight
 from rig.plan import plan_shots
 from rig.plan_config import PlanConfig
-from rig.turntable import GrblTurntable, PositionLost
+from rig.turntable import GrblTurntable
 from sim.faults import Faults
 from sim.virtual_rig import FaultPlan, VirtualRig
 from tests.conftest import ROOT

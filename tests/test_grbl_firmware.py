@@ -11,8 +11,9 @@ from pathlib import Path
 import pytest
 import serial
 
+from rig.devices import PositionLost
 from rig.rig_config import Turntable
-from rig.turntable import GrblTurntable, MotionSettings, PositionLost, TurntableError
+from rig.turntable import GrblTurntable, MotionSettings, TurntableError
 from sim.faults import Faults
 from sim.grbl_emulator import FACTORY_SETTINGS, GrblEmulator
 from sim.grbl_homing import Switch, plan_homing

@@ -382,3 +382,34 @@ def test_a_terminated_run_stops_cleanly_and_leaves_no_partial_file(capture: Path
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and "interrupted" in err
     assert not [p for p in out.iterdir() if p.name.startswith(".tmp-")]
+
+
+def test_the_report_pages_load_in_headless_chromium(reconstruction, capture: Path,
+                                                    tmp_path: Path) -> None:
+    """The reconstruction's report.html and a demo report.html built from the same run load
+    in Chromium without console errors or failed loads; the tables are in the DOM and the
+    screenshot shows the pictures (colour), not broken-image icons."""
+    from rig import __version__
+    from rig.cli.demo_report import CALIBRATION_ROWS, write_demo_report
+    from tests.browser import chromium, colourful, load
+
+    if chromium() is None:
+        pytest.skip("chromium is not installed (make system-deps installs it)")
+    out = reconstruction.lumitexels.parent
+    calibration = capture / "calibration" / "calibration.json"  # made of truth: no errors
+    metrics = {"software": {"lumirig": __version__}, "scale": "test", "seed": 0,
+               "timings_s": {"reconstruct": 1.0, "total": 1.0},
+               "calibration": {key: 0.0 for key, _, _ in CALIBRATION_ROWS}}
+    stages = [("reconstruction", f"L {reconstruction.summary['L']}", "-")]
+    demo = write_demo_report(tmp_path, metrics, stages, calibration, out)
+    for page, tables in ((out / "report.html", ["errors"]),
+                         (demo, ["stages", "timings", "calibration", "errors"])):
+        got = load(page, tmp_path / f"{page.parent.name}.png")
+        problems = [line for line in got.log.splitlines()
+                    if "CONSOLE" in line or "Failed to load" in line or "ERR_" in line]
+        assert problems == [], problems
+        for table in tables:
+            assert f'<table id="{table}">' in got.dom
+        assert got.dom.count("<tr>") >= 5
+        assert got.dom.count("<img ") == page.read_text().count("<img ")
+        assert colourful(got.screenshot) > 0.01, "the pictures are drawn"

@@ -20,6 +20,7 @@ from rig.cli.config_kinds import load_any
 from rig.cli.rig_factory import build_devices, camera_only, scene_snapshot
 from rig.engine import Engine
 from rig.errors import CaptureDirError, ConfigError, DiskFullError
+from rig.estimate import estimate
 from rig.lock_file import directory_lock
 from rig.operator import ConsoleOperator
 from rig.plan import plan_shots, plan_views, require_valid
@@ -27,27 +28,6 @@ from rig.plan_config import PlanConfig
 from rig.rig_config import RigConfig
 
 EV_TOLERANCE = 1 / 3 + 1e-6
-SHOT_BYTES = {"simulated": None, "gphoto2": 30 * 1024**2}
-DOWNLOAD_S = {"simulated": 0.3, "gphoto2": 1.5}
-
-
-def _estimate(rig: RigConfig, plan: PlanConfig, n_shots: int) -> tuple[float, int]:
-    """Seconds and bytes a session will take (moves at the feed rate with 0.5 s of ramps,
-    settle times, exposures, downloads)."""
-    angles = plan.turntable.resolved_deg()
-    per_deg = 60.0 / rig.turntable.feed_deg_min
-    moves = sum(((b - a) % 360) * per_deg + 0.5 + rig.turntable.settle_s
-                for a, b in zip([0.0, *angles], angles, strict=False))
-    moves *= sum(1 for p in plan.parts if p not in ("intrinsics", "sensor"))
-    per_view = sum(plan.bracket.exposures_s) + DOWNLOAD_S[rig.camera.backend] * len(
-        plan.bracket.exposures_s) + rig.light.settle_s
-    views = n_shots // max(1, len(plan.bracket.exposures_s))
-    shot_bytes = SHOT_BYTES[rig.camera.backend]
-    if shot_bytes is None:
-        shot_bytes = 2 * 640 * 480 + 16384
-    return moves + views * per_view, n_shots * shot_bytes
-
-
 def _check_exposures(camera, plan: PlanConfig, plan_file: Path) -> None:
     brackets = [("bracket", plan.bracket.exposures_s)]
     if plan.spheres.exposures_s is not None:
@@ -103,7 +83,7 @@ def capture(
     _, plan = load_any(plan_file, expect="plan")
     require_valid(plan, rig, str(plan_file))
     shots = plan_shots(plan)
-    seconds, size = _estimate(rig, plan, len(shots))
+    cost = estimate(rig, plan, len(shots))
     configs = {"rig": rig.model_dump(mode="json"), "plan": plan.model_dump(mode="json")}
     scene = scene_snapshot(rig, rig_file)
     if scene is not None:
@@ -114,8 +94,9 @@ def capture(
         table.add_column("value")
         table.add_row("shots", str(len(shots)))
         table.add_row("views (angle x LED)", str(len(shots) // len(plan.bracket.exposures_s)))
-        table.add_row("estimated duration", f"{seconds / 60:.1f} min")
-        table.add_row("disk space", f"{size / 1024**2:.0f} MiB")
+        table.add_row("estimated duration", f"{cost.seconds / 60:.1f} min (moves "
+                      f"{cost.moves_s / 60:.1f} min)")
+        table.add_row("disk space", f"{cost.bytes / 1024**2:.0f} MiB")
         with camera_only(rig, rig_file) as camera:  # a dry run touches no port
             if camera is not None:
                 _check_exposures(camera, plan, plan_file)
@@ -135,8 +116,8 @@ def capture(
         return
     out.mkdir(parents=True, exist_ok=True)
     free = shutil.disk_usage(out).free
-    if free < size:
-        raise ConfigError(f"{out}: the session needs about {size / 1024**2:.0f} MiB, only "
+    if free < cost.bytes:
+        raise ConfigError(f"{out}: the session needs about {cost.bytes / 1024**2:.0f} MiB, only "
                           f"{free / 1024**2:.0f} MiB are free")
     with directory_lock(out, "capture"):
         try:

@@ -1,11 +1,13 @@
-"""``lumirig demo``: the pipeline on the simulated rig, through the real drivers, as far as it
-is built (capture, HDR, calibration, reconstruction up to PFA), with the accuracy of
-each stage against the simulator's truth, which the evaluation alone reads."""
+"""``lumirig demo``: the whole pipeline on the simulated rig, through the real drivers
+(capture, HDR, calibration, reconstruction), with the accuracy of each stage against the
+simulator's truth, which the evaluation alone reads; ``metrics.json`` and ``report.html``."""
 
 from __future__ import annotations
 
 import json
+import re
 import time
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
 
@@ -23,6 +25,8 @@ from rig.atomic import write_atomic
 from rig.capture_dir import CaptureDir
 from rig.cli import capture_cmd
 from rig.cli.config_kinds import load_any
+from rig.cli.demo_report import write_demo_report
+from rig.errors import ConfigError
 from rig.exr import read_exr
 from sim.calibration_errors import calibration_errors
 from sim.reconstruction_errors import cluster_errors, lumitexel_brdf_errors
@@ -31,50 +35,128 @@ from sim.truth import material_field
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
-NOT_BUILT = [
-    ("reconstruction II", "textures, glTF, rendered images, report (issue #12)"),
-]
+
+
+class Scale(StrEnum):
+    """How big a demo session is."""
+
+    quick = "quick"
+    full = "full"
+
+
+FULL_SIZE = (2048, 1536)
+
+
+class Stages:
+    """The demo's rows (stage, result, against truth), for the console and the report."""
+
+    def __init__(self) -> None:
+        self.rows: list[tuple[str, str, str]] = []
+
+    def add_row(self, stage: str, result: str, truth: str) -> None:
+        """One stage's row."""
+        self.rows.append((stage, result, truth))
+
+    def rich(self, title: str) -> Table:
+        """The rows as a console table."""
+        table = Table(title=title)
+        for col in ("stage", "result", "against truth"):
+            table.add_column(col)
+        for row in self.rows:
+            table.add_row(*row)
+        return table
+
+
+def _replace(text: str, pattern: str, value: str, where: Path) -> str:
+    new, n = re.subn(pattern, value, text, count=1, flags=re.MULTILINE)
+    if n != 1:
+        raise ConfigError(f"{where}: the demo expects a line matching {pattern!r} to change")
+    return new
+
+
+def demo_configs(configs: Path, into: Path, scale: Scale, seed: int) -> tuple[Path, Path]:
+    """The rig config (and for the full scale the scene) of this demo run, written into
+    ``into`` from the shipped ones with the seed and the scene size set; rewritten only when
+    their content changes, so a rerun resumes the same session. Returns (rig, plan)."""
+    rig_src, scene_src = configs / "rig" / "sim.toml", configs / "scene" / "default.toml"
+    scene_text = scene_src.read_text()
+    if scale is Scale.full:
+        w, h = FULL_SIZE
+        factor = w / 1280
+        for key, value in (("width", w), ("height", h)):
+            scene_text = _replace(scene_text, rf"^{key} = \d+$", f"{key} = {value}", scene_src)
+        for key in ("fx", "fy", "cx", "cy"):
+            m = re.search(rf"^{key} = ([0-9.]+)$", scene_text, flags=re.MULTILINE)
+            if m:
+                scene_text = _replace(scene_text, rf"^{key} = [0-9.]+$",
+                                      f"{key} = {float(m.group(1)) * factor}", scene_src)
+    scene_text = _replace(scene_text, r"^seed = \d+$", f"seed = {seed}", scene_src)
+    into.mkdir(parents=True, exist_ok=True)
+    scene = into / "scene.toml"
+    mesh = re.search(r'^mesh = "([^"]+)"$', scene_text, flags=re.MULTILINE)
+    if mesh and mesh.group(1) != "procedural" and not Path(mesh.group(1)).is_absolute():
+        scene_text = _replace(scene_text, r'^mesh = "[^"]+"$',
+                              f'mesh = "{(scene_src.parent / mesh.group(1)).resolve()}"',
+                              scene_src)
+    rig_text = _replace(rig_src.read_text(), r'^scene = "[^"]+"$',
+                        f'scene = "{scene.resolve()}"', rig_src)
+    rig_text = _replace(rig_text, r"^seed = \d+$", f"seed = {seed}", rig_src)
+    rig = into / "rig.toml"
+    for path, text in ((scene, scene_text), (rig, rig_text)):
+        if not path.is_file() or path.read_text() != text:
+            write_atomic(path, text.encode())
+    plan = configs / "session" / ("quick.toml" if scale is Scale.quick else "full.toml")
+    return rig, plan
 
 
 def demo(
-    out: Annotated[Path, typer.Option(help="where the demo capture goes")] = Path("out/demo"),
+    out: Annotated[Path, typer.Option(
+        help="the run's folder: the capture session in capture/, the configs it used in "
+        "configs/, metrics.json and report.html")] = Path("runs/demo"),
+    scale: Annotated[Scale, typer.Option(
+        help="quick: 1280x960, 4 angles x 4 LEDs; full: 2048x1536, 24 angles x 8 LEDs")
+    ] = Scale.quick,
+    seed: Annotated[int, typer.Option(min=0, help="seed of every random choice of the "
+                                      "simulator (noise, materials, jitter)")] = 0,
     configs: Annotated[Path, typer.Option(help="folder of configs to use")] = CONFIGS,
 ) -> None:
-    """Validate the configs, capture the quick plan on the simulated rig (resumable), merge
-    HDR, and compare what the drivers and the merge report with the simulator's truth."""
+    """Run a whole simulated session: capture on the virtual rig through the real drivers,
+    HDR, calibration, reconstruction; evaluate each stage against the simulator's truth and
+    write metrics.json and report.html. A rerun reuses every stage whose inputs are unchanged."""
     console = Console(soft_wrap=True)
     files = sorted(configs.glob("**/*.toml"))
     for path in files:
         load_any(path)
     console.print(f"[green]ok[/] {len(files)} configs valid")
-    rig_file, plan_file = configs / "rig" / "sim.toml", configs / "session" / "quick.toml"
+    rig_file, plan_file = demo_configs(configs, out / "configs", scale, seed)
+    capture_dir = out / "capture"
     timings = {}
     start = time.monotonic()
-    capture_cmd.capture(rig_file, plan_file, out, dry_run=True)
-    capture_cmd.capture(rig_file, plan_file, out, dry_run=False)
+    capture_cmd.capture(rig_file, plan_file, capture_dir, dry_run=True)
+    capture_cmd.capture(rig_file, plan_file, capture_dir, dry_run=False)
     timings["capture"] = time.monotonic() - start
     start = time.monotonic()
-    capture_cmd.hdr(out, force=False)
+    capture_cmd.hdr(capture_dir, force=False)
     timings["hdr"] = time.monotonic() - start
     start = time.monotonic()
     _, calib_config = load_any(configs / "calibration" / "default.toml", expect="calibration")
     with console.status("calibrating"):
-        calibrated = calibrate.run(calib_config, out)
+        calibrated = calibrate.run(calib_config, capture_dir)
     timings["calibrate"] = time.monotonic() - start
     start = time.monotonic()
     _, rec_config = load_any(configs / "reconstruct" / "default.toml", expect="reconstruct")
     # In simulation the object's mesh stands in for the scan a real rig registers to the
     # turntable: it is geometry the pipeline is given, not truth it is judged by.
-    mesh = out / "truth" / "object.ply"
+    mesh = capture_dir / "truth" / "object.ply"
     with console.status("reconstructing (resampling, fitting, clustering, projection)"):
-        rec = reconstruction.run(rec_config, out, mesh)
+        rec = reconstruction.run(rec_config, capture_dir, mesh)
     timings["reconstruct"] = time.monotonic() - start
 
-    cap = CaptureDir.open(out)
-    truth = json.loads((out / "truth" / "truth.json").read_text())
+    cap = CaptureDir.open(capture_dir)
+    truth = json.loads((capture_dir / "truth" / "truth.json").read_text())
     shots = cap.shots()
     shot_truth = {}
-    for line in (out / "truth" / "shots.jsonl").read_text().splitlines():
+    for line in (capture_dir / "truth" / "shots.jsonl").read_text().splitlines():
         entry = json.loads(line)
         shot_truth[entry["label"]] = entry
     at = {k: shot_truth[k.relpath()] for k in shots}
@@ -84,12 +166,10 @@ def demo(
     exposure_dev = max(abs(t["exposure_s"] / t["exposure_nominal_s"] - 1) for t in at.values())
     problems = cap.verify()
     sat = []
-    for exr in sorted((out / "hdr").rglob("*.exr")):
+    for exr in sorted((capture_dir / "hdr").rglob("*.exr")):
         channels, _ = read_exr(exr)
         sat.append(float(channels["saturated"].mean()))
-    table = Table(title="lumirig demo: stages on the simulated rig")
-    for col in ("stage", "result", "against truth"):
-        table.add_column(col)
+    table = Stages()
     table.add_row("configs", f"{len(files)} valid", "-")
     table.add_row("devices + capture", f"{len(shots)} shots journaled, files verified: "
                   f"{'ok' if not problems else problems[0]}",
@@ -146,18 +226,16 @@ def demo(
     if summary.get("heldout_samples"):
         heldout = Lumitexels.load(rec.lumitexels.parent / "heldout.npz")
         predicted, known = predict(heldout, projection["labels"], projection["weights"], bases)
-        relit = relight_errors(out, heldout, predicted, known)
+        relit = relight_errors(capture_dir, heldout, predicted, known)
         table.add_row("reconstruction: relighting",
                       f"{len(summary['heldout_views'])} held-out images: RMS "
                       f"{summary['heldout_rms']:.4f} against them",
                       f"{relit['heldout_vs_noise_free_rms']:.4f} against the noise-free "
                       f"radiance, {relit['ratio_to_floor']:.2f}x the noise floor "
                       f"{relit['noise_floor_rms']:.4f}")
-    for name, what in NOT_BUILT:
-        table.add_row(name, "[yellow]not built yet[/]", what)
-    console.print(table)
+    console.print(table.rich("lumirig demo: stages on the simulated rig"))
     metrics = {
-        "format_version": 1, "scale": "quick", "seed": 0,
+        "format_version": 1, "scale": scale.value, "seed": seed,
         "software": {"lumirig": __version__},
         "timings_s": {**timings, "total": sum(timings.values())},
         "calibration": {
@@ -181,4 +259,5 @@ def demo(
         },
     }
     write_atomic(out / "metrics.json", json.dumps(metrics, indent=1).encode() + b"\n")
-    console.print(f"metrics: {out / 'metrics.json'}; calibration: {calibrated.calibration}")
+    report = write_demo_report(out, metrics, table.rows, calibrated.calibration, rec.bases.parent)
+    console.print(f"metrics: {out / 'metrics.json'}; report: {report}")

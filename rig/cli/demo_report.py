@@ -1,0 +1,82 @@
+"""``report.html`` of a demo run: one self-contained page (images embedded) with the session
+summary, each stage against the simulator's truth, the calibration's figures and plots, and the
+reconstruction's error table, relit images and texture maps."""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import os
+import platform
+from pathlib import Path
+from typing import Any
+
+from reconstruct.report import STYLE, body
+from rig.atomic import write_atomic
+
+CALIBRATION_ROWS = [
+    ("reprojection_rms_px", "reprojection RMS, px", "{:.3f}"),
+    ("focal_rel_err", "focal length error, relative", "{:.2e}"),
+    ("rotation_err_deg_max", "worst view rotation error, deg", "{:.4f}"),
+    ("center_err_mm_max", "worst view centre error, mm", "{:.3f}"),
+    ("axis_err_deg", "turntable axis error, deg", "{:.4f}"),
+    ("light_err_rel_max", "worst LED position error, relative to its distance", "{:.2e}"),
+]
+
+
+def machine() -> str:
+    """The machine the figures came from, in words."""
+    cpu = platform.processor() or platform.machine()
+    return f"{platform.node()}: {os.cpu_count()} CPUs ({cpu}), {platform.system()} " \
+        f"{platform.release()}, Python {platform.python_version()}"
+
+
+def _table(header: list[str], rows: list[list[str]], ident: str) -> str:
+    head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
+    cells = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>"
+                    for row in rows)
+    return f'<table id="{ident}"><tr>{head}</tr>{cells}</table>'
+
+
+def _png(path: Path, caption: str) -> str:
+    data = base64.b64encode(path.read_bytes()).decode()
+    return (f'<figure><img alt="{html.escape(caption)}" src="data:image/png;base64,{data}">'
+            f"<figcaption>{html.escape(caption)}</figcaption></figure>")
+
+
+def write_demo_report(out: Path, metrics: dict[str, Any], stages: list[tuple[str, str, str]],
+                      calibration: Path, reconstruction: Path) -> Path:
+    """Write ``out/report.html`` from the demo's ``metrics`` (as in ``metrics.json``), its
+    ``stages`` rows (stage, result, against truth), the ``calibration.json`` it calibrated and
+    the reconstruction folder (its ``report.json`` and pictures)."""
+    cal = json.loads(Path(calibration).read_text())
+    plots = [_png(Path(calibration).parent / name, name.removesuffix(".png").replace("_", " "))
+             for name in cal.get("plots", []) if (Path(calibration).parent / name).is_file()]
+    figures = metrics["calibration"]
+    cal_rows = [[label, fmt.format(figures[key])] for key, label, fmt in CALIBRATION_ROWS
+                if figures.get(key) is not None]
+    timings = [[k, f"{v:.1f}"] for k, v in metrics["timings_s"].items()]
+    doc = json.loads((Path(reconstruction) / "report.json").read_text())
+    page = f"""<!doctype html>
+<html lang="en"><head><meta charset="utf-8"><title>lumirig demo</title>
+<style>{STYLE} td:first-child{{text-align:left}}</style></head><body>
+<h1>lumirig demo: a simulated session end to end</h1>
+<p>lumirig {html.escape(metrics['software']['lumirig'])}; scale
+{html.escape(str(metrics['scale']))}, seed {metrics['seed']}; on {html.escape(machine())}.
+The simulated rig is driven through the real drivers, capture engine, HDR merge,
+calibration and reconstruction; the simulator's truth is read by the evaluation alone.</p>
+<h2>Stages against the truth</h2>
+{_table(["stage", "result", "against truth"], [list(r) for r in stages], "stages")}
+<h2>Time per stage, s</h2>
+{_table(["stage", "seconds"], timings, "timings")}
+<h2>Calibration</h2>
+{_table(["quantity", "value"], cal_rows, "calibration")}
+{''.join(plots)}
+<h2>Reconstruction</h2>
+{body(Path(reconstruction), doc)}
+</body></html>
+"""
+    path = Path(out) / "report.html"
+    write_atomic(path, page.encode())
+    return path

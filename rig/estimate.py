@@ -1,0 +1,61 @@
+"""How long a capture session takes and how much disk it needs, from the plan and the rig's
+device settings, before anything is connected (``lumirig capture --dry-run``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from rig.plan_config import PlanConfig
+from rig.rig_config import RigConfig
+from rig.turntable import move_time_s
+
+SHOT_BYTES = {"simulated": 2 * 640 * 480 + 16384, "gphoto2": 30 * 1024**2}
+DOWNLOAD_S = {"simulated": 0.3, "gphoto2": 1.5}
+RAMP_S = 0.5
+STILL_PARTS = ("intrinsics", "sensor")
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """Seconds of turntable moves (with settling) and of views (exposures, downloads, light
+    settling), and the bytes of the raw files."""
+
+    moves_s: float
+    views_s: float
+    bytes: int
+
+    @property
+    def seconds(self) -> float:
+        """The whole session, s."""
+        return self.moves_s + self.views_s
+
+
+def move_s(rig: RigConfig, distance_deg: float) -> float:
+    """One move of ``distance_deg`` at ``turntable.feed_deg_min``: a trapezoid with the
+    acceleration ``turntable.firmware`` gives for the axis (``$12x``) and the rate capped at
+    its ``$11x``; without them, the cruise time plus :data:`RAMP_S`."""
+    tt = rig.turntable
+    axis = "XYZ".index(tt.axis)
+    fw = tt.firmware_settings()
+    rate = min(tt.feed_deg_min, fw.get(110 + axis, tt.feed_deg_min))
+    accel = fw.get(120 + axis)
+    if accel is None:
+        return abs(distance_deg) * 60.0 / rate + RAMP_S
+    return move_time_s(distance_deg, rate, accel)
+
+
+def estimate(rig: RigConfig, plan: PlanConfig, n_shots: int) -> Estimate:
+    """The session of ``plan`` (``n_shots`` shots) on ``rig``: every part that turns the plate
+    visits the plan's angles forwards from 0, settling after each move; every view exposes its
+    bracket, downloads each frame and settles the light once."""
+    angles = plan.turntable.resolved_deg()
+    tt = rig.turntable
+    one_pass = sum(move_s(rig, (b - a) % 360) + tt.settle_s
+                   for a, b in zip([0.0, *angles], angles, strict=False))
+    turning = sum(1 for p in plan.parts if p not in STILL_PARTS)
+    exposures = plan.bracket.exposures_s
+    per_view = sum(exposures) + DOWNLOAD_S[rig.camera.backend] * len(exposures) + \
+        rig.light.settle_s
+    views = n_shots // max(1, len(exposures))
+    return Estimate(one_pass * turning, views * per_view,
+                    n_shots * SHOT_BYTES[rig.camera.backend])
