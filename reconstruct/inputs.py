@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from calibration import result
-from reconstruct.camera import Camera
+from reconstruct.camera import Camera, rot_z
 from rig.errors import LumirigError
 
 log = logging.getLogger("lumirig.reconstruct")
@@ -38,10 +38,32 @@ class ImageInput:
 
 
 @dataclass(frozen=True)
+class Orbit:
+    """The calibrated turntable, for poses and lights at any plate angle: ``cam_from_axis``
+    (4, 4: camera from the turntable frame, +z the axis), ``axis_from_object`` (4, 4: the
+    plate print on the axis at angle 0), LED positions (3,) in the turntable frame and
+    radiometric scales (3,) by the plan's light index."""
+
+    cam_from_axis: np.ndarray
+    axis_from_object: np.ndarray
+    lights_m: dict[int, np.ndarray]
+    scales: dict[int, np.ndarray]
+
+    def pose(self, angle_deg: float) -> np.ndarray:
+        """``cam_from_object`` (4, 4) with the plate at ``angle_deg``."""
+        return self.cam_from_axis @ rot_z(np.radians(angle_deg)) @ self.axis_from_object
+
+    def light_object_m(self, light: int, angle_deg: float) -> np.ndarray:
+        """LED ``light``'s position (3,) in the object frame with the plate at ``angle_deg``."""
+        obj_from_axis = np.linalg.inv(rot_z(np.radians(angle_deg)) @ self.axis_from_object)
+        return obj_from_axis[:3, :3] @ self.lights_m[light] + obj_from_axis[:3, 3]
+
+
+@dataclass(frozen=True)
 class Inputs:
     """``camera``; ``views`` as (name, cam_from_object (4, 4)); ``images``; ``occluders``
     (centre (3,) object frame, radius) of the chrome spheres; ``skipped`` image names with
-    why; ``digest`` what the lumitexels depend on."""
+    why; ``digest`` what the lumitexels depend on; ``orbit`` the turntable for any angle."""
 
     camera: Camera
     views: list[tuple[str, np.ndarray]]
@@ -49,6 +71,7 @@ class Inputs:
     occluders: list[tuple[np.ndarray, float]]
     skipped: dict[str, str] = field(default_factory=dict)
     digest: dict[str, Any] = field(default_factory=dict)
+    orbit: Orbit | None = None
 
 
 def load_inputs(capture_dir: Path, calibration_path: Path | None = None) -> Inputs:
@@ -102,5 +125,10 @@ def load_inputs(capture_dir: Path, calibration_path: Path | None = None) -> Inpu
     stats = sorted((p.name, p.stat().st_size, p.stat().st_mtime_ns) for p in files)
     cal_hash = hashlib.sha256(cal_path.read_bytes()).hexdigest()
     digest = hashlib.sha256(json.dumps([stats, cal_hash]).encode()).hexdigest()
+    first = next(v for v in cal["views"] if v["name"] in index_of)
+    axis_from_object = np.linalg.inv(rot_z(np.radians(first["angle_deg"]))) @ np.linalg.inv(
+        cam_from_axis) @ poses[first["name"]]
+    orbit = Orbit(cam_from_axis, axis_from_object, position, scale)
     return Inputs(camera, views, images, occluders, skipped,
-                  {"sha256": digest, "hdr_images": len(files), "calibration": str(cal_path)})
+                  {"sha256": digest, "hdr_images": len(files), "calibration": str(cal_path)},
+                  orbit)

@@ -345,7 +345,13 @@ def _textures(config: ReconstructConfig, mesh, lumitexels: Lumitexels, pj_path: 
         "layout": "row 0 is v = 1 (top), column 0 is u = 0; see docs/formats.md"})
     image = base_colour_image(maps)
     write_atomic(out / BASE_COLOUR, png_bytes(image))
-    glb = textured_mesh(mesh, atlas, image).export(file_type="glb")
+    extras = {"lumirig": {
+        "software": __version__, "model": "lafortune",
+        "brdf": "f_r = rho_d / pi + sum over lobes of (Cxy (ux vx + uy vy) + Cz uz vz)^N, per "
+                "colour channel; each texel's BRDF is the weighted sum of its cluster's basis",
+        "textures": {"file": TEXTURES, "channels": sorted(channels)},
+        "bases": bases.tolist(), "summary": summary}}
+    glb = textured_mesh(mesh, atlas, image, extras).export(file_type="glb")
     write_atomic(out / GLB, glb)
     return summary
 

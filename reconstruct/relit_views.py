@@ -1,5 +1,6 @@
-"""``lumirig render``: a reconstruction rendered under a calibrated view and LED, written as
-EXR (HDR units) and tone-mapped PNG, beside the captured image where there is one."""
+"""``lumirig render``: a reconstruction rendered under a calibrated view, or with the plate at
+any angle of the calibrated turntable, lit by a calibrated LED; written as EXR (HDR units) and
+tone-mapped PNG, beside the captured image where there is one."""
 
 from __future__ import annotations
 
@@ -23,12 +24,13 @@ from rig.exr import read_exr, write_exr
 
 @dataclass(frozen=True)
 class Rendered:
-    """The files written, and the RMS against the captured image (DN/s) over the pixels
-    known in both and unsaturated (None where there are none)."""
+    """The files written (``compare`` None without a captured image), and the RMS against
+    the captured image (DN/s) over the pixels known in both and unsaturated (None where there
+    is no captured image or no such pixel)."""
 
     exr: Path
     png: Path
-    compare: Path
+    compare: Path | None
     rms_vs_captured: float | None
 
 
@@ -63,6 +65,22 @@ class Relightable:
                    SampleRays.build(inputs.camera, 1), rec)
 
 
+def render_angle(source: Relightable, angle_deg: float, light: int) -> Rendered:
+    """Render ``source`` with the plate at any ``angle_deg`` (the calibrated turntable's
+    pose) under the plan's LED ``light``; no captured image to compare with."""
+    orbit = source.inputs.orbit
+    assert orbit is not None
+    if light not in orbit.lights_m or light not in orbit.scales:
+        known = sorted(set(orbit.lights_m) & set(orbit.scales))
+        raise LumirigError(f"--light: expected one of {known} (LEDs with a calibrated "
+                           f"position and scale), found {light}")
+    rendering = render(source.scene, source.rays, source.rec, orbit.pose(angle_deg),
+                       orbit.light_object_m(light, angle_deg), orbit.scales[light])
+    stem = f"angle{angle_deg:07.3f}_l{light:02d}"
+    meta = {"angle_deg": angle_deg}
+    return _write(source, rendering, stem, meta, light, None)
+
+
 def render_view(source: Relightable, view: str, light: int) -> Rendered:
     """Render ``source`` for calibrated ``view`` (``object/aAAA``) and the plan's LED index
     ``light``; files go to ``renders/`` in its output directory."""
@@ -79,24 +97,33 @@ def render_view(source: Relightable, view: str, light: int) -> Rendered:
                            f"position and scale, captured at {view}), found {light}")
     rendering = render(source.scene, source.rays, source.rec, pose, image.light_object_m,
                        image.scale)
-    out = source.out
     stem = f"{view.replace('/', '_')}_l{light:02d}"
+    channels, _ = read_exr(image.path)
+    return _write(source, rendering, stem, {"view": view}, light, channels)
+
+
+def _write(source: Relightable, rendering, stem: str, meta: dict, light: int,
+           captured: dict[str, np.ndarray] | None) -> Rendered:
+    """EXR and PNG of ``rendering``; beside a ``captured`` image's channels also the RMS and
+    the captured | rendered | error panel."""
+    out = source.out
     target = out / "renders"
     exr = target / f"{stem}.exr"
     write_exr(exr, {"RGB": rendering.rgb, "known": rendering.known.astype(np.float32)},
-              {"software": {"lumirig": __version__}, "view": view, "light_index": light,
+              {"software": {"lumirig": __version__}, **meta, "light_index": light,
                "units": "DN/s above black, as the HDR images", "reconstruction": str(out)})
-    channels, _ = read_exr(image.path)
-    captured = channels["RGB"]
-    white = float(np.percentile(captured[rendering.on_object], 99.5)) \
+    reference = captured["RGB"] if captured is not None else rendering.rgb
+    white = float(np.percentile(reference[rendering.on_object], 99.5)) \
         if rendering.on_object.any() else 1.0
     png = target / f"{stem}.png"
     write_atomic(png, png_bytes(srgb8(rendering.rgb, white)))
-    both = rendering.known & (channels["saturated"] == 0)
-    d = (rendering.rgb - captured)[both]
+    if captured is None:
+        return Rendered(exr, png, None, None)
+    both = rendering.known & (captured["saturated"] == 0)
+    d = (rendering.rgb - reference)[both]
     rms = float(np.sqrt((d**2).mean())) if len(d) else None
-    error = np.abs(rendering.rgb - captured).sum(axis=2) * both
-    panel = np.concatenate([srgb8(captured, white), srgb8(rendering.rgb, white),
+    error = np.abs(rendering.rgb - reference).sum(axis=2) * both
+    panel = np.concatenate([srgb8(reference, white), srgb8(rendering.rgb, white),
                             srgb8(np.repeat(error[..., None], 3, axis=2),
                                      max(white * 0.25, 1e-30))], axis=1)
     compare = target / f"{stem}_compare.png"

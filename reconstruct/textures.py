@@ -154,8 +154,10 @@ def base_colour_image(maps: dict[str, np.ndarray]) -> np.ndarray:
     return image
 
 
-def textured_mesh(mesh: trimesh.Trimesh, atlas: Atlas, image: np.ndarray) -> trimesh.Trimesh:
-    """The mesh split along the atlas seams, with UVs and the base-colour texture."""
+def textured_mesh(mesh: trimesh.Trimesh, atlas: Atlas, image: np.ndarray,
+                  extras: dict | None = None) -> trimesh.Trimesh:
+    """The mesh split along the atlas seams, with UVs and the base-colour texture (H, W, 3)
+    uint8; ``extras`` (JSON) goes into the glTF mesh's ``extras``."""
     from PIL import Image
     from trimesh.visual.material import PBRMaterial
     from trimesh.visual.texture import TextureVisuals
@@ -164,4 +166,4 @@ def textured_mesh(mesh: trimesh.Trimesh, atlas: Atlas, image: np.ndarray) -> tri
                            metallicFactor=0.0, roughnessFactor=0.5)
     return trimesh.Trimesh(np.asarray(mesh.vertices)[atlas.vmapping], atlas.faces,
                            visual=TextureVisuals(uv=atlas.uv, material=material),
-                           process=False)
+                           process=False, metadata=dict(extras or {}))

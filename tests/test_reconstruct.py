@@ -287,6 +287,11 @@ def test_texture_maps_show_the_materials_and_mark_what_no_view_saw(capture: Path
     textured = next(iter(scene.geometry.values()))
     assert len(textured.faces) == len(mesh.faces)
     assert textured.visual.material.baseColorTexture.size == (size, size)
+    extras = textured.metadata["lumirig"]  # the glTF mesh's extras, read back
+    assert extras["textures"]["file"] == "textures.exr"
+    assert {c.split(".")[0] for c in extras["textures"]["channels"]} == set(channels)
+    np.testing.assert_allclose(extras["bases"], json.loads((out / "bases.json").read_text())[
+        "bases"])
 
 
 def test_rendering_a_captured_view_matches_the_capture(cli, capture: Path,
@@ -306,6 +311,35 @@ def test_rendering_a_captured_view_matches_the_capture(cli, capture: Path,
     assert (out / "renders" / "object_a001_l02_compare.png").stat().st_size > 1000
     code, _, err = cli("render", str(out), "--view", "object/a099", "--light", "2")
     assert code == 2 and "--view: expected one of" in err
+
+
+def test_rendering_at_any_plate_angle_follows_the_calibrated_turntable(
+        cli, capture: Path, reconstruction) -> None:
+    """--angle at a calibrated view's adjusted angle gives that view's rendering (the
+    turntable model reproduces its pose); between views the object turns with the plate."""
+    out = reconstruction.lumitexels.parent
+    cal = json.loads((capture / "calibration" / "calibration.json").read_text())
+    view = next(v for v in cal["views"] if v["name"] == "object/a001")
+    assert cli("render", str(out), "--view", "object/a001", "--light", "2")[0] == 0
+    code, stdout, _ = cli("render", str(out), "--angle", str(view["angle_deg"]), "--light", "2")
+    assert code == 0 and "compare" not in stdout
+    by_view, _ = read_exr(out / "renders" / "object_a001_l02.exr")
+    (by_angle_file,) = (out / "renders").glob("angle*_l02.exr")
+    by_angle, meta = read_exr(by_angle_file)
+    assert meta["angle_deg"] == pytest.approx(view["angle_deg"])
+    np.testing.assert_allclose(by_angle["RGB"], by_view["RGB"], rtol=1e-4, atol=1e-6)
+    code, _, _ = cli("render", str(out), "--angle", str(view["angle_deg"] + 25.0), "--light",
+                     "2")
+    turned = [p for p in (out / "renders").glob("angle*_l02.exr") if p != by_angle_file]
+    assert code == 0 and len(turned) == 1
+    other, _ = read_exr(turned[0])
+    assert other["known"].sum() > 5000
+    moved = (other["known"] > 0) != (by_angle["known"] > 0)
+    assert moved.sum() > 200, "the object's silhouette turns with the plate"
+    code, _, err = cli("render", str(out), "--light", "2")
+    assert code == 2 and "either --view" in err
+    code, _, err = cli("render", str(out), "--angle", "nan", "--light", "2")
+    assert code == 2 and "--angle" in err
 
 
 def test_the_report_has_the_seeds_table_and_the_pictures(reconstruction) -> None:

@@ -60,7 +60,7 @@ def write_demo_report(out: Path, metrics: dict[str, Any], stages: list[tuple[str
     doc = json.loads((Path(reconstruction) / "report.json").read_text())
     page = f"""<!doctype html>
 <html lang="en"><head><meta charset="utf-8"><title>lumirig demo</title>
-<style>{STYLE} td:first-child{{text-align:left}}</style></head><body>
+<style>{STYLE} #stages td,td:first-child{{text-align:left}}</style></head><body>
 <h1>lumirig demo: a simulated session end to end</h1>
 <p>lumirig {html.escape(metrics['software']['lumirig'])}; scale
 {html.escape(str(metrics['scale']))}, seed {metrics['seed']}; on {html.escape(machine())}.

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Annotated
 
@@ -11,6 +12,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 from rich.table import Table
 
 from rig.cli.config_kinds import load_any
+from rig.errors import ConfigError
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 STAGES = {"visibility": "rendering the views", "samples": "sampling the HDR images",
@@ -74,16 +76,28 @@ def reconstruct(
 
 def render(
     out: Annotated[Path, typer.Argument(help="a reconstruction's output directory")],
-    view: Annotated[str, typer.Option(help="calibrated view, e.g. object/a002")],
     light: Annotated[int, typer.Option(help="LED (the plan's light index) to light it with")],
+    view: Annotated[str | None, typer.Option(
+        help="calibrated view, e.g. object/a002 (compared with its captured image)")] = None,
+    angle: Annotated[float | None, typer.Option(
+        help="or any plate angle, deg, posed by the calibrated turntable")] = None,
 ) -> None:
-    """Render the reconstructed object under a calibrated view and LED (EXR in the HDR
-    images' units, tone-mapped PNG, and captured | rendered | error side by side)."""
-    from reconstruct.relit_views import Relightable, render_view
+    """Render the reconstructed object under a calibrated view, or at any plate angle, lit by
+    a calibrated LED (EXR in the HDR images' units, tone-mapped PNG; for a view also captured
+    | rendered | error side by side)."""
+    from reconstruct.relit_views import Relightable, render_angle, render_view
 
+    if (view is None) == (angle is None):
+        raise ConfigError("render: give either --view (a calibrated view) or --angle (deg)")
+    if angle is not None and not math.isfinite(angle):
+        raise ConfigError(f"--angle: expected a finite angle in degrees, found {angle}")
     console = Console(soft_wrap=True)
-    with console.status(f"rendering {view} under LED {light}"):
-        rendered = render_view(Relightable.load(out), view, light)
-    console.print(f"{rendered.exr}\n{rendered.png}\n{rendered.compare}")
+    what = view if view is not None else f"the plate at {angle:g} deg"
+    with console.status(f"rendering {what} under LED {light}"):
+        source = Relightable.load(out)
+        rendered = (render_view(source, view, light) if view is not None
+                    else render_angle(source, angle % 360.0, light))
+    console.print("\n".join(str(p) for p in (rendered.exr, rendered.png, rendered.compare)
+                            if p is not None))
     if rendered.rms_vs_captured is not None:
         console.print(f"RMS against the captured image: {rendered.rms_vs_captured:.4g} DN/s")
