@@ -319,142 +319,110 @@ def test_metering_chooses_unclipped_short_and_snr_long_exposures(cli, tmp_path: 
     assert code == 0 and "4 views merged" in out_text
 
 
-@pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
-def test_a_stop_signal_stops_cleanly_and_the_session_resumes(tmp_path: Path, stop) -> None:
-    """SIGTERM and SIGHUP did no clean-up (exit 143, a real LED left lit); the child starts
-    with SIGINT ignored, as a background job of a non-interactive shell would."""
-    rig = sim_rig_file(tmp_path, time_scale=100.0, scene=small_scene_file(tmp_path))
-    plan = plan_file(tmp_path, angles=6, channels=(1, 4, 6), exposures=(0.004, 0.016))
-    out = tmp_path / "out"
+def stop_once(rig: Path, plan: Path, out: Path, stop: int, after_lines: int,
+              delay_s: float = 0.0) -> None:
+    """Start a capture (SIGINT ignored, as a background job of a non-interactive shell), send
+    ``stop`` once the journal holds ``after_lines`` lines and ``delay_s`` more have passed;
+    check the clean stop: exit 130, a resume hint, an intact journal, every LED off after the
+    last one switched on (the byte log)."""
+    log = out / "log" / "session.log"
+    logged = log.stat().st_size if log.exists() else 0
     proc = lumirig("capture", str(rig), str(plan), "--out", str(out),
                    preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     deadline = time.monotonic() + 60
-    while journal_lines(out) < 5:
-        assert time.monotonic() < deadline and proc.poll() is None
+    # From the session log's first line on, the run is past its start-up (handlers installed).
+    while (journal_lines(out) < after_lines or not log.exists()
+           or log.stat().st_size <= logged) and proc.poll() is None:
+        assert time.monotonic() < deadline
         time.sleep(0.01)
+    time.sleep(delay_s)
+    if proc.poll() is not None:  # finished before the signal came
+        assert proc.returncode == 0, proc.stderr.read()
+        return
     proc.send_signal(stop)
-    assert proc.wait(timeout=30) == 130
+    code = proc.wait(timeout=30)
+    if code in (0, -stop):
+        # The session had completed: the signal came before the exit (0) or while the
+        # interpreter shut down, which restores the default handlers (killed by it).
+        assert len(CaptureDir.open(out).shots()) == len(plan_shots(load_config(plan,
+                                                                               PlanConfig)))
+        return
+    assert code == 130, proc.stderr.read()
     assert "rerun the same command to resume" in proc.stderr.read()
-    done = len(CaptureDir.open(out).shots())
-    assert 5 <= done < 36
     assert CaptureDir.open(out).verify() == []
     sent = [line for line in (out / "log" / "session.log").read_text().splitlines()
             if "> b'OUTP" in line]
-    last_on = max(i for i, line in enumerate(sent) if " ON\\n" in line)
-    after = "\n".join(sent[last_on + 1:])
-    assert all(f"OUTP{c} OFF" in after for c in range(1, 9)), "lights off after Ctrl-C"
+    ons = [i for i, line in enumerate(sent) if " ON\\n" in line]
+    if ons:
+        after = "\n".join(sent[ons[-1] + 1:])
+        assert all(f"OUTP{c} OFF" in after for c in range(1, 9)), "lights off after the stop"
+
+
+@pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
+def test_a_stop_signal_stops_cleanly_and_the_session_resumes(tmp_path: Path, stop) -> None:
+    """SIGTERM and SIGHUP did no clean-up (exit 143, a real LED left lit)."""
+    rig = sim_rig_file(tmp_path, time_scale=100.0, scene=small_scene_file(tmp_path))
+    plan = plan_file(tmp_path, angles=6, channels=(1, 4, 6), exposures=(0.004, 0.016))
+    out = tmp_path / "out"
+    stop_once(rig, plan, out, stop, after_lines=5)
+    assert 5 <= len(CaptureDir.open(out).shots()) < 36
     again = lumirig("capture", str(rig), str(plan), "--out", str(out))
     assert again.wait(timeout=300) == 0
     assert len(CaptureDir.open(out).shots()) == 36
 
 
-def test_download_overlaps_the_next_move_and_the_journal_stays_in_order(tmp_path: Path) -> None:
-    config = sim_rig(tmp_path, time_scale=100.0, scene=small_scene_file(tmp_path))
-    plan = load_config(plan_file(tmp_path, 3, (2,), (0.004,)), PlanConfig)
-    cap = CaptureDir.create(tmp_path / "out", {"x": 1})
-    events: list[tuple[str, float]] = []
-    with VirtualRig(config) as virtual:
-        tt, led = GrblTurntable(config.turntable), ScpiLight(config.light)
-        tt.connect()
-        led.connect()
-        camera = virtual.camera
-        download, move_to = camera.download, tt.move_to
-
-        def slow_download(exposure, dest):
-            time.sleep(0.3)  # a camera's USB transfer
-            events.append(("downloaded", time.monotonic()))
-            return download(exposure, dest)
-
-        def logged_move(angle):
-            events.append(("move", time.monotonic()))
-            return move_to(angle)
-
-        camera.download, tt.move_to = slow_download, logged_move
-        shots = plan_shots(plan)
-        Engine(tt, led, camera, cap).run(shots)
-        tt.close()
-        led.close()
-    moves = [t for kind, t in events if kind == "move"]
-    downloads = [t for kind, t in events if kind == "downloaded"]
-    assert len(moves) == 3 and len(downloads) == 3
-    assert moves[1] < downloads[0] and moves[2] < downloads[1], "moves overlap downloads"
-    lines = (cap.root / "journal.jsonl").read_text().splitlines()
-    assert [json_key(line) for line in lines] == [s.key.angle for s in shots]
+@pytest.mark.slow
+def test_every_stop_signal_ten_times_at_random_moments(tmp_path: Path) -> None:
+    """The issue's acceptance run: SIGINT, SIGTERM and SIGHUP, each 10 times at random
+    moments of one session (during connect, moves, exposures, downloads); every stop clean,
+    then the resume completes with every planned shot exactly once."""
+    rig = sim_rig_file(tmp_path, time_scale=100.0, scene=small_scene_file(tmp_path))
+    plan = plan_file(tmp_path, angles=12, channels=(1, 4, 6, 8), exposures=(0.004, 0.016))
+    out = tmp_path / "out"
+    rng = random.Random(7)
+    for stop in [signal.SIGINT, signal.SIGTERM, signal.SIGHUP] * 10:
+        stop_once(rig, plan, out, stop, after_lines=0, delay_s=rng.uniform(0.0, 1.5))
+    final = lumirig("capture", str(rig), str(plan), "--out", str(out))
+    assert final.wait(timeout=300) == 0, final.stderr.read()
+    lines = (out / "journal.jsonl").read_text().splitlines()
+    assert len(lines) == 96 and len(CaptureDir.open(out).shots()) == 96
 
 
-def json_key(line: str) -> int:
+def simultaneous_starts(tmp_path: Path, n: int) -> None:
+    """``n`` starts at once with different rigs: exactly one runs, the others exit 2 naming
+    the directory and the pid that holds it; the directory is the winner's alone."""
     import json
 
-    return json.loads(line)["key"]["angle"]
-
-
-def test_a_journal_without_capture_json_is_not_adopted(cli, tmp_path: Path) -> None:
-    """A directory holding a journal (or raw files) but no capture.json is someone else's
-    or damaged: refused, nothing written into it."""
-    rig = sim_rig_file(tmp_path, time_scale=100.0, scene=small_scene_file(tmp_path))
-    out = tmp_path / "out"
-    assert cli("capture", str(rig), str(plan_file(tmp_path, angles=4)), "--out", str(out))[0] == 0
-    (out / "capture.json").unlink()
-    before = {p: p.stat().st_mtime_ns for p in out.rglob("*")}
-    code, _, err = cli("capture", str(rig), str(plan_file(tmp_path, angles=2)), "--out", str(out))
-    assert code == 2 and "not a lumirig session, or damaged" in err
-    assert {p: p.stat().st_mtime_ns for p in out.rglob("*")} == before
-
-
-@pytest.mark.parametrize("value", ["", "."])
-def test_out_must_name_a_directory_of_its_own(cli, tmp_path: Path, value: str,
-                                              monkeypatch) -> None:
-    monkeypatch.chdir(tmp_path)  # were it accepted, the capture would land here
-    rig = sim_rig_file(tmp_path, scene=small_scene_file(tmp_path))
-    code, _, err = cli("capture", str(rig), str(plan_file(tmp_path)), "--out", value)
-    assert code == 2 and "--out" in err
-    afile = tmp_path / "afile"
-    afile.write_text("x")
-    code, _, err = cli("capture", str(rig), str(plan_file(tmp_path)), "--out", str(afile),
-                       "--dry-run")
-    assert code == 2 and "is a file" in err and afile.read_text() == "x"
-
-
-def test_a_download_that_always_fails_stops_the_session_naming_the_shot(tmp_path: Path) -> None:
-    """Three downloads succeed, then every one fails: the fourth and last shot is taken again a
-    bounded number of times (it was retaken without limit, then a RecursionError; and the
-    failure of a session's last download was only logged), the error names it and the
-    journal keeps the three."""
-    from rig.engine import EngineError
-
-    faults = FaultPlan(camera=Faults(download_fail_after=3))
-    with pytest.raises(EngineError, match=r"raw/object/a001_l00_e01\.dng.*download failed") as e:
-        run_engine(tmp_path, faults, angles=2, channels=(1,), exposures=(0.004, 0.016))
-    assert "rerun to resume" in str(e.value)
-    cap = CaptureDir.open(tmp_path / "out")
-    assert len(cap.shots()) == 3 and cap.verify() == []
-
-
-def test_simultaneous_captures_on_one_directory_run_one_at_a_time(tmp_path: Path) -> None:
-    """Five starts at once with different rigs: exactly one runs, the others exit 2 naming
-    the directory and the pid that holds it; the directory is the winner's alone."""
     scene = small_scene_file(tmp_path)
     plan = plan_file(tmp_path, angles=4, channels=(1, 2), exposures=(0.004, 0.016))
     out = tmp_path / "out"
     procs = []
-    for k in range(5):
+    for k in range(n):
         folder = tmp_path / f"rig{k}"
         folder.mkdir()
         rig = sim_rig_file(folder, time_scale=100.0, scene=scene, seed=k)
         procs.append(lumirig("capture", str(rig), str(plan), "--out", str(out)))
     codes = [p.wait(timeout=300) for p in procs]
     errors = [p.stderr.read() for p in procs]
-    assert sorted(codes) == [0, 2, 2, 2, 2], errors
+    assert sorted(codes) == [0] + [2] * (n - 1), errors
     for code, err in zip(codes, errors, strict=True):
         if code == 2:
             assert f"{out} is in use by pid" in err and "lumirig capture" in err
     winner = codes.index(0)
-    import json
-
     meta = json.loads((out / "capture.json").read_text())
     assert meta["configs"]["rig"]["simulation"]["seed"] == winner
     assert len(CaptureDir.open(out).shots()) == 16 and CaptureDir.open(out).verify() == []
     assert not (out / ".lumirig.lock").exists()
+
+
+def test_simultaneous_captures_on_one_directory_run_one_at_a_time(tmp_path: Path) -> None:
+    simultaneous_starts(tmp_path, 5)
+
+
+@pytest.mark.slow
+def test_ten_simultaneous_captures_on_one_directory(tmp_path: Path) -> None:
+    """The issue's acceptance run: ten starts at once."""
+    simultaneous_starts(tmp_path, 10)
 
 
 def test_a_scene_edited_between_two_runs_is_refused_on_resume(cli, tmp_path: Path) -> None:

@@ -147,3 +147,30 @@ def test_bad_input_is_one_line_and_exit_2(cli, tmp_path: Path, args, names) -> N
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert all(n in err for n in names)
     assert not (tmp_path / "x.dng").exists()
+
+
+def test_a_stop_inside_a_ctypes_call_is_still_an_interrupt() -> None:
+    """A KeyboardInterrupt raised by the stop handler inside a ctypes argument conversion
+    (PyOpenGL's EGL calls) comes out as ctypes.ArgumentError; it is an interrupt (exit 130),
+    not a crash with a traceback. Other errors stay errors."""
+    import ctypes
+
+    from rig.cli.main import stopped_by_signal
+
+    class Interrupting:
+        @classmethod
+        def from_param(cls, value):
+            raise KeyboardInterrupt("SIGTERM")
+
+    fn = ctypes.CFUNCTYPE(None, Interrupting)(lambda x: None)
+    with pytest.raises(ctypes.ArgumentError) as caught:
+        fn(1)
+    assert stopped_by_signal(caught.value)
+    assert not stopped_by_signal(ctypes.ArgumentError("argument 1: TypeError: wrong type"))
+    try:
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            raise RuntimeError("clean-up failed while stopping")  # noqa: B904
+    except RuntimeError as exc:
+        assert not stopped_by_signal(exc), "an error during the clean-up stays an error"

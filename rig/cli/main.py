@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ctypes
 import errno
 import signal
 import sys
@@ -95,7 +96,26 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         err.print(INTERRUPTED)
         return EXIT_INTERRUPTED
+    except Exception as exc:
+        if not stopped_by_signal(exc):
+            raise
+        err.print(INTERRUPTED)
+        return EXIT_INTERRUPTED
     return 0
+
+
+def stopped_by_signal(exc: BaseException) -> bool:
+    """Whether ``exc`` is the stop (a KeyboardInterrupt) in disguise: raised inside a ctypes
+    call (PyOpenGL's EGL rendering), it comes out as ``ctypes.ArgumentError`` naming it; the
+    clean-up on the way out has run as for the interrupt itself."""
+    seen: BaseException | None = exc
+    while seen is not None:
+        if isinstance(seen, KeyboardInterrupt):
+            return True
+        if isinstance(seen, ctypes.ArgumentError) and "KeyboardInterrupt" in str(seen):
+            return True
+        seen = seen.__cause__
+    return False
 
 
 def _stop(signum: int, frame) -> None:
