@@ -71,12 +71,46 @@ def two_bodies(path: Path) -> Path:
     return path
 
 
+GGX_MATERIALS = """\
+[[object.materials]]
+family = "ggx"
+diffuse = [0.55, 0.25, 0.12]
+specular = [0.05, 0.05, 0.05]
+roughness = 0.3
+variation = 0.1
+
+[[object.materials]]
+family = "ggx"
+diffuse = [0.1, 0.3, 0.55]
+specular = [0.04, 0.04, 0.04]
+roughness = 0.15
+variation = 0.1
+
+[[object.materials]]
+family = "ggx"
+diffuse = [0.4, 0.42, 0.38]
+specular = [0.03, 0.03, 0.03]
+roughness = 0.5
+variation = 0.1
+"""
+
+
+def three_ggx_materials() -> str:
+    """The three-material scene with GGX materials of like colours and gloss: a model the
+    reconstruction (Lafortune) does not have."""
+    start = THREE_MATERIALS.index("[[object.materials]]")
+    end = THREE_MATERIALS.index("[render]")
+    return THREE_MATERIALS[:start] + GGX_MATERIALS + "\n" + THREE_MATERIALS[end:]
+
+
 def capture_three_materials(tmp: Path, angles: int = 6,
-                            channels: tuple[int, ...] = (1, 2, 3, 4, 5, 6, 7, 8)) -> Path:
-    """Capture and merge the object part of the three-material scene; write a calibration
-    made of the truth beside it (``calibration/calibration.json``). Returns the capture."""
+                            channels: tuple[int, ...] = (1, 2, 3, 4, 5, 6, 7, 8),
+                            scene_text: str = THREE_MATERIALS) -> Path:
+    """Capture and merge the object part of the three-material scene (or ``scene_text``, with
+    ``{mesh}`` for the mesh's path); write a calibration made of the truth beside it
+    (``calibration/calibration.json``). Returns the capture."""
     scene = tmp / "three_materials.toml"
-    scene.write_text(THREE_MATERIALS.replace("{mesh}", str(two_bodies(tmp / "bodies.ply"))))
+    scene.write_text(scene_text.replace("{mesh}", str(two_bodies(tmp / "bodies.ply"))))
     rig = sim_rig_file(tmp, time_scale=200.0, scene=scene)
     plan = plan_file(tmp, angles=angles, channels=channels, exposures=(0.004, 0.032))
     out = tmp / "capture"

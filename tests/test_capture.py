@@ -319,6 +319,26 @@ def test_metering_chooses_unclipped_short_and_snr_long_exposures(cli, tmp_path: 
     assert code == 0 and "4 views merged" in out_text
 
 
+def test_a_metered_session_takes_the_board_away_after_the_intrinsics(cli, tmp_path: Path) -> None:
+    """The metered views ran in a loop of their own that never asked the operator to remove
+    the intrinsics board: every object shot of a metered session had the board in view."""
+    import json
+
+    rig = sim_rig_file(tmp_path, time_scale=100.0, scene=small_scene_file(tmp_path))
+    plan = plan_file(tmp_path, angles=2, channels=(2,), exposures=(0.05,),
+                     parts=("intrinsics", "object"), board_poses=3)
+    plan.write_text(plan.read_text() + "[metering]\nenabled = true\ntarget_snr = 10.0\n"
+                    "max_exposure_s = 0.5\nev_step = 2.0\n")
+    out = tmp_path / "out"
+    code, _, err = cli("capture", str(rig), str(plan), "--out", str(out))
+    assert code == 0, err
+    truth = [json.loads(line) for line in (out / "truth" / "shots.jsonl").read_text().splitlines()]
+    intrinsics = [t for t in truth if t["label"].startswith("raw/intrinsics/")]
+    objects = [t for t in truth if t["label"].startswith(("raw/object/", "meter/object/"))]
+    assert intrinsics and all(t["board_pose"] is not None for t in intrinsics)
+    assert objects and all(t["board_pose"] is None for t in objects)
+
+
 def stop_once(rig: Path, plan: Path, out: Path, stop: int, after_lines: int,
               delay_s: float = 0.0) -> None:
     """Start a capture (SIGINT ignored, as a background job of a non-interactive shell), send
