@@ -33,8 +33,34 @@ DIFFUSE_FACTOR = 0.5
 EXPONENT_FACTOR = 1.5
 
 
-def cluster_bases(params: np.ndarray, size: int) -> np.ndarray:
-    """Initial bases (C, size, P) of clusters with BRDFs ``params`` (C, P)."""
+def cluster_adjacency(positions: np.ndarray, labels: np.ndarray, clusters: int,
+                      neighbours: int = 8, sample: int = 50_000, seed: int = 0) -> np.ndarray:
+    """How often (C, C) a lumitexel of one cluster has one of another among its
+    ``neighbours`` nearest lumitexels (object-frame ``positions`` (L, 3), ``labels`` (L,), -1
+    unassigned), over a random sample of up to ``sample`` lumitexels; symmetric, zero
+    diagonal. Neighbours farther than 3 median nearest-neighbour spacings (across a gap in
+    the surface) do not count."""
+    from scipy.spatial import cKDTree
+
+    ok = np.nonzero(labels >= 0)[0]
+    out = np.zeros((clusters, clusters))
+    if len(ok) <= neighbours:
+        return out
+    pick = np.random.default_rng(seed).choice(ok, min(sample, len(ok)), replace=False)
+    distance, index = cKDTree(positions[ok]).query(positions[pick], neighbours + 1)
+    near = distance[:, 1:] <= 3.0 * np.median(distance[:, 1])
+    own = np.repeat(labels[pick], neighbours).reshape(-1, neighbours)
+    np.add.at(out, (own[near], labels[ok][index[:, 1:]][near]), 1.0)
+    np.fill_diagonal(out, 0.0)
+    return out + out.T
+
+
+def cluster_bases(params: np.ndarray, size: int,
+                  adjacency: np.ndarray | None = None) -> np.ndarray:
+    """Initial bases (C, size, P) of clusters with BRDFs ``params`` (C, P): each cluster's
+    own BRDF, one more diffuse and one with sharper lobes, then the BRDFs of the clusters it
+    borders on the surface (``adjacency`` (C, C) from :func:`cluster_adjacency`, most shared
+    boundary first), then of the most similar clusters."""
     lobes = (params.shape[1] - 3) // 9
     cos = direction_pairs(24)
     values = np.stack([reflectance(a, *cos).ravel() for a in params])
@@ -44,7 +70,10 @@ def cluster_bases(params: np.ndarray, size: int) -> np.ndarray:
         diffuse[:3] *= DIFFUSE_FACTOR
         for k in range(lobes):
             sharper[9 + 9 * k: 12 + 9 * k] *= EXPONENT_FACTOR
-        others = np.argsort(np.abs(values - values[j]).sum(axis=1), kind="stable")
+        similar = np.argsort(np.abs(values - values[j]).sum(axis=1), kind="stable")
+        bordering = [] if adjacency is None else [
+            c for c in np.argsort(-adjacency[j], kind="stable") if adjacency[j, c] > 0]
+        others = [*bordering, *(c for c in similar if c not in bordering)]
         candidates = [a, diffuse, sharper, *(params[c] for c in others if c != j)]
         while len(candidates) < size:  # a lone cluster: more perturbations of its own BRDF
             extra = candidates[-1].copy()

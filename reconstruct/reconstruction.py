@@ -220,13 +220,14 @@ def _project(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
              as_path: Path, pj_path: Path, bs_path: Path, stamp: dict[str, Any],
              progress) -> dict[str, Any]:
     from reconstruct.pfa import pfa, projection_error
-    from reconstruct.projection import cluster_bases, project
+    from reconstruct.projection import cluster_adjacency, cluster_bases, project
 
     metric = _metric(config)
     pc = config.projection
     params = np.array([c["params"] for c in json.loads(cl_path.read_text())["clusters"]])
     labels = np.load(as_path)["labels"]
-    initial = cluster_bases(params, pc.basis_size)
+    adjacency = cluster_adjacency(lumitexels.position, labels, len(params), seed=config.seed)
+    initial = cluster_bases(params, pc.basis_size, adjacency)
     first = project(lumitexels, labels, initial, metric, pc.min_samples, pc.weight_prior,
                     progress)
     bases, refined = initial, []

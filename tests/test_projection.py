@@ -87,3 +87,27 @@ def test_pfa_lowers_the_error_of_a_misplaced_basis() -> None:
     assert refined.error_after < 0.3 * refined.error_before
     with pytest.raises(ValueError, match="s = 1"):
         pfa(start, s, 400, ErrorMetric(intensity_weight=0.5, sigma_floor_rel=0.0))
+
+
+def test_a_basis_takes_the_bordering_clusters_before_the_similar_ones() -> None:
+    """Three clusters in a row along x (0 | 1 | 2) and one island far away (3): cluster 0
+    borders only 1; its BRDF is most like 2's and 3's, yet its basis takes 1's first."""
+    from reconstruct.projection import cluster_adjacency
+
+    rng = np.random.default_rng(0)
+    row = rng.uniform([0, 0, 0], [3, 1, 0.01], (6000, 3))
+    island = rng.uniform([10, 0, 0], [11, 1, 0.01], (2000, 3))
+    positions = np.concatenate([row, island])
+    labels = np.concatenate([np.floor(row[:, 0]).astype(int), np.full(2000, 3)])
+    labels[::50] = -1  # unassigned lumitexels count for nothing
+    adjacency = cluster_adjacency(positions, labels, 4)
+    assert adjacency[0, 1] > 0 and adjacency[1, 2] > 0
+    assert adjacency[0, 2] == adjacency[0, 3] == adjacency[1, 3] == 0
+    np.testing.assert_array_equal(adjacency, adjacency.T)
+    params = np.stack([TRUE, TRUE * np.r_[[1.5] * 3, [1.0] * 6, [0.3] * 3],
+                       TRUE * np.r_[[1.02] * 3, [1.0] * 9], TRUE * np.r_[[1.05] * 3, [1.0] * 9]])
+    by_similarity = cluster_bases(params, 4)[0]
+    by_border = cluster_bases(params, 4, adjacency)[0]
+    np.testing.assert_array_equal(by_similarity[3], params[2])
+    np.testing.assert_array_equal(by_border[3], params[1])
+    np.testing.assert_array_equal(cluster_bases(params, 5, adjacency)[0][4], params[2])
