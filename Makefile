@@ -11,7 +11,7 @@ export PYOPENGL_PLATFORM := egl
 .PHONY: test test-slow demo lint venv system-deps bench wheel-check clean
 
 system-deps:
-	@missing=$$(for p in $(SYS_PKGS); do dpkg -s $$p >/dev/null 2>&1 || echo $$p; done); \
+	@missing=$$(for p in $(SYS_PKGS); do dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q 'install ok installed' || echo $$p; done); \
 	if [ -n "$$missing" ]; then \
 	  echo "installing system packages: $$missing"; \
 	  sudo=$$([ "$$(id -u)" = 0 ] || echo sudo); \
