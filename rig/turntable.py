@@ -151,7 +151,7 @@ class GrblTurntable:
         try:
             self.check_settings()
             self._ready()
-        except (TransportError, LumirigError):
+        except LumirigError:
             self.link.close()
             raise
 

@@ -83,6 +83,19 @@ def port_stack(tmp_path: Path):
         item.close() if hasattr(item, "close") else item.stop()
 
 
+@pytest.fixture
+def emulated(tmp_path: Path, port_stack):
+    """Serve an emulator at time ``scale`` (its keywords in ``emulator``) and make a driver
+    for it (config keywords); both are closed at the end. Returns (driver, emulator, port)."""
+    def start(scale: float, emulator: dict | None = None, **config):
+        port, emu = serve(tmp_path, scale, **(emulator or {}))
+        port_stack.append(port)
+        tt = driver(tmp_path, **config)
+        port_stack.append(tt)
+        return tt, emu, port
+    return start
+
+
 # -- homing -----------------------------------------------------------------------------------
 
 def test_emulator_answers_no_status_while_homing_then_one_home_report_before_ok(
@@ -109,12 +122,9 @@ def test_emulator_answers_no_status_while_homing_then_one_home_report_before_ok(
     assert emu.physical % 360 == pytest.approx(354.0)
 
 
-def test_driver_homes_without_status_replies(tmp_path: Path, port_stack) -> None:
+def test_driver_homes_without_status_replies(emulated) -> None:
     """A 2.8 s homing: today's driver gave up after 3 queries x 2 x timeout_s (1.8 s)."""
-    port, emu = serve(tmp_path, 5.0, plate_start_deg=200.0)
-    port_stack.append(port)
-    tt = driver(tmp_path)
-    port_stack.append(tt)
+    tt, emu, _ = emulated(5.0, dict(plate_start_deg=200.0))
     tt.connect()
     status = tt.status()
     assert status.state == "Idle" and status.mpos[0] == -6.0
@@ -150,33 +160,24 @@ def test_homing_deadline_follows_the_homing_settings() -> None:
 
 
 def test_lost_homing_ok_is_recognised_from_the_home_report(
-        tmp_path: Path, port_stack, caplog: pytest.LogCaptureFixture) -> None:
-    port, _ = serve(tmp_path, 20.0, plate_start_deg=90.0, faults=Faults(drop_ok_of={"$H"}))
-    port_stack.append(port)
-    tt = driver(tmp_path)
-    port_stack.append(tt)
+        emulated, caplog: pytest.LogCaptureFixture) -> None:
+    tt, *_ = emulated(20.0, dict(plate_start_deg=90.0, faults=Faults(drop_ok_of={"$H"})))
     with caplog.at_level(logging.WARNING, "lumirig.turntable"):
         tt.connect()
     assert "homing finished but its ok was lost" in caplog.text
     assert tt.status().mpos[0] == -6.0
 
 
-def test_homing_without_a_switch_is_alarm_9_and_a_clear_error(tmp_path: Path, port_stack) -> None:
-    port, _ = serve(tmp_path, 200.0, switch_deg=None)
-    port_stack.append(port)
-    tt = driver(tmp_path)
-    port_stack.append(tt)
+def test_homing_without_a_switch_is_alarm_9_and_a_clear_error(emulated) -> None:
+    tt, *_ = emulated(200.0, dict(switch_deg=None))
     with pytest.raises(TurntableError, match=r"homing failed.*ALARM:9.*Check the switch"):
         tt.connect()
 
 
 # -- steps, resets, power cycles --------------------------------------------------------------
 
-def test_off_grid_targets_snap_to_whole_steps(tmp_path: Path, port_stack) -> None:
-    port, emu = serve(tmp_path, 50.0)
-    port_stack.append(port)
-    tt = driver(tmp_path)
-    port_stack.append(tt)
+def test_off_grid_targets_snap_to_whole_steps(emulated) -> None:
+    tt, emu, _ = emulated(50.0)
     tt.connect()
     assert tt.move_to(100.01) == pytest.approx(100.0)
     assert tt.move_to(100.02) == pytest.approx(100.025)
@@ -185,11 +186,8 @@ def test_off_grid_targets_snap_to_whole_steps(tmp_path: Path, port_stack) -> Non
     assert all(abs(e * 40 - round(e * 40)) < 1e-9 for e in ends), ends
 
 
-def test_a_short_move_after_homing_takes_up_backlash(tmp_path: Path, port_stack) -> None:
-    port, emu = serve(tmp_path, 50.0)
-    port_stack.append(port)
-    tt = driver(tmp_path, backlash_deg=2.0)
-    port_stack.append(tt)
+def test_a_short_move_after_homing_takes_up_backlash(emulated) -> None:
+    tt, emu, _ = emulated(50.0, None, backlash_deg=2.0)
     tt.connect()  # homed: the last motion was the pull-off, backwards
     assert tt.move_to(355.0) == pytest.approx(355.0)  # 1 deg ahead of the homed -6
     moves = [m for m in emu.record if m.kind == "move"]
@@ -198,11 +196,8 @@ def test_a_short_move_after_homing_takes_up_backlash(tmp_path: Path, port_stack)
     assert emu.record[-1].target_mpos == -4.5, "engaged forwards now: straight there"
 
 
-def test_reset_in_motion_with_homing_off_unlocks_and_goes_on(tmp_path: Path, port_stack) -> None:
-    port, emu = serve(tmp_path, 20.0, settings=settings(**{"$22": 0.0}))
-    port_stack.append(port)
-    tt = driver(tmp_path, homing=False)
-    port_stack.append(tt)
+def test_reset_in_motion_with_homing_off_unlocks_and_goes_on(emulated) -> None:
+    tt, emu, _ = emulated(20.0, dict(settings=settings(**{"$22": 0.0})), homing=False)
     tt.connect()
     assert tt.zero == "power-up"
     tt.command("G1 X300 F7200")
@@ -214,11 +209,8 @@ def test_reset_in_motion_with_homing_off_unlocks_and_goes_on(tmp_path: Path, por
     assert emu.physical % 360 == pytest.approx(45.0)
 
 
-def test_power_cycle_with_homing_off_is_a_lost_position(tmp_path: Path, port_stack) -> None:
-    port, emu = serve(tmp_path, 50.0, settings=settings(**{"$22": 0.0}))
-    port_stack.append(port)
-    tt = driver(tmp_path, homing=False)
-    port_stack.append(tt)
+def test_power_cycle_with_homing_off_is_a_lost_position(emulated) -> None:
+    tt, emu, port = emulated(50.0, dict(settings=settings(**{"$22": 0.0})), homing=False)
     tt.connect()
     tt.move_to(140.0)
     port.replug()  # the board powers up at MPos 0 with the plate at 140 deg
@@ -229,11 +221,8 @@ def test_power_cycle_with_homing_off_is_a_lost_position(tmp_path: Path, port_sta
 
 @pytest.mark.parametrize("homing", [False, True])
 def test_positions_past_3600_unwind_without_homing_and_re_home_with(
-        tmp_path: Path, port_stack, homing: bool) -> None:
-    port, emu = serve(tmp_path, 200.0, settings=settings(**{"$22": float(homing)}))
-    port_stack.append(port)
-    tt = driver(tmp_path, homing=homing)
-    port_stack.append(tt)
+        emulated, homing: bool) -> None:
+    tt, emu, _ = emulated(200.0, dict(settings=settings(**{"$22": float(homing)})), homing=homing)
     tt.connect()
     angle = 0.0
     while tt.status().mpos[0] <= 3600.0:
@@ -252,13 +241,11 @@ def test_positions_past_3600_unwind_without_homing_and_re_home_with(
 # -- boot, pushes, settings, status -----------------------------------------------------------
 
 def test_a_reset_sent_while_the_board_boots_gives_a_second_banner(
-        tmp_path: Path, port_stack) -> None:
+        emulated) -> None:
     """The banner comes after the connect timeout: the driver's soft reset waits in the UART
     and resets the firmware just after it started, so a second banner lands mid-`$$`."""
-    port, _ = serve(tmp_path, 1.0, boot_delay_s=0.5, settings=settings(**{"$22": 0.0}))
-    port_stack.append(port)
-    tt = driver(tmp_path, homing=False, connect_timeout_s=0.4)
-    port_stack.append(tt)
+    tt, *_ = emulated(1.0, dict(boot_delay_s=0.5, settings=settings(**{"$22": 0.0})),
+                     homing=False, connect_timeout_s=0.4)
     tt.connect()
     assert tt.motion.steps_per_deg == 40.0 and tt.status().state == "Idle"
 
