@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from reconstruct.brdf_error import ErrorMetric, lumitexel_errors
+from reconstruct.chunk_map import ChunkMap, InProcess
 from reconstruct.fit import Fit, bounds, fit_brdf, parameter_covariance
 from reconstruct.lafortune import n_params, reflectance
 from reconstruct.lumitexels import Lumitexels, Samples
@@ -67,21 +68,36 @@ def error_matrix(params: np.ndarray, samples: Samples, n: int,
 
 
 def assign_all(params: np.ndarray, lumitexels: Lumitexels, metric: ErrorMetric,
-               progress=None) -> tuple[np.ndarray, np.ndarray]:
+               progress=None, chunks: ChunkMap | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Best cluster (L,) of every lumitexel (-1 without samples) and its error (L,), in
-    chunks of about ``CHUNK_SAMPLES`` samples."""
+    chunks of about ``CHUNK_SAMPLES`` samples (run by ``chunks``, by default in this
+    process)."""
     tick = progress or (lambda *a: None)
+    run = chunks or InProcess()
     n = len(lumitexels)
     labels = np.full(n, -1, dtype=np.int32)
     errors = np.full(n, np.nan)
-    chunks = sample_chunks(lumitexels)
-    for k, sel in enumerate(chunks):
-        e = error_matrix(params, lumitexels.samples(sel), len(sel), metric)
-        has = lumitexels.counts[sel] > 0
-        labels[sel[has]] = e[has].argmin(axis=1)
-        errors[sel[has]] = e[has].min(axis=1)
-        tick("assignment", k + 1, len(chunks))
+    pieces = sample_chunks(lumitexels)
+    work = ((lumitexels.samples(sel), lumitexels.counts[sel]) for sel in pieces)
+    results = run(_assign_piece, (params, metric), work, len(pieces),
+                  lambda d, t: tick("assignment", d, t))
+    for sel, (label, error) in zip(pieces, results, strict=True):
+        labels[sel], errors[sel] = label, error
     return labels, errors
+
+
+def _assign_piece(shared: tuple[np.ndarray, ErrorMetric],
+                  item: tuple[Samples, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Best cluster (n,) and its error (n,) of one chunk of n lumitexels (their samples and
+    sample counts (n,)); -1 and NaN where a lumitexel has no sample."""
+    params, metric = shared
+    samples, counts = item
+    e = error_matrix(params, samples, len(counts), metric)
+    has = counts > 0
+    label = np.full(len(counts), -1, dtype=np.int32)
+    error = np.full(len(counts), np.nan)
+    label[has], error[has] = e[has].argmin(axis=1), e[has].min(axis=1)
+    return label, error
 
 
 def choose_subset(lumitexels: Lumitexels, fraction: float, min_samples: int,

@@ -74,6 +74,15 @@ class Inputs:
     orbit: Orbit | None = None
 
 
+def _within(path: Path, root: Path) -> str:
+    """``path`` relative to ``root`` when inside it (a capture moved or copied elsewhere, to
+    a cluster's shared filesystem say, keeps its stamps), else absolute."""
+    try:
+        return str(path.resolve().relative_to(root.resolve()))
+    except ValueError:
+        return str(path.resolve())
+
+
 def load_inputs(capture_dir: Path, calibration_path: Path | None = None) -> Inputs:
     """The object part's HDR images of ``capture_dir`` with the geometry and radiometry of
     ``calibration_path`` (default ``DIR/calibration/calibration.json``)."""
@@ -130,5 +139,6 @@ def load_inputs(capture_dir: Path, calibration_path: Path | None = None) -> Inpu
         cam_from_axis) @ poses[first["name"]]
     orbit = Orbit(cam_from_axis, axis_from_object, position, scale)
     return Inputs(camera, views, images, occluders, skipped,
-                  {"sha256": digest, "hdr_images": len(files), "calibration": str(cal_path)},
+                  {"sha256": digest, "hdr_images": len(files),
+                   "calibration": _within(cal_path, capture_dir)},
                   orbit)

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from reconstruct.brdf_error import ErrorMetric
+from reconstruct.chunk_map import ChunkMap, InProcess
 from reconstruct.cluster import sample_chunks
 from reconstruct.directions import direction_pairs
 from reconstruct.lafortune import reflectance
@@ -129,39 +130,47 @@ def project_samples(basis: np.ndarray, s: Samples, n: int, metric: ErrorMetric,
 
 def project(lumitexels: Lumitexels, labels: np.ndarray, bases: np.ndarray,
             metric: ErrorMetric, min_samples: int, prior: float = 0.0,
-            progress=None) -> Projected:
+            progress=None, chunks: ChunkMap | None = None) -> Projected:
     """Project every lumitexel (``labels`` (L,), -1: none) onto its cluster's basis
-    ``bases`` (C, B, P), in chunks of lumitexels (``prior``: see :func:`project_samples`)."""
+    ``bases`` (C, B, P), in chunks of lumitexels (``prior``: see :func:`project_samples`;
+    ``chunks`` runs them, by default in this process)."""
     tick = progress or (lambda *a: None)
+    run = chunks or InProcess()
     n, size = len(lumitexels), bases.shape[1]
     weights = np.zeros((n, size))
     fallback = (lumitexels.counts < min_samples) & (labels >= 0)
-    weights[fallback, 0] = 1.0
+    pieces = sample_chunks(lumitexels)
+    work = ((lumitexels.samples(sel), labels[sel], fallback[sel]) for sel in pieces)
+    results = run(_project_piece, (bases, metric, prior), work, len(pieces),
+                  lambda d, t: tick("projection", d, t))
     totals = np.zeros(3)  # error, squared values, sample components
-    chunks = sample_chunks(lumitexels)
-    for step, sel in enumerate(chunks):
-        s = lumitexels.samples(sel)
-        label = labels[sel]
-
-        def one(j: int, s: Samples = s, sel: np.ndarray = sel,
-                label: np.ndarray = label) -> np.ndarray:
-            members = np.nonzero((label == j) & ~fallback[sel])[0]
-            local = np.full(len(sel), -1)
-            local[members] = np.arange(len(members))
-            keep = local[s.owner] >= 0
-            sub = s.take(keep)
-            sub = Samples(sub.cos_i, sub.cos_o, sub.cos_io, sub.value, sub.sigma,
-                          local[sub.owner])
-            t = project_samples(bases[j], sub, len(members), metric, prior)
-            weights[sel[members]] = t
-            return members
-
-        thread_map(one, range(len(bases)))
-        totals += _errors(bases, weights[sel], label, s, metric)
-        tick("projection", step + 1, len(chunks))
+    for sel, (w, sums) in zip(pieces, results, strict=True):
+        weights[sel] = w
+        totals += sums
     rms = float(np.sqrt(totals[0] / max(totals[2], 1)))
     rel = float(np.sqrt(totals[0] / totals[1])) if totals[1] > 0 else float("nan")
     return Projected(weights, fallback, rms, rel)
+
+
+def _project_piece(shared: tuple[np.ndarray, ErrorMetric, float],
+                   item: tuple[Samples, np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Weights (n, B) of one chunk of n lumitexels (their samples, labels (n,) and whether
+    each keeps the plain cluster BRDF (n,)), and the chunk's error sums (3,)."""
+    bases, metric, prior = shared
+    s, label, fixed = item
+    weights = np.zeros((len(label), bases.shape[1]))
+    weights[fixed, 0] = 1.0
+
+    def one(j: int) -> None:
+        members = np.nonzero((label == j) & ~fixed)[0]
+        local = np.full(len(label), -1)
+        local[members] = np.arange(len(members))
+        sub = s.take(local[s.owner] >= 0)
+        sub = Samples(sub.cos_i, sub.cos_o, sub.cos_io, sub.value, sub.sigma, local[sub.owner])
+        weights[members] = project_samples(bases[j], sub, len(members), metric, prior)
+
+    thread_map(one, range(len(bases)))
+    return weights, _errors(bases, weights, label, s, metric)
 
 
 def _errors(bases: np.ndarray, weights: np.ndarray, label: np.ndarray, s: Samples,

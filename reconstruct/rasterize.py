@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import atexit
 import os
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,6 +38,9 @@ def _pyrender():
 
 
 _RENDERER = None
+# A Rasterizer moves its scene's camera and the context is current on one thread at a time:
+# renders in one process (threads of a Dask worker, say) take turns.
+_GL_LOCK = threading.RLock()
 
 
 def _shared_renderer(width: int, height: int):
@@ -51,6 +55,28 @@ def _shared_renderer(width: int, height: int):
         atexit.register(_delete_renderer)
     _RENDERER.viewport_width, _RENDERER.viewport_height = width, height
     return _RENDERER
+
+
+def _render(scene, width: int, height: int, flags):
+    """Render ``scene`` (with ``_GL_LOCK`` held), leaving the context current on no thread:
+    the next render may come from another thread (a Dask worker's), and EGL refuses a
+    context that is still current elsewhere."""
+    renderer = _shared_renderer(width, height)
+    try:
+        return renderer.render(scene, flags=flags)
+    finally:
+        _release(renderer._platform)
+
+
+def _release(platform) -> None:
+    """Make the context current on no thread (pyrender 0.1.45's EGL ``make_uncurrent`` is
+    empty)."""
+    display = getattr(platform, "_egl_display", None)
+    if display is None:  # not EGL: the other platforms hold no per-thread claim here
+        return
+    from OpenGL import EGL
+
+    EGL.eglMakeCurrent(display, EGL.EGL_NO_SURFACE, EGL.EGL_NO_SURFACE, EGL.EGL_NO_CONTEXT)
 
 
 def _delete_renderer() -> None:
@@ -135,9 +161,10 @@ class Rasterizer:
         ``K`` is a pinhole (undistorted) OpenCV matrix, ``cam_from_world`` 4x4, ``poses`` the
         world-from-part transform of each part (identity if None).
         """
-        self._setup(K, cam_from_world, width, height, poses, znear, zfar)
-        flags = self._pr.RenderFlags.FLAT | self._pr.RenderFlags.SKIP_CULL_FACES
-        color, _ = _shared_renderer(width, height).render(self.scene, flags=flags)
+        with _GL_LOCK:
+            self._setup(K, cam_from_world, width, height, poses, znear, zfar)
+            flags = self._pr.RenderFlags.FLAT | self._pr.RenderFlags.SKIP_CULL_FACES
+            color, _ = _render(self.scene, width, height, flags)
         return decode_ids(color)
 
     def depth(
@@ -145,8 +172,9 @@ class Rasterizer:
         poses: list[np.ndarray] | None = None, znear: float = 0.01, zfar: float = 100.0,
     ) -> np.ndarray:
         """Linear camera z in metres per pixel (H, W) float32, 0 where nothing is hit."""
-        self._setup(K, cam_from_world, width, height, poses, znear, zfar)
         # Not DEPTH_ONLY: pyrender 0.1.45 culls back faces in that pass whatever the flags and
         # the material say, so triangles wound away from the camera would be missing.
         flags = self._pr.RenderFlags.FLAT | self._pr.RenderFlags.SKIP_CULL_FACES
-        return _shared_renderer(width, height).render(self.scene, flags=flags)[1]
+        with _GL_LOCK:
+            self._setup(K, cam_from_world, width, height, poses, znear, zfar)
+            return _render(self.scene, width, height, flags)[1]

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from reconstruct.brdf_error import ErrorMetric
+from reconstruct.chunk_map import ChunkMap
 from reconstruct.cluster import (
     ClusterSettings,
     assign_all,
@@ -110,12 +111,13 @@ def _old_json(path: Path) -> dict[str, Any] | None:
 
 def run(config: ReconstructConfig, capture_dir: Path, mesh_path: Path, out: Path | None = None,
         calibration_path: Path | None = None, progress=None,
-        force: bool = False) -> Outputs:
+        force: bool = False, chunks: ChunkMap | None = None) -> Outputs:
     """Resample, fit and cluster the object of ``capture_dir`` on the mesh ``mesh_path``.
 
     ``out`` defaults to ``DIR/reconstruction``; ``calibration_path`` to the capture's
     ``calibration/calibration.json``; ``progress`` (optional) is called with (stage, done,
-    total); ``force`` redoes every step.
+    total); ``force`` redoes every step; ``chunks`` runs the pieces of resampling,
+    assignment and projection (default: in this process; the results do not depend on it).
     """
     capture_dir = Path(capture_dir)
     out = Path(out) if out is not None else capture_dir / "reconstruction"
@@ -138,7 +140,7 @@ def run(config: ReconstructConfig, capture_dir: Path, mesh_path: Path, out: Path
         from reconstruct.resample import resample
 
         t0 = time.perf_counter()
-        lumitexels, heldout = resample(mesh, inputs, config.lumitexels, progress)
+        lumitexels, heldout = resample(mesh, inputs, config.lumitexels, progress, chunks)
         extra = {"stamp": stamp, "mesh": str(mesh_path), "capture": str(capture_dir),
                  "skipped_images": inputs.skipped}
         if heldout is not None:
@@ -168,7 +170,7 @@ def run(config: ReconstructConfig, capture_dir: Path, mesh_path: Path, out: Path
         summary = old_clusters["summary"]
     else:
         t0 = time.perf_counter()
-        summary = _cluster(config, lumitexels, cl_path, as_path, cl_stamp, progress)
+        summary = _cluster(config, lumitexels, cl_path, as_path, cl_stamp, progress, chunks)
         timings["clustering"] = time.perf_counter() - t0
         redone.append("clustering")
     pj_path, bs_path = out / PROJECTION, out / BASES
@@ -184,7 +186,7 @@ def run(config: ReconstructConfig, capture_dir: Path, mesh_path: Path, out: Path
     else:
         t0 = time.perf_counter()
         projected = _project(config, lumitexels, cl_path, as_path, pj_path, bs_path,
-                             pj_stamp, progress)
+                             pj_stamp, progress, chunks)
         timings["projection"] = time.perf_counter() - t0
         redone.append("projection")
     tx_stamp = {"projection_sha256": _sha256(pj_path), "bases_sha256": _sha256(bs_path),
@@ -218,7 +220,7 @@ def run(config: ReconstructConfig, capture_dir: Path, mesh_path: Path, out: Path
 
 def _project(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
              as_path: Path, pj_path: Path, bs_path: Path, stamp: dict[str, Any],
-             progress) -> dict[str, Any]:
+             progress, chunks: ChunkMap | None) -> dict[str, Any]:
     from reconstruct.pfa import pfa, projection_error
     from reconstruct.projection import cluster_adjacency, cluster_bases, project
 
@@ -229,7 +231,7 @@ def _project(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
     adjacency = cluster_adjacency(lumitexels.position, labels, len(params), seed=config.seed)
     initial = cluster_bases(params, pc.basis_size, adjacency)
     first = project(lumitexels, labels, initial, metric, pc.min_samples, pc.weight_prior,
-                    progress)
+                    progress, chunks)
     bases, refined = initial, []
     if pc.pfa and metric.intensity_weight == 1.0:
         rng = np.random.default_rng(config.seed)
@@ -260,7 +262,7 @@ def _project(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
             if progress:
                 progress("pfa", j + 1, len(bases))
         final = project(lumitexels, labels, bases, metric, pc.min_samples, pc.weight_prior,
-                        progress)
+                        progress, chunks)
     elif pc.pfa:
         log.warning("reconstruct: PFA skipped: it needs fitting.intensity_weight = 1")
         final = first
@@ -382,7 +384,8 @@ def _metric(config: ReconstructConfig) -> ErrorMetric:
 
 
 def _cluster(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
-             as_path: Path, stamp: dict[str, Any], progress) -> dict[str, Any]:
+             as_path: Path, stamp: dict[str, Any], progress,
+             chunks: ChunkMap | None) -> dict[str, Any]:
     metric = _metric(config)
     rng = np.random.default_rng(config.seed)
     subset = choose_subset(lumitexels, config.clustering.subset_fraction,
@@ -399,7 +402,7 @@ def _cluster(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
     fits = refit_on_sample(state.fits, lumitexels, metric, settings, rng,
                            config.clustering.refit_lumitexels)
     params = np.stack([f.params for f in fits])
-    labels, errors = assign_all(params, lumitexels, metric, progress)
+    labels, errors = assign_all(params, lumitexels, metric, progress, chunks)
     one_rms = rms_under(state.first.params[None], np.where(labels >= 0, 0, -1), lumitexels,
                         metric)
     c_rms = rms_under(params, labels, lumitexels, metric)

@@ -56,8 +56,10 @@ class Relightable:
             meta = json.loads(str(data["meta_json"]))
             positions = data["position"]
         if inputs is None:
-            inputs = load_inputs(Path(meta["capture"]),
-                                 Path(meta["stamp"]["inputs"]["calibration"]))
+            capture = Path(meta["capture"])
+            if not capture.is_dir() and (out.parent / "capture.json").is_file():
+                capture = out.parent  # the capture moved, its reconstruction inside it
+            inputs = load_inputs(capture, capture / meta["stamp"]["inputs"]["calibration"])
         projection = np.load(out / PROJECTION)
         rec = Reconstruction(positions, projection["labels"], projection["weights"],
                              np.array(json.loads((out / BASES).read_text())["bases"]))

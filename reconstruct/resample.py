@@ -10,13 +10,16 @@ grazing limit, the pixel footprint unsaturated and every frame's sigma known.
 
 from __future__ import annotations
 
+import hashlib
 import logging
+import threading
 from dataclasses import dataclass
 
 import numpy as np
 import trimesh
 
 from reconstruct.camera import Camera, transform
+from reconstruct.chunk_map import ChunkMap, InProcess, split
 from reconstruct.config import Lumitexels as LumitexelConfig
 from reconstruct.gbuffer import SampleRays, WorldMesh, render_gbuffer
 from reconstruct.inputs import ImageInput, Inputs
@@ -222,33 +225,101 @@ def heldout_images(count: int, every: int) -> np.ndarray:
     return (index + index // every) % every == every // 2
 
 
+@dataclass(frozen=True)
+class SceneSource:
+    """What builds the :class:`ObjectScene` in any process (a Dask worker too): the mesh,
+    the occluders and a ``token`` naming them; the scene is built once per process."""
+
+    mesh: trimesh.Trimesh
+    occluders: list[tuple[np.ndarray, float]]
+    token: str
+
+    @classmethod
+    def of(cls, mesh: trimesh.Trimesh, occluders: list[tuple[np.ndarray, float]]) -> SceneSource:
+        """The source of ``mesh`` with ``occluders`` (centre (3,), radius m)."""
+        h = hashlib.sha256(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
+        h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
+        for centre, radius in occluders:
+            h.update(np.asarray([*centre, radius], dtype=np.float64).tobytes())
+        return cls(mesh, occluders, h.hexdigest())
+
+    def scene(self) -> ObjectScene:
+        """This process's scene of the source (the last one built is kept)."""
+        global _LAST_SCENE
+        with _SCENE_LOCK:
+            if _LAST_SCENE is None or _LAST_SCENE[0] != self.token:
+                _LAST_SCENE = (self.token, ObjectScene(self.mesh, self.occluders), {})
+            return _LAST_SCENE[1]
+
+    def rays(self, camera: Camera) -> SampleRays:
+        """One ray per pixel centre of ``camera``, kept with the scene."""
+        self.scene()
+        key = (camera.K.tobytes(), np.asarray(camera.dist).tobytes(), camera.width,
+               camera.height)
+        with _SCENE_LOCK:
+            cache = _LAST_SCENE[2]
+            if key not in cache:
+                cache[key] = SampleRays.build(camera, 1)
+            return cache[key]
+
+
+_LAST_SCENE: tuple[str, ObjectScene, dict] | None = None
+_SCENE_LOCK = threading.Lock()
+
+
+def _visibility(shared: tuple[SceneSource, Camera, list[np.ndarray]],
+                views: range) -> list[ViewHits]:
+    """The pixel-centre G-buffers of ``views`` (one piece of the visibility step)."""
+    source, camera, poses = shared
+    scene, rays = source.scene(), source.rays(camera)
+    return [view_hits(scene, rays, poses[v]) for v in views]
+
+
+def _sampling(shared: tuple[SceneSource, Camera, np.ndarray, np.ndarray, LumitexelConfig],
+              images: list[tuple[int, ImageInput, np.ndarray, np.ndarray]],
+              ) -> list[tuple[int, dict[str, np.ndarray]]]:
+    """The samples of ``images`` (index, image, cam_from_object, depth of its view): one
+    piece of the sampling step."""
+    source, camera, position, normal, config = shared
+    scene = source.scene()
+    out = []
+    for i, image, pose, depth in images:
+        got = image_samples(scene, camera, pose, depth, image, position, normal, config,
+                            config.shadow_map_px)
+        got["view"] = np.full(len(got["lumitexel"]), i, dtype=np.int16)
+        out.append((i, got))
+    return out
+
+
 def resample(mesh: trimesh.Trimesh, inputs: Inputs, config: LumitexelConfig,
-             progress=None) -> tuple[Lumitexels, Lumitexels | None]:
+             progress=None, chunks: ChunkMap | None = None,
+             ) -> tuple[Lumitexels, Lumitexels | None]:
     """Lumitexels of ``mesh`` (object frame, metres) from the images of ``inputs``, and the
     same lumitexels with the samples of the held-out images (None without any).
 
-    ``progress`` (optional) is called with (stage, done, total).
+    ``progress`` (optional) is called with (stage, done, total); ``chunks`` runs the views'
+    rendering and the images' sampling (default: in this process, one after another).
     """
     tick = progress or (lambda *a: None)
-    scene = ObjectScene(mesh, inputs.occluders)
-    rays = SampleRays.build(inputs.camera, 1)
+    run = chunks or InProcess()
+    source = SceneSource.of(mesh, inputs.occluders)
+    scene = source.scene()
     poses = [pose for _, pose in inputs.views]
-    hits = []
-    for v, pose in enumerate(poses):
-        hits.append(view_hits(scene, rays, pose))
-        tick("visibility", v + 1, len(poses))
+    pieces = split(len(poses), run.pieces)
+    hits = [h for part in run(_visibility, (source, inputs.camera, poses), pieces, len(pieces),
+                              lambda d, n: tick("visibility", d, n)) for h in part]
     cos_limit = np.cos(np.radians(config.grazing_limit_deg))
     chosen = choose_lumitexels(scene, hits, poses, cos_limit)
     position = chosen["position"]
     normal = chosen["normal"].astype(np.float64)
     held = heldout_images(len(inputs.images), config.heldout_every)
-    parts: list[dict[str, np.ndarray]] = []
-    for i, image in enumerate(inputs.images):
-        got = image_samples(scene, inputs.camera, poses[image.view], hits[image.view].depth,
-                            image, position, normal, config, config.shadow_map_px)
-        got["view"] = np.full(len(got["lumitexel"]), i, dtype=np.int16)
-        parts.append(got)
-        tick("samples", i + 1, len(inputs.images))
+    groups = split(len(inputs.images), run.pieces)
+    work = ([(i, inputs.images[i], poses[inputs.images[i].view],
+              hits[inputs.images[i].view].depth) for i in group] for group in groups)
+    found = dict(p for part in run(_sampling, (source, inputs.camera, position, normal, config),
+                                   work, len(groups), lambda d, n: tick("samples", d, n))
+                 for p in part)
+    parts = [found[i] for i in range(len(inputs.images))]
     meta = {
         "views": [name for name, _ in inputs.views],
         "hdr_views": [str(image.path.name) for image in inputs.images],

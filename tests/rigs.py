@@ -151,6 +151,16 @@ count = 2
 """
 
 
+# The spheres' shots of a calibration capture (a low current, short shutters), and a
+# calibration config for the 640x480 scene (fewer board corners per view suffice).
+CALIBRATION_SPHERES = "[spheres]\ncurrent_a = 0.02\nexposures_s = [0.000125, 0.002]\n"
+CALIBRATION_CONFIG = """kind = "calibration"
+name = "test"
+[detection]
+min_board_corners = 8
+"""
+
+
 def calibration_scene_file(tmp: Path) -> Path:
     """A 640x480 scene whose plate (40 mm squares, seen from 45 deg) and board are found
     at that resolution; its rig needs ``CALIBRATION_TARGETS``."""

@@ -16,6 +16,8 @@ from rig.cli.main import main
 from rig.target_config import PlateTarget
 from sim.calibration_errors import calibration_errors
 from tests.rigs import (
+    CALIBRATION_CONFIG,
+    CALIBRATION_SPHERES,
     CALIBRATION_TARGETS,
     calibration_scene_file,
     plan_file,
@@ -23,12 +25,8 @@ from tests.rigs import (
 )
 from tests.scenes import scene
 
-SPHERES = "[spheres]\ncurrent_a = 0.02\nexposures_s = [0.000125, 0.002]\n"
-CONFIG = """kind = "calibration"
-name = "test"
-[detection]
-min_board_corners = 8
-"""
+SPHERES = CALIBRATION_SPHERES
+CONFIG = CALIBRATION_CONFIG
 
 
 @pytest.fixture(scope="module")

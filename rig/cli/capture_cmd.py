@@ -6,8 +6,10 @@ import logging
 import math
 import shutil
 import sys
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich.console import Console
@@ -215,10 +217,61 @@ def hdr(
     force: Annotated[bool, typer.Option(help="merge even views that are up to date")] = False,
 ) -> None:
     """Merge every complete bracket of CAPTURE_DIR into hdr/<part>/a<AAA>_l<LL>.exr."""
+    console = Console(soft_wrap=True)
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TimeRemainingColumn(), console=console) as bar:
+        task = bar.add_task("merging", total=None)
+
+        def tick(done: int, total: int) -> None:
+            bar.update(task, completed=done, total=total)
+
+        merged = merge_capture(capture_dir, force, tick)
+    console.print(f"noise model: gain {merged.noise.gain_dn_per_e:.4f} DN/e, read noise "
+                  f"{merged.noise.read_noise_dn:.3f} DN ({merged.noise_source})\n"
+                  f"{capture_dir}: {merged.describe()}")
+    merged.raise_failures()
+
+
+@dataclass(frozen=True)
+class Merged:
+    """What an HDR merge of a capture did: views ``merged`` now, ``up_to_date``, the
+    brackets still ``incomplete`` and the planned views ``not_started``, the noise model
+    used and where it came from, and a message per view whose raw files were damaged."""
+
+    merged: int
+    up_to_date: int
+    incomplete: int
+    not_started: int
+    noise: Any
+    noise_source: str
+    failed: list[str]
+
+    def describe(self) -> str:
+        """One line: what was merged and what is left to capture."""
+        left = (f"{_count(self.incomplete, 'incomplete bracket')} and "
+                f"{_count(self.not_started, 'view')} not captured yet (rerun lumirig capture "
+                "to finish)") if self.incomplete or self.not_started \
+            else "every planned view captured"
+        return f"{_count(self.merged, 'view')} merged, {self.up_to_date} up to date; {left}"
+
+    def raise_failures(self) -> None:
+        """A :class:`CaptureDirError` naming the damaged views, if any."""
+        if self.failed:
+            more = f" (and {len(self.failed) - 1} more views)" if len(self.failed) > 1 else ""
+            raise CaptureDirError(f"{self.failed[0]}{more}; those views were not merged: "
+                                  "retake them (move the damaged raw files away and rerun "
+                                  "lumirig capture)")
+
+
+def merge_capture(capture_dir: Path, force: bool = False,
+                  progress: Callable[[int, int], None] | None = None) -> Merged:
+    """Merge every complete bracket of ``capture_dir`` (the capture locked meanwhile);
+    ``progress`` (optional) is called with (views done, views to do). A damaged raw stops its
+    own view, not the others (see :attr:`Merged.failed`)."""
     cap = CaptureDir.open(capture_dir)
     with directory_lock(capture_dir, "hdr"):
         try:
-            _hdr(cap, capture_dir, force)
+            return _hdr(cap, capture_dir, force, progress or (lambda *a: None))
         except (DiskFullError, OSError) as exc:
             if not is_disk_full(exc):
                 raise
@@ -227,7 +280,8 @@ def hdr(
                                 "and rerun lumirig hdr") from None
 
 
-def _hdr(cap: CaptureDir, capture_dir: Path, force: bool) -> None:
+def _hdr(cap: CaptureDir, capture_dir: Path, force: bool,
+         tick: Callable[[int, int], None]) -> Merged:
     """The merge proper, with the directory locked."""
     from rig.hdr import merge_view
 
@@ -247,32 +301,18 @@ def _hdr(cap: CaptureDir, capture_dir: Path, force: bool) -> None:
                 if v.part != "sensor" and len(r) == wanted(r)}
     merged = skipped = 0
     failed: list[str] = []
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                  TimeRemainingColumn(), console=Console(soft_wrap=True)) as bar:
-        task = bar.add_task("merging", total=len(complete))
-        for view, records in complete.items():
-            try:  # a damaged raw stops its own view, not the others
-                if merge_view(cap, view, records, noise, force, rig_cfg.camera.shutter_rel):
-                    merged += 1
-                else:
-                    skipped += 1
-            except CaptureDirError as exc:
-                failed.append(str(exc))
-            bar.advance(task)
+    tick(0, len(complete))
+    for done, (view, records) in enumerate(complete.items(), start=1):
+        try:  # a damaged raw stops its own view, not the others
+            if merge_view(cap, view, records, noise, force, rig_cfg.camera.shutter_rel):
+                merged += 1
+            else:
+                skipped += 1
+        except CaptureDirError as exc:
+            failed.append(str(exc))
+        tick(done, len(complete))
     planned = {(s.key.part, s.key.angle, s.key.light) for s in plan_shots(plan)
                if s.key.part != "sensor"}
     begun = {(v.part, v.angle, v.light) for v in brackets if v.part != "sensor"}
-    incomplete = len(begun) - len(complete)
-    not_started = len(planned - begun)
-    left = (f"{_count(incomplete, 'incomplete bracket')} and {_count(not_started, 'view')} "
-            "not captured yet (rerun lumirig capture to finish)") if incomplete or not_started \
-        else "every planned view captured"
-    Console(soft_wrap=True).print(
-        f"noise model: gain {noise.gain_dn_per_e:.4f} DN/e, read noise "
-        f"{noise.read_noise_dn:.3f} DN ({source})\n"
-        f"{capture_dir}: {_count(merged, 'view')} merged, {skipped} up to date; {left}"
-    )
-    if failed:
-        more = f" (and {len(failed) - 1} more views)" if len(failed) > 1 else ""
-        raise CaptureDirError(f"{failed[0]}{more}; those views were not merged: retake them "
-                              "(move the damaged raw files away and rerun lumirig capture)")
+    return Merged(merged, skipped, len(begun) - len(complete), len(planned - begun), noise,
+                  source, failed)

@@ -20,6 +20,7 @@ from rig.cli import (
     demo_cmd,
     devices_cmd,
     reconstruct_cmd,
+    reprocess_cmd,
     sim_cmd,
 )
 from rig.errors import LumirigError
@@ -40,6 +41,7 @@ app.command("capture")(capture_cmd.capture)
 app.command("hdr")(capture_cmd.hdr)
 app.command("reconstruct")(reconstruct_cmd.reconstruct)
 app.command("render")(reconstruct_cmd.render)
+app.command("reprocess")(reprocess_cmd.reprocess)
 
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
