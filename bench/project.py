@@ -1,8 +1,9 @@
 """Projection onto BRDF bases: batched NNLS against SciPy, and projection + PFA at scale.
 
 Prints:
-- the batched exact NNLS (``reconstruct.nnls``, normal equations built in the same run)
-  against ``scipy.optimize.nnls`` in a Python loop (baseline) on the same problems: a basis of
+- the compiled exact NNLS (``reconstruct.nnls``, its normal equations built from the rows by
+  ``normal_equations`` in the timed part) against ``scipy.optimize.nnls`` in a Python loop
+  (baseline) on the same problems: a basis of
   6 BRDFs and 24 rows per lumitexel; time per lumitexel and the ratio (goal: at least 20x
   and at least 1 million lumitexels per second);
 - projection of synthetic bird-scale lumitexels (``bench/fit.py``'s three materials) onto
@@ -27,7 +28,7 @@ sys.path.insert(0, str(ROOT))
 
 from bench.fit import MATERIALS, synthetic
 from reconstruct.brdf_error import ErrorMetric
-from reconstruct.nnls import nnls_normal
+from reconstruct.nnls import nnls_normal, normal_equations
 from reconstruct.pfa import pfa
 from reconstruct.projection import cluster_bases, project
 
@@ -40,9 +41,12 @@ def nnls_ratio(n: int = 200_000, reference: int = 20_000) -> None:
     M[:, :, 1:] += 0.5 * M[:, :, :1]
     truth = np.maximum(rng.normal(size=(n, 6)), 0)
     r = np.einsum("nrb,nb->nr", M, truth) + 0.05 * rng.normal(size=(n, 24))
-    t0 = time.perf_counter()
-    A = np.einsum("nrb,nrc->bcn", M, M)
-    b = np.einsum("nrb,nr->bn", M, r)
+    rows = np.ascontiguousarray(M.transpose(2, 0, 1)).reshape(6, -1, 1)
+    owner = np.repeat(np.arange(n), 24)
+    nnls_normal(*normal_equations(rows[:, :240], r.reshape(-1, 1)[:240], owner[:240], 10))
+    t0 = time.perf_counter()  # the compiled kernels are compiled (or loaded) above
+    A, b = normal_equations(rows, r.reshape(-1, 1), owner, n)
+    gram = time.perf_counter() - t0
     t = nnls_normal(A, b).T
     ours = (time.perf_counter() - t0) / n
     t0 = time.perf_counter()
@@ -54,7 +58,8 @@ def nnls_ratio(n: int = 200_000, reference: int = 20_000) -> None:
 
     worse = (cost(t[:reference], M[:reference], r[:reference])
              - cost(ref, M[:reference], r[:reference])).max()
-    print(f"NNLS, basis 6, 24 rows: batched {ours * 1e6:.2f} us per lumitexel "
+    print(f"NNLS, basis 6, 24 rows: normal equations and solve {ours * 1e6:.2f} us per "
+          f"lumitexel (of which the normal equations {gram / n * 1e6:.2f} us) "
           f"({1 / ours / 1e6:.2f} million per s); scipy.optimize.nnls loop (baseline) "
           f"{theirs * 1e6:.2f} us; ratio {theirs / ours:.1f}x (goal >= 20x, >= 1 million/s); "
           f"objective at most {worse:.1e} above SciPy's")

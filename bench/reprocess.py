@@ -7,10 +7,13 @@ run redoes every stage (``force``): HDR merge, calibration, reconstruction.
 
 Prints:
 - baseline: the single-process path (the functions ``lumirig hdr``, ``calibrate`` and
-  ``reconstruct`` call, in this process) on one capture;
-- the Dask path on the same capture with one local worker, and its overhead against the
-  baseline (goal: under 10%); the cluster's start is timed apart;
-- throughput (captures per minute) of N captures with 1 and with 2 workers.
+  ``reconstruct`` call, in this process, which starts as cold as a worker) on N captures one
+  after another, with each capture's stage times;
+- the Dask path (``lumirig reprocess``'s local cluster) on N copies with 1 and with 2 workers:
+  time, captures per minute, the first capture's stage times (a worker's cold start); the
+  cluster's start is timed apart;
+- the overhead of the Dask path with one worker against the baseline (goal: under 10%) and
+  the throughput of 2 workers against 1.
 
 Run: .venv/bin/python bench/reprocess.py [--captures N]
 """
@@ -20,6 +23,7 @@ from __future__ import annotations
 import argparse
 import logging
 import shutil
+import subprocess
 import sys
 import tempfile
 import time
@@ -30,9 +34,10 @@ sys.path.insert(0, str(ROOT))
 
 from rich.console import Console
 
-from rig.cli.main import main
-from rig.cli.reprocess_cmd import jobs, run_jobs
-from rig.cli.reprocess_stages import calibrate, hdr, reconstruct
+from calibration import calibrate as calibration
+from reconstruct.reconstruction import run
+from rig.cli.capture_cmd import merge_capture
+from rig.cli.reprocess_cmd import cluster_client, jobs, run_jobs
 from tests.rigs import (
     CALIBRATION_CONFIG,
     CALIBRATION_SPHERES,
@@ -53,8 +58,11 @@ def make_capture(tmp: Path) -> Path:
                      parts=("intrinsics", "lights", "object"), board_poses=8,
                      extra=CALIBRATION_SPHERES)
     out = tmp / "raw"
-    if main(["capture", str(rig), str(plan), "--out", str(out)]) != 0:
-        raise SystemExit("bench: the capture failed")
+    # In a process of its own: this one then starts as cold as a worker (no OpenGL context,
+    # no imports of the stages yet).
+    lumirig = Path(sys.executable).parent / "lumirig"
+    subprocess.run([str(lumirig), "capture", str(rig), str(plan), "--out", str(out)],
+                   check=True, stdout=subprocess.DEVNULL)
     (tmp / "calibration.toml").write_text(CALIBRATION_CONFIG)
     (tmp / "reconstruct.toml").write_text(RECONSTRUCT)
     return out
@@ -75,15 +83,13 @@ def job_list(raw: Path, captures: list[Path]):
                 raw.parent / "reconstruct.toml", force=True)
 
 
-def on_dask(raw: Path, captures: list[Path], workers: int) -> tuple[float, float]:
-    """(cluster start, reprocessing) seconds of ``captures`` on a local cluster."""
-    import distributed
-
+def on_dask(raw: Path, captures: list[Path],
+            workers: int) -> tuple[float, float, dict[str, float]]:
+    """(cluster start, reprocessing) seconds of ``captures`` on a local cluster, and the
+    first capture's seconds per stage."""
     todo = job_list(raw, captures)
     t0 = time.perf_counter()
-    with distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                  dashboard_address=":0") as cluster, \
-            distributed.Client(cluster) as client:
+    with cluster_client(None, workers) as client:  # the command's own local cluster
         start = time.perf_counter() - t0
         t0 = time.perf_counter()
         results = run_jobs(client, todo, Console(quiet=True))
@@ -91,7 +97,28 @@ def on_dask(raw: Path, captures: list[Path], workers: int) -> tuple[float, float
     failed = [c for c, r in results.items() if r["error"]]
     if failed:
         raise SystemExit(f"bench: {failed[0]}: {results[failed[0]]['error']}")
-    return start, took
+    first = results[str(todo[0].capture)]["stages"]
+    return start, took, {k: first[k]["seconds"] for k in ("hdr", "calibrate", "reconstruct")}
+
+
+def single_process(job) -> dict[str, float]:
+    """What ``lumirig hdr``, ``calibrate`` and ``reconstruct`` run, in this process; seconds
+    per stage."""
+    times = {}
+    t0 = time.perf_counter()
+    merge_capture(job.capture, force=True).raise_failures()
+    times["hdr"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    calibration.run(job.calibration, job.capture, force=True)
+    times["calibrate"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    run(job.reconstruct, job.capture, job.mesh, force=True)
+    times["reconstruct"] = time.perf_counter() - t0
+    return times
+
+
+def stages(times: dict[str, float]) -> str:
+    return ", ".join(f"{k} {v:.1f} s" for k, v in times.items())
 
 
 def main_bench() -> None:
@@ -101,24 +128,22 @@ def main_bench() -> None:
     logging.getLogger("distributed").setLevel(logging.ERROR)
     with tempfile.TemporaryDirectory(prefix="lumirig-bench-") as tmp:
         raw = make_capture(Path(tmp))
-        [single] = copies(raw, "single", 1)
-        [job] = job_list(raw, [single])
+        n = args.captures
         t0 = time.perf_counter()
-        reconstruct(job, calibrate(job, hdr(job)))
+        for k, job in enumerate(job_list(raw, copies(raw, "single", n))):
+            times = single_process(job)
+            print(f"  single process, capture {k + 1}: {stages(times)}")
         baseline = time.perf_counter() - t0
-        print(f"single process, 1 capture (baseline): {baseline:.1f} s")
-        start, took = on_dask(raw, copies(raw, "one", 1), 1)
-        print(f"Dask, 1 worker, 1 capture: {took:.1f} s (cluster start {start:.1f} s apart); "
-              f"overhead {100 * (took / baseline - 1):+.1f}% against the baseline (goal: "
-              "under 10%)")
-        rates = {}
+        print(f"single process (baseline), {n} captures one after another: {baseline:.1f} s")
+        took = {}
         for workers in (1, 2):
-            start, took = on_dask(raw, copies(raw, f"w{workers}_", args.captures), workers)
-            rates[workers] = args.captures / took * 60
-            print(f"Dask, {workers} worker(s), {args.captures} captures: {took:.1f} s, "
-                  f"{rates[workers]:.2f} captures/min")
-        print(f"2 workers against 1: {rates[2] / rates[1]:.2f}x throughput")
-
+            start, took[workers], times = on_dask(raw, copies(raw, f"w{workers}_", n), workers)
+            print(f"Dask, {workers} worker(s), {n} captures: {took[workers]:.1f} s, "
+                  f"{n / took[workers] * 60:.2f} captures/min (cluster start {start:.1f} s "
+                  f"apart; first capture: {stages(times)})")
+        print(f"overhead of the Dask path (1 worker) against the baseline: "
+              f"{100 * (took[1] / baseline - 1):+.1f}% (goal: under 10%); 2 workers against 1: "
+              f"{took[1] / took[2]:.2f}x throughput")
 
 if __name__ == "__main__":
     main_bench()

@@ -1,57 +1,134 @@
-"""Non-negative least squares for many small problems at once (Lawson-Hanson, batched).
+"""Non-negative least squares for many small problems at once (Lawson-Hanson, compiled).
 
 Each problem is given by its normal equations: minimize ``t^T A t / 2 - b^T t`` over
-``t >= 0`` with ``A`` (B, B) positive semi-definite and ``b`` (B,). Every step runs on all
-unfinished problems together, with the batch as the last, contiguous axis (a B x B system
-is B^3 / 6 numpy operations on vectors of the batch instead of one LAPACK call per problem);
-a problem leaves when it meets the KKT conditions, so the answer is exact, not an iteration
-count's approximation.
+``t >= 0`` with ``A`` (B, B) positive semi-definite and ``b`` (B,). Every problem runs the
+active-set method to its KKT conditions, so the answer is exact, not an iteration count's
+approximation. A compiled loop (numba, releasing the GIL, so callers' threads run it on
+several cores) spends a few hundred floating-point operations on a problem with B = 6, where
+batched numpy spent most of its time on temporaries of the whole batch
+(docs/decisions/0014-compiled-nnls.md).
 """
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 RIDGE = 1e-12  # relative to the diagonal: keeps a singular A solvable, changes no answer
 
 
-def cholesky_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Solutions (B, n) of symmetric positive definite systems ``A`` (B, B, n), ``b`` (B, n)."""
-    size = len(b)
-    L = [[None] * size for _ in range(size)]
-    for j in range(size):
-        s = A[j, j].copy()
-        for k in range(j):
-            s -= L[j][k] ** 2
-        L[j][j] = np.sqrt(np.maximum(s, 1e-300))
-        for i in range(j + 1, size):
-            s = A[i, j].copy()
-            for k in range(j):
-                s -= L[i][k] * L[j][k]
-            L[i][j] = s / L[j][j]
-    y = []
+@numba.njit(cache=True, nogil=True)
+def _solve_free(A: np.ndarray, b: np.ndarray, free: np.ndarray, z: np.ndarray,
+                L: np.ndarray, y: np.ndarray, idx: np.ndarray) -> None:
+    """``z`` (B,) = the solution of ``A[free, free] z = b[free]`` (Cholesky, a relative
+    ridge on the diagonal), zero outside ``free``; ``L``, ``y``, ``idx`` are scratch."""
+    size = b.shape[0]
+    m = 0
     for i in range(size):
-        s = b[i].copy()
-        for k in range(i):
-            s -= L[i][k] * y[k]
-        y.append(s / L[i][i])
-    x = [None] * size
-    for i in reversed(range(size)):
-        s = y[i]
-        for k in range(i + 1, size):
-            s = s - L[k][i] * x[k]
-        x[i] = s / L[i][i]
-    return np.stack(x)
+        z[i] = 0.0
+        if free[i]:
+            idx[m] = i
+            m += 1
+    for jj in range(m):
+        j = idx[jj]
+        s = A[j, j] * (1.0 + RIDGE) + RIDGE
+        for kk in range(jj):
+            s -= L[jj, kk] * L[jj, kk]
+        L[jj, jj] = np.sqrt(max(s, 1e-300))
+        for ii in range(jj + 1, m):
+            s = A[idx[ii], j]
+            for kk in range(jj):
+                s -= L[ii, kk] * L[jj, kk]
+            L[ii, jj] = s / L[jj, jj]
+    for ii in range(m):
+        s = b[idx[ii]]
+        for kk in range(ii):
+            s -= L[ii, kk] * y[kk]
+        y[ii] = s / L[ii, ii]
+    for ii in range(m - 1, -1, -1):
+        s = y[ii]
+        for kk in range(ii + 1, m):
+            s -= L[kk, ii] * z[idx[kk]]
+        z[idx[ii]] = s / L[ii, ii]
 
 
-def _solve_on(A: np.ndarray, b: np.ndarray, free: np.ndarray) -> np.ndarray:
-    """Solutions (B, n) of ``A[free, free] z = b[free]``, zero outside ``free`` (B, n)."""
-    size = len(b)
-    f = free.astype(A.dtype)
-    M = A * f[:, None] * f[None, :]
+@numba.njit(cache=True, nogil=True)
+def _nnls_one(A: np.ndarray, b: np.ndarray, tolerance: float, max_iterations: int,
+              t: np.ndarray, free: np.ndarray, z: np.ndarray, L: np.ndarray, y: np.ndarray,
+              idx: np.ndarray) -> None:
+    """One problem's solution into ``t`` (B,); the rest is scratch."""
+    size = b.shape[0]
+    scale = 1e-300
     for i in range(size):
-        M[i, i] = np.where(free[i], A[i, i] * (1 + RIDGE) + RIDGE, 1.0)
-    return cholesky_solve(M, b * f) * f
+        scale = max(scale, abs(b[i]))
+    # Warm start: the unconstrained solution, its non-positive coordinates dropped until the
+    # rest is positive, is feasible; most problems then already meet the KKT conditions.
+    for i in range(size):
+        free[i] = True
+    _solve_free(A, b, free, z, L, y, idx)
+    for _ in range(size):
+        dropped = False
+        for i in range(size):
+            if free[i] and z[i] <= 0.0:
+                free[i] = False
+                dropped = True
+        if not dropped:
+            break
+        _solve_free(A, b, free, z, L, y, idx)
+    for i in range(size):
+        t[i] = z[i] if free[i] and z[i] > 0.0 else 0.0
+        free[i] = t[i] > 0.0
+    for _ in range(max_iterations):
+        best, most = -1, tolerance
+        for i in range(size):
+            if not free[i]:
+                g = b[i]
+                for j in range(size):
+                    g -= A[i, j] * t[j]
+                if g / scale > most:
+                    best, most = i, g / scale
+        if best < 0:
+            return
+        free[best] = True
+        for _inner in range(size + 1):
+            _solve_free(A, b, free, z, L, y, idx)
+            alpha = np.inf
+            for i in range(size):
+                if free[i] and z[i] <= 0.0:
+                    alpha = min(alpha, t[i] / (t[i] - z[i]))
+            if alpha == np.inf:
+                for i in range(size):
+                    t[i] = z[i]
+                break
+            # Step from t towards z until the first free coordinate reaches zero.
+            top = 0.0
+            for i in range(size):
+                t[i] += alpha * (z[i] - t[i])
+                top = max(top, abs(t[i]))
+            for i in range(size):
+                if free[i] and t[i] <= 1e-15 * top:
+                    free[i] = False
+                if not free[i]:
+                    t[i] = 0.0
+
+
+@numba.njit(cache=True, nogil=True)
+def _nnls_batch(A: np.ndarray, b: np.ndarray, tolerance: float,
+                max_iterations: int) -> np.ndarray:
+    size, n = b.shape
+    out = np.zeros((size, n))
+    Ap, bp, t, z, y = (np.empty((size, size)), np.empty(size), np.empty(size),
+                       np.empty(size), np.empty(size))
+    L, free, idx = np.empty((size, size)), np.empty(size, np.bool_), np.empty(size, np.int64)
+    for p in range(n):
+        for i in range(size):
+            bp[i] = b[i, p]
+            for j in range(size):
+                Ap[i, j] = A[i, j, p]
+        _nnls_one(Ap, bp, tolerance, max_iterations, t, free, z, L, y, idx)
+        for i in range(size):
+            out[i, p] = t[i]
+    return out
 
 
 def nnls_normal(A: np.ndarray, b: np.ndarray, tolerance: float = 1e-10,
@@ -62,48 +139,42 @@ def nnls_normal(A: np.ndarray, b: np.ndarray, tolerance: float = 1e-10,
     ``tolerance`` is relative to each problem's scale (the largest of ``|b|``): a gradient
     component below it counts as zero.
     """
-    size, n = b.shape
-    scale = np.maximum(np.abs(b).max(axis=0), 1e-300)
-    # Warm start: the unconstrained solution, its non-positive coordinates dropped until the
-    # rest is positive, is feasible; most problems then already meet the KKT conditions.
-    free = np.ones((size, n), dtype=bool)
-    t = _solve_on(A, b, free)
-    redo = np.nonzero((t <= 0).any(axis=0))[0]
-    for _ in range(size):
-        if len(redo) == 0:
-            break
-        fr = free[:, redo] & (t[:, redo] > 0)
-        z = _solve_on(A[:, :, redo], b[:, redo], fr)
-        free[:, redo], t[:, redo] = fr, z
-        redo = redo[(fr & (z <= 0)).any(axis=0)]
-    t = np.where(free & (t > 0), t, 0.0)
-    free &= t > 0
-    active = np.arange(n)
-    for _ in range(max_iterations or 3 * size + 10):
-        if len(active) == 0:
-            break
-        Aa, ba, ta, fa = A[:, :, active], b[:, active], t[:, active], free[:, active]
-        grad = ba - np.einsum("ijn,jn->in", Aa, ta)
-        grad = np.where(fa, -np.inf, grad / scale[active])
-        best = grad.argmax(axis=0)
-        cols = np.arange(len(active))
-        go = grad[best, cols] > tolerance
-        active, Aa, ba, ta, fa, best = (active[go], Aa[:, :, go], ba[:, go], ta[:, go],
-                                        fa[:, go], best[go])
-        fa[best, np.arange(len(active))] = True
-        for _inner in range(size + 1):
-            z = _solve_on(Aa, ba, fa)
-            bad = fa & (z <= 0)
-            stuck = bad.any(axis=0)
-            if not stuck.any():
-                ta = z
-                break
-            # Step from t towards z until the first free coordinate reaches zero.
-            with np.errstate(divide="ignore", invalid="ignore"):
-                ratio = np.where(bad, ta / (ta - z), np.inf)
-            alpha = np.where(stuck, ratio.min(axis=0), 1.0)
-            ta = ta + alpha * (z - ta)
-            fa &= ~(stuck & (ta <= 1e-15 * np.abs(ta).max(axis=0)))
-            ta = np.where(fa, ta, 0.0)
-        t[:, active], free[:, active] = ta, fa
-    return t
+    size = b.shape[0]
+    return _nnls_batch(np.asarray(A, dtype=np.float64), np.asarray(b, dtype=np.float64),
+                       float(tolerance), int(max_iterations or 3 * size + 10))
+
+
+@numba.njit(cache=True, nogil=True)
+def _gram(M: np.ndarray, target: np.ndarray, owner: np.ndarray,
+          n: int) -> tuple[np.ndarray, np.ndarray]:
+    size, count, channels = M.shape
+    A = np.zeros((n, size, size))
+    b = np.zeros((n, size))
+    for s in range(count):
+        o = owner[s]
+        for k in range(size):
+            acc = 0.0
+            for c in range(channels):
+                acc += M[k, s, c] * target[s, c]
+            b[o, k] += acc
+            for m in range(k, size):
+                acc = 0.0
+                for c in range(channels):
+                    acc += M[k, s, c] * M[m, s, c]
+                A[o, k, m] += acc
+    for o in range(n):
+        for k in range(size):
+            for m in range(k):
+                A[o, k, m] = A[o, m, k]
+    return A, b
+
+
+def normal_equations(M: np.ndarray, target: np.ndarray, owner: np.ndarray,
+                     n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The normal equations ``A`` (B, B, n) and ``b`` (B, n) of ``n`` least-squares problems
+    whose rows are samples: ``M`` (B, S, C) the B columns' values at each of S samples in C
+    channels, ``target`` (S, C), ``owner`` (S,) the problem (``range(n)``) of each sample."""
+    A, b = _gram(np.ascontiguousarray(M, dtype=np.float64),
+                 np.ascontiguousarray(target, dtype=np.float64),
+                 np.ascontiguousarray(owner, dtype=np.int64), int(n))
+    return np.ascontiguousarray(A.transpose(1, 2, 0)), np.ascontiguousarray(b.T)

@@ -27,7 +27,7 @@ from reconstruct.cluster import sample_chunks
 from reconstruct.directions import direction_pairs
 from reconstruct.lafortune import reflectance
 from reconstruct.lumitexels import Lumitexels, Samples
-from reconstruct.nnls import nnls_normal
+from reconstruct.nnls import nnls_normal, normal_equations
 from reconstruct.threads import thread_map
 
 DIFFUSE_FACTOR = 0.5
@@ -113,13 +113,7 @@ def project_samples(basis: np.ndarray, s: Samples, n: int, metric: ErrorMetric,
     for k in range(size):
         metric.mix(M[k])
     target = metric.mix(s.value * w)
-    A = np.empty((size, size, n))
-    b = np.empty((size, n))
-    for k in range(size):
-        b[k] = np.bincount(s.owner, np.einsum("ij,ij->i", M[k], target), minlength=n)
-        for m in range(k, size):
-            A[k, m] = A[m, k] = np.bincount(s.owner, np.einsum("ij,ij->i", M[k], M[m]),
-                                            minlength=n)
+    A, b = normal_equations(M, target, s.owner, n)
     if prior > 0:
         strength = prior * np.einsum("iin->n", A) / size
         for k in range(size):

@@ -9,6 +9,8 @@ from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
+from reconstruct.chunk_map import ChunkMap, InProcess
+
 
 @contextlib.contextmanager
 def _client() -> Iterator[Any]:
@@ -32,11 +34,13 @@ class DaskChunks:
     pieces: int
 
     @classmethod
-    def here(cls, per_thread: int = 2) -> DaskChunks:
-        """Cut stages into ``per_thread`` pieces per thread of the current cluster."""
+    def here(cls, per_thread: int = 2) -> ChunkMap:
+        """Cut stages into ``per_thread`` pieces per thread of the current cluster; on a
+        cluster of one thread the pieces run inside the calling task (as tasks they would
+        only add their transfers: measured +25% on a small reconstruction)."""
         with _client() as client:
             threads = sum(client.nthreads().values())
-        return cls(max(1, per_thread * threads))
+        return cls(per_thread * threads) if threads > 1 else InProcess()
 
     def __call__(self, fn: Callable[[Any, Any], Any], shared: Any, items: Iterable[Any],
                  total: int, done: Callable[[int, int], None] | None = None) -> list[Any]:

@@ -76,11 +76,24 @@ def cluster_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
         with client:
             yield client
         return
+    import dask
+
     from reconstruct.threads import cores
 
     logging.getLogger("distributed").setLevel(logging.ERROR)
-    with distributed.LocalCluster(n_workers=workers or cores(), threads_per_worker=1,
-                                  processes=True) as cluster, distributed.Client(cluster) as c:
+    n = workers or cores()
+    # Dask gives each worker one BLAS/OpenMP thread; a stage uses the worker's share of the
+    # cores, as the single-machine command uses them all. Dask's eager malloc trimming
+    # (MALLOC_TRIM_THRESHOLD_) is left out: stages allocate and free large arrays all the
+    # time, and returning each to the system made them slower (bench/reprocess.py).
+    share = str(max(1, cores() // n))
+    environ = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ").items()
+               if k != "MALLOC_TRIM_THRESHOLD_"}
+    environ.update({k: share for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS",
+                                       "OPENBLAS_NUM_THREADS")})
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": environ}), \
+            distributed.LocalCluster(n_workers=n, threads_per_worker=1,
+                                     processes=True) as cluster, distributed.Client(cluster) as c:
         yield c
 
 
