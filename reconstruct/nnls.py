@@ -148,24 +148,33 @@ def nnls_normal(A: np.ndarray, b: np.ndarray, tolerance: float = 1e-10,
 def _gram(M: np.ndarray, target: np.ndarray, owner: np.ndarray,
           n: int) -> tuple[np.ndarray, np.ndarray]:
     size, count, channels = M.shape
-    A = np.zeros((n, size, size))
-    b = np.zeros((n, size))
-    for s in range(count):
-        o = owner[s]
-        for k in range(size):
-            acc = 0.0
-            for c in range(channels):
-                acc += M[k, s, c] * target[s, c]
-            b[o, k] += acc
-            for m in range(k, size):
-                acc = 0.0
-                for c in range(channels):
-                    acc += M[k, s, c] * M[m, s, c]
-                A[o, k, m] += acc
-    for o in range(n):
-        for k in range(size):
-            for m in range(k):
-                A[o, k, m] = A[o, m, k]
+    A = np.zeros((size, size, n))
+    b = np.zeros((size, n))
+    acc, bacc, row = np.zeros((size, size)), np.zeros(size), np.empty(size)
+    current = -1
+    for s in range(count + 1):
+        o = owner[s] if s < count else -1
+        if o != current:  # a run of one problem's samples ends: add its sums
+            if current >= 0:
+                for k in range(size):
+                    b[k, current] += bacc[k]
+                    bacc[k] = 0.0
+                    for m in range(k, size):
+                        A[k, m, current] += acc[k, m]
+                        acc[k, m] = 0.0
+            current = o
+        if s == count:
+            break
+        for c in range(channels):
+            for k in range(size):
+                row[k] = M[k, s, c]
+            for k in range(size):
+                bacc[k] += row[k] * target[s, c]
+                for m in range(k, size):
+                    acc[k, m] += row[k] * row[m]
+    for k in range(size):
+        for m in range(k):
+            A[k, m, :] = A[m, k, :]
     return A, b
 
 
@@ -173,8 +182,8 @@ def normal_equations(M: np.ndarray, target: np.ndarray, owner: np.ndarray,
                      n: int) -> tuple[np.ndarray, np.ndarray]:
     """The normal equations ``A`` (B, B, n) and ``b`` (B, n) of ``n`` least-squares problems
     whose rows are samples: ``M`` (B, S, C) the B columns' values at each of S samples in C
-    channels, ``target`` (S, C), ``owner`` (S,) the problem (``range(n)``) of each sample."""
-    A, b = _gram(np.ascontiguousarray(M, dtype=np.float64),
+    channels, ``target`` (S, C), ``owner`` (S,) the problem (``range(n)``) of each sample
+    (fastest when each problem's samples are consecutive, as a lumitexel's are)."""
+    return _gram(np.ascontiguousarray(M, dtype=np.float64),
                  np.ascontiguousarray(target, dtype=np.float64),
                  np.ascontiguousarray(owner, dtype=np.int64), int(n))
-    return np.ascontiguousarray(A.transpose(1, 2, 0)), np.ascontiguousarray(b.T)

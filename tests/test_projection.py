@@ -9,7 +9,7 @@ from scipy.optimize import nnls
 from reconstruct.brdf_error import ErrorMetric
 from reconstruct.lafortune import reflectance
 from reconstruct.lumitexels import Samples
-from reconstruct.nnls import nnls_normal
+from reconstruct.nnls import nnls_normal, normal_equations
 from reconstruct.pfa import pfa
 from reconstruct.projection import cluster_bases, project_samples
 from tests.test_fit import TRUE, directions
@@ -41,6 +41,20 @@ def test_batched_nnls_matches_scipy(size: int) -> None:
     unique = np.ones(n, dtype=bool)
     unique[50:100] = False
     np.testing.assert_allclose(t[unique], ref[unique], atol=1e-7)
+
+
+def test_normal_equations_from_sample_rows_match_einsum() -> None:
+    """Rows in three channels, problems' samples consecutive and, for a few, scattered."""
+    rng = np.random.default_rng(7)
+    n, per, size = 400, 9, 5
+    owner = np.repeat(np.arange(n), per)
+    owner[::17] = rng.integers(0, n, len(owner[::17]))
+    M, target = rng.normal(size=(size, n * per, 3)), rng.normal(size=(n * per, 3))
+    A, b = normal_equations(M, target, owner, n)
+    one_hot = np.zeros((n * per, n))
+    one_hot[np.arange(n * per), owner] = 1.0
+    np.testing.assert_allclose(A, np.einsum("ksc,msc,sn->kmn", M, M, one_hot), atol=1e-12)
+    np.testing.assert_allclose(b, np.einsum("ksc,sc,sn->kn", M, target, one_hot), atol=1e-12)
 
 
 def _lumitexel_samples(n: int, per: int, seed: int) -> Samples:
