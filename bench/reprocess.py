@@ -38,32 +38,20 @@ from calibration import calibrate as calibration
 from reconstruct.reconstruction import run
 from rig.cli.capture_cmd import merge_capture
 from rig.cli.reprocess_cmd import cluster_client, jobs, run_jobs
-from tests.rigs import (
-    CALIBRATION_CONFIG,
-    CALIBRATION_SPHERES,
-    CALIBRATION_TARGETS,
-    calibration_scene_file,
-    plan_file,
-    sim_rig_file,
-)
+from tests.rigs import calibration_session
 
 RECONSTRUCT = 'kind = "reconstruct"\nname = "bench"\n[clustering]\nmaterials = 1\n'
 
 
 def make_capture(tmp: Path) -> Path:
     """One raw capture of the calibration scene, with the configs beside it."""
-    rig = sim_rig_file(tmp, time_scale=100.0, scene=calibration_scene_file(tmp),
-                       targets=CALIBRATION_TARGETS)
-    plan = plan_file(tmp, angles=4, channels=(1, 5, 7), exposures=(0.004, 0.016),
-                     parts=("intrinsics", "lights", "object"), board_poses=8,
-                     extra=CALIBRATION_SPHERES)
+    rig, plan = calibration_session(tmp)
     out = tmp / "raw"
     # In a process of its own: this one then starts as cold as a worker (no OpenGL context,
     # no imports of the stages yet).
     lumirig = Path(sys.executable).parent / "lumirig"
     subprocess.run([str(lumirig), "capture", str(rig), str(plan), "--out", str(out)],
                    check=True, stdout=subprocess.DEVNULL)
-    (tmp / "calibration.toml").write_text(CALIBRATION_CONFIG)
     (tmp / "reconstruct.toml").write_text(RECONSTRUCT)
     return out
 

@@ -16,17 +16,14 @@ from rig.cli.main import main
 from rig.target_config import PlateTarget
 from sim.calibration_errors import calibration_errors
 from tests.rigs import (
-    CALIBRATION_CONFIG,
     CALIBRATION_SPHERES,
     CALIBRATION_TARGETS,
     calibration_scene_file,
+    calibration_session,
     plan_file,
     sim_rig_file,
 )
 from tests.scenes import scene
-
-SPHERES = CALIBRATION_SPHERES
-CONFIG = CALIBRATION_CONFIG
 
 
 @pytest.fixture(scope="module")
@@ -34,15 +31,10 @@ def capture(tmp_path_factory) -> Path:
     """A capture of the 640x480 calibration scene: 8 board poses, 4 angles x 3 LEDs x 2
     exposures of the spheres (at a low current) and of the object, merged to HDR."""
     tmp = tmp_path_factory.mktemp("calibration")
-    rig = sim_rig_file(tmp, time_scale=100.0, scene=calibration_scene_file(tmp),
-                       targets=CALIBRATION_TARGETS)
-    plan = plan_file(tmp, angles=4, channels=(1, 5, 7), exposures=(0.004, 0.016),
-                     parts=("intrinsics", "lights", "object"), board_poses=8,
-                     extra=SPHERES)
+    rig, plan = calibration_session(tmp)
     out = tmp / "capture"
     assert main(["capture", str(rig), str(plan), "--out", str(out)]) == 0
     assert main(["hdr", str(out)]) == 0
-    (tmp / "calibration.toml").write_text(CONFIG)
     return out
 
 
@@ -185,7 +177,7 @@ def _check_capture(tmp: Path, scene_text: str, seed: int) -> Path:
     rig = sim_rig_file(tmp, time_scale=100.0, scene=scene_file, targets=CALIBRATION_TARGETS,
                        seed=seed)
     plan = plan_file(tmp, angles=4, channels=(1, 5, 7), exposures=(0.016,), parts=("lights",),
-                     extra=SPHERES)
+                     extra=CALIBRATION_SPHERES)
     out = tmp / "check"
     assert main(["capture", str(rig), str(plan), "--out", str(out)]) == 0
     assert main(["hdr", str(out)]) == 0

@@ -18,14 +18,7 @@ from reconstruct.chunk_map import InProcess
 from reconstruct.config import ReconstructConfig
 from rig.cli.main import main
 from rig.exr import read_exr
-from tests.rigs import (
-    CALIBRATION_CONFIG,
-    CALIBRATION_SPHERES,
-    CALIBRATION_TARGETS,
-    calibration_scene_file,
-    plan_file,
-    sim_rig_file,
-)
+from tests.rigs import calibration_session
 
 distributed = pytest.importorskip("distributed")
 
@@ -44,14 +37,9 @@ MESH = "truth/object.ply"  # the simulator's mesh, inside each capture: the scan
 def raw_capture(tmp_path_factory) -> Path:
     """A capture of the 640x480 calibration scene (board, spheres, object), not merged."""
     tmp = tmp_path_factory.mktemp("reprocess")
-    rig = sim_rig_file(tmp, time_scale=100.0, scene=calibration_scene_file(tmp),
-                       targets=CALIBRATION_TARGETS)
-    plan = plan_file(tmp, angles=4, channels=(1, 5, 7), exposures=(0.004, 0.016),
-                     parts=("intrinsics", "lights", "object"), board_poses=8,
-                     extra=CALIBRATION_SPHERES)
+    rig, plan = calibration_session(tmp)
     out = tmp / "raw"
     assert main(["capture", str(rig), str(plan), "--out", str(out)]) == 0
-    (tmp / "calibration.toml").write_text(CALIBRATION_CONFIG)
     (tmp / "reconstruct.toml").write_text(RECONSTRUCT)
     return out
 
