@@ -112,10 +112,20 @@ class ViewPlan:
                      self.channels, self.current_a, t) for e, t in enumerate(bracket)]
 
 
+def metered(plan: PlanConfig, part: str) -> bool:
+    """Whether metering chooses ``part``'s brackets (when enabled): the turntable parts,
+    except the lights part when ``[spheres]`` gives it a bracket of its own (a bracket metered
+    for the plate's dark regions clips the spheres' highlights, which light calibration
+    needs unclipped)."""
+    if part in ("intrinsics", "sensor"):
+        return False
+    return not (part == "lights" and plan.spheres.exposures_s is not None)
+
+
 def plan_views(plan: PlanConfig) -> list[ViewPlan]:
-    """The turntable parts' views in shooting order (for metered brackets)."""
+    """The metered parts' views in shooting order (see :func:`metered`)."""
     angles = plan.turntable.resolved_deg()
     return [ViewPlan(part, a, li, angle, (ch,), plan.current_a(part))
-            for part in plan.parts if part not in ("intrinsics", "sensor")
+            for part in plan.parts if metered(plan, part)
             for a, angle in enumerate(angles)
             for li, ch in enumerate(plan.lights.channels)]

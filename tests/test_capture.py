@@ -339,6 +339,31 @@ def test_a_metered_session_takes_the_board_away_after_the_intrinsics(cli, tmp_pa
     assert objects and all(t["board_pose"] is None for t in objects)
 
 
+def test_a_metered_session_keeps_the_spheres_own_bracket_and_current(cli, tmp_path: Path) -> None:
+    """Metering chose the lights part's brackets too, for the plate's dark regions: the
+    full-scale demo's spheres were shot at 1 to 67 ms instead of their 0.125 to 8 ms, their
+    highlights clipped and light calibration found none."""
+    import json
+
+    rig = sim_rig_file(tmp_path, time_scale=100.0, scene=small_scene_file(tmp_path))
+    plan = plan_file(tmp_path, angles=2, channels=(2,), exposures=(0.05,),
+                     parts=("lights", "object"),
+                     extra="[spheres]\ncurrent_a = 0.02\nexposures_s = [0.000125, 0.002]\n"
+                           "[metering]\nenabled = true\ntarget_snr = 10.0\n"
+                           "max_exposure_s = 0.5\nev_step = 2.0\n")
+    out = tmp_path / "out"
+    code, _, err = cli("capture", str(rig), str(plan), "--out", str(out))
+    assert code == 0, err
+    shots = [json.loads(line) for line in (out / "journal.jsonl").read_text().splitlines()]
+    lights = [s for s in shots if s["file"].startswith("raw/lights/")]
+    objects = [s for s in shots if s["file"].startswith("raw/object/")]
+    assert len(lights) == 2 * 2
+    assert sorted({s["exposure_nominal_s"] for s in lights}) == [0.000125, 0.002]
+    assert all(s["led_current_a"] == {"2": 0.02} for s in lights)
+    assert objects and all(s["bracket_s"] for s in objects)  # metered
+    assert {s["exposure_nominal_s"] for s in objects} != {0.05}
+
+
 def stop_once(rig: Path, plan: Path, out: Path, stop: int, after_lines: int,
               delay_s: float = 0.0) -> None:
     """Start a capture (SIGINT ignored, as a background job of a non-interactive shell), send

@@ -25,7 +25,7 @@ from rig.errors import CaptureDirError, ConfigError, DiskFullError
 from rig.estimate import estimate
 from rig.lock_file import directory_lock
 from rig.operator import ConsoleOperator
-from rig.plan import plan_shots, plan_views, require_valid
+from rig.plan import metered, plan_shots, plan_views, require_valid
 from rig.plan_config import PlanConfig
 from rig.rig_config import RigConfig
 
@@ -166,8 +166,8 @@ def _capture(console, rig, rig_file, plan, plan_file, shots, out, configs) -> No
                        TimeRemainingColumn()]
             with Progress(*columns, console=console) as bar:
                 if plan.metering.enabled:
-                    fixed = [s for s in shots if s.key.part in ("sensor", "intrinsics")]
-                    task = bar.add_task("sensor and intrinsics", total=max(1, len(fixed)))
+                    fixed = [s for s in shots if not metered(plan, s.key.part)]
+                    task = bar.add_task("fixed brackets", total=max(1, len(fixed)))
                     taken = engine.run(fixed, lambda p: bar.update(task, completed=p.done))
                     views = plan_views(plan)
                     task = bar.add_task("metered views", total=len(views))
