@@ -51,7 +51,7 @@ def recorded_mesh(capture: Path) -> Path | None:
 
 
 def hdr(job: Job) -> dict[str, Any]:
-    """Merge the capture's brackets (``lumitexels hdr``); a damaged raw fails the capture."""
+    """Merge the capture's brackets (``lumirig hdr``); a damaged raw fails the capture."""
     from rig.cli.capture_cmd import merge_capture
 
     t0 = time.perf_counter()
