@@ -22,10 +22,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from reconstruct.brdf_error import ErrorMetric, lumitexel_errors
+from reconstruct.brdf_error import ErrorMetric
 from reconstruct.chunk_map import ChunkMap, InProcess
 from reconstruct.fit import Fit, bounds, fit_brdf, parameter_covariance
-from reconstruct.lafortune import n_params, reflectance
+from reconstruct.lafortune import n_params
+from reconstruct.lafortune_compiled import combination, error_sums
 from reconstruct.lumitexels import Lumitexels, Samples
 from reconstruct.threads import thread_map
 
@@ -53,18 +54,8 @@ def error_matrix(params: np.ndarray, samples: Samples, n: int,
                  metric: ErrorMetric) -> np.ndarray:
     """E_f(L) (n, C) of every lumitexel (``samples.owner`` in ``range(n)``) under every BRDF
     ``params`` (C, P), weighted as in fitting."""
-    w = metric.weights(samples)
-    target = samples.value * w
-
-    def errors(a: np.ndarray) -> np.ndarray:
-        d = reflectance(a, samples.cos_i, samples.cos_o, samples.cos_io)
-        d *= w
-        d -= target
-        e = np.einsum("ij,ij->i", d, d) if metric.intensity_weight == 1.0 \
-            else metric.sample_errors(d)
-        return lumitexel_errors(e, samples.owner, n)
-
-    return np.stack(thread_map(errors, params), axis=1).reshape(n, len(params))
+    count = np.bincount(samples.owner, minlength=n)
+    return error_sums(params, samples, n, metric) / np.maximum(count, 1)[:, None]
 
 
 def assign_all(params: np.ndarray, lumitexels: Lumitexels, metric: ErrorMetric,
@@ -258,20 +249,14 @@ def rms_under(params: np.ndarray, labels: np.ndarray, lumitexels: Lumitexels,
     """RMS (1/sr) and relative RMS (:mod:`reconstruct.brdf_error`) over every sample when
     each lumitexel is represented by the BRDF ``params[labels]`` (lumitexels labelled -1
     are left out)."""
-    total = scale = 0.0
-    count = 0
+    totals = np.zeros(3)  # error, squared values, sample components
+    ones = np.ones((len(lumitexels), 1))
     for sel in sample_chunks(lumitexels):
-        s = lumitexels.samples(sel)
-        label = labels[sel][s.owner]
-        for c in np.unique(label[label >= 0]):
-            sub = s.take(label == c)
-            d = reflectance(params[c], sub.cos_i, sub.cos_o, sub.cos_io) - sub.value
-            total += metric.sample_errors(d).sum()
-            scale += (sub.value**2).sum()
-            count += 3 * len(sub)
-    if count == 0:
+        totals += combination(params[:, None], ones[sel], labels[sel],
+                              lumitexels.samples(sel), metric)[1]
+    if totals[2] == 0:
         return float("nan"), float("nan")
-    return float(np.sqrt(total / count)), float(np.sqrt(total / scale))
+    return float(np.sqrt(totals[0] / totals[2])), float(np.sqrt(totals[0] / totals[1]))
 
 
 def refit_on_sample(fits: list[Fit], lumitexels: Lumitexels, metric: ErrorMetric,

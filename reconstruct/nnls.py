@@ -3,21 +3,27 @@
 Each problem is given by its normal equations: minimize ``t^T A t / 2 - b^T t`` over
 ``t >= 0`` with ``A`` (B, B) positive semi-definite and ``b`` (B,). Every problem runs the
 active-set method to its KKT conditions, so the answer is exact, not an iteration count's
-approximation. A compiled loop (numba, releasing the GIL, so callers' threads run it on
-several cores) spends a few hundred floating-point operations on a problem with B = 6, where
-batched numpy spent most of its time on temporaries of the whole batch
-(docs/decisions/0014-compiled-nnls.md).
+approximation. Compiled (numba, releasing the GIL), a problem with B = 6 costs a few hundred
+floating-point operations, where batched numpy spent most of its time on temporaries of the
+whole batch (docs/decisions/0014-compiled-nnls.md). :func:`nnls_one` is what the projection
+kernel (:mod:`reconstruct.projection_kernel`) calls per lumitexel; :func:`nnls_normal` solves
+a batch of given normal equations, split over the cores.
 """
 
 from __future__ import annotations
 
+import itertools
+
 import numba
 import numpy as np
 
+from reconstruct.threads import cores, thread_map
+
 RIDGE = 1e-12  # relative to the diagonal: keeps a singular A solvable, changes no answer
+PARALLEL_MIN = 20_000  # problems below which one thread is faster
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _solve_free(A: np.ndarray, b: np.ndarray, free: np.ndarray, z: np.ndarray,
                 L: np.ndarray, y: np.ndarray, idx: np.ndarray) -> None:
     """``z`` (B,) = the solution of ``A[free, free] z = b[free]`` (Cholesky, a relative
@@ -52,11 +58,12 @@ def _solve_free(A: np.ndarray, b: np.ndarray, free: np.ndarray, z: np.ndarray,
         z[idx[ii]] = s / L[ii, ii]
 
 
-@numba.njit(cache=True, nogil=True)
-def _nnls_one(A: np.ndarray, b: np.ndarray, tolerance: float, max_iterations: int,
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def nnls_one(A: np.ndarray, b: np.ndarray, tolerance: float, max_iterations: int,
               t: np.ndarray, free: np.ndarray, z: np.ndarray, L: np.ndarray, y: np.ndarray,
               idx: np.ndarray) -> None:
-    """One problem's solution into ``t`` (B,); the rest is scratch."""
+    """One problem's solution into ``t`` (B,) (``A`` (B, B), ``b`` (B,)); ``free`` (B,) bool,
+    ``z``, ``y`` (B,), ``L`` (B, B) and ``idx`` (B,) int64 are scratch."""
     size = b.shape[0]
     scale = 1e-300
     for i in range(size):
@@ -112,78 +119,34 @@ def _nnls_one(A: np.ndarray, b: np.ndarray, tolerance: float, max_iterations: in
                     t[i] = 0.0
 
 
-@numba.njit(cache=True, nogil=True)
-def _nnls_batch(A: np.ndarray, b: np.ndarray, tolerance: float,
-                max_iterations: int) -> np.ndarray:
-    size, n = b.shape
-    out = np.zeros((size, n))
-    Ap, bp, t, z, y = (np.empty((size, size)), np.empty(size), np.empty(size),
-                       np.empty(size), np.empty(size))
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _nnls_range(A: np.ndarray, b: np.ndarray, tolerance: float, max_iterations: int,
+                lo: int, hi: int, out: np.ndarray) -> None:
+    size = b.shape[1]
+    t, z, y = np.empty(size), np.empty(size), np.empty(size)
     L, free, idx = np.empty((size, size)), np.empty(size, np.bool_), np.empty(size, np.int64)
-    for p in range(n):
-        for i in range(size):
-            bp[i] = b[i, p]
-            for j in range(size):
-                Ap[i, j] = A[i, j, p]
-        _nnls_one(Ap, bp, tolerance, max_iterations, t, free, z, L, y, idx)
-        for i in range(size):
-            out[i, p] = t[i]
-    return out
+    for p in range(lo, hi):
+        nnls_one(A[p], b[p], tolerance, max_iterations, t, free, z, L, y, idx)
+        out[p] = t
+
+
+def _ranges(n: int, parts: int) -> list[tuple[int, int]]:
+    cuts = np.linspace(0, n, parts + 1).round().astype(int)
+    return [(int(lo), int(hi)) for lo, hi in itertools.pairwise(cuts) if hi > lo]
 
 
 def nnls_normal(A: np.ndarray, b: np.ndarray, tolerance: float = 1e-10,
                 max_iterations: int | None = None) -> np.ndarray:
-    """Exact NNLS solutions (B, n) of the normal equations ``A`` (B, B, n), ``b`` (B, n)
-    (the batch last).
+    """Exact NNLS solutions (n, B) of the normal equations ``A`` (n, B, B), ``b`` (n, B).
 
     ``tolerance`` is relative to each problem's scale (the largest of ``|b|``): a gradient
-    component below it counts as zero.
+    component below it counts as zero. Large batches are split over the cores.
     """
-    size = b.shape[0]
-    return _nnls_batch(np.asarray(A, dtype=np.float64), np.asarray(b, dtype=np.float64),
-                       float(tolerance), int(max_iterations or 3 * size + 10))
-
-
-@numba.njit(cache=True, nogil=True)
-def _gram(M: np.ndarray, target: np.ndarray, owner: np.ndarray,
-          n: int) -> tuple[np.ndarray, np.ndarray]:
-    size, count, channels = M.shape
-    A = np.zeros((size, size, n))
-    b = np.zeros((size, n))
-    acc, bacc, row = np.zeros((size, size)), np.zeros(size), np.empty(size)
-    current = -1
-    for s in range(count + 1):
-        o = owner[s] if s < count else -1
-        if o != current:  # a run of one problem's samples ends: add its sums
-            if current >= 0:
-                for k in range(size):
-                    b[k, current] += bacc[k]
-                    bacc[k] = 0.0
-                    for m in range(k, size):
-                        A[k, m, current] += acc[k, m]
-                        acc[k, m] = 0.0
-            current = o
-        if s == count:
-            break
-        for c in range(channels):
-            for k in range(size):
-                row[k] = M[k, s, c]
-            for k in range(size):
-                bacc[k] += row[k] * target[s, c]
-                for m in range(k, size):
-                    acc[k, m] += row[k] * row[m]
-    for k in range(size):
-        for m in range(k):
-            A[k, m, :] = A[m, k, :]
-    return A, b
-
-
-def normal_equations(M: np.ndarray, target: np.ndarray, owner: np.ndarray,
-                     n: int) -> tuple[np.ndarray, np.ndarray]:
-    """The normal equations ``A`` (B, B, n) and ``b`` (B, n) of ``n`` least-squares problems
-    whose rows are samples: ``M`` (B, S, C) the B columns' values at each of S samples in C
-    channels, ``target`` (S, C), ``owner`` (S,) the problem (``range(n)``) of each sample
-    (fastest when each problem's samples are consecutive, as a lumitexel's are)."""
-    return _gram(np.ascontiguousarray(M, dtype=np.float64),
-                 np.ascontiguousarray(target, dtype=np.float64),
-                 np.ascontiguousarray(owner, dtype=np.int64), int(n))
+    A = np.ascontiguousarray(A, dtype=np.float64)
+    b = np.ascontiguousarray(b, dtype=np.float64)
+    n, size = b.shape
+    out = np.zeros((n, size))
+    iterations = int(max_iterations or 3 * size + 10)
+    thread_map(lambda r: _nnls_range(A, b, float(tolerance), iterations, r[0], r[1], out),
+               _ranges(n, cores() if n >= PARALLEL_MIN else 1))
+    return out

@@ -21,6 +21,7 @@ from reconstruct.brdf_error import ErrorMetric
 from reconstruct.directions import direction_pairs
 from reconstruct.fit import ChannelCost, bounds, channel_indices
 from reconstruct.lafortune import reflectance
+from reconstruct.lafortune_compiled import combination
 from reconstruct.lumitexels import Samples
 from reconstruct.projection import project_samples
 
@@ -123,12 +124,13 @@ def projection_error(basis: np.ndarray, samples: Samples, n: int, metric: ErrorM
 
 def _error(basis: np.ndarray, samples: Samples, t: np.ndarray, metric: ErrorMetric,
            weighted: bool = True) -> float:
-    pred = np.einsum("bsc,sb->sc", np.stack([reflectance(a, samples.cos_i, samples.cos_o,
-                                                         samples.cos_io) for a in basis]),
-                     t[samples.owner])
+    if not weighted:
+        return float(combination(basis[None], t, np.zeros(len(t), dtype=np.int64), samples,
+                                 metric)[1][0])
+    pred, _ = combination(basis[None], t, np.zeros(len(t), dtype=np.int64), samples, metric,
+                          predictions=True)
     d = pred - samples.value
-    if weighted:
-        d *= metric.weights(samples)
+    d *= metric.weights(samples)
     return float(metric.sample_errors(d).sum())
 
 

@@ -1,9 +1,9 @@
 """Projection of every lumitexel onto its cluster's basis of BRDFs (Lensch et al., 6).
 
 A lumitexel's BRDF is ``sum_k t_k f_k`` over its cluster's basis with ``t >= 0``: a linear
-least-squares problem per lumitexel (weighted and mixed like the fits), set up for all
-lumitexels of a cluster at once as normal equations (one bincount per entry) and solved
-exactly by the batched NNLS of :mod:`reconstruct.nnls`. A lumitexel with fewer than
+least-squares problem per lumitexel (weighted and mixed like the fits): its normal
+equations, built from its samples, solved exactly by the NNLS of :mod:`reconstruct.nnls`, in
+the compiled loop of :mod:`reconstruct.projection_kernel`. A lumitexel with fewer than
 ``min_samples`` samples keeps the plain cluster BRDF (``t = (1, 0, ...)``). A weak prior
 pulls every lumitexel's weights towards that too: the samples of one lumitexel (a handful)
 leave some weights undetermined, and unheld they make wild predictions for light and view
@@ -26,9 +26,9 @@ from reconstruct.chunk_map import ChunkMap, InProcess
 from reconstruct.cluster import sample_chunks
 from reconstruct.directions import direction_pairs
 from reconstruct.lafortune import reflectance
+from reconstruct.lafortune_compiled import combination
 from reconstruct.lumitexels import Lumitexels, Samples
-from reconstruct.nnls import nnls_normal, normal_equations
-from reconstruct.threads import thread_map
+from reconstruct.projection_kernel import project_lumitexels
 
 DIFFUSE_FACTOR = 0.5
 EXPONENT_FACTOR = 1.5
@@ -96,30 +96,13 @@ class Projected:
     rms_rel: float
 
 
-def _design(basis: np.ndarray, s: Samples) -> np.ndarray:
-    """Model values (B, S, 3) of each basis BRDF at the samples: f_r cos(theta_i), 1/sr."""
-    return np.stack([reflectance(a, s.cos_i, s.cos_o, s.cos_io) for a in basis])
-
-
 def project_samples(basis: np.ndarray, s: Samples, n: int, metric: ErrorMetric,
                     prior: float = 0.0) -> np.ndarray:
     """NNLS weights (n, B) of ``n`` lumitexels (``s.owner`` in ``range(n)``) over ``basis``
     (B, P), weighted and mixed as in fitting; ``prior`` > 0 adds ``prior * mean(diag A)
     |t - (1, 0, ...)|^2`` per lumitexel, a pull towards the plain cluster BRDF that holds
     the weights no sample determines."""
-    size = len(basis)
-    w = metric.weights(s)
-    M = _design(basis, s) * w
-    for k in range(size):
-        metric.mix(M[k])
-    target = metric.mix(s.value * w)
-    A, b = normal_equations(M, target, s.owner, n)
-    if prior > 0:
-        strength = prior * np.einsum("iin->n", A) / size
-        for k in range(size):
-            A[k, k] += strength
-        b[0] += strength
-    return nnls_normal(A, b).T
+    return project_lumitexels(basis[None], np.zeros(n, dtype=np.int64), s, metric, prior)
 
 
 def project(lumitexels: Lumitexels, labels: np.ndarray, bases: np.ndarray,
@@ -152,32 +135,7 @@ def _project_piece(shared: tuple[np.ndarray, ErrorMetric, float],
     each keeps the plain cluster BRDF (n,)), and the chunk's error sums (3,)."""
     bases, metric, prior = shared
     s, label, fixed = item
-    weights = np.zeros((len(label), bases.shape[1]))
+    weights = project_lumitexels(bases, np.where(fixed, -1, label), s, metric, prior)
     weights[fixed, 0] = 1.0
-
-    def one(j: int) -> None:
-        members = np.nonzero((label == j) & ~fixed)[0]
-        local = np.full(len(label), -1)
-        local[members] = np.arange(len(members))
-        sub = s.take(local[s.owner] >= 0)
-        sub = Samples(sub.cos_i, sub.cos_o, sub.cos_io, sub.value, sub.sigma, local[sub.owner])
-        weights[members] = project_samples(bases[j], sub, len(members), metric, prior)
-
-    thread_map(one, range(len(bases)))
-    return weights, _errors(bases, weights, label, s, metric)
-
-
-def _errors(bases: np.ndarray, weights: np.ndarray, label: np.ndarray, s: Samples,
-            metric: ErrorMetric) -> np.ndarray:
-    """Summed sample error, summed squared value and sample components of one chunk."""
-    own = label[s.owner]
-    out = np.zeros(3)
-    for j in range(len(bases)):
-        rows = np.nonzero(own == j)[0]
-        if len(rows) == 0:
-            continue
-        sub = s.take(rows)
-        pred = np.einsum("bsc,sb->sc", _design(bases[j], sub), weights[sub.owner])
-        out += [metric.sample_errors(pred - sub.value).sum(), (sub.value**2).sum(),
-                3 * len(rows)]
-    return out
+    _, sums = combination(bases, weights, label, s, metric)
+    return weights, sums

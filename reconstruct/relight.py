@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from reconstruct.brdf_error import ErrorMetric
 from reconstruct.cluster import sample_chunks
-from reconstruct.lafortune import reflectance
+from reconstruct.lafortune_compiled import combination
 from reconstruct.lumitexels import Lumitexels
 
 
@@ -19,13 +20,7 @@ def predict(lumitexels: Lumitexels, labels: np.ndarray, weights: np.ndarray,
     out = []
     for sel in sample_chunks(lumitexels):
         s = lumitexels.samples(sel)
-        label = labels[sel][s.owner]
-        pred = np.zeros((len(s), 3))
-        for j in np.unique(label[label >= 0]):
-            rows = np.nonzero(label == j)[0]
-            sub = s.take(rows)
-            w = weights[sel][sub.owner]
-            for k, a in enumerate(bases[j]):
-                pred[rows] += w[:, k, None] * reflectance(a, sub.cos_i, sub.cos_o, sub.cos_io)
-        out.append(pred[label >= 0])
+        pred, _ = combination(bases, weights[sel], labels[sel], s, ErrorMetric(),
+                              predictions=True)
+        out.append(pred[labels[sel][s.owner] >= 0])
     return (np.concatenate(out) if out else np.zeros((0, 3))), known

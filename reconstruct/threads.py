@@ -1,9 +1,13 @@
 """Thread-level parallelism for numpy-heavy work: numpy's ufuncs release the GIL on large
-arrays, so independent per-cluster evaluations and fits overlap on several cores."""
+arrays, so independent per-cluster evaluations and fits overlap on several cores.
+
+A ``thread_map`` called from inside another runs its items on the calling thread: the pool's
+threads are all busy with the outer items, and waiting on the same pool would deadlock."""
 
 from __future__ import annotations
 
 import os
+import threading
 from collections.abc import Callable, Iterable
 from concurrent.futures import ThreadPoolExecutor
 from typing import TypeVar
@@ -11,6 +15,7 @@ from typing import TypeVar
 T = TypeVar("T")
 R = TypeVar("R")
 _POOL: ThreadPoolExecutor | None = None
+_PREFIX = "lumirig-pool"
 
 
 def cores() -> int:
@@ -24,9 +29,9 @@ def cores() -> int:
 def thread_map(fn: Callable[[T], R], items: Iterable[T]) -> list[R]:
     """``[fn(x) for x in items]``, run on one thread per core; order kept, errors raised."""
     items = list(items)
-    if len(items) < 2 or cores() == 1:
+    if len(items) < 2 or cores() == 1 or threading.current_thread().name.startswith(_PREFIX):
         return [fn(x) for x in items]
     global _POOL
     if _POOL is None:
-        _POOL = ThreadPoolExecutor(max_workers=cores(), thread_name_prefix="lumirig")
+        _POOL = ThreadPoolExecutor(max_workers=cores(), thread_name_prefix=_PREFIX)
     return list(_POOL.map(fn, items))

@@ -9,14 +9,15 @@ from scipy.optimize import nnls
 from reconstruct.brdf_error import ErrorMetric
 from reconstruct.lafortune import reflectance
 from reconstruct.lumitexels import Samples
-from reconstruct.nnls import nnls_normal, normal_equations
+from reconstruct.nnls import nnls_normal
 from reconstruct.pfa import pfa
 from reconstruct.projection import cluster_bases, project_samples
+from reconstruct.projection_kernel import project_lumitexels
 from tests.test_fit import TRUE, directions
 
 
 def _normal(M: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    return np.einsum("nrb,nrc->bcn", M, M), np.einsum("nrb,nr->bn", M, r)
+    return np.einsum("nrb,nrc->nbc", M, M), np.einsum("nrb,nr->nb", M, r)
 
 
 @pytest.mark.parametrize("size", [1, 3, 6])
@@ -30,7 +31,7 @@ def test_batched_nnls_matches_scipy(size: int) -> None:
     r[:50] = -np.abs(r[:50])  # nothing positive fits these: t = 0
     if size > 1:
         M[50:100, :, -1] = M[50:100, :, 0]  # duplicate columns: singular normal equations
-    t = nnls_normal(*_normal(M, r)).T
+    t = nnls_normal(*_normal(M, r))
     ref = np.array([nnls(M[i], r[i])[0] for i in range(n)])
     assert np.all(t >= 0) and np.all(t[:50] == 0)
 
@@ -43,18 +44,38 @@ def test_batched_nnls_matches_scipy(size: int) -> None:
     np.testing.assert_allclose(t[unique], ref[unique], atol=1e-7)
 
 
-def test_normal_equations_from_sample_rows_match_einsum() -> None:
-    """Rows in three channels, problems' samples consecutive and, for a few, scattered."""
-    rng = np.random.default_rng(7)
-    n, per, size = 400, 9, 5
-    owner = np.repeat(np.arange(n), per)
-    owner[::17] = rng.integers(0, n, len(owner[::17]))
-    M, target = rng.normal(size=(size, n * per, 3)), rng.normal(size=(n * per, 3))
-    A, b = normal_equations(M, target, owner, n)
-    one_hot = np.zeros((n * per, n))
-    one_hot[np.arange(n * per), owner] = 1.0
-    np.testing.assert_allclose(A, np.einsum("ksc,msc,sn->kmn", M, M, one_hot), atol=1e-12)
-    np.testing.assert_allclose(b, np.einsum("ksc,sc,sn->kn", M, target, one_hot), atol=1e-12)
+@pytest.mark.parametrize("intensity_weight", [1.0, 0.3])
+def test_projection_kernel_solves_each_lumitexels_weighted_least_squares(
+        intensity_weight: float) -> None:
+    """The compiled projection against SciPy's NNLS on each lumitexel's own design rows
+    (weighted, mixed, the prior as extra rows), with samples out of lumitexel order and
+    lumitexels without a cluster."""
+    n, per, prior = 300, 7, 0.05
+    other = TRUE * np.r_[[1.2] * 3, [1.0] * 6, [0.4] * 3]
+    bases = cluster_bases(np.stack([TRUE, other]), 4)
+    s = _lumitexel_samples(n, per, 3)
+    rng = np.random.default_rng(4)
+    label = rng.integers(-1, 2, n)
+    value = rng.uniform(0.0, 2.0, (len(s), 3)) * reflectance(TRUE, s.cos_i, s.cos_o, s.cos_io)
+    order = rng.permutation(len(s))
+    s = Samples(s.cos_i[order], s.cos_o[order], s.cos_io[order], value[order],
+                rng.uniform(0.01, 0.1, (len(s), 3)), s.owner[order])
+    metric = ErrorMetric(intensity_weight=intensity_weight, sigma_floor_rel=0.02)
+    t = project_lumitexels(bases, label, s, metric, prior)
+    assert np.all(t[label < 0] == 0)
+    w = metric.weights(s)
+    for i in np.nonzero(label >= 0)[0]:
+        rows = np.nonzero(s.owner == i)[0]
+        sub = s.take(rows)
+        M = np.stack([metric.mix(reflectance(a, sub.cos_i, sub.cos_o, sub.cos_io) * w[rows])
+                      for a in bases[label[i]]], axis=-1).reshape(-1, 4)
+        r = metric.mix(sub.value * w[rows]).ravel()
+        strength = prior * (M**2).sum() / 4
+        M = np.vstack([M, np.sqrt(strength) * np.eye(4)])
+        r = np.r_[r, np.sqrt(strength), 0.0, 0.0, 0.0]
+        ref = nnls(M, r)[0]
+        cost = ((M @ t[i] - r) ** 2).sum()
+        np.testing.assert_allclose(cost, ((M @ ref - r) ** 2).sum(), rtol=1e-8)
 
 
 def _lumitexel_samples(n: int, per: int, seed: int) -> Samples:
