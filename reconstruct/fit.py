@@ -16,6 +16,7 @@ import pyceres
 
 from reconstruct.brdf_error import ErrorMetric
 from reconstruct.lafortune import EXPONENT_FLOOR, n_params, reflectance, reflectance_jacobian
+from reconstruct.lafortune_compiled import channel_model
 from reconstruct.lumitexels import Samples
 
 EXPONENT_CEILING = 5000.0
@@ -57,31 +58,15 @@ class ChannelCost(pyceres.CostFunction):
         self.wc = weights[:, channel] * samples.cos_i
         self.target = weights[:, channel] * samples.value[:, channel]
         self.lobes = lobes
+        self._no_jac = np.empty((0, 1 + 3 * lobes))
         self.set_num_residuals(len(samples))
         self.set_parameter_block_sizes([1 + 3 * lobes])
 
     def value(self, b: np.ndarray, jac: np.ndarray | None) -> np.ndarray:
         """Weighted model values (S,) at block ``b``; fills ``jac`` (S, 1 + 3K) when given."""
-        r = self.wc * (b[0] / np.pi)
-        if jac is not None:
-            jac[:, 0] = self.wc
-            jac[:, 0] /= np.pi
-        for k in range(self.lobes):
-            cxy, cz, n = b[1 + 3 * k: 4 + 3 * k]
-            base = self.xy * cxy
-            base += self.zz * cz
-            np.maximum(base, 1e-300, out=base)  # a lobe below its base's zero gives 0, 0'
-            log_base = np.log(base)
-            lobe = log_base * n
-            np.exp(lobe, out=lobe)
-            lobe *= self.wc
-            r += lobe
-            if jac is not None:
-                np.multiply(lobe, log_base, out=jac[:, 3 + 3 * k])
-                lobe *= n
-                lobe /= base
-                np.multiply(lobe, self.xy, out=jac[:, 1 + 3 * k])
-                np.multiply(lobe, self.zz, out=jac[:, 2 + 3 * k])
+        r = np.empty(len(self.zz))
+        channel_model(np.asarray(b, dtype=np.float64), self.zz, self.xy, self.wc, r,
+                      self._no_jac if jac is None else jac)
         return r
 
     def evaluate(self, b: np.ndarray, jac: np.ndarray | None) -> np.ndarray:

@@ -112,6 +112,35 @@ def _combination(bases: np.ndarray, weights: np.ndarray, label: np.ndarray,
         sums[2] += 3.0
 
 
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def channel_model(b: np.ndarray, zz: np.ndarray, xy: np.ndarray, wc: np.ndarray,
+                  out: np.ndarray, jac: np.ndarray) -> None:
+    """One channel's weighted model ``wc f_r`` (S,) of its block ``b`` (rho_d, then Cxy, Cz,
+    N per lobe) at ``zz = uz vz`` and ``xy = u.v - uz vz`` (S,), into ``out``; with the
+    Jacobian (S, 1 + 3K) into ``jac`` when it has rows. A lobe whose base is not positive is
+    evaluated at a base of 1e-300 (value and derivatives vanish), as in
+    :class:`reconstruct.fit.ChannelCost`."""
+    lobes = (b.shape[0] - 1) // 3
+    with_jac = jac.shape[0] > 0
+    for s in range(zz.shape[0]):
+        w = wc[s]
+        r = w * (b[0] / np.pi)
+        if with_jac:
+            jac[s, 0] = w / np.pi
+        for k in range(lobes):
+            cxy, cz, n = b[1 + 3 * k], b[2 + 3 * k], b[3 + 3 * k]
+            base = max(xy[s] * cxy + zz[s] * cz, 1e-300)
+            log_base = np.log(base)
+            lobe = np.exp(log_base * n) * w
+            r += lobe
+            if with_jac:
+                jac[s, 3 + 3 * k] = lobe * log_base
+                slope = lobe * n / base
+                jac[s, 1 + 3 * k] = slope * xy[s]
+                jac[s, 2 + 3 * k] = slope * zz[s]
+        out[s] = r
+
+
 def sample_ranges(owner: np.ndarray) -> list[tuple[int, int]]:
     """Ranges of the samples (owners (S,) sorted) for one thread per core, cut where the
     owner changes; one range when the owners are not sorted or the samples few."""

@@ -11,6 +11,7 @@ grazing limit, the pixel footprint unsaturated and every frame's sigma known.
 from __future__ import annotations
 
 import hashlib
+import itertools
 import logging
 import threading
 from dataclasses import dataclass
@@ -26,6 +27,7 @@ from reconstruct.inputs import ImageInput, Inputs
 from reconstruct.lumitexels import Lumitexels, to_local
 from reconstruct.rasterize import Part, Rasterizer
 from reconstruct.shadow import ShadowMap
+from reconstruct.threads import thread_map
 from rig.exr import read_exr
 
 log = logging.getLogger("lumirig.reconstruct")
@@ -141,26 +143,30 @@ _OFFSETS = ((0, 0), (1, 0), (0, 1), (1, 1))
 _RING = [(dx, dy) for dy in (-1, 0, 1, 2) for dx in (-1, 0, 1, 2)]
 
 
-def image_samples(
-    scene: ObjectScene, camera: Camera, cam_from_object: np.ndarray, depth: np.ndarray,
-    image: ImageInput, position: np.ndarray, normal: np.ndarray,
-    config: LumitexelConfig, shadow_px: int,
-) -> dict[str, np.ndarray]:
-    """The samples of one HDR image for lumitexels at ``position`` (L, 3) with ``normal``.
+@dataclass(frozen=True)
+class ViewSight:
+    """What one view sees of the lumitexels, whatever the light: ``index`` (m,) of the
+    lumitexels facing it inside the grazing limit whose pixel footprint and its ring all show
+    their surface, their footprint's top-left pixel ``x0``, ``y0`` (m,) and bilinear weights
+    ``w`` (m, 4), and the unit directions ``to_eye`` (m, 3) in the object frame."""
 
-    Returns ``lumitexel`` (n,) indices, ``light_dir`` and ``view_dir`` (n, 3) local, ``value``
-    and ``sigma`` (n, 3) in 1/sr.
-    """
+    index: np.ndarray
+    x0: np.ndarray
+    y0: np.ndarray
+    w: np.ndarray
+    to_eye: np.ndarray
+
+
+def view_sight(camera: Camera, cam_from_object: np.ndarray, depth: np.ndarray,
+               position: np.ndarray, normal: np.ndarray,
+               config: LumitexelConfig) -> ViewSight:
+    """The lumitexels at ``position`` (L, 3) with ``normal`` that one view sees (its depth
+    image (height, width) of every surface)."""
     cos_limit = np.cos(np.radians(config.grazing_limit_deg))
-    eye = _eye(cam_from_object)
-    to_eye = eye - position
+    to_eye = _eye(cam_from_object) - position
     to_eye /= np.linalg.norm(to_eye, axis=1, keepdims=True)
-    to_light = image.light_object_m - position
-    dist = np.linalg.norm(to_light, axis=1)
-    to_light /= dist[:, None]
     cos_o = np.einsum("ij,ij->i", normal, to_eye)
-    cos_i = np.einsum("ij,ij->i", normal, to_light)
-    idx = np.nonzero((cos_o > cos_limit) & (cos_i > cos_limit))[0]
+    idx = np.nonzero(cos_o > cos_limit)[0]
     p_cam = transform(cam_from_object, position[idx])
     uv = camera.project(p_cam)
     x0, y0, w, inside = _footprint(uv, camera.width, camera.height)
@@ -175,37 +181,59 @@ def image_samples(
         d = depth[y0 + dy, x0 + dx]
         reach = 1.0 + max(abs(dx - 0.5), abs(dy - 0.5))
         seen &= (d > 0) & (np.abs(d - z) < config.depth_tolerance_m + reach * slope_px)
-    idx, x0, y0, w = idx[seen], x0[seen], y0[seen], w[seen]
-    if len(idx) == 0:
+    idx = idx[seen]
+    return ViewSight(idx, x0[seen], y0[seen], w[seen], to_eye[idx])
+
+
+def image_samples(
+    scene: ObjectScene, sight: ViewSight, image: ImageInput, position: np.ndarray,
+    normal: np.ndarray, config: LumitexelConfig, shadow_px: int,
+) -> dict[str, np.ndarray]:
+    """The samples of one HDR image for lumitexels at ``position`` (L, 3) with ``normal``,
+    of those its view sees (``sight``).
+
+    Returns ``lumitexel`` (n,) indices, ``light_dir`` and ``view_dir`` (n, 3) local, ``value``
+    and ``sigma`` (n, 3) in 1/sr.
+    """
+    cos_limit = np.cos(np.radians(config.grazing_limit_deg))
+    idx = sight.index
+    to_light = image.light_object_m - position[idx]
+    dist = np.linalg.norm(to_light, axis=1)
+    to_light /= dist[:, None]
+    near = np.einsum("ij,ij->i", normal[idx], to_light) > cos_limit
+    if not near.any():
         return _empty()
     shadow = ShadowMap.render(scene.rasterizer, image.light_object_m, scene.centre,
                               scene.radius, shadow_px, config.shadow_bias_m)
-    lit = shadow.visibility(position[idx], normal[idx]) >= LIT
-    idx, x0, y0, w = idx[lit], x0[lit], y0[lit], w[lit]
+    lit = np.zeros(len(idx), dtype=bool)
+    lit[near] = shadow.visibility(position[idx[near]], normal[idx[near]]) >= LIT
+    keep = np.nonzero(lit)[0]
+    x0, y0, w = sight.x0[keep], sight.y0[keep], sight.w[keep]
     channels, meta = read_exr(image.path)
     rgb, saturated, sigma = channels["RGB"], channels["saturated"], channels["sigma"]
-    value = np.zeros((len(idx), 3))
-    bad = np.zeros(len(idx), dtype=bool)
-    sig = np.zeros((len(idx), 3))
-    hits = np.zeros((len(idx), 3))
+    value = np.zeros((len(keep), 3))
+    bad = np.zeros(len(keep), dtype=bool)
+    sig = np.zeros((len(keep), 3))
+    hits = np.zeros((len(keep), 3))
     cfa = np.asarray(meta.get("cfa_2x2", [[0, 1], [1, 2]]))
+    rows = np.arange(len(keep))
     for k, (dx, dy) in enumerate(_OFFSETS):
         x, y = x0 + dx, y0 + dy
         value += w[:, k, None] * rgb[y, x]
         bad |= (saturated[y, x] > 0) | (sigma[y, x] < 0)
         channel = cfa[y % 2, x % 2]
-        rows = np.arange(len(idx))
         sig[rows, channel] += sigma[y, x]
         hits[rows, channel] += 1
-    keep = ~bad & (hits > 0).all(axis=1)
-    idx = idx[keep]
-    factor = dist[idx, None] ** 2 / image.scale
+    good = ~bad & (hits > 0).all(axis=1)
+    keep = keep[good]
+    lumitexel = idx[keep]
+    factor = dist[keep, None] ** 2 / image.scale
     return {
-        "lumitexel": idx,
-        "light_dir": to_local(to_light[idx], normal[idx]).astype(np.float32),
-        "view_dir": to_local(to_eye[idx], normal[idx]).astype(np.float32),
-        "value": (value[keep] * factor).astype(np.float32),
-        "sigma": (sig[keep] / np.maximum(hits[keep], 1) * factor).astype(np.float32),
+        "lumitexel": lumitexel,
+        "light_dir": to_local(to_light[keep], normal[lumitexel]).astype(np.float32),
+        "view_dir": to_local(sight.to_eye[keep], normal[lumitexel]).astype(np.float32),
+        "value": (value[good] * factor).astype(np.float32),
+        "sigma": (sig[good] / np.maximum(hits[good], 1) * factor).astype(np.float32),
     }
 
 
@@ -279,15 +307,24 @@ def _sampling(shared: tuple[SceneSource, Camera, np.ndarray, np.ndarray, Lumitex
               images: list[tuple[int, ImageInput, np.ndarray, np.ndarray]],
               ) -> list[tuple[int, dict[str, np.ndarray]]]:
     """The samples of ``images`` (index, image, cam_from_object, depth of its view): one
-    piece of the sampling step."""
+    piece of the sampling step. What a view sees is worked out once for its images, which
+    then run on one thread per core (reading an EXR and most of numpy release the GIL)."""
     source, camera, position, normal, config = shared
     scene = source.scene()
     out = []
-    for i, image, pose, depth in images:
-        got = image_samples(scene, camera, pose, depth, image, position, normal, config,
-                            config.shadow_map_px)
-        got["view"] = np.full(len(got["lumitexel"]), i, dtype=np.int16)
-        out.append((i, got))
+    for _, group in itertools.groupby(images, key=lambda item: item[1].view):
+        group = list(group)
+        _, _, pose, depth = group[0]
+        sight = view_sight(camera, pose, depth, position, normal, config)
+
+        def one(item: tuple[int, ImageInput, np.ndarray, np.ndarray],
+                sight: ViewSight = sight) -> tuple[int, dict[str, np.ndarray]]:
+            got = image_samples(scene, sight, item[1], position, normal, config,
+                                config.shadow_map_px)
+            got["view"] = np.full(len(got["lumitexel"]), item[0], dtype=np.int16)
+            return item[0], got
+
+        out.extend(thread_map(one, group))
     return out
 
 
