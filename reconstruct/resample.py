@@ -350,7 +350,10 @@ def resample(mesh: trimesh.Trimesh, inputs: Inputs, config: LumitexelConfig,
     position = chosen["position"]
     normal = chosen["normal"].astype(np.float64)
     held = heldout_images(len(inputs.images), config.heldout_every)
-    groups = split(len(inputs.images), run.pieces)
+    # A piece takes whole views: what a view sees is worked out once for all its images.
+    by_view = [list(g) for _, g in itertools.groupby(range(len(inputs.images)),
+                                                      key=lambda i: inputs.images[i].view)]
+    groups = [[i for v in part for i in by_view[v]] for part in split(len(by_view), run.pieces)]
     work = ([(i, inputs.images[i], poses[inputs.images[i].view],
               hits[inputs.images[i].view].depth) for i in group] for group in groups)
     found = dict(p for part in run(_sampling, (source, inputs.camera, position, normal, config),
