@@ -16,6 +16,7 @@ for a cluster of ``n`` lumitexels (docs/decisions/0010-split-step.md).
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import logging
 from dataclasses import dataclass, field
@@ -116,26 +117,39 @@ def choose_subset(lumitexels: Lumitexels, fraction: float, min_samples: int,
 @dataclass(frozen=True)
 class ClusterSettings:
     """``clusters`` to reach (2M - 1), ``lobes``, ``tau`` the split step, ``max_rounds`` of
-    assignment and refit per split, ``max_iterations`` of LM per fit."""
+    assignment and refit per split, ``max_iterations`` of LM per fit, ``max_samples`` one
+    fit uses at most."""
 
     clusters: int
     lobes: int = 1
     tau: float = 0.5
     max_rounds: int = 20
     max_iterations: int = 50
+    max_samples: int = 200_000
 
 
 def _fit(samples: Samples, n: int, members: np.ndarray, metric: ErrorMetric,
          settings: ClusterSettings, start: np.ndarray | None,
          covariance: bool = False) -> Fit | None:
+    """The BRDF of the lumitexels ``members`` (None when their samples are too few). LM runs
+    on at most ``settings.max_samples`` of their samples, drawn at random (a million samples
+    pin a dozen parameters no better than a few hundred thousand, at five times the cost);
+    the covariance comes from all of them."""
     mask = np.zeros(n, dtype=bool)
     mask[members] = True
     sub = samples.take(mask[samples.owner])
     if 3 * len(sub) < 4 * n_params(settings.lobes) or len(members) < 2:
         return None
-    return fit_brdf(sub, metric, settings.lobes, start=start,
-                    max_iterations=settings.max_iterations, tolerance=1e-8,
-                    covariance=covariance)
+    drawn = sub
+    if len(sub) > settings.max_samples:
+        rng = np.random.default_rng(len(sub))
+        drawn = sub.take(np.sort(rng.choice(len(sub), settings.max_samples, replace=False)))
+    fit = fit_brdf(drawn, metric, settings.lobes, start=start,
+                   max_iterations=settings.max_iterations, tolerance=1e-8, covariance=False)
+    if not covariance:
+        return fit
+    cov = parameter_covariance(sub, metric, fit.params, settings.lobes) * fit.reduced_chi2
+    return dataclasses.replace(fit, covariance=cov)
 
 
 def _split_start(fit: Fit, covariance: np.ndarray, members: int, tau: float,

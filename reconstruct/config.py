@@ -37,6 +37,10 @@ class Fitting(StrictModel):
 
     lobes: int = Field(1, ge=1, le=3, description="Lafortune lobes per BRDF")
     max_iterations: int = Field(50, ge=1, le=10000, description="LM iterations per fit")
+    max_samples: int = Field(
+        200_000, ge=1000, le=1_000_000_000,
+        description="samples one LM fit of a cluster uses at most (drawn at random from its "
+                    "lumitexels'; assignment and covariance use all of them)")
     intensity_weight: float = Field(
         1.0, gt=0, le=100, description="weight s of the intensity term against the colour term")
     sigma_floor_rel: float = Field(

@@ -397,7 +397,8 @@ def _cluster(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
     settings = ClusterSettings(clusters=2 * config.clustering.materials - 1,
                                lobes=config.fitting.lobes, tau=config.clustering.split_tau,
                                max_rounds=config.clustering.max_split_iterations,
-                               max_iterations=config.fitting.max_iterations)
+                               max_iterations=config.fitting.max_iterations,
+                               max_samples=config.fitting.max_samples)
     state = cluster(lumitexels, subset, metric, settings, progress)
     fits = refit_on_sample(state.fits, lumitexels, metric, settings, rng,
                            config.clustering.refit_lumitexels)
