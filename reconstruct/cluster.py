@@ -104,10 +104,16 @@ def choose_subset(lumitexels: Lumitexels, fraction: float, min_samples: int,
                max(round(fraction * len(lumitexels)), minimum))
     if size == len(eligible):
         return eligible
-    s = lumitexels.samples(eligible)
-    mirror = 2 * s.cos_i * s.cos_o - s.cos_io
-    best = np.full(len(eligible), -np.inf)
-    np.maximum.at(best, s.owner, mirror)
+    best = np.full(len(lumitexels), -np.inf)
+    for sel in sample_chunks(lumitexels):  # not all samples as float64 at once
+        s = lumitexels.samples(sel)
+        counts = lumitexels.counts[sel]
+        has = counts > 0
+        if not has.any():
+            continue
+        best[sel[has]] = np.maximum.reduceat(2 * s.cos_i * s.cos_o - s.cos_io,
+                                             (np.cumsum(counts) - counts)[has])
+    best = best[eligible]
     top = np.argsort(-best, kind="stable")[: size // 2]
     rest = np.setdiff1d(np.arange(len(eligible)), top)
     drawn = rng.choice(rest, size - len(top), replace=False)

@@ -354,8 +354,10 @@ def resample(mesh: trimesh.Trimesh, inputs: Inputs, config: LumitexelConfig,
     by_view = [list(g) for _, g in itertools.groupby(range(len(inputs.images)),
                                                       key=lambda i: inputs.images[i].view)]
     groups = [[i for v in part for i in by_view[v]] for part in split(len(by_view), run.pieces)]
+    depths = [h.depth for h in hits]
+    del hits  # sampling needs the views' depth images only
     work = ([(i, inputs.images[i], poses[inputs.images[i].view],
-              hits[inputs.images[i].view].depth) for i in group] for group in groups)
+              depths[inputs.images[i].view]) for i in group] for group in groups)
     found = dict(p for part in run(_sampling, (source, inputs.camera, position, normal, config),
                                    work, len(groups), lambda d, n: tick("samples", d, n))
                  for p in part)
@@ -373,17 +375,20 @@ def resample(mesh: trimesh.Trimesh, inputs: Inputs, config: LumitexelConfig,
     }
 
     def gather(images: list[dict[str, np.ndarray]], role: str) -> Lumitexels:
-        samples = {k: np.concatenate([p[k] for p in images]) for k in parts[0]}
-        order = np.argsort(samples["lumitexel"], kind="stable")
-        counts = np.bincount(samples["lumitexel"], minlength=len(position))
+        # Field by field, each image's part let go as it is copied: the samples are the
+        # largest thing resampling holds, and every copy of all of them at once is one more.
+        lumitexel = np.concatenate([p.pop("lumitexel") for p in images])
+        order = np.argsort(lumitexel, kind="stable")
+        counts = np.bincount(lumitexel, minlength=len(position))
+        del lumitexel
         offsets = np.zeros(len(position) + 1, dtype=np.int64)
         np.cumsum(counts, out=offsets[1:])
+        fields = {k: np.concatenate([p.pop(k) for p in images])[order]
+                  for k in ("light_dir", "view_dir", "value", "sigma", "view")}
         return Lumitexels(
             position=position, normal=chosen["normal"], face=chosen["face"],
             bary=chosen["bary"], best_view=chosen["best_view"], offsets=offsets,
-            light_dir=samples["light_dir"][order], view_dir=samples["view_dir"][order],
-            value=samples["value"][order], sigma=samples["sigma"][order],
-            view=samples["view"][order], meta={**meta, "samples": role},
+            **fields, meta={**meta, "samples": role},
         )
 
     fitted = gather([p for p, h in zip(parts, held, strict=True) if not h], "fit")

@@ -19,11 +19,14 @@ _PREFIX = "lumirig-pool"
 
 
 def cores() -> int:
-    """CPU cores this process may run on."""
+    """CPU cores this process may run on, or fewer where ``OMP_NUM_THREADS`` says so (a Dask
+    worker's share of the machine: ``lumirig reprocess`` sets it)."""
     try:
-        return max(1, len(os.sched_getaffinity(0)))
+        n = max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not on Linux
-        return max(1, os.cpu_count() or 1)
+        n = max(1, os.cpu_count() or 1)
+    share = os.environ.get("OMP_NUM_THREADS", "")
+    return min(n, int(share)) if share.isdigit() and int(share) > 0 else n
 
 
 def thread_map(fn: Callable[[T], R], items: Iterable[T]) -> list[R]:

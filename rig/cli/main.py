@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import ctypes
 import errno
-import signal
 import sys
 from typing import Annotated
 
@@ -23,6 +22,7 @@ from rig.cli import (
     reprocess_cmd,
     sim_cmd,
 )
+from rig.cli.entry import EXIT_INTERRUPTED, INTERRUPTED
 from rig.errors import LumirigError
 
 app = typer.Typer(
@@ -44,9 +44,6 @@ app.command("render")(reconstruct_cmd.render)
 app.command("reprocess")(reprocess_cmd.reprocess)
 
 EXIT_BAD_INPUT = 2
-EXIT_INTERRUPTED = 130
-INTERRUPTED = ("interrupted: everything finished is kept (shots are journaled, outputs written "
-               "atomically); rerun the same command to resume")
 
 
 def _version(value: bool) -> None:
@@ -118,21 +115,3 @@ def stopped_by_signal(exc: BaseException) -> bool:
             return True
         seen = seen.__cause__
     return False
-
-
-def _stop(signum: int, frame) -> None:
-    raise KeyboardInterrupt(signal.Signals(signum).name)
-
-
-def install_stop_handlers() -> None:
-    """SIGINT, SIGTERM and SIGHUP all stop a command the way Ctrl-C does (lights off, the shot
-    in flight journaled, a resume hint), installed explicitly: a process started with SIGINT
-    ignored (a background job of a non-interactive shell) would otherwise ignore Ctrl-C."""
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
-        signal.signal(sig, _stop)
-
-
-def entry() -> None:
-    """Console-script entry point."""
-    install_stop_handlers()
-    sys.exit(main())
