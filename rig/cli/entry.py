@@ -1,6 +1,6 @@
 """The ``lumirig`` console script. The stop handlers go in before the commands are imported
-(seconds of numpy, trimesh, OpenCV, pyrender and numba): a signal during start-up then stops
-the command as cleanly as one later, with the same message and exit status."""
+(seconds of numpy, trimesh, OpenCV, pyrender and numba), so a signal during start-up stops the
+command as cleanly as one later, with the same message and exit status, and again after."""
 
 from __future__ import annotations
 
@@ -32,4 +32,7 @@ def entry() -> None:
     except KeyboardInterrupt:
         print(INTERRUPTED, file=sys.stderr)
         sys.exit(EXIT_INTERRUPTED)
+    # Again: glog, loaded with pyceres, puts its own SIGTERM handler (a stack trace, then
+    # death by the signal) underneath Python's at import.
+    install_stop_handlers()
     sys.exit(main())
