@@ -53,14 +53,6 @@ class ErrorMetric:
         return self.intensity_weight * 3.0 * grey**2 + ((d - grey[:, None]) ** 2).sum(axis=1)
 
 
-def lumitexel_errors(sample_errors: np.ndarray, owner: np.ndarray, n: int) -> np.ndarray:
-    """Mean error (n,) per lumitexel of per-sample errors (S,) owned by ``owner`` (S,) in
-    ``range(n)``; 0 for a lumitexel without samples."""
-    total = np.bincount(owner, weights=sample_errors, minlength=n)
-    count = np.bincount(owner, minlength=n)
-    return total / np.maximum(count, 1)
-
-
 def rms(predicted: np.ndarray, samples: Samples, metric: ErrorMetric) -> tuple[float, float]:
     """RMS (1/sr) and relative RMS of predictions (S, 3) against ``samples``."""
     e = metric.sample_errors(predicted - samples.value).sum()

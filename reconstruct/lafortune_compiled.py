@@ -49,16 +49,6 @@ def mixed_error(d0: float, d1: float, d2: float, intensity_weight: float) -> flo
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _reflectance(a: np.ndarray, cos_i: np.ndarray, cos_o: np.ndarray, cos_io: np.ndarray,
-                 lo: int, hi: int, out: np.ndarray) -> None:
-    for s in range(lo, hi):
-        zz = cos_i[s] * cos_o[s]
-        xy = cos_io[s] - zz
-        for c in range(3):
-            out[s, c] = channel_value(a, c, zz, xy) * cos_i[s]
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _errors(params: np.ndarray, cos_i: np.ndarray, cos_o: np.ndarray, cos_io: np.ndarray,
             value: np.ndarray, sigma: np.ndarray, owner: np.ndarray, floor: float,
             intensity_weight: float, weighted: bool, lo: int, hi: int,
@@ -151,21 +141,6 @@ def sample_ranges(owner: np.ndarray) -> list[tuple[int, int]]:
     cuts = np.searchsorted(owner, owner[np.linspace(0, count - 1, parts + 1).astype(int)])
     cuts[-1] = count
     return [(int(lo), int(hi)) for lo, hi in itertools.pairwise(cuts) if hi > lo]
-
-
-def reflectance(a: np.ndarray, cos_i: np.ndarray, cos_o: np.ndarray,
-                cos_io: np.ndarray) -> np.ndarray:
-    """``f_r cos(theta_i)`` (S, 3) in 1/sr of one parameter vector ``a`` (P,) at cosines (S,)
-    (:func:`reconstruct.lafortune.reflectance`, compiled)."""
-    a = np.ascontiguousarray(a, dtype=np.float64)
-    cos_i, cos_o, cos_io = (np.ascontiguousarray(x, dtype=np.float64)
-                            for x in (cos_i, cos_o, cos_io))
-    out = np.empty((len(cos_i), 3))
-    parts = cores() if len(cos_i) >= PARALLEL_MIN else 1
-    cuts = np.linspace(0, len(cos_i), parts + 1).astype(int)
-    thread_map(lambda r: _reflectance(a, cos_i, cos_o, cos_io, r[0], r[1], out),
-               itertools.pairwise(cuts))
-    return out
 
 
 def error_sums(params: np.ndarray, samples: Samples, n: int, metric: ErrorMetric,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from reconstruct.brdf_error import ErrorMetric, lumitexel_errors, rms
+from reconstruct.brdf_error import ErrorMetric, rms
 from reconstruct.fit import fit_brdf
 from reconstruct.lafortune import Lafortune, reflectance, reflectance_jacobian
 from reconstruct.lumitexels import Samples
@@ -76,8 +76,6 @@ def test_error_splits_into_intensity_and_colour() -> None:
                                    metric.sample_errors(np.r_[grey, colour]))
     assert ErrorMetric().sample_errors(grey + colour)[0] == pytest.approx(
         ((grey + colour) ** 2).sum())
-    np.testing.assert_allclose(lumitexel_errors(np.array([1.0, 3.0, 5.0]),
-                                                np.array([0, 0, 2]), 3), [2.0, 0.0, 5.0])
 
 
 @pytest.mark.parametrize("a", [
