@@ -6,21 +6,15 @@ active-set method to its KKT conditions, so the answer is exact, not an iteratio
 approximation. Compiled (numba, releasing the GIL), a problem with B = 6 costs a few hundred
 floating-point operations, where batched numpy spent most of its time on temporaries of the
 whole batch (docs/decisions/0014-compiled-nnls.md). :func:`nnls_one` is what the projection
-kernel (:mod:`reconstruct.projection_kernel`) calls per lumitexel; :func:`nnls_normal` solves
-a batch of given normal equations, split over the cores.
+kernel (:mod:`reconstruct.projection_kernel`) calls per lumitexel.
 """
 
 from __future__ import annotations
 
-import itertools
-
 import numba
 import numpy as np
 
-from reconstruct.threads import cores, thread_map
-
 RIDGE = 1e-12  # relative to the diagonal: keeps a singular A solvable, changes no answer
-PARALLEL_MIN = 20_000  # problems below which one thread is faster
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -117,36 +111,3 @@ def nnls_one(A: np.ndarray, b: np.ndarray, tolerance: float, max_iterations: int
                     free[i] = False
                 if not free[i]:
                     t[i] = 0.0
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _nnls_range(A: np.ndarray, b: np.ndarray, tolerance: float, max_iterations: int,
-                lo: int, hi: int, out: np.ndarray) -> None:
-    size = b.shape[1]
-    t, z, y = np.empty(size), np.empty(size), np.empty(size)
-    L, free, idx = np.empty((size, size)), np.empty(size, np.bool_), np.empty(size, np.int64)
-    for p in range(lo, hi):
-        nnls_one(A[p], b[p], tolerance, max_iterations, t, free, z, L, y, idx)
-        out[p] = t
-
-
-def _ranges(n: int, parts: int) -> list[tuple[int, int]]:
-    cuts = np.linspace(0, n, parts + 1).round().astype(int)
-    return [(int(lo), int(hi)) for lo, hi in itertools.pairwise(cuts) if hi > lo]
-
-
-def nnls_normal(A: np.ndarray, b: np.ndarray, tolerance: float = 1e-10,
-                max_iterations: int | None = None) -> np.ndarray:
-    """Exact NNLS solutions (n, B) of the normal equations ``A`` (n, B, B), ``b`` (n, B).
-
-    ``tolerance`` is relative to each problem's scale (the largest of ``|b|``): a gradient
-    component below it counts as zero. Large batches are split over the cores.
-    """
-    A = np.ascontiguousarray(A, dtype=np.float64)
-    b = np.ascontiguousarray(b, dtype=np.float64)
-    n, size = b.shape
-    out = np.zeros((n, size))
-    iterations = int(max_iterations or 3 * size + 10)
-    thread_map(lambda r: _nnls_range(A, b, float(tolerance), iterations, r[0], r[1], out),
-               _ranges(n, cores() if n >= PARALLEL_MIN else 1))
-    return out

@@ -113,8 +113,8 @@ def project_rows(rows: np.ndarray, targets: np.ndarray, offsets: np.ndarray,
                  prior: float = 0.0, tolerance: float = 1e-10) -> np.ndarray:
     """The same solve as :func:`project_lumitexels` from design rows given ready: ``rows``
     (S, B, 3) and ``targets`` (S, 3) of every sample (weighted and mixed), lumitexel ``i``
-    owning samples ``offsets[i]:offsets[i + 1]``; weights (n, B). What the benchmark sets
-    against SciPy on the same rows."""
+    owning samples ``offsets[i]:offsets[i + 1]``; weights (n, B). What the benchmark and the
+    tests set against SciPy on the same rows."""
     rows = np.ascontiguousarray(rows, dtype=np.float64)
     targets = np.ascontiguousarray(targets, dtype=np.float64)
     offsets = np.ascontiguousarray(offsets, dtype=np.int64)

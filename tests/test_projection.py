@@ -9,15 +9,19 @@ from scipy.optimize import nnls
 from reconstruct.brdf_error import ErrorMetric
 from reconstruct.lafortune import reflectance
 from reconstruct.lumitexels import Samples
-from reconstruct.nnls import nnls_normal
 from reconstruct.pfa import pfa
 from reconstruct.projection import cluster_bases, project_samples
-from reconstruct.projection_kernel import project_lumitexels
+from reconstruct.projection_kernel import project_lumitexels, project_rows
 from tests.test_fit import TRUE, directions
 
 
-def _normal(M: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    return np.einsum("nrb,nrc->nbc", M, M), np.einsum("nrb,nr->nb", M, r)
+def _solve(M: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """The compiled exact NNLS of problems with rows ``M`` (n, rows, B) and targets ``r``
+    (n, rows), the rows taken three at a time as one sample's channels."""
+    n, rows, size = M.shape
+    per = rows // 3
+    return project_rows(M.reshape(n * per, 3, size).transpose(0, 2, 1), r.reshape(n * per, 3),
+                        np.arange(n + 1) * per)
 
 
 @pytest.mark.parametrize("size", [1, 3, 6])
@@ -31,7 +35,7 @@ def test_batched_nnls_matches_scipy(size: int) -> None:
     r[:50] = -np.abs(r[:50])  # nothing positive fits these: t = 0
     if size > 1:
         M[50:100, :, -1] = M[50:100, :, 0]  # duplicate columns: singular normal equations
-    t = nnls_normal(*_normal(M, r))
+    t = _solve(M, r)
     ref = np.array([nnls(M[i], r[i])[0] for i in range(n)])
     assert np.all(t >= 0) and np.all(t[:50] == 0)
 
