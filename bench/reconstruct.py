@@ -56,11 +56,17 @@ def main() -> None:
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2
     print(f"{args.capture}: T {s['T']}, V {s['V']}, L {s['L']}, {samples} samples "
           f"(R {s['R']:.1f}), C {s['C']}, B {s['B']}")
-    print("stages: " + ", ".join(f"{k} {v:.1f} s" for k, v in s["timings_s"].items())
+    print(f"1-RMS {s['one_rms']:.5f}, C-RMS {s['c_rms']:.5f}, P-RMS {s['p_rms']:.5f}, "
+          f"F-RMS {s['f_rms']:.5f} (1/sr)")
+    timings = s["timings_s"]
+    print("stages: " + ", ".join(f"{k} {v:.1f} s" for k, v in timings.items())
           + f"; total {total:.1f} s; peak memory {peak:.2f} GB")
-    scaled = total * BIRD_SAMPLES / max(samples, 1)
-    print(f"scaled to the bird by samples ({BIRD_SAMPLES / max(samples, 1):.2f}x): "
-          f"{scaled:.0f} s (goal: under 90 s on 2 cores; peak memory goal under 4 GB)")
+    # The goal's stages: resampling, fitting and clustering, projection and PFA, textures.
+    stages = sum(v for k, v in timings.items() if k != "report")
+    factor = BIRD_SAMPLES / max(samples, 1)
+    print(f"scaled to the bird by samples ({factor:.2f}x): {stages * factor:.0f} s without the "
+          f"report, {total * factor:.0f} s with it (goal: under 90 s on 2 cores; peak memory "
+          "goal under 4 GB)")
 
 
 if __name__ == "__main__":

@@ -130,6 +130,7 @@ class ClusterSettings:
     lobes: int = 1
     tau: float = 0.5
     max_rounds: int = 20
+    settled: float = 0.0
     max_iterations: int = 50
     max_samples: int = 200_000
 
@@ -183,7 +184,8 @@ def split_cluster(samples: Samples, n: int, members: np.ndarray, fit: Fit,
     for rounds in range(1, settings.max_rounds + 1):
         e = error_matrix(params, sub, n, metric)[members]
         new = (e[:, 1] < e[:, 0]).astype(np.int32)
-        if labels is not None and np.array_equal(new, labels):
+        if labels is not None and \
+                np.count_nonzero(new != labels) <= settings.settled * len(members):
             break
         labels = new
         groups = [members[labels == k] for k in (0, 1)]
@@ -242,9 +244,10 @@ def _reassign(state: ClusterState, samples: Samples, n: int, metric: ErrorMetric
     for _ in range(settings.max_rounds):
         e = error_matrix(state.params, samples, n, metric)
         new = e.argmin(axis=1).astype(np.int32)
-        changed = np.unique(np.r_[state.labels[new != state.labels], new[new != state.labels]])
-        if len(changed) == 0:
+        moved = new != state.labels
+        if np.count_nonzero(moved) <= settings.settled * n:
             return
+        changed = np.unique(np.r_[state.labels[moved], new[moved]])
         state.labels = new
 
         def refit(c: int, labels: np.ndarray = new) -> Fit | None:

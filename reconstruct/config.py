@@ -61,6 +61,11 @@ class Clustering(StrictModel):
     split_tau: float = Field(0.5, gt=0, le=10, description="split step along the eigenvector")
     max_split_iterations: int = Field(
         20, ge=1, le=1000, description="assignment and refit rounds per split")
+    settled_fraction: float = Field(
+        1e-3, ge=0, le=0.1,
+        description="assignment and refit stop once at most this fraction of the lumitexels "
+                    "changes cluster in a round (0: none may; a few on a boundary between "
+                    "two near-equal fits can swap back and forth for every round allowed)")
     refit_lumitexels: int = Field(
         20000, ge=100, le=10_000_000,
         description="before the final assignment, each cluster's BRDF is refitted to the "

@@ -131,6 +131,39 @@ def channel_model(b: np.ndarray, zz: np.ndarray, xy: np.ndarray, wc: np.ndarray,
         out[s] = r
 
 
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def basis_channel_model(blocks: np.ndarray, t: np.ndarray, zz: np.ndarray, xy: np.ndarray,
+                        wc: np.ndarray, target: np.ndarray, out: np.ndarray,
+                        jacs: tuple) -> None:
+    """One channel's weighted residuals ``sum_k t_k wc f_k - target`` (S,) of the basis
+    ``blocks`` (B, 1 + 3K) with per-sample weights ``t`` (S, B), into ``out``; block k's
+    Jacobian (S, 1 + 3K) into ``jacs[k]`` when it has rows (a tuple of B arrays). As
+    :func:`channel_model` block by block, in one pass."""
+    lobes = (blocks.shape[1] - 1) // 3
+    for s in range(zz.shape[0]):
+        w = wc[s]
+        r = -target[s]
+        for b in range(blocks.shape[0]):
+            tw = t[s, b] * w
+            jac = jacs[b]
+            with_jac = jac.shape[0] > 0
+            r += tw * (blocks[b, 0] / np.pi)
+            if with_jac:
+                jac[s, 0] = tw / np.pi
+            for k in range(lobes):
+                cxy, cz, n = blocks[b, 1 + 3 * k], blocks[b, 2 + 3 * k], blocks[b, 3 + 3 * k]
+                base = max(xy[s] * cxy + zz[s] * cz, 1e-300)
+                log_base = np.log(base)
+                lobe = np.exp(log_base * n) * tw
+                r += lobe
+                if with_jac:
+                    jac[s, 3 + 3 * k] = lobe * log_base
+                    slope = lobe * n / base
+                    jac[s, 1 + 3 * k] = slope * xy[s]
+                    jac[s, 2 + 3 * k] = slope * zz[s]
+        out[s] = r
+
+
 def sample_ranges(owner: np.ndarray) -> list[tuple[int, int]]:
     """Ranges of the samples (owners (S,) sorted) for one thread per core, cut where the
     owner changes; one range when the owners are not sorted or the samples few."""

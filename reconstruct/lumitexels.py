@@ -88,25 +88,14 @@ class Lumitexels:
         """The lumitexel (S,) of every sample."""
         return np.repeat(np.arange(len(self), dtype=np.int64), self.counts)
 
-    def sample_rows(self, selection: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Sample indices of the lumitexels ``selection`` (n,) and the position (in
-        ``selection``) of each one's lumitexel."""
-        counts = self.counts[selection]
-        owner = np.repeat(np.arange(len(selection), dtype=np.int64), counts)
-        starts = np.repeat(self.offsets[selection] - np.cumsum(counts) + counts, counts)
-        return starts + np.arange(len(owner)), owner
-
     def samples(self, selection: np.ndarray | None = None) -> Samples:
         """The samples of lumitexels ``selection`` (n,) (all if None), as float64 cosines."""
-        if selection is None:
-            rows, owner = slice(None), self.sample_owner()
-        else:
-            rows, owner = self.sample_rows(np.asarray(selection, dtype=np.int64))
-        u = self.light_dir[rows].astype(np.float64)
-        v = self.view_dir[rows].astype(np.float64)
-        return Samples(u[:, 2], v[:, 2], np.einsum("ij,ij->i", u, v),
-                       self.value[rows].astype(np.float64),
-                       self.sigma[rows].astype(np.float64), owner)
+        from reconstruct.sample_gather import gather_samples  # numba, when samples are asked
+
+        sel = np.arange(len(self)) if selection is None else np.asarray(selection,
+                                                                         dtype=np.int64)
+        return Samples(*gather_samples(self.light_dir, self.view_dir, self.value, self.sigma,
+                                       self.offsets[sel], self.counts[sel]))
 
     def save(self, path: Path) -> Path:
         """Write ``lumitexels.npz`` (arrays, plus ``meta`` as JSON) atomically."""
@@ -158,8 +147,8 @@ def tangent_frame(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return t, np.cross(normal, t)
 
 
-def to_local(vectors: np.ndarray, normal: np.ndarray) -> np.ndarray:
-    """Unit ``vectors`` (N, 3) expressed in the local frames of ``normal`` (N, 3)."""
+def local_frames(normal: np.ndarray) -> np.ndarray:
+    """The local frames (N, 3, 3) of unit normals (N, 3), rows tangent, bitangent and normal
+    (:func:`tangent_frame`): ``frames @ v`` is ``v`` in the local frame."""
     t, b = tangent_frame(normal)
-    return np.stack([np.einsum("ij,ij->i", vectors, t), np.einsum("ij,ij->i", vectors, b),
-                     np.einsum("ij,ij->i", vectors, normal)], axis=1)
+    return np.stack([t, b, normal], axis=1)

@@ -6,8 +6,8 @@ none looked): project the lumitexels onto the basis (weights ``t``), then fit ev
 but the first (the cluster's own, which lumitexels with too
 few samples fall back to) at once by Levenberg-Marquardt with the weights held, the model of
 a sample being ``sum_k t_k f_k``. One Ceres cost per colour channel carries all the
-samples, with one parameter block per basis BRDF (the error's s must be 1: the channels are
-then independent).
+samples, with one parameter block per basis BRDF it refits (the error's s must be 1: the
+channels are then independent).
 """
 
 from __future__ import annotations
@@ -21,34 +21,36 @@ from reconstruct.brdf_error import ErrorMetric
 from reconstruct.directions import direction_pairs
 from reconstruct.fit import ChannelCost, bounds, channel_indices
 from reconstruct.lafortune import reflectance
-from reconstruct.lafortune_compiled import combination
+from reconstruct.lafortune_compiled import basis_channel_model, combination
 from reconstruct.lumitexels import Samples
 from reconstruct.projection import project_samples
 
 
 class BasisChannelCost(pyceres.CostFunction):
-    """Residuals (S,) of one channel of ``sum_k t_k f_k`` against the samples, for the B
-    blocks (one per basis BRDF, that channel's rho_d, Cxy, Cz, N)."""
+    """Residuals (S,) of one channel of ``sum_k t_k f_k`` against the samples, for the
+    blocks of the basis BRDFs but the first (that channel's rho_d, Cxy, Cz, N), the first
+    held at ``fixed`` (its channel block): its share of the model is worked out once."""
 
     def __init__(self, samples: Samples, weights: np.ndarray, channel: int, lobes: int,
-                 t: np.ndarray) -> None:
+                 t: np.ndarray, fixed: np.ndarray) -> None:
         super().__init__()
         self.model = ChannelCost(samples, weights, channel, lobes)
-        self.t = t
+        self.t = np.ascontiguousarray(t[:, 1:], dtype=np.float64)
+        self.target = self.model.target - t[:, 0] * self.model.value(fixed, None)
         self.lobes = lobes
+        self._no_jac = np.empty((0, 1 + 3 * lobes))
         self.set_num_residuals(len(samples))
-        self.set_parameter_block_sizes([1 + 3 * lobes] * t.shape[1])
+        self.set_parameter_block_sizes([1 + 3 * lobes] * self.t.shape[1])
 
     @np.errstate(over="ignore", invalid="ignore")  # a trial step may overflow: rejected
     def Evaluate(self, parameters, residuals, jacobians) -> bool:  # noqa: N802 (pyceres API)
-        r = -self.model.target
-        for k, block in enumerate(parameters):
-            jac = None
-            if jacobians is not None and jacobians[k] is not None:
-                jac = jacobians[k].reshape(-1, 1 + 3 * self.lobes)
-            r = r + self.t[:, k] * self.model.value(block, jac)
-            if jac is not None:
-                jac *= self.t[:, k, None]
+        q = 1 + 3 * self.lobes
+        jacs = tuple(self._no_jac if jacobians is None or jacobians[k] is None
+                     else jacobians[k].reshape(-1, q) for k in range(len(parameters)))
+        m = self.model
+        r = np.empty(len(m.zz))
+        basis_channel_model(np.array(parameters, dtype=np.float64), self.t, m.zz, m.xy, m.wc,
+                            self.target, r, jacs)
         if not np.all(np.abs(r) < 1e100):  # inf, NaN, or a square that would overflow
             return False
         residuals[:] = r
@@ -61,6 +63,8 @@ def refine_basis(basis: np.ndarray, samples: Samples, t: np.ndarray, metric: Err
     held (``samples.owner`` indexes ``t``). The first, the cluster's own BRDF, stays: it is
     what a lumitexel with too few samples falls back to."""
     size, p = basis.shape
+    if size == 1:
+        return basis.copy()
     lobes = (p - 3) // 9
     lower, upper = bounds(lobes)
     weights = metric.weights(samples)
@@ -71,9 +75,9 @@ def refine_basis(basis: np.ndarray, samples: Samples, t: np.ndarray, metric: Err
     for c in range(3):
         index = channel_indices(lobes, c)
         channel_blocks = [out[k, index].copy() for k in range(size)]
-        problem.add_residual_block(BasisChannelCost(samples, weights, c, lobes, per_sample),
-                                   None, channel_blocks)
-        problem.set_parameter_block_constant(channel_blocks[0])
+        problem.add_residual_block(
+            BasisChannelCost(samples, weights, c, lobes, per_sample, channel_blocks[0]), None,
+            channel_blocks[1:])
         for block in channel_blocks[1:]:
             for i, j in enumerate(index):
                 if np.isfinite(lower[j]):

@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -223,6 +224,7 @@ def _project(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
              progress, chunks: ChunkMap | None) -> dict[str, Any]:
     from reconstruct.pfa import pfa, projection_error
     from reconstruct.projection import cluster_adjacency, cluster_bases, project
+    from reconstruct.threads import thread_map
 
     metric = _metric(config)
     pc = config.projection
@@ -236,6 +238,7 @@ def _project(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
     if pc.pfa and metric.intensity_weight == 1.0:
         rng = np.random.default_rng(config.seed)
         bases = initial.copy()
+        halves = []
         for j in range(len(bases)):
             members = np.nonzero((labels == j) & (lumitexels.counts >= pc.min_samples))[0]
             if len(members) < 4 * pc.basis_size:
@@ -244,7 +247,12 @@ def _project(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
             # report): with few samples per lumitexel the weights can follow noise, and a
             # basis tuned to that would generalize worse.
             members = rng.permutation(members)[: 2 * pc.pfa_lumitexels]
-            fit_on, judge = np.sort(members[::2]), np.sort(members[1::2])
+            halves.append((j, np.sort(members[::2]), np.sort(members[1::2])))
+
+        lock, done = threading.Lock(), []
+
+        def refine(half: tuple[int, np.ndarray, np.ndarray]) -> dict[str, Any]:
+            j, fit_on, judge = half
             result = pfa(initial[j], lumitexels.samples(fit_on), len(fit_on), metric,
                          max_rounds=pc.pfa_rounds, prior=pc.weight_prior)
             held = lumitexels.samples(judge)
@@ -254,13 +262,18 @@ def _project(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
                                      pc.weight_prior)
             if after < before:
                 bases[j] = result.basis
-            refined.append({"cluster": j, "lumitexels": len(fit_on), "rounds": result.rounds,
-                            "error_before": result.error_before,
-                            "error_after": result.error_after,
-                            "heldout_error_before": before, "heldout_error_after": after,
-                            "kept": bool(after < before)})
             if progress:
-                progress("pfa", j + 1, len(bases))
+                with lock:
+                    done.append(j)
+                    progress("pfa", len(done), len(halves))
+            return {"cluster": j, "lumitexels": len(fit_on), "rounds": result.rounds,
+                    "error_before": result.error_before, "error_after": result.error_after,
+                    "heldout_error_before": before, "heldout_error_after": after,
+                    "kept": bool(after < before)}
+
+        # The clusters' refinements are independent; Ceres lets go of the GIL while it
+        # solves, so they run side by side.
+        refined = thread_map(refine, halves)
         final = project(lumitexels, labels, bases, metric, pc.min_samples, pc.weight_prior,
                         progress, chunks)
     elif pc.pfa:
@@ -397,6 +410,7 @@ def _cluster(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
     settings = ClusterSettings(clusters=2 * config.clustering.materials - 1,
                                lobes=config.fitting.lobes, tau=config.clustering.split_tau,
                                max_rounds=config.clustering.max_split_iterations,
+                               settled=config.clustering.settled_fraction,
                                max_iterations=config.fitting.max_iterations,
                                max_samples=config.fitting.max_samples)
     state = cluster(lumitexels, subset, metric, settings, progress)

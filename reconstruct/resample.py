@@ -24,11 +24,11 @@ from reconstruct.chunk_map import ChunkMap, InProcess, split
 from reconstruct.config import Lumitexels as LumitexelConfig
 from reconstruct.gbuffer import SampleRays, WorldMesh, render_gbuffer
 from reconstruct.inputs import ImageInput, Inputs
-from reconstruct.lumitexels import Lumitexels, to_local
+from reconstruct.lumitexels import Lumitexels, local_frames
 from reconstruct.rasterize import Part, Rasterizer
 from reconstruct.shadow import ShadowMap
-from reconstruct.threads import thread_map
-from rig.exr import read_exr
+from reconstruct.threads import cores, thread_map
+from rig.exr import read_exr_rows
 
 log = logging.getLogger("lumirig.reconstruct")
 CHUNK = 1 << 20
@@ -187,16 +187,18 @@ def view_sight(camera: Camera, cam_from_object: np.ndarray, depth: np.ndarray,
 
 def image_samples(
     scene: ObjectScene, sight: ViewSight, image: ImageInput, position: np.ndarray,
-    normal: np.ndarray, config: LumitexelConfig, shadow_px: int,
+    frames: np.ndarray, config: LumitexelConfig, shadow_px: int,
 ) -> dict[str, np.ndarray]:
-    """The samples of one HDR image for lumitexels at ``position`` (L, 3) with ``normal``,
-    of those its view sees (``sight``).
+    """The samples of one HDR image for lumitexels at ``position`` (L, 3) with local
+    ``frames`` (L, 3, 3) (rows: tangent, bitangent, normal; :func:`local_frames`), of those
+    its view sees (``sight``).
 
     Returns ``lumitexel`` (n,) indices, ``light_dir`` and ``view_dir`` (n, 3) local, ``value``
     and ``sigma`` (n, 3) in 1/sr.
     """
     cos_limit = np.cos(np.radians(config.grazing_limit_deg))
     idx = sight.index
+    normal = frames[:, 2]
     to_light = image.light_object_m - position[idx]
     dist = np.linalg.norm(to_light, axis=1)
     to_light /= dist[:, None]
@@ -208,8 +210,12 @@ def image_samples(
     lit = np.zeros(len(idx), dtype=bool)
     lit[near] = shadow.visibility(position[idx[near]], normal[idx[near]]) >= LIT
     keep = np.nonzero(lit)[0]
+    if not len(keep):
+        return _empty()
     x0, y0, w = sight.x0[keep], sight.y0[keep], sight.w[keep]
-    channels, meta = read_exr(image.path)
+    top = int(y0.min())
+    channels, meta = read_exr_rows(image.path, ["RGB", "saturated", "sigma"], top,
+                                   int(y0.max()) + 1, cores())
     rgb, saturated, sigma = channels["RGB"], channels["saturated"], channels["sigma"]
     value = np.zeros((len(keep), 3))
     bad = np.zeros(len(keep), dtype=bool)
@@ -219,19 +225,21 @@ def image_samples(
     rows = np.arange(len(keep))
     for k, (dx, dy) in enumerate(_OFFSETS):
         x, y = x0 + dx, y0 + dy
-        value += w[:, k, None] * rgb[y, x]
-        bad |= (saturated[y, x] > 0) | (sigma[y, x] < 0)
+        r = y - top
+        value += w[:, k, None] * rgb[r, x]
+        bad |= (saturated[r, x] > 0) | (sigma[r, x] < 0)
         channel = cfa[y % 2, x % 2]
-        sig[rows, channel] += sigma[y, x]
+        sig[rows, channel] += sigma[r, x]
         hits[rows, channel] += 1
     good = ~bad & (hits > 0).all(axis=1)
     keep = keep[good]
     lumitexel = idx[keep]
     factor = dist[keep, None] ** 2 / image.scale
+    frame = frames[lumitexel]
     return {
         "lumitexel": lumitexel,
-        "light_dir": to_local(to_light[keep], normal[lumitexel]).astype(np.float32),
-        "view_dir": to_local(sight.to_eye[keep], normal[lumitexel]).astype(np.float32),
+        "light_dir": np.einsum("nij,nj->ni", frame, to_light[keep]).astype(np.float32),
+        "view_dir": np.einsum("nij,nj->ni", frame, sight.to_eye[keep]).astype(np.float32),
         "value": (value[good] * factor).astype(np.float32),
         "sigma": (sig[good] / np.maximum(hits[good], 1) * factor).astype(np.float32),
     }
@@ -300,32 +308,34 @@ def _visibility(shared: tuple[SceneSource, Camera, list[np.ndarray]],
     """The pixel-centre G-buffers of ``views`` (one piece of the visibility step)."""
     source, camera, poses = shared
     scene, rays = source.scene(), source.rays(camera)
-    return [view_hits(scene, rays, poses[v]) for v in views]
+    # Rendering takes turns on the one GL context; the exact ray casts run side by side.
+    return thread_map(lambda v: view_hits(scene, rays, poses[v]), views)
 
 
 def _sampling(shared: tuple[SceneSource, Camera, np.ndarray, np.ndarray, LumitexelConfig],
               images: list[tuple[int, ImageInput, np.ndarray, np.ndarray]],
               ) -> list[tuple[int, dict[str, np.ndarray]]]:
     """The samples of ``images`` (index, image, cam_from_object, depth of its view): one
-    piece of the sampling step. What a view sees is worked out once for its images, which
-    then run on one thread per core (reading an EXR and most of numpy release the GIL)."""
+    piece of the sampling step. What a view sees is worked out once for its images; the
+    views run on one thread per core (reading an EXR and most of numpy release the GIL)."""
     source, camera, position, normal, config = shared
     scene = source.scene()
-    out = []
-    for _, group in itertools.groupby(images, key=lambda item: item[1].view):
-        group = list(group)
+    frames = local_frames(normal)
+
+    def one_view(group: list[tuple[int, ImageInput, np.ndarray, np.ndarray]],
+                 ) -> list[tuple[int, dict[str, np.ndarray]]]:
         _, _, pose, depth = group[0]
         sight = view_sight(camera, pose, depth, position, normal, config)
-
-        def one(item: tuple[int, ImageInput, np.ndarray, np.ndarray],
-                sight: ViewSight = sight) -> tuple[int, dict[str, np.ndarray]]:
-            got = image_samples(scene, sight, item[1], position, normal, config,
+        out = []
+        for i, image, _, _ in group:
+            got = image_samples(scene, sight, image, position, frames, config,
                                 config.shadow_map_px)
-            got["view"] = np.full(len(got["lumitexel"]), item[0], dtype=np.int16)
-            return item[0], got
+            got["view"] = np.full(len(got["lumitexel"]), i, dtype=np.int16)
+            out.append((i, got))
+        return out
 
-        out.extend(thread_map(one, group))
-    return out
+    views = [list(g) for _, g in itertools.groupby(images, key=lambda item: item[1].view)]
+    return [p for part in thread_map(one_view, views) for p in part]
 
 
 def resample(mesh: trimesh.Trimesh, inputs: Inputs, config: LumitexelConfig,

@@ -48,3 +48,46 @@ def read_exr(path: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         meta = f.header().get(METADATA_KEY)
         channels = {name: np.array(ch.pixels) for name, ch in f.channels().items()}
     return channels, json.loads(meta) if isinstance(meta, str) else {}
+
+
+def read_exr_rows(path: Path, names: list[str], first: int, last: int,
+                  threads: int = 1) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """Channels ``names`` of the rows ``first`` to ``last`` (inclusive, image rows counted
+    from the data window's top) as (last - first + 1, W) float32 arrays ("RGB" reads R, G, B
+    as one (rows, W, 3) array), and the lumirig metadata.
+
+    Only the compressed blocks holding those rows are read and decoded, ``threads`` at a
+    time (OpenEXR's process-wide pool): what a reconstruction needs of an image is the few
+    hundred rows around the object, in five of its six channels.
+    """
+    import Imath
+    import OpenEXR
+
+    path = Path(path)
+    if not path.is_file():
+        raise LumirigError(f"{path}: no such EXR file")
+    if OpenEXR.global_thread_count() != threads:
+        OpenEXR.set_global_thread_count(threads)
+    wanted = [c for n in names for c in (("R", "G", "B") if n == "RGB" else (n,))]
+    f = OpenEXR.InputFile(str(path))
+    try:
+        header = f.header()
+        missing = sorted(set(wanted) - set(header["channels"]))
+        if missing:
+            raise LumirigError(f"{path}: no channel {', '.join(missing)} (the file has "
+                               f"{', '.join(sorted(header['channels']))})")
+        box = header["dataWindow"]
+        width, height = box.max.x - box.min.x + 1, box.max.y - box.min.y + 1
+        if not 0 <= first <= last < height:
+            raise LumirigError(f"{path}: rows {first} to {last} asked for, the image has rows "
+                               f"0 to {height - 1}")
+        data = f.channels(wanted, Imath.PixelType(Imath.PixelType.FLOAT),
+                          box.min.y + first, box.min.y + last)
+        meta = header.get(METADATA_KEY)
+    finally:
+        f.close()
+    planes = {c: np.frombuffer(d, dtype=np.float32).reshape(last - first + 1, width)
+              for c, d in zip(wanted, data, strict=True)}
+    out = {n: np.stack([planes[c] for c in "RGB"], axis=-1) if n == "RGB" else planes[n]
+           for n in names}
+    return out, json.loads(meta) if isinstance(meta, bytes) else {}

@@ -7,9 +7,10 @@ import pytest
 from scipy.optimize import nnls
 
 from reconstruct.brdf_error import ErrorMetric
+from reconstruct.fit import channel_indices
 from reconstruct.lafortune import reflectance
 from reconstruct.lumitexels import Samples
-from reconstruct.pfa import pfa
+from reconstruct.pfa import BasisChannelCost, pfa
 from reconstruct.projection import cluster_bases, project_samples
 from reconstruct.projection_kernel import project_lumitexels, project_rows
 from tests.test_fit import TRUE, directions
@@ -106,6 +107,33 @@ def test_projection_recovers_the_weights_of_exact_combinations() -> None:
     np.testing.assert_allclose(np.einsum("bsc,sb->sc", model, t[s.owner]), value, rtol=2e-5,
                                atol=1e-9)
     assert np.all(t >= 0)
+
+
+def test_the_basis_cost_is_the_weighted_combination_and_its_derivative() -> None:
+    basis = cluster_bases(TRUE[None], 4)[0]
+    s = _lumitexel_samples(300, 10, 6)
+    rng = np.random.default_rng(7)
+    t = rng.uniform(0, 1, (len(s), 4))
+    weights = rng.uniform(1, 50, (len(s), 3))
+    channel, index = 2, channel_indices(1, 2)
+    blocks = [basis[k, index].copy() for k in range(4)]
+    cost = BasisChannelCost(s, weights, channel, 1, t, blocks[0])
+    r = np.empty(len(s))
+    jacs = [np.empty(len(s) * 4) for _ in range(3)]
+    assert cost.Evaluate(blocks[1:], r, jacs)
+    model = np.stack([reflectance(a, s.cos_i, s.cos_o, s.cos_io)[:, channel] for a in basis])
+    want = weights[:, channel] * (np.einsum("bs,sb->s", model, t) - s.value[:, channel])
+    np.testing.assert_allclose(r, want, rtol=1e-10, atol=1e-12 * np.abs(want).max())
+    for k in range(3):  # central differences of every free block's parameters
+        for i, h in enumerate((1e-6, 1e-6, 1e-6, 1e-4)):
+            up, down = [b.copy() for b in blocks[1:]], [b.copy() for b in blocks[1:]]
+            up[k][i] += h
+            down[k][i] -= h
+            ru, rd = np.empty(len(s)), np.empty(len(s))
+            cost.Evaluate(up, ru, None)
+            cost.Evaluate(down, rd, None)
+            np.testing.assert_allclose(jacs[k].reshape(-1, 4)[:, i], (ru - rd) / (2 * h),
+                                       rtol=1e-5, atol=1e-7 * np.abs(ru - rd).max() / h)
 
 
 def test_pfa_lowers_the_error_of_a_misplaced_basis() -> None:

@@ -1,0 +1,42 @@
+"""EXR files: a window of rows reads back exactly what the whole file holds there."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rig.errors import LumirigError
+from rig.exr import read_exr, read_exr_rows, write_exr
+
+
+@pytest.fixture
+def exr(tmp_path):
+    rng = np.random.default_rng(3)
+    channels = {"RGB": rng.random((70, 90, 3)), "sigma": rng.random((70, 90)),
+                "saturated": (rng.random((70, 90)) > 0.9).astype(np.float32)}
+    path = tmp_path / "a.exr"
+    write_exr(path, channels, {"cfa_2x2": [[0, 1], [1, 2]]})
+    return path
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_a_window_of_rows_matches_the_whole_image(exr, threads: int) -> None:
+    whole, meta = read_exr(exr)
+    # 17 to 40 straddles ZIP's 16-row blocks on both sides.
+    rows, meta_rows = read_exr_rows(exr, ["RGB", "sigma"], 17, 40, threads)
+    assert meta_rows == meta == {"cfa_2x2": [[0, 1], [1, 2]]}
+    assert set(rows) == {"RGB", "sigma"}
+    assert rows["RGB"].shape == (24, 90, 3) and rows["RGB"].dtype == np.float32
+    np.testing.assert_array_equal(rows["RGB"], whole["RGB"][17:41])
+    np.testing.assert_array_equal(rows["sigma"], whole["sigma"][17:41])
+    last, _ = read_exr_rows(exr, ["saturated"], 69, 69)
+    np.testing.assert_array_equal(last["saturated"], whole["saturated"][69:70])
+
+
+def test_a_missing_channel_or_row_is_named(exr, tmp_path) -> None:
+    with pytest.raises(LumirigError, match=r"a\.exr: no channel depth \(the file has B, G, R"):
+        read_exr_rows(exr, ["RGB", "depth"], 0, 3)
+    with pytest.raises(LumirigError, match="rows 60 to 70 asked for, the image has rows 0 to 69"):
+        read_exr_rows(exr, ["sigma"], 60, 70)
+    with pytest.raises(LumirigError, match="no such EXR file"):
+        read_exr_rows(tmp_path / "b.exr", ["sigma"], 0, 1)
