@@ -16,6 +16,7 @@ import logging
 import threading
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 import trimesh
 
@@ -139,7 +140,6 @@ def _footprint(uv: np.ndarray, width: int, height: int):
     return x0, y0, w, inside
 
 
-_OFFSETS = ((0, 0), (1, 0), (0, 1), (1, 1))
 _RING = [(dx, dy) for dy in (-1, 0, 1, 2) for dx in (-1, 0, 1, 2)]
 
 
@@ -216,22 +216,9 @@ def image_samples(
     top = int(y0.min())
     channels, meta = read_exr_rows(image.path, ["RGB", "saturated", "sigma"], top,
                                    int(y0.max()) + 1, cores())
-    rgb, saturated, sigma = channels["RGB"], channels["saturated"], channels["sigma"]
-    value = np.zeros((len(keep), 3))
-    bad = np.zeros(len(keep), dtype=bool)
-    sig = np.zeros((len(keep), 3))
-    hits = np.zeros((len(keep), 3))
-    cfa = np.asarray(meta.get("cfa_2x2", [[0, 1], [1, 2]]))
-    rows = np.arange(len(keep))
-    for k, (dx, dy) in enumerate(_OFFSETS):
-        x, y = x0 + dx, y0 + dy
-        r = y - top
-        value += w[:, k, None] * rgb[r, x]
-        bad |= (saturated[r, x] > 0) | (sigma[r, x] < 0)
-        channel = cfa[y % 2, x % 2]
-        sig[rows, channel] += sigma[r, x]
-        hits[rows, channel] += 1
-    good = ~bad & (hits > 0).all(axis=1)
+    value, sig, good = _footprint_values(
+        x0, y0 - top, w, np.asarray(meta.get("cfa_2x2", [[0, 1], [1, 2]]), dtype=np.int64),
+        top % 2, channels["RGB"], channels["saturated"], channels["sigma"])
     keep = keep[good]
     lumitexel = idx[keep]
     factor = dist[keep, None] ** 2 / image.scale
@@ -241,8 +228,51 @@ def image_samples(
         "light_dir": np.einsum("nij,nj->ni", frame, to_light[keep]).astype(np.float32),
         "view_dir": np.einsum("nij,nj->ni", frame, sight.to_eye[keep]).astype(np.float32),
         "value": (value[good] * factor).astype(np.float32),
-        "sigma": (sig[good] / np.maximum(hits[good], 1) * factor).astype(np.float32),
+        "sigma": (sig[good] * factor).astype(np.float32),
     }
+
+
+def _footprint_values(x0: np.ndarray, r0: np.ndarray, w: np.ndarray, cfa: np.ndarray,
+                      parity: int, rgb: np.ndarray, saturated: np.ndarray,
+                      sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The bilinear value (n, 3) of each footprint (top-left pixel ``x0`` and row ``r0`` in
+    the rows read, weights ``w`` (n, 4)), its sigma per channel (n, 3): the mean of the
+    footprint's photosites of that colour (``cfa`` 2x2 at image rows of the rows' first
+    ``parity``), and whether it is good: no pixel saturated or with an unknown sigma, every
+    colour measured."""
+    n = len(x0)
+    value, sig, good = np.empty((n, 3)), np.empty((n, 3)), np.empty(n, dtype=np.bool_)
+    _footprints(x0.astype(np.int64), r0.astype(np.int64), np.ascontiguousarray(w), cfa,
+                parity, rgb, saturated, sigma, value, sig, good)
+    return value, sig, good
+
+
+@numba.njit(cache=True, nogil=True)
+def _footprints(x0, r0, w, cfa, parity, rgb, saturated, sigma, value, sig, good) -> None:
+    for s in range(x0.shape[0]):
+        for c in range(3):
+            value[s, c] = 0.0
+            sig[s, c] = 0.0
+        h0 = h1 = h2 = 0
+        bad = False
+        for k in range(4):
+            x, r = x0[s] + k % 2, r0[s] + k // 2
+            for c in range(3):
+                value[s, c] += w[s, k] * rgb[r, x, c]
+            bad |= saturated[r, x] > 0 or sigma[r, x] < 0
+            c = cfa[(r + parity) % 2, x % 2]
+            sig[s, c] += sigma[r, x]
+            if c == 0:
+                h0 += 1
+            elif c == 1:
+                h1 += 1
+            else:
+                h2 += 1
+        sig[s, 0] /= max(h0, 1)
+        sig[s, 1] /= max(h1, 1)
+        sig[s, 2] /= max(h2, 1)
+        bad |= h0 == 0 or h1 == 0 or h2 == 0
+        good[s] = not bad
 
 
 def _empty() -> dict[str, np.ndarray]:
@@ -316,26 +346,32 @@ def _sampling(shared: tuple[SceneSource, Camera, np.ndarray, np.ndarray, Lumitex
               images: list[tuple[int, ImageInput, np.ndarray, np.ndarray]],
               ) -> list[tuple[int, dict[str, np.ndarray]]]:
     """The samples of ``images`` (index, image, cam_from_object, depth of its view): one
-    piece of the sampling step. What a view sees is worked out once for its images; the
-    views run on one thread per core (reading an EXR and most of numpy release the GIL)."""
+    piece of the sampling step. What a view sees is worked out once for its images; views,
+    then images, run on one thread per core (reading an EXR and most of numpy release the
+    GIL)."""
     source, camera, position, normal, config = shared
     scene = source.scene()
     frames = local_frames(normal)
-
-    def one_view(group: list[tuple[int, ImageInput, np.ndarray, np.ndarray]],
-                 ) -> list[tuple[int, dict[str, np.ndarray]]]:
-        _, _, pose, depth = group[0]
-        sight = view_sight(camera, pose, depth, position, normal, config)
-        out = []
-        for i, image, _, _ in group:
-            got = image_samples(scene, sight, image, position, frames, config,
-                                config.shadow_map_px)
-            got["view"] = np.full(len(got["lumitexel"]), i, dtype=np.int16)
-            out.append((i, got))
-        return out
-
     views = [list(g) for _, g in itertools.groupby(images, key=lambda item: item[1].view)]
-    return [p for part in thread_map(one_view, views) for p in part]
+    sights = thread_map(lambda group: view_sight(camera, group[0][2], group[0][3], position,
+                                                 normal, config), views)
+
+    def one(item: tuple[int, ImageInput, ViewSight]) -> tuple[int, dict[str, np.ndarray]]:
+        i, image, sight = item
+        got = image_samples(scene, sight, image, position, frames, config,
+                            config.shadow_map_px)
+        got["view"] = np.full(len(got["lumitexel"]), i, dtype=np.int16)
+        return i, got
+
+    return thread_map(one, [(i, image, sight) for group, sight in zip(views, sights,
+                                                                      strict=True)
+                            for i, image, _, _ in group])
+
+
+def _pieces(count: int, run: ChunkMap) -> list[range]:
+    """``count`` views cut into the runner's pieces; in this process, as many views per
+    piece as there are cores, for its threads to share."""
+    return split(count, run.pieces or -(-count // cores()))
 
 
 def resample(mesh: trimesh.Trimesh, inputs: Inputs, config: LumitexelConfig,
@@ -352,7 +388,7 @@ def resample(mesh: trimesh.Trimesh, inputs: Inputs, config: LumitexelConfig,
     source = SceneSource.of(mesh, inputs.occluders)
     scene = source.scene()
     poses = [pose for _, pose in inputs.views]
-    pieces = split(len(poses), run.pieces)
+    pieces = _pieces(len(poses), run)
     hits = [h for part in run(_visibility, (source, inputs.camera, poses), pieces, len(pieces),
                               lambda d, n: tick("visibility", d, n)) for h in part]
     cos_limit = np.cos(np.radians(config.grazing_limit_deg))
@@ -363,7 +399,7 @@ def resample(mesh: trimesh.Trimesh, inputs: Inputs, config: LumitexelConfig,
     # A piece takes whole views: what a view sees is worked out once for all its images.
     by_view = [list(g) for _, g in itertools.groupby(range(len(inputs.images)),
                                                       key=lambda i: inputs.images[i].view)]
-    groups = [[i for v in part for i in by_view[v]] for part in split(len(by_view), run.pieces)]
+    groups = [[i for v in part for i in by_view[v]] for part in _pieces(len(by_view), run)]
     depths = [h.depth for h in hits]
     del hits  # sampling needs the views' depth images only
     work = ([(i, inputs.images[i], poses[inputs.images[i].view],

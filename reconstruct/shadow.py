@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
-from reconstruct.camera import look_at, transform
+from reconstruct.camera import look_at
 from reconstruct.rasterize import Rasterizer
 
 
@@ -54,23 +55,47 @@ class ShadowMap:
         The depth bias grows with the slope of the surface as seen from the light, so lit
         surfaces do not shadow themselves. Points outside the map's cone count as lit.
         """
-        p = transform(self.light_from_world, points)
-        z = p[:, 2]
-        u = self.K[0, 0] * p[:, 0] / z + self.K[0, 2]
-        v = self.K[1, 1] * p[:, 1] / z + self.K[1, 2]
-        to_light = -p / np.linalg.norm(p, axis=1, keepdims=True)
-        n_light = normals @ self.light_from_world[:3, :3].T
-        cos = np.clip(np.abs(np.einsum("ij,ij->i", to_light, n_light)), 0.05, 1.0)
-        bias = self.bias_m + 2.0 * z * self.texel_rad * np.sqrt(1 - cos**2) / cos
-        size = self.depth.shape[0]
-        u0, v0 = np.floor(u).astype(np.int64), np.floor(v).astype(np.int64)
-        fu, fv = u - u0, v - v0
-        outside = (u < 0) | (v < 0) | (u > size - 1) | (v > size - 1) | (z <= 0)
-        lit = np.zeros(len(points))
-        for du, dv, w in ((0, 0, (1 - fu) * (1 - fv)), (1, 0, fu * (1 - fv)),
-                          (0, 1, (1 - fu) * fv), (1, 1, fu * fv)):
-            uu, vv = np.clip(u0 + du, 0, size - 1), np.clip(v0 + dv, 0, size - 1)
-            d = self.depth[vv, uu]
-            lit += w * ((d == 0) | (z <= d + bias))
-        lit[outside] = 1.0  # beyond the map's cone: nothing in the covered sphere occludes
+        points = np.ascontiguousarray(points, dtype=np.float64)
+        normals = np.ascontiguousarray(normals, dtype=np.float64)
+        lit = np.empty(len(points))
+        _visibility(np.ascontiguousarray(self.depth, dtype=np.float32), self.K,
+                    np.ascontiguousarray(self.light_from_world, dtype=np.float64),
+                    float(self.texel_rad), float(self.bias_m), points, normals, lit)
         return lit
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _visibility(depth: np.ndarray, K: np.ndarray, pose: np.ndarray, texel_rad: float,
+                bias_m: float, points: np.ndarray, normals: np.ndarray,
+                lit: np.ndarray) -> None:
+    size = depth.shape[0]
+    for s in range(points.shape[0]):
+        x, y, w = points[s, 0], points[s, 1], points[s, 2]
+        px = pose[0, 0] * x + pose[0, 1] * y + pose[0, 2] * w + pose[0, 3]
+        py = pose[1, 0] * x + pose[1, 1] * y + pose[1, 2] * w + pose[1, 3]
+        z = pose[2, 0] * x + pose[2, 1] * y + pose[2, 2] * w + pose[2, 3]
+        x, y, w = normals[s, 0], normals[s, 1], normals[s, 2]
+        mx = pose[0, 0] * x + pose[0, 1] * y + pose[0, 2] * w
+        my = pose[1, 0] * x + pose[1, 1] * y + pose[1, 2] * w
+        mz = pose[2, 0] * x + pose[2, 1] * y + pose[2, 2] * w
+        if not z > 0:
+            lit[s] = 1.0  # behind the light: beyond the map's cone
+            continue
+        u = K[0, 0] * px / z + K[0, 2]
+        v = K[1, 1] * py / z + K[1, 2]
+        if u < 0 or v < 0 or u > size - 1 or v > size - 1:
+            lit[s] = 1.0  # beyond the map's cone: nothing in the covered sphere occludes
+            continue
+        cos = abs(px * mx + py * my + z * mz) / np.sqrt(px * px + py * py + z * z)
+        cos = min(max(cos, 0.05), 1.0)
+        bias = bias_m + 2.0 * z * texel_rad * np.sqrt(1 - cos * cos) / cos
+        u0, v0 = int(np.floor(u)), int(np.floor(v))
+        fu, fv = u - u0, v - v0
+        total = 0.0
+        for du in range(2):
+            for dv in range(2):
+                uu, vv = min(u0 + du, size - 1), min(v0 + dv, size - 1)
+                d = depth[vv, uu]
+                if d == 0 or z <= d + bias:
+                    total += (fu if du else 1 - fu) * (fv if dv else 1 - fv)
+        lit[s] = total
