@@ -31,6 +31,7 @@ from reconstruct.cluster import (
     rms_under,
 )
 from reconstruct.config import ReconstructConfig
+from reconstruct.heap import release_free_memory
 from reconstruct.inputs import load_inputs
 from reconstruct.lafortune import Lafortune
 from reconstruct.lumitexels import Lumitexels, save_npz
@@ -152,6 +153,8 @@ def run(config: ReconstructConfig, capture_dir: Path, mesh_path: Path, out: Path
             (out / HELDOUT).unlink()  # ours, and stale: this run holds nothing out
         lumitexels.meta.update(extra)
         lumitexels.save(lt_path)
+        del heldout  # saved; the held-out figures read it back
+        release_free_memory()
         timings["resampling"] = time.perf_counter() - t0
         redone.append("resampling")
     if len(lumitexels) == 0 or lumitexels.n_samples == 0:

@@ -24,6 +24,7 @@ from reconstruct.camera import Camera, transform
 from reconstruct.chunk_map import ChunkMap, InProcess, split
 from reconstruct.config import Lumitexels as LumitexelConfig
 from reconstruct.gbuffer import SampleRays, WorldMesh, render_gbuffer
+from reconstruct.heap import release_free_memory
 from reconstruct.inputs import ImageInput, Inputs
 from reconstruct.lumitexels import Lumitexels, local_frames
 from reconstruct.rasterize import Part, Rasterizer
@@ -408,6 +409,7 @@ def resample(mesh: trimesh.Trimesh, inputs: Inputs, config: LumitexelConfig,
                                    work, len(groups), lambda d, n: tick("samples", d, n))
                  for p in part)
     parts = [found[i] for i in range(len(inputs.images))]
+    release_free_memory()  # what the sampling threads freed, before the gather's copies
     meta = {
         "views": [name for name, _ in inputs.views],
         "hdr_views": [str(image.path.name) for image in inputs.images],
