@@ -62,7 +62,7 @@ def nnls_ratio(n: int = 400_000, reference: int = 20_000) -> None:
     project_lumitexels(basis[None], np.zeros(100, dtype=np.int64),
                        s.take(owner < 100), metric)  # compiled (or loaded) here
     t0 = time.perf_counter()
-    t = project_lumitexels(basis[None], np.zeros(n, dtype=np.int64), s, metric)
+    t = project_lumitexels(basis[None], np.zeros(n, dtype=np.int64), s, metric)[0]
     ours = (time.perf_counter() - t0) / n
     weighted = design * metric.weights(s)[:, :, None]
     targets = value * metric.weights(s)

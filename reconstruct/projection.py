@@ -26,7 +26,6 @@ from reconstruct.chunk_map import ChunkMap, InProcess
 from reconstruct.cluster import sample_chunks
 from reconstruct.directions import direction_pairs
 from reconstruct.lafortune import reflectance
-from reconstruct.lafortune_compiled import combination
 from reconstruct.lumitexels import Lumitexels, Samples
 from reconstruct.projection_kernel import project_lumitexels
 
@@ -102,7 +101,7 @@ def project_samples(basis: np.ndarray, s: Samples, n: int, metric: ErrorMetric,
     (B, P), weighted and mixed as in fitting; ``prior`` > 0 adds ``prior * mean(diag A)
     |t - (1, 0, ...)|^2`` per lumitexel, a pull towards the plain cluster BRDF that holds
     the weights no sample determines."""
-    return project_lumitexels(basis[None], np.zeros(n, dtype=np.int64), s, metric, prior)
+    return project_lumitexels(basis[None], np.zeros(n, dtype=np.int64), s, metric, prior)[0]
 
 
 def project(lumitexels: Lumitexels, labels: np.ndarray, bases: np.ndarray,
@@ -135,7 +134,4 @@ def _project_piece(shared: tuple[np.ndarray, ErrorMetric, float],
     each keeps the plain cluster BRDF (n,)), and the chunk's error sums (3,)."""
     bases, metric, prior = shared
     s, label, fixed = item
-    weights = project_lumitexels(bases, np.where(fixed, -1, label), s, metric, prior)
-    weights[fixed, 0] = 1.0
-    _, sums = combination(bases, weights, label, s, metric)
-    return weights, sums
+    return project_lumitexels(bases, label, s, metric, prior, fixed=fixed)

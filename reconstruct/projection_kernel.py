@@ -11,7 +11,7 @@ import numba
 import numpy as np
 
 from reconstruct.brdf_error import ErrorMetric
-from reconstruct.lafortune_compiled import channel_value, sample_weight
+from reconstruct.lafortune_compiled import channel_value, mixed_error, sample_weight
 from reconstruct.lumitexels import Samples
 from reconstruct.nnls import nnls_one
 from reconstruct.threads import cores, thread_map
@@ -50,30 +50,39 @@ def _solve(A: np.ndarray, b: np.ndarray, prior: float, tolerance: float, max_ite
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _project_range(bases: np.ndarray, label: np.ndarray, offsets: np.ndarray,
-                   cos_i: np.ndarray, cos_o: np.ndarray, cos_io: np.ndarray,
-                   value: np.ndarray, sigma: np.ndarray, floor: float, mix: float,
-                   prior: float, tolerance: float, max_iterations: int, lo: int, hi: int,
-                   out: np.ndarray) -> None:
+def _project_range(bases: np.ndarray, label: np.ndarray, fixed: np.ndarray,
+                   offsets: np.ndarray, cos_i: np.ndarray, cos_o: np.ndarray,
+                   cos_io: np.ndarray, value: np.ndarray, sigma: np.ndarray, floor: float,
+                   intensity_weight: float, prior: float, tolerance: float,
+                   max_iterations: int, lo: int, hi: int, out: np.ndarray,
+                   sums: np.ndarray) -> None:
     size = bases.shape[1]
+    mix = np.sqrt(intensity_weight) - 1.0
     A, b = np.empty((size, size)), np.empty(size)
     row, target = np.empty((size, 3)), np.empty(3)
     t, z, y = np.empty(size), np.empty(size), np.empty(size)
     L, free, idx = np.empty((size, size)), np.empty(size, np.bool_), np.empty(size, np.int64)
+    longest = 0
+    for p in range(lo, hi):
+        longest = max(longest, offsets[p + 1] - offsets[p])
+    plain = np.empty((longest, size, 3))  # f_r cos(theta_i) of each basis BRDF, 1/sr
     for p in range(lo, hi):
         j = label[p]
         if j < 0:
             continue
         A[:, :] = 0.0
         b[:] = 0.0
-        for s in range(offsets[p], offsets[p + 1]):
+        first = offsets[p]
+        for s in range(first, offsets[p + 1]):
             zz = cos_i[s] * cos_o[s]
             xy = cos_io[s] - zz
             for c in range(3):
                 w = sample_weight(sigma[s, c], value[s, c], floor)
                 target[c] = value[s, c] * w
                 for k in range(size):
-                    row[k, c] = channel_value(bases[j, k], c, zz, xy) * cos_i[s] * w
+                    f = channel_value(bases[j, k], c, zz, xy) * cos_i[s]
+                    plain[s - first, k, c] = f
+                    row[k, c] = f * w
             if mix != 0.0:  # intensity weight s != 1 (ErrorMetric.mix)
                 grey = mix * (target[0] + target[1] + target[2]) / 3.0
                 for c in range(3):
@@ -83,8 +92,22 @@ def _project_range(bases: np.ndarray, label: np.ndarray, offsets: np.ndarray,
                     for c in range(3):
                         row[k, c] += grey
             _add_rows(row, target, A, b)
-        _solve(A, b, prior, tolerance, max_iterations, t, free, z, L, y, idx)
+        if fixed[p]:
+            t[:] = 0.0
+            t[0] = 1.0
+        else:
+            _solve(A, b, prior, tolerance, max_iterations, t, free, z, L, y, idx)
         out[p] = t
+        for s in range(first, offsets[p + 1]):
+            d0 = d1 = d2 = 0.0
+            for k in range(size):
+                d0 += t[k] * plain[s - first, k, 0]
+                d1 += t[k] * plain[s - first, k, 1]
+                d2 += t[k] * plain[s - first, k, 2]
+            v0, v1, v2 = value[s, 0], value[s, 1], value[s, 2]
+            sums[0] += mixed_error(d0 - v0, d1 - v1, d2 - v2, intensity_weight)
+            sums[1] += v0 * v0 + v1 * v1 + v2 * v2
+            sums[2] += 3.0
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -126,23 +149,32 @@ def project_rows(rows: np.ndarray, targets: np.ndarray, offsets: np.ndarray,
 
 
 def project_lumitexels(bases: np.ndarray, label: np.ndarray, samples: Samples,
-                       metric: ErrorMetric, prior: float = 0.0,
-                       tolerance: float = 1e-10) -> np.ndarray:
+                       metric: ErrorMetric, prior: float = 0.0, tolerance: float = 1e-10,
+                       fixed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """NNLS weights (n, B) of ``n`` lumitexels (``label`` (n,): the cluster whose basis in
     ``bases`` (C, B, P) each is projected onto, -1: none, weights 0) from their ``samples``
     (``owner`` in ``range(n)``), weighted and mixed as in fitting; ``prior`` > 0 adds
-    ``prior * mean(diag A) |t - (1, 0, ...)|^2`` to each lumitexel's least squares."""
+    ``prior * mean(diag A) |t - (1, 0, ...)|^2`` to each lumitexel's least squares; those
+    ``fixed`` (n,) keep the plain cluster BRDF (weights 1, 0, ...). Also the summed plain
+    error ``s I + D``, squared value and sample components (3,) of the labelled lumitexels'
+    samples under their weights (as :func:`reconstruct.lafortune_compiled.combination`)."""
     bases = np.ascontiguousarray(bases, dtype=np.float64)
     label = np.ascontiguousarray(label, dtype=np.int64)
     n, size = len(label), bases.shape[1]
+    fixed = np.zeros(n, dtype=np.bool_) if fixed is None else \
+        np.ascontiguousarray(fixed, dtype=np.bool_)
     owner = np.asarray(samples.owner, dtype=np.int64)
     order = slice(None) if np.all(owner[1:] >= owner[:-1]) else np.argsort(owner, kind="stable")
     offsets = np.searchsorted(owner[order], np.arange(n + 1)).astype(np.int64)
     arrays = [np.ascontiguousarray(x[order], dtype=np.float64) for x in
               (samples.cos_i, samples.cos_o, samples.cos_io, samples.value, samples.sigma)]
     out = np.zeros((n, size))
-    mix = float(np.sqrt(metric.intensity_weight) - 1.0)
-    thread_map(lambda r: _project_range(
-        bases, label, offsets, *arrays, float(metric.sigma_floor_rel), mix, float(prior),
-        float(tolerance), 3 * size + 10, r[0], r[1], out), _lumitexel_ranges(n))
-    return out
+
+    def run(r: tuple[int, int]) -> np.ndarray:
+        sums = np.zeros(3)
+        _project_range(bases, label, fixed, offsets, *arrays, float(metric.sigma_floor_rel),
+                       float(metric.intensity_weight), float(prior), float(tolerance),
+                       3 * size + 10, r[0], r[1], out, sums)
+        return sums
+
+    return out, np.sum(thread_map(run, _lumitexel_ranges(n)), axis=0)

@@ -9,6 +9,7 @@ from scipy.optimize import nnls
 from reconstruct.brdf_error import ErrorMetric
 from reconstruct.fit import channel_indices
 from reconstruct.lafortune import reflectance
+from reconstruct.lafortune_compiled import combination
 from reconstruct.lumitexels import Samples
 from reconstruct.pfa import BasisChannelCost, pfa
 from reconstruct.projection import cluster_bases, project_samples
@@ -66,8 +67,14 @@ def test_projection_kernel_solves_each_lumitexels_weighted_least_squares(
     s = Samples(s.cos_i[order], s.cos_o[order], s.cos_io[order], value[order],
                 rng.uniform(0.01, 0.1, (len(s), 3)), s.owner[order])
     metric = ErrorMetric(intensity_weight=intensity_weight, sigma_floor_rel=0.02)
-    t = project_lumitexels(bases, label, s, metric, prior)
+    fixed = rng.random(n) < 0.1
+    t, sums = project_lumitexels(bases, label, s, metric, prior, fixed=fixed)
     assert np.all(t[label < 0] == 0)
+    np.testing.assert_array_equal(t[fixed & (label >= 0)], [[1.0, 0, 0, 0]] * int(
+        (fixed & (label >= 0)).sum()))
+    # The error sums under the weights are those of the plain combination kernel.
+    np.testing.assert_allclose(sums, combination(bases, t, label, s, metric)[1], rtol=1e-12)
+    label = np.where(fixed, -1, label)  # the rest are solved
     w = metric.weights(s)
     for i in np.nonzero(label >= 0)[0]:
         rows = np.nonzero(s.owner == i)[0]
