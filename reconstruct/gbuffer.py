@@ -73,6 +73,32 @@ class SampleRays:
         texel = row * np.int32(width) + col
         return cls(camera, ss, pixel, dirs, id_K, (width, height), texel)
 
+    def crop(self, x0: int, y0: int, x1: int, y1: int) -> SampleRays:
+        """The rays of the pixels in columns ``x0`` to ``x1`` and rows ``y0`` to ``y1``
+        (inclusive; at least one), with an id image cut to what they need: rendering,
+        reading back and decoding scale with its area, and an object often fills a tenth of
+        the frame. ``pixel`` stays the flat index into the whole image."""
+        width = self.camera.width
+        row, col = np.divmod(self.pixel, width)
+        keep = np.nonzero((col >= x0) & (col <= x1) & (row >= y0) & (row <= y1))[0]
+        id_width, id_height = self.id_size
+        id_row, id_col = np.divmod(self.texel[keep], id_width)
+        # The G-buffer looks one texel around each sample's (3x3 neighbourhoods).
+        margin = 2
+        if len(keep) == 0:
+            raise ValueError(f"no pixel in columns {x0} to {x1}, rows {y0} to {y1}")
+        c0 = max(int(id_col.min()) - margin, 0)
+        r0 = max(int(id_row.min()) - margin, 0)
+        c1 = min(int(id_col.max()) + margin, id_width - 1)
+        r1 = min(int(id_row.max()) + margin, id_height - 1)
+        id_K = self.id_K.copy()
+        id_K[0, 2] -= c0
+        id_K[1, 2] -= r0
+        size = (c1 - c0 + 1, r1 - r0 + 1)
+        texel = ((id_row - r0) * size[0] + (id_col - c0)).astype(np.int32)
+        return SampleRays(self.camera, self.supersample, self.pixel[keep], self.dirs[keep],
+                          id_K, size, texel)
+
 
 @dataclass(frozen=True)
 class GBuffer:

@@ -84,10 +84,23 @@ class ObjectScene:
 
 
 def view_hits(scene: ObjectScene, rays: SampleRays, cam_from_object: np.ndarray) -> ViewHits:
-    """The pixel-centre G-buffer of one view (``rays`` with one sample per pixel)."""
+    """The pixel-centre G-buffer of one view (``rays`` with one sample per pixel), rendered
+    over the object's box in the image and the reach of a footprint's ring around it."""
     poses = [np.eye(4)] * len(scene.parts)
-    gb = render_gbuffer(rays, scene.rasterizer, scene.world, cam_from_object, poses)
     cam = rays.camera
+    p_cam = transform(cam_from_object, scene.vertices)
+    if np.all(p_cam[:, 2] > 0):  # else the whole frame: the box would not bound it
+        uv = cam.project(p_cam)
+        margin = 4  # pixels: a footprint and its ring reach two beyond a lumitexel's pixel
+        x0, y0 = np.floor(uv.min(axis=0)).astype(int) - margin
+        x1, y1 = np.ceil(uv.max(axis=0)).astype(int) + margin
+        x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, cam.width - 1), min(y1, cam.height - 1)
+        if x0 > x1 or y0 > y1:  # wholly outside the frame
+            none = np.zeros(0, dtype=np.int64)
+            return ViewHits(none, none, np.zeros((0, 3), dtype=np.float32),
+                            np.zeros((cam.height, cam.width), dtype=np.float32))
+        rays = rays.crop(x0, y0, x1, y1)
+    gb = render_gbuffer(rays, scene.rasterizer, scene.world, cam_from_object, poses)
     depth = np.zeros(cam.width * cam.height, dtype=np.float32)
     depth[rays.pixel[gb.index]] = gb.depth
     on_object = gb.face < scene.n_faces
