@@ -102,6 +102,29 @@ def _combination(bases: np.ndarray, weights: np.ndarray, label: np.ndarray,
         sums[2] += 3.0
 
 
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _weighted_block(b: np.ndarray, zz: float, xy: float, w: float, jac: np.ndarray,
+                    s: int) -> float:
+    """``w f_r`` of one channel's block ``b`` (rho_d, then Cxy, Cz, N per lobe) at one
+    sample; its derivatives into row ``s`` of ``jac`` when that has rows."""
+    with_jac = jac.shape[0] > 0
+    r = w * (b[0] / np.pi)
+    if with_jac:
+        jac[s, 0] = w / np.pi
+    for k in range((b.shape[0] - 1) // 3):
+        cxy, cz, n = b[1 + 3 * k], b[2 + 3 * k], b[3 + 3 * k]
+        base = max(xy * cxy + zz * cz, 1e-300)
+        log_base = np.log(base)
+        lobe = np.exp(log_base * n) * w
+        r += lobe
+        if with_jac:
+            jac[s, 3 + 3 * k] = lobe * log_base
+            slope = lobe * n / base
+            jac[s, 1 + 3 * k] = slope * xy
+            jac[s, 2 + 3 * k] = slope * zz
+    return r
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def channel_model(b: np.ndarray, zz: np.ndarray, xy: np.ndarray, wc: np.ndarray,
                   out: np.ndarray, jac: np.ndarray) -> None:
@@ -110,25 +133,8 @@ def channel_model(b: np.ndarray, zz: np.ndarray, xy: np.ndarray, wc: np.ndarray,
     Jacobian (S, 1 + 3K) into ``jac`` when it has rows. A lobe whose base is not positive is
     evaluated at a base of 1e-300 (value and derivatives vanish), as in
     :class:`reconstruct.fit.ChannelCost`."""
-    lobes = (b.shape[0] - 1) // 3
-    with_jac = jac.shape[0] > 0
     for s in range(zz.shape[0]):
-        w = wc[s]
-        r = w * (b[0] / np.pi)
-        if with_jac:
-            jac[s, 0] = w / np.pi
-        for k in range(lobes):
-            cxy, cz, n = b[1 + 3 * k], b[2 + 3 * k], b[3 + 3 * k]
-            base = max(xy[s] * cxy + zz[s] * cz, 1e-300)
-            log_base = np.log(base)
-            lobe = np.exp(log_base * n) * w
-            r += lobe
-            if with_jac:
-                jac[s, 3 + 3 * k] = lobe * log_base
-                slope = lobe * n / base
-                jac[s, 1 + 3 * k] = slope * xy[s]
-                jac[s, 2 + 3 * k] = slope * zz[s]
-        out[s] = r
+        out[s] = _weighted_block(b, zz[s], xy[s], wc[s], jac, s)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -139,28 +145,10 @@ def basis_channel_model(blocks: np.ndarray, t: np.ndarray, zz: np.ndarray, xy: n
     ``blocks`` (B, 1 + 3K) with per-sample weights ``t`` (S, B), into ``out``; block k's
     Jacobian (S, 1 + 3K) into ``jacs[k]`` when it has rows (a tuple of B arrays). As
     :func:`channel_model` block by block, in one pass."""
-    lobes = (blocks.shape[1] - 1) // 3
     for s in range(zz.shape[0]):
-        w = wc[s]
         r = -target[s]
         for b in range(blocks.shape[0]):
-            tw = t[s, b] * w
-            jac = jacs[b]
-            with_jac = jac.shape[0] > 0
-            r += tw * (blocks[b, 0] / np.pi)
-            if with_jac:
-                jac[s, 0] = tw / np.pi
-            for k in range(lobes):
-                cxy, cz, n = blocks[b, 1 + 3 * k], blocks[b, 2 + 3 * k], blocks[b, 3 + 3 * k]
-                base = max(xy[s] * cxy + zz[s] * cz, 1e-300)
-                log_base = np.log(base)
-                lobe = np.exp(log_base * n) * tw
-                r += lobe
-                if with_jac:
-                    jac[s, 3 + 3 * k] = lobe * log_base
-                    slope = lobe * n / base
-                    jac[s, 1 + 3 * k] = slope * xy[s]
-                    jac[s, 2 + 3 * k] = slope * zz[s]
+            r += _weighted_block(blocks[b], zz[s], xy[s], t[s, b] * wc[s], jacs[b], s)
         out[s] = r
 
 
