@@ -1,0 +1,53 @@
+"""Split clustering: a settled fraction ends the rounds early without moving the result."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from reconstruct.brdf_error import ErrorMetric
+from reconstruct.cluster import ClusterSettings, cluster
+from reconstruct.lafortune import reflectance
+from reconstruct.lumitexels import Lumitexels
+from tests.test_fit import TRUE, directions
+
+# Two materials close enough that lumitexels near the boundary between their fits can swap.
+OTHER = TRUE * np.r_[[0.8, 1.1, 1.3], [1.0] * 6, [0.7] * 3]
+
+
+def _two_materials(n: int, per: int, seed: int) -> tuple[Lumitexels, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    material = rng.integers(0, 2, n)
+    s = n * per
+    u = directions(s, rng).astype(np.float32)
+    v = directions(s, rng).astype(np.float32)
+    cos = (u[:, 2].astype(np.float64), v[:, 2].astype(np.float64),
+           np.einsum("ij,ij->i", u.astype(np.float64), v.astype(np.float64)))
+    owner = np.repeat(np.arange(n), per)
+    # Each lumitexel a little off its material, as real surfaces are.
+    scale = rng.uniform(0.9, 1.1, (n, 1))[owner]
+    clean = np.where(material[owner, None] == 0, reflectance(TRUE, *cos),
+                     reflectance(OTHER, *cos)) * scale
+    sigma = 0.02 * clean + 1e-3
+    value = clean + sigma * rng.normal(size=clean.shape)
+    lt = Lumitexels(
+        position=np.zeros((n, 3)), normal=np.tile(np.float32([0, 0, 1]), (n, 1)),
+        face=np.zeros(n, dtype=np.int32), bary=np.full((n, 3), 1 / 3, dtype=np.float32),
+        best_view=np.zeros(n, dtype=np.int16), offsets=np.arange(n + 1) * per, light_dir=u,
+        view_dir=v, value=value.astype(np.float32), sigma=sigma.astype(np.float32),
+        view=np.zeros(s, dtype=np.int16), meta={})
+    return lt, material
+
+
+def test_a_settled_fraction_ends_the_rounds_sooner_with_the_same_clusters() -> None:
+    lt, material = _two_materials(1500, 12, 8)
+    metric = ErrorMetric()
+    exact = cluster(lt, np.arange(len(lt)), metric, ClusterSettings(clusters=3))
+    early = cluster(lt, np.arange(len(lt)), metric, ClusterSettings(clusters=3, settled=0.02))
+    rounds = [sum(h["rounds"] for h in state.history) for state in (exact, early)]
+    assert rounds[1] < rounds[0]
+    assert np.mean(early.labels == exact.labels) > 0.98
+    for state in (exact, early):  # both find the two materials among their three clusters
+        table = np.zeros((3, 2), dtype=np.int64)
+        np.add.at(table, (state.labels, material), 1)
+        purity = table.max(axis=1).sum() / len(lt)
+        assert purity > 0.97
