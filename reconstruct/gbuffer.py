@@ -81,12 +81,12 @@ class SampleRays:
         width = self.camera.width
         row, col = np.divmod(self.pixel, width)
         keep = np.nonzero((col >= x0) & (col <= x1) & (row >= y0) & (row <= y1))[0]
+        if len(keep) == 0:
+            raise ValueError(f"no pixel in columns {x0} to {x1}, rows {y0} to {y1}")
         id_width, id_height = self.id_size
         id_row, id_col = np.divmod(self.texel[keep], id_width)
         # The G-buffer looks one texel around each sample's (3x3 neighbourhoods).
         margin = 2
-        if len(keep) == 0:
-            raise ValueError(f"no pixel in columns {x0} to {x1}, rows {y0} to {y1}")
         c0 = max(int(id_col.min()) - margin, 0)
         r0 = max(int(id_row.min()) - margin, 0)
         c1 = min(int(id_col.max()) + margin, id_width - 1)

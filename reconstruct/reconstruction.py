@@ -317,12 +317,12 @@ def _report(out: Path, summary: dict[str, Any], config: ReconstructConfig, input
 
 
 def _old_exr_meta(path: Path) -> dict[str, Any] | None:
-    from rig.exr import read_exr
+    from rig.exr import read_exr_meta
 
     if not path.is_file():
         return None
     try:
-        _, meta = read_exr(path)
+        meta = read_exr_meta(path)
     except Exception:  # not an EXR at all: not ours
         return None
     return meta if meta.get("format_version") == FORMAT_VERSION and "stamp" in meta else None

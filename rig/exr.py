@@ -50,6 +50,19 @@ def read_exr(path: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     return channels, json.loads(meta) if isinstance(meta, str) else {}
 
 
+def read_exr_meta(path: Path) -> dict[str, Any]:
+    """The lumirig metadata of an EXR file, from its header alone (no pixel is decoded:
+    a 2048x1536 merged view's header reads in a small fraction of its pixels' time)."""
+    import OpenEXR
+
+    path = Path(path)
+    if not path.is_file():
+        raise LumirigError(f"{path}: no such EXR file")
+    with OpenEXR.File(str(path), header_only=True) as f:
+        meta = f.header().get(METADATA_KEY)
+    return json.loads(meta) if isinstance(meta, str) else {}
+
+
 def read_exr_rows(path: Path, names: list[str], first: int, last: int,
                   threads: int = 1) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """Channels ``names`` of the rows ``first`` to ``last`` (inclusive, image rows counted

@@ -28,7 +28,7 @@ from scipy.ndimage import convolve
 from rig import __version__
 from rig.capture_dir import CaptureDir, ShotRecord, ViewKey
 from rig.errors import CaptureDirError
-from rig.exr import read_exr, write_exr
+from rig.exr import read_exr_meta, write_exr
 
 
 @dataclass(frozen=True)
@@ -168,7 +168,7 @@ def merge_view(capture: CaptureDir, view: ViewKey, records: list[ShotRecord],
     hashes = [r.sha256 for r in records]
     noise_meta = {"gain_dn_per_e": noise.gain_dn_per_e, "read_noise_dn": noise.read_noise_dn}
     if out.exists() and not force:
-        _, meta = read_exr(out)
+        meta = read_exr_meta(out)
         if meta.get("raw_sha256") == hashes and meta.get("noise_model") == noise_meta and \
                 meta.get("shutter_rel") == shutter_rel:
             gone = [r.file for r in records if not (capture.root / r.file).is_file()

@@ -19,7 +19,7 @@ import numpy as np
 from reconstruct.camera import rot_z, transform
 from reconstruct.lumitexels import Lumitexels
 from rig.configfile import validate
-from rig.exr import read_exr
+from rig.exr import read_exr_meta
 from sim.render import SceneRenderer
 from sim.scene import build_scene
 from sim.scene_config import SceneConfig
@@ -35,7 +35,7 @@ def noise_free_samples(capture_dir: Path, heldout: Lumitexels) -> np.ndarray:
     out = np.full((heldout.n_samples, 3), np.nan)
     with SceneRenderer(scene) as renderer:
         for image in np.unique(heldout.view):
-            _, meta = read_exr(capture_dir / "hdr" / "object" / names[image])
+            meta = read_exr_meta(capture_dir / "hdr" / "object" / names[image])
             currents = {int(c) - 1: float(a) for c, a in meta["led_current_a"].items()}
             radiance = renderer.radiance(float(meta["angle_deg"]), currents)
             rows = np.nonzero(heldout.view == image)[0]

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from rig.exr import read_exr
+from rig.exr import read_exr_meta
 from sim.calibration_errors import true_scale
 
 CALIBRATION_FORMAT = 1  # calibration.result.FORMAT_VERSION (sim may not import calibration)
@@ -27,7 +27,7 @@ def truth_calibration(truth: dict[str, Any], capture_dir: Path,
     radiometry: dict[int, dict[str, Any]] = {}
     angles: dict[int, float] = {}
     for path in sorted((Path(capture_dir) / "hdr" / part).glob("a*_l*.exr")):
-        _, meta = read_exr(path)
+        meta = read_exr_meta(path)
         index = int(meta["view"]["light_index"])
         angles[int(meta["view"]["angle_index"])] = float(meta["angle_deg"])
         currents = {int(c): float(a) for c, a in meta["led_current_a"].items()}

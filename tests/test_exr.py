@@ -1,4 +1,5 @@
-"""EXR files: a window of rows reads back exactly what the whole file holds there."""
+"""EXR files: a window of rows reads back exactly what the whole file holds there, and the
+header alone the same metadata."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ import numpy as np
 import pytest
 
 from rig.errors import LumirigError
-from rig.exr import read_exr, read_exr_rows, write_exr
+from rig.exr import read_exr, read_exr_meta, read_exr_rows, write_exr
 
 
 @pytest.fixture
@@ -40,3 +41,9 @@ def test_a_missing_channel_or_row_is_named(exr, tmp_path) -> None:
         read_exr_rows(exr, ["sigma"], 60, 70)
     with pytest.raises(LumirigError, match="no such EXR file"):
         read_exr_rows(tmp_path / "b.exr", ["sigma"], 0, 1)
+
+
+def test_the_header_alone_gives_the_metadata(exr, tmp_path) -> None:
+    assert read_exr_meta(exr) == read_exr(exr)[1] == {"cfa_2x2": [[0, 1], [1, 2]]}
+    with pytest.raises(LumirigError, match=r"b\.exr: no such EXR file"):
+        read_exr_meta(tmp_path / "b.exr")
