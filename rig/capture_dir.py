@@ -25,7 +25,7 @@ from rig.journal import JournalWriter, scan
 FORMAT_VERSION = 1
 CAPTURE_FILE = "capture.json"
 JOURNAL_FILE = "journal.jsonl"
-PARTS = ("sensor", "intrinsics", "lights", "object")
+PARTS = ("sensor", "intrinsics", "empty", "lights", "object")
 
 
 @dataclass(frozen=True, order=True)

@@ -62,6 +62,7 @@ class Engine:
         self.min_free_bytes = min_free_bytes
         self.operator = operator
         self._board: int | None = None
+        self._object: bool | None = None  # unknown until the empty part asks for it
         self._angle: float | None = None
         self._reported = 0.0
         self._lit: tuple[tuple[int, ...], float] | None = None
@@ -126,6 +127,7 @@ class Engine:
                     if shot.key in journaled and shot.key not in damaged:
                         continue
                     self._board_for(shot, boards)
+                    self._object_for(shot.key.part)
                     self._take(shot, damaged.get(shot.key, 0), bracket)
                     taken += 1
                 if progress is not None:
@@ -149,6 +151,7 @@ class Engine:
 
     def _meter_view(self, view: ViewPlan, metering: Metering, start_s: float) -> list[float]:
         probe = view.shots([metering.max_exposure_s])[0]
+        self._object_for(probe.key.part)
         self._position(probe)
         self._lighting(probe)
         self._settle_download()
@@ -176,6 +179,23 @@ class Engine:
         else:
             self.operator.place_board(shot.board_pose, total)
         self._board = shot.board_pose
+
+    def _object_for(self, part: str) -> None:
+        """Have the operator take the object off the plate for the empty part and put it back
+        for the parts after it. A session without an empty part never asks, nor does a
+        resumed one whose empty part is complete (the object stands on the plate)."""
+        want = part != "empty"
+        if want == self._object or (self._object is None and want):
+            return
+        if self.operator is None:
+            raise EngineError(f"the {part} part needs an operator to "
+                              f"{'put the object on' if want else 'take the object off'} "
+                              "the plate")
+        if want:
+            self.operator.place_object()
+        else:
+            self.operator.remove_object()
+        self._object = want
 
     def _check_disk(self) -> None:
         free = shutil.disk_usage(self.capture.root).free

@@ -8,7 +8,7 @@ from pydantic import Field, model_validator
 
 from rig.configfile import StrictModel
 
-Part = Literal["sensor", "intrinsics", "lights", "object"]
+Part = Literal["sensor", "intrinsics", "empty", "lights", "object"]
 
 
 class Angles(StrictModel):
@@ -147,7 +147,8 @@ class PlanConfig(StrictModel):
 
     name: str = Field(description="plan name written into every output")
     parts: list[Part] = Field(
-        min_length=1, description="parts to shoot, in order: sensor, intrinsics, lights, object"
+        min_length=1, description="parts to shoot, in order: sensor, intrinsics, empty (the "
+        "plate without the object, for its silhouettes), lights, object"
     )
     turntable: Angles
     lights: Lights

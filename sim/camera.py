@@ -69,6 +69,7 @@ class SimulatedCamera:
         self.rng = np.random.default_rng(seed)
         self.exact_shutter = exact_shutter
         self.renderer: SceneRenderer | None = None
+        self._empty_renderer: SceneRenderer | None = None
         self._lock = threading.Lock()
         self._spool: Path | None = None  # made on connect, removed on close
         self.shots = 0
@@ -86,9 +87,10 @@ class SimulatedCamera:
 
     def close(self) -> None:
         """Drop the renderer's caches and any shot never downloaded."""
-        if self.renderer is not None:
-            self.renderer.close()
-            self.renderer = None
+        for renderer in (self.renderer, self._empty_renderer):
+            if renderer is not None:
+                renderer.close()
+        self.renderer = self._empty_renderer = None
         if self._spool is not None:
             shutil.rmtree(self._spool, ignore_errors=True)
             self._spool = None
@@ -124,16 +126,27 @@ class SimulatedCamera:
             rng = (np.random.default_rng([self.seed, zlib.crc32(label.encode())]) if label
                    else self.rng)
             board = self.world.board_pose
+            present = self.world.object_present
             held = self._spool / f"shot{self.shots:06d}.dng"
-            shot = take_shot(self.renderer, angle, currents, nominal, self.config.iso, rng,
-                             held, board)
+            shot = take_shot(self._renderer(present), angle, currents, nominal,
+                             self.config.iso, rng, held, board)
             self.shots += 1
         self._record_truth(label, {
             "exposure_nominal_s": nominal, "exposure_s": shot.exposure_s,
             "plate_angle_deg": angle, "plate_moving": moving, "board_pose": board,
+            "object_present": present,
             "lit_channels": sorted(ch + 1 for ch in currents)})
         meta = {**self.describe(), "shutter": self.shutter_choice(exposure_s)}
         return Exposure(held, nominal, exposure_s, meta)
+
+    def _renderer(self, object_present: bool) -> SceneRenderer:
+        """The renderer of the world with or without the object on the plate."""
+        assert self.renderer is not None
+        if object_present:
+            return self.renderer
+        if self._empty_renderer is None:
+            self._empty_renderer = SceneRenderer(self.scene.without_object())
+        return self._empty_renderer
 
     def shutter_choice(self, exposure_s: float) -> str:
         """The shutter choice string a real camera would report for ``exposure_s``."""

@@ -8,7 +8,7 @@ the world.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import IntEnum
 from pathlib import Path
 
@@ -107,6 +107,13 @@ class Scene:
             else:
                 poses.append(self.board_poses[board_pose])
         return poses
+
+    def without_object(self) -> Scene:
+        """The same scene with the object taken off the plate (the empty part's world)."""
+        keep = self.labels[: len(self.parts[0].faces)] != Surface.OBJECT
+        first = Part(self.parts[0].vertices, self.parts[0].faces[keep])
+        labels = np.r_[self.labels[: len(keep)][keep], self.labels[len(keep):]]
+        return replace(self, parts=[first, *self.parts[1:]], labels=labels)
 
     def bounding_sphere(self) -> tuple[np.ndarray, float]:
         """Centre (3,) and radius in metres of a sphere holding plate, spheres and object."""

@@ -16,14 +16,15 @@ from dataclasses import dataclass, field
 @dataclass
 class World:
     """Plate angle (a function of wall-clock time, set by the turntable emulator), LED channel
-    states (set by the light emulator) and the board pose an operator put in front of the
-    camera (None: no board)."""
+    states (set by the light emulator), the board pose an operator put in front of the
+    camera (None: no board) and whether the object stands on the plate."""
 
     plate_angle_at: Callable[[float], float] = lambda now: 0.0
     plate_moving_at: Callable[[float], bool] = lambda now: False
     led_current_a: dict[int, float] = field(default_factory=dict)
     led_on: dict[int, bool] = field(default_factory=dict)
     board_pose: int | None = None
+    object_present: bool = True
     lock: threading.RLock = field(default_factory=threading.RLock)
 
     def lit(self) -> dict[int, float]:

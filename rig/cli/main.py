@@ -19,6 +19,7 @@ from rig.cli import (
     demo_cmd,
     devices_cmd,
     reconstruct_cmd,
+    register_cmd,
     reprocess_cmd,
     sim_cmd,
 )
@@ -39,6 +40,7 @@ app.add_typer(calibrate_cmd.app, name="calibrate")
 app.command("demo")(demo_cmd.demo)
 app.command("capture")(capture_cmd.capture)
 app.command("hdr")(capture_cmd.hdr)
+app.command("register")(register_cmd.register)
 app.command("reconstruct")(reconstruct_cmd.reconstruct)
 app.command("render")(reconstruct_cmd.render)
 app.command("reprocess")(reprocess_cmd.reprocess)

@@ -1,4 +1,5 @@
-"""``lumirig sim``: the simulated rig (render single shots, write ground truth)."""
+"""``lumirig sim``: the simulated rig (render single shots, write ground truth, scan the
+object)."""
 
 from __future__ import annotations
 
@@ -98,6 +99,44 @@ def truth(
         f"wrote {path.parent}: {len(data['views'])} views, {len(data['leds'])} LEDs, "
         f"{len(data['spheres'])} spheres, {len(data['plate']['marker_ids'])} markers"
     )
+
+
+@app.command("scan")
+def scan(
+    scene_file: Annotated[Path, typer.Argument(help="scene config (TOML)")],
+    out: Annotated[Path, typer.Option("--out", help="scan file to write (.ply)")],
+    seed: Annotated[int, typer.Option(min=0, help="seed of the scanner's pose and noise")] = 0,
+    truth_file: Annotated[Path | None, typer.Option(
+        "--truth", help="where the scan's true pose goes (default truth/<name>.json beside "
+        "--out)")] = None,
+    noise_mm: Annotated[float, typer.Option(min=0.0, max=5.0,
+                                            help="noise along the normal, mm")] = 0.05,
+    voxel_mm: Annotated[float, typer.Option(min=0.2, max=20.0,
+                                            help="the scanner's grid, mm")] = 1.5,
+    underside_deg: Annotated[float, typer.Option(
+        min=0.0, max=90.0, help="faces within this angle of facing straight down are "
+        "missing (0: none)")] = 50.0,
+    strays: Annotated[int, typer.Option(min=0, max=1000, help="stray triangles")] = 5,
+) -> None:
+    """Scan the scene's object as a structured-light scanner would deliver it: its own
+    triangulation, noise, holes, strays, a random pose, millimetres."""
+    from rig.atomic import write_atomic
+    from sim.scanner import ScannerSettings, scan_object
+
+    if out.suffix.lower() != ".ply":
+        raise ConfigError(f"--out: expected a .ply file name, got {out}")
+    target = truth_file or out.parent / "truth" / f"{out.stem}.json"
+    for path in (out, target):
+        if path.exists():
+            raise ConfigError(f"{path}: exists; lumirig sim scan writes new files only")
+    result = scan_object(_scene(scene_file).object_mesh,
+                         ScannerSettings(voxel_mm, noise_mm, underside_deg, strays), seed)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    write_atomic(out, result.mesh.export(file_type="ply"))
+    write_atomic(target, json.dumps(result.truth(), indent=1).encode() + b"\n")
+    Console(soft_wrap=True).print(f"wrote {out} ({len(result.mesh.faces)} faces, mm, scanner "
+                                  f"frame); its true pose in {target}")
 
 
 @app.command("serve")

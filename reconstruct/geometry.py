@@ -1,0 +1,225 @@
+"""The geometry stage, between calibration and reconstruction: the object's masks in every
+object view, its visual hull, and a scan registered to the calibrated views by silhouettes.
+
+Reads ``DIR/hdr/object`` and ``DIR/hdr/empty`` (the plate without the object) and
+``DIR/calibration/calibration.json``; writes into OUT (default ``DIR/geometry``, formats in
+``docs/formats.md``): ``masks/<view>.png`` with ``masks.json``, ``hull.ply``, and with a scan
+``registered.ply`` and ``registration.json``, plus ``overlays/<view>.png`` (the mask's border
+and the mesh's silhouette over the image). ``mesh`` in the returned outputs is what
+reconstruction should use: the registered scan, or the hull when there is none.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import trimesh
+
+from calibration import result
+from reconstruct.camera import Camera
+from reconstruct.masks import ViewMask, hdr_pairs, view_mask
+from reconstruct.registration import UNITS, Registration, clean_scan, register
+from reconstruct.silhouette import MaskField, MeshSilhouettes
+from reconstruct.visual_hull import SilhouetteView, carve
+from rig import __version__
+from rig.atomic import write_atomic
+from rig.errors import LumirigError
+
+FORMAT_VERSION = 1
+MIN_VIEWS = 3
+MIN_IOU = 0.9  # a registration whose worst view agrees less than this has failed
+WRITTEN = ("masks.json", "hull.ply", "registered.ply", "registration.json")
+
+
+@dataclass(frozen=True)
+class GeometryOutputs:
+    """What the stage wrote: the folder, the mesh reconstruction should use, the
+    registration (None without a scan) and the masks' summary per view."""
+
+    out: Path
+    mesh: Path
+    registration: Registration | None
+    masks: dict[str, dict[str, Any]]
+
+
+def _camera(cal: dict[str, Any]) -> Camera:
+    K, dist = result.camera_matrices(cal)
+    return Camera(K, dist, int(cal["camera"]["width"]), int(cal["camera"]["height"]))
+
+
+def _guard(out: Path) -> None:
+    """Refuse an OUT holding files of these names that this stage did not write."""
+    stamp = out / "masks.json"
+    ours = stamp.is_file() and _json(stamp).get("written_by") == "lumirig register"
+    for name in WRITTEN:
+        if (out / name).exists() and not ours:
+            raise LumirigError(f"{out / name}: exists and was not written by lumirig register; "
+                               "choose another --out (lumirig never replaces files it did not "
+                               "create)")
+
+
+def _json(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def load_scan(path: Path) -> trimesh.Trimesh:
+    """A scan file trimesh reads, as a triangle mesh (its own frame and units)."""
+    path = Path(path)
+    if not path.is_file():
+        raise LumirigError(f"{path}: no such scan file")
+    try:
+        mesh = trimesh.load(path, force="mesh", process=True)
+    except Exception as exc:  # trimesh raises many types for unreadable files
+        raise LumirigError(f"{path}: not a mesh file trimesh can read ({exc})") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise LumirigError(f"{path}: expected a triangle mesh, found no triangles")
+    if not np.all(np.isfinite(mesh.vertices)):
+        raise LumirigError(f"{path}: vertices: expected finite coordinates, found NaN or inf")
+    return mesh
+
+
+def object_views(capture_dir: Path, cal: dict[str, Any]) -> tuple[list[SilhouetteView],
+                                                                 list[ViewMask]]:
+    """The masks of every calibrated object view that has an empty view beside it."""
+    poses = result.view_poses(cal)
+    views, masks = [], []
+    for angle, pairs in sorted(hdr_pairs(capture_dir).items()):
+        name = f"object/a{angle:03d}"
+        if name not in poses:
+            continue
+        vm = view_mask(pairs)
+        views.append(SilhouetteView(name, poses[name], MaskField.of(vm.mask)))
+        masks.append(vm)
+    if len(views) < MIN_VIEWS:
+        raise LumirigError(f"{capture_dir}: {len(views)} object views have a mask and a pose; "
+                           f"the geometry needs at least {MIN_VIEWS}")
+    empty = [v.name for v, m in zip(views, masks, strict=True) if not m.mask.any()]
+    if empty:
+        raise LumirigError(f"{capture_dir / 'hdr' / empty[0]}: the object's mask is empty "
+                           "(no pixel differs from the empty plate): was the object on the "
+                           "plate, and the empty part shot without it?")
+    return views, masks
+
+
+def run(capture_dir: Path, scan_path: Path | None = None, units: str = "auto",
+        out: Path | None = None, voxel_m: float = 0.001,
+        calibration_path: Path | None = None) -> GeometryOutputs:
+    """Masks, visual hull and (with ``scan_path``) the registered scan of a capture.
+    ``units``: the scan's length unit (a key of ``UNITS``) or ``"auto"`` to estimate its
+    scale from the silhouettes."""
+    capture_dir = Path(capture_dir)
+    if units != "auto" and units not in UNITS:
+        raise LumirigError(f"--units: expected auto or one of {sorted(UNITS)}, found {units!r}")
+    out = Path(out or capture_dir / "geometry")
+    if out.exists() and not out.is_dir():
+        raise LumirigError(f"{out}: exists and is not a folder")
+    cal_path = Path(calibration_path or capture_dir / "calibration" / "calibration.json")
+    cal = result.load(cal_path)
+    camera = _camera(cal)
+    scan = load_scan(scan_path) if scan_path is not None else None
+    _guard(out)
+    views, masks = object_views(capture_dir, cal)
+    (out / "masks").mkdir(parents=True, exist_ok=True)
+    summary = _write_masks(out, views, masks)
+    hull = carve(views, camera, voxel_m)
+    write_atomic(out / "hull.ply", hull.export(file_type="ply"))
+    meta = {"format_version": FORMAT_VERSION, "written_by": "lumirig register",
+            "software": {"lumirig": __version__}, "capture": str(capture_dir.resolve()),
+            "calibration": str(cal_path.resolve()), "voxel_m": voxel_m, "views": summary,
+            "hull": {"faces": len(hull.faces), "volume_m3": float(hull.volume),
+                     "watertight": bool(hull.is_watertight)}}
+    write_atomic(out / "masks.json", json.dumps(meta, indent=1).encode() + b"\n")
+    registration = None
+    mesh_path = out / "hull.ply"
+    shown = hull
+    if scan is not None:
+        cleaned, strays = clean_scan(scan)
+        scale = None if units == "auto" else UNITS[units]
+        registration = register(cleaned, hull, views, [m.mask for m in masks], camera, scale)
+        worst = min(registration.views, key=lambda a: a.iou)
+        if worst.iou < MIN_IOU:
+            raise LumirigError(f"{scan_path}: the scan does not match the images: its best "
+                               f"pose leaves {worst.name} at IoU {worst.iou:.3f} with its mask "
+                               f"(mean contour distance {worst.contour_mean_px:.1f} px); is it "
+                               "a scan of this object?")
+        registered = trimesh.Trimesh(registration.pose.apply(np.asarray(cleaned.vertices)),
+                                     np.asarray(cleaned.faces), process=False)
+        mesh_path = out / "registered.ply"
+        write_atomic(mesh_path, registered.export(file_type="ply"))
+        write_atomic(out / "registration.json", json.dumps(
+            _registration_doc(registration, scan_path, units, strays, len(scan.faces)),
+            indent=1).encode() + b"\n")
+        shown = cleaned
+    _overlays(out, capture_dir, camera, views, masks, shown,
+              registration.pose.matrix() if registration is not None else np.eye(4))
+    return GeometryOutputs(out, mesh_path, registration, summary)
+
+
+def _write_masks(out: Path, views: list[SilhouetteView], masks: list[ViewMask]
+                 ) -> dict[str, dict[str, Any]]:
+    import cv2
+
+    summary = {}
+    for view, vm in zip(views, masks, strict=True):
+        name = view.name.replace("/", "_")
+        ok, png = cv2.imencode(".png", vm.mask.astype(np.uint8) * 255)
+        assert ok
+        write_atomic(out / "masks" / f"{name}.png", png.tobytes())
+        summary[view.name] = {"file": f"masks/{name}.png", "lights": vm.lights,
+                              "area_frac": vm.area_frac}
+    return summary
+
+
+def _registration_doc(reg: Registration, scan_path: Path, units: str, strays: int,
+                      faces: int) -> dict[str, Any]:
+    pose = reg.pose
+    nearest = min(UNITS, key=lambda k: abs(np.log(pose.s / UNITS[k])))
+    return {
+        "format_version": FORMAT_VERSION, "written_by": "lumirig register",
+        "software": {"lumirig": __version__}, "scan": str(Path(scan_path).resolve()),
+        "units": units, "units_nearest": nearest,
+        "object_from_scan": pose.matrix().tolist(),
+        "scale_m_per_unit": pose.s,
+        "std": {"rotation_deg": reg.rotation_std_deg.tolist(),
+                "translation_mm": reg.translation_std_mm.tolist(),
+                "scale_rel": reg.scale_std_rel},
+        "residual_rms_px": reg.rms_px, "outline_points": reg.points,
+        "scan_faces": faces, "stray_faces_removed": strays,
+        "views": [{"name": a.name, "iou": a.iou, "contour_mean_px": a.contour_mean_px,
+                   "contour_max_px": a.contour_max_px} for a in reg.views],
+    }
+
+
+def _overlays(out: Path, capture_dir: Path, camera: Camera, views: list[SilhouetteView],
+              masks: list[ViewMask], mesh: trimesh.Trimesh, object_from_mesh: np.ndarray) -> None:
+    """Per view, the object image (its first LED, tone-mapped) with the mask's border in
+    green and the mesh's silhouette border in magenta."""
+    import cv2
+    from scipy import ndimage
+
+    from rig.exr import read_exr
+
+    silhouettes = MeshSilhouettes(camera, mesh)
+    (out / "overlays").mkdir(parents=True, exist_ok=True)
+    for view, vm in zip(views, masks, strict=True):
+        angle = view.name.split("/a")[1]
+        rgb = read_exr(capture_dir / "hdr" / "object" / f"a{angle}_l{vm.lights[0]:02d}.exr")[0][
+            "RGB"]
+        grey = rgb.mean(axis=2)
+        grey = np.clip(grey / max(float(np.percentile(grey, 99.5)), 1e-12), 0, 1) ** (1 / 2.2)
+        image = np.repeat((grey * 255).astype(np.uint8)[..., None], 3, axis=2)
+        drawn = silhouettes.mask(view.cam_from_object, object_from_mesh)
+        for mask, colour in ((vm.mask, (0, 255, 0)), (drawn, (255, 0, 255))):
+            border = mask & ~ndimage.binary_erosion(mask)
+            image[border] = colour
+        ok, png = cv2.imencode(".png", image)
+        assert ok
+        write_atomic(out / "overlays" / f"{view.name.replace('/', '_')}.png", png.tobytes())

@@ -1,0 +1,142 @@
+"""Object silhouettes from the images alone: each object view against the empty plate.
+
+The capture's ``empty`` part shows the plate without the object at the object part's angles
+and LEDs. Under one LED a pixel that differs from its empty image is object or the object's
+cast shadow; a shadow only darkens and moves with the LED, the object changes a pixel under
+every LED. So a pixel is background when some LED shows it as the lit, unchanged plate and
+no LED shows it brighter than the plate; otherwise it is object when any LED changed it. The
+largest connected region, holes filled, is the object.
+
+Along the border, where a pixel holds both, the mask takes the pixels the object covers by
+at least half: the object's share of a mixed pixel is the projection of its change
+(``O - E``) onto the change of the object pixels beside it (``R - E``), read under the LED
+that gives the border the most contrast with an unshadowed plate next to it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy import ndimage
+
+from rig.errors import LumirigError
+from rig.exr import read_exr
+
+CHANGED_SIGMA = 5.0  # a change above this many standard deviations is real
+LIT_SIGMA = 20.0  # the plate is seen lit where its empty image is this far above noise
+RELATIVE_NOISE = 0.02  # unmodelled change between two takes (shutter, LED, interreflection)
+BAND_PX = 2  # the border band in which coverage is estimated
+WINDOW_PX = 7  # where a border pixel's object and plate references are taken
+
+
+@dataclass(frozen=True)
+class ViewMask:
+    """The object's mask of one object view: ``mask`` (H, W) bool, ``coverage`` (H, W) float32
+    in [0, 1] (the object's estimated share of each border pixel; 0 or 1 elsewhere), the
+    lights compared and the fraction of the frame that is object."""
+
+    mask: np.ndarray
+    coverage: np.ndarray
+    lights: list[int]
+    area_frac: float
+
+
+def _image(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    channels, _ = read_exr(path)
+    rgb = np.asarray(channels["RGB"], dtype=np.float64)
+    sigma = np.asarray(channels["sigma"], dtype=np.float64)
+    sigma = np.where(sigma < 0, np.inf, sigma)
+    return rgb, sigma
+
+
+def hdr_pairs(capture_dir: Path) -> dict[int, list[tuple[int, Path, Path]]]:
+    """Per angle index, the (light index, object EXR, empty EXR) pairs both parts hold."""
+    hdr = Path(capture_dir) / "hdr"
+    pairs: dict[int, list[tuple[int, Path, Path]]] = {}
+    for obj in sorted((hdr / "object").glob("a*_l*.exr")):
+        empty = hdr / "empty" / obj.name
+        if empty.is_file():
+            angle, light = int(obj.stem[1:4]), int(obj.stem.split("_l")[1])
+            pairs.setdefault(angle, []).append((light, obj, empty))
+    if not pairs:
+        raise LumirigError(f"{hdr}: no object view has an empty view beside it (hdr/object/ "
+                           "and hdr/empty/ at the same angle and light): capture the plan's "
+                           "'empty' part, then run lumirig hdr")
+    return pairs
+
+
+def view_mask(pairs: list[tuple[int, Path, Path]]) -> ViewMask:
+    """The object's mask from one angle's (light, object EXR, empty EXR) pairs."""
+    obs, emp, unchanged_lit = [], [], []
+    brighter = background = changed_any = None
+    for _, obj_path, empty_path in pairs:
+        o, so = _image(obj_path)
+        e, se = _image(empty_path)
+        if o.shape != e.shape:
+            raise LumirigError(f"{obj_path}: {o.shape[1]}x{o.shape[0]} px, but its empty view "
+                               f"{empty_path} is {e.shape[1]}x{e.shape[0]}")
+        var = so**2 + se**2 + (RELATIVE_NOISE * e).max(axis=2) ** 2
+        z = np.nan_to_num(np.abs(o - e).max(axis=2) / np.sqrt(var), nan=0.0)
+        changed = z > CHANGED_SIGMA
+        lit = e.sum(axis=2) / (np.sqrt(3) * se) > LIT_SIGMA
+        up = changed & ((o - e).sum(axis=2) > 0)
+        quiet = ~changed & lit
+        if brighter is None:
+            brighter, background, changed_any = up, quiet.copy(), changed
+        else:
+            brighter |= up
+            background |= quiet
+            changed_any |= changed
+        obs.append(o.astype(np.float32))
+        emp.append(e.astype(np.float32))
+        unchanged_lit.append(quiet)
+    candidate = _largest_region(changed_any & ~(background & ~brighter))
+    coverage = np.zeros(candidate.shape, np.float32)
+    rows, cols = np.nonzero(candidate)
+    if len(rows):
+        m = BAND_PX + WINDOW_PX
+        box = (slice(max(rows.min() - m, 0), rows.max() + m + 1),
+               slice(max(cols.min() - m, 0), cols.max() + m + 1))
+        coverage[box] = _border_coverage(candidate[box], np.stack([o[box] for o in obs]),
+                                         np.stack([e[box] for e in emp]),
+                                         np.stack([u[box] for u in unchanged_lit]))
+    mask = _largest_region(coverage >= 0.5)
+    return ViewMask(mask, coverage, [p[0] for p in pairs], float(mask.mean()))
+
+
+def _largest_region(mask: np.ndarray) -> np.ndarray:
+    labels, n = ndimage.label(mask)
+    if n == 0:
+        return mask
+    sizes = np.bincount(labels.ravel())
+    sizes[0] = 0
+    return ndimage.binary_fill_holes(labels == sizes.argmax())
+
+
+def _border_coverage(mask: np.ndarray, obj: np.ndarray, emp: np.ndarray,
+                     unchanged_lit: np.ndarray) -> np.ndarray:
+    """The object's share of every pixel (H, W): 1 inside the mask, 0 outside, estimated in
+    a band of ``BAND_PX`` around its border. ``obj``, ``emp`` (L, H, W, 3) object and empty
+    images, ``unchanged_lit`` (L, H, W) where each light shows the plate lit and unchanged."""
+    inner = ndimage.binary_erosion(mask, iterations=BAND_PX)
+    outer = ndimage.binary_dilation(mask, iterations=BAND_PX)
+    band = outer & ~inner
+    coverage = mask.astype(np.float32)
+    w = WINDOW_PX
+    have = ndimage.uniform_filter(inner.astype(np.float32), w)
+    R = ndimage.uniform_filter(obj * inner[None, :, :, None], (1, w, w, 1)) / np.maximum(
+        have, 1e-6)[None, :, :, None]
+    plate = ndimage.uniform_filter((unchanged_lit & ~outer).astype(np.float32), (1, w, w)) / \
+        np.maximum(ndimage.uniform_filter((~outer).astype(np.float32), w), 1e-6)[None]
+    ref = R - emp
+    contrast = (ref**2).sum(axis=3) / np.maximum((emp**2 + R**2).sum(axis=3), 1e-30)
+    best = np.where(plate > 0.5, contrast, contrast * 1e-3).argmax(axis=0)
+    rows, cols = np.nonzero(band & (have > 0))
+    b = best[rows, cols]
+    r = ref[b, rows, cols]
+    alpha = ((obj[b, rows, cols] - emp[b, rows, cols]) * r).sum(axis=1) / np.maximum(
+        (r**2).sum(axis=1), 1e-30)
+    coverage[rows, cols] = np.clip(alpha, 0.0, 1.0)
+    return coverage

@@ -1,0 +1,341 @@
+"""A scan registered to the calibrated views by its silhouettes.
+
+The unknown is ``object_from_scan``: a rotation, a translation and (for a scan whose units are
+unknown) a scale. The start needs nothing from the user: the scan's principal frame is turned
+onto the visual hull's in every way an object's axes can be matched (24 axis assignments, each
+turned about the hull's most distinct axis in 15 degree steps), and the candidates whose
+points fall best inside the masks go on. Each is refined as silhouette alignment: the scan's
+outline points in every view (its contour generators, found anew at each round as in ICP) are
+moved onto the mask's border, residuals in pixels of the mask's signed distance, solved with
+pyceres (analytic Jacobians through OpenCV's distortion). The refined candidate whose
+silhouettes agree best with the masks wins.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+import pyceres
+import trimesh
+from scipy.spatial.transform import Rotation
+
+from reconstruct.camera import Camera, transform
+from reconstruct.silhouette import MeshSilhouettes
+from reconstruct.visual_hull import SilhouetteView
+from rig.errors import LumirigError
+
+UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
+YAW_STEP_DEG = 15.0
+REFINED_CANDIDATES = 3
+ROUNDS = 12
+HUBER_PX = 1.5
+STRAY_FRACTION = 0.01  # a connected piece with fewer faces than this share of the largest
+
+
+@dataclass(frozen=True)
+class Pose:
+    """``object_from_scan`` as scale ``s``, rotation ``R`` (3, 3) and translation ``t`` (3,):
+    an object-frame point (metres) is ``s R x + t`` of the scan point ``x``."""
+
+    s: float
+    R: np.ndarray
+    t: np.ndarray
+
+    def matrix(self) -> np.ndarray:
+        """The 4x4 similarity transform."""
+        m = np.eye(4)
+        m[:3, :3] = self.s * self.R
+        m[:3, 3] = self.t
+        return m
+
+    def apply(self, points: np.ndarray) -> np.ndarray:
+        """Scan points (N, 3) in the object frame."""
+        return self.s * points @ self.R.T + self.t
+
+
+@dataclass(frozen=True)
+class ViewAgreement:
+    """How a registered mesh's silhouette agrees with one view's mask: intersection over
+    union, and the mean and largest distance (px) of its outline from the mask's border."""
+
+    name: str
+    iou: float
+    contour_mean_px: float
+    contour_max_px: float
+
+
+@dataclass(frozen=True)
+class Registration:
+    """The registered pose, the standard deviations of its parameters (rotation about the
+    object frame's axes in degrees (3,), translation in mm (3,), relative scale or None when
+    fixed), the per-view agreement and the residual RMS (px) of the outline points."""
+
+    pose: Pose
+    rotation_std_deg: np.ndarray
+    translation_std_mm: np.ndarray
+    scale_std_rel: float | None
+    views: list[ViewAgreement]
+    rms_px: float
+    points: int
+
+
+def clean_scan(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, int]:
+    """The scan without stray pieces (connected pieces smaller than ``STRAY_FRACTION`` of the
+    largest), and how many faces were dropped."""
+    pieces = mesh.split(only_watertight=False)
+    if len(pieces) == 0:
+        raise LumirigError("the scan has no connected triangles")
+    largest = max(len(p.faces) for p in pieces)
+    kept = [p for p in pieces if len(p.faces) >= STRAY_FRACTION * largest]
+    out = trimesh.util.concatenate(kept) if len(kept) > 1 else kept[0]
+    return out, len(mesh.faces) - len(out.faces)
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """Cross-product matrices (N, 3, 3) of vectors (N, 3)."""
+    z = np.zeros(len(v))
+    return np.stack([np.stack([z, -v[:, 2], v[:, 1]], 1), np.stack([v[:, 2], z, -v[:, 0]], 1),
+                     np.stack([-v[:, 1], v[:, 0], z], 1)], 1)
+
+
+def _left_jacobian(w: np.ndarray) -> np.ndarray:
+    """SO(3)'s left Jacobian (3, 3) at rotation vector ``w``."""
+    theta = float(np.linalg.norm(w))
+    k = _skew(w[None])[0]
+    if theta < 1e-8:
+        return np.eye(3) + 0.5 * k
+    return (np.eye(3) + (1 - np.cos(theta)) / theta**2 * k
+            + (theta - np.sin(theta)) / theta**3 * k @ k)
+
+
+def _projection_jacobian(camera: Camera, pc: np.ndarray) -> np.ndarray:
+    """d(distorted pixel)/d(camera point) (N, 2, 3) of OpenCV's model."""
+    k1, k2, p1, p2, k3 = np.r_[np.ravel(camera.dist)[:5], np.zeros(5)][:5]
+    z = pc[:, 2]
+    x, y = pc[:, 0] / z, pc[:, 1] / z
+    r2 = x * x + y * y
+    radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    dradial = k1 + r2 * (2 * k2 + 3 * k3 * r2)  # d radial / d r2
+    dxd_dx = radial + x * dradial * 2 * x + 2 * p1 * y + p2 * 6 * x
+    dxd_dy = x * dradial * 2 * y + 2 * p1 * x + p2 * 2 * y
+    dyd_dx = y * dradial * 2 * x + p1 * 2 * x + 2 * p2 * y
+    dyd_dy = radial + y * dradial * 2 * y + p1 * 6 * y + 2 * p2 * x
+    fx, fy = camera.K[0, 0], camera.K[1, 1]
+    J = np.zeros((len(pc), 2, 3))
+    for row, (a, b), f in ((0, (dxd_dx, dxd_dy), fx), (1, (dyd_dx, dyd_dy), fy)):
+        J[:, row, 0] = f * a / z
+        J[:, row, 1] = f * b / z
+        J[:, row, 2] = -f * (a * x + b * y) / z
+    return J
+
+
+class OutlineCost(pyceres.CostFunction):
+    """Residuals (N,) in pixels: the mask's signed distance at each outline point's image,
+    Huber-weighted from the round's start; blocks: rotation vector (3, applied before the
+    round's rotation), translation (3, metres), log scale (1)."""
+
+    def __init__(self, points: np.ndarray, view_of: np.ndarray, views: list[SilhouetteView],
+                 camera: Camera, weights: np.ndarray) -> None:
+        super().__init__()
+        self.set_num_residuals(len(points))
+        self.set_parameter_block_sizes([3, 3, 1])
+        self.points, self.view_of, self.views = points, view_of, views
+        self.camera, self.weights = camera, weights
+
+    def evaluate(self, w: np.ndarray, t: np.ndarray, log_s: float, jacobian: bool = False):
+        """Residuals (N,) and, with ``jacobian``, their Jacobians (N, 3), (N, 3), (N, 1)."""
+        R = Rotation.from_rotvec(w).as_matrix()
+        s = float(np.exp(log_s))
+        ry = self.points @ R.T
+        obj = s * ry + t
+        res = np.zeros(len(obj))
+        grads = np.zeros((len(obj), 2))
+        pcs = np.zeros_like(obj)
+        for k, view in enumerate(self.views):
+            sel = self.view_of == k
+            pc = transform(view.cam_from_object, obj[sel])
+            value, grad, ok = view.field.sample(self.camera.project(pc))
+            res[sel] = np.where(ok, value, 0.0)
+            grads[sel] = grad
+            pcs[sel] = pc
+        res *= self.weights
+        if not jacobian:
+            return res, None
+        C = np.stack([v.cam_from_object[:3, :3] for v in self.views])[self.view_of]
+        dr_dpc = np.einsum("ni,nij->nj", grads * self.weights[:, None],
+                           _projection_jacobian(self.camera, pcs))
+        dr_dobj = np.einsum("nj,njk->nk", dr_dpc, C)
+        dobj_dw = -s * _skew(ry) @ _left_jacobian(w)
+        return res, (np.einsum("nk,nkj->nj", dr_dobj, dobj_dw), dr_dobj,
+                     (dr_dobj * (s * ry)).sum(axis=1, keepdims=True))
+
+    def Evaluate(self, parameters, residuals, jacobians) -> bool:  # noqa: N802 (pyceres API)
+        w, t, log_s = np.array(parameters[0]), np.array(parameters[1]), parameters[2][0]
+        res, jac = self.evaluate(w, t, log_s, jacobians is not None)
+        residuals[:] = res
+        if jacobians is not None:
+            for k in range(3):
+                if jacobians[k] is not None:
+                    jacobians[k][:] = np.ascontiguousarray(jac[k]).ravel()
+        return True
+
+
+def _outline(silhouettes: MeshSilhouettes, views: list[SilhouetteView],
+             pose: Pose) -> tuple[np.ndarray, np.ndarray]:
+    """Outline points (N, 3, scan frame) of every view at ``pose`` and their view (N,)."""
+    points, owner = [], []
+    for k, view in enumerate(views):
+        p = silhouettes.contour_points(view.cam_from_object, pose.matrix())
+        points.append(p)
+        owner.append(np.full(len(p), k))
+    return np.concatenate(points), np.concatenate(owner)
+
+
+def _round_cost(silhouettes: MeshSilhouettes, views: list[SilhouetteView], camera: Camera,
+                pose: Pose) -> OutlineCost:
+    """The cost of one round: the outline at ``pose``, Huber weights from its residuals."""
+    pts, owner = _outline(silhouettes, views, pose)
+    if len(pts) < 10:
+        raise LumirigError("registration: the scan's outline left every view")
+    y = pts @ pose.R.T
+    r0, _ = OutlineCost(y, owner, views, camera, np.ones(len(y))).evaluate(
+        np.zeros(3), pose.t, np.log(pose.s))
+    a = np.abs(r0)
+    weights = np.where(a <= HUBER_PX, 1.0, np.sqrt(HUBER_PX / np.maximum(a, 1e-12)))
+    return OutlineCost(y, owner, views, camera, weights)
+
+
+def refine(silhouettes: MeshSilhouettes, views: list[SilhouetteView], camera: Camera,
+           pose: Pose, scale_free: bool) -> tuple[Pose, np.ndarray, float, int]:
+    """Silhouette alignment from ``pose``: the refined pose, the covariance (7, 7) of
+    (rotation vector, translation, log scale) scaled by the residual variance, the RMS (px)
+    of the outline residuals and how many there are."""
+    for _ in range(ROUNDS):
+        cost = _round_cost(silhouettes, views, camera, pose)
+        w, t, log_s = np.zeros(3), pose.t.copy(), np.array([np.log(pose.s)])
+        problem = pyceres.Problem()
+        problem.add_residual_block(cost, None, [w, t, log_s])
+        if not scale_free:
+            problem.set_parameter_block_constant(log_s)
+        options = pyceres.SolverOptions()
+        options.linear_solver_type = pyceres.LinearSolverType.DENSE_QR
+        options.max_num_iterations = 20
+        pyceres.solve(options, problem, pyceres.SolverSummary())
+        step = max(float(np.linalg.norm(w)), float(np.linalg.norm(t - pose.t)) / 0.1,
+                   abs(float(log_s[0]) - np.log(pose.s)))
+        pose = Pose(float(np.exp(log_s[0])), Rotation.from_rotvec(w).as_matrix() @ pose.R, t)
+        if step < 1e-7:
+            break
+    cost = _round_cost(silhouettes, views, camera, pose)
+    res, jac = cost.evaluate(np.zeros(3), pose.t, np.log(pose.s), jacobian=True)
+    J = np.concatenate(jac, axis=1)[:, : 7 if scale_free else 6]
+    var = float(res @ res) / max(len(res) - J.shape[1], 1)
+    cov = np.zeros((7, 7))
+    cov[: J.shape[1], : J.shape[1]] = np.linalg.pinv(J.T @ J) * var
+    return pose, cov, float(np.sqrt(np.mean(res**2))), len(res)
+
+
+def _principal(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centroid (3,), principal axes (3, 3, columns) and variances (3,) of points (N, 3)."""
+    c = points.mean(axis=0)
+    lam, vec = np.linalg.eigh(np.cov((points - c).T))
+    if np.linalg.det(vec) < 0:
+        vec[:, 2] *= -1
+    return c, vec, lam
+
+
+def _axis_maps() -> list[np.ndarray]:
+    """The 24 proper signed permutation matrices (axis assignments)."""
+    out = []
+    for perm in itertools.permutations(range(3)):
+        for signs in itertools.product((1, -1), repeat=3):
+            m = np.zeros((3, 3))
+            m[np.arange(3), perm] = signs
+            if np.linalg.det(m) > 0:
+                out.append(m)
+    return out
+
+
+def candidates(scan: trimesh.Trimesh, hull: trimesh.Trimesh, views: list[SilhouetteView],
+               camera: Camera, scale: float | None, seed: int = 0) -> list[Pose]:
+    """Start poses, best first: the scan's principal frame on the hull's in every axis
+    assignment and turn about the hull's most distinct axis, scored by how well scan points
+    fall inside the masks and cover them. ``scale`` None: from the two shapes' spreads."""
+    p = np.asarray(trimesh.sample.sample_surface(scan, 4000, seed=seed)[0])
+    q = np.asarray(trimesh.sample.sample_surface(hull, 4000, seed=seed)[0])
+    cp, ep, lp = _principal(p)
+    cq, eq, lq = _principal(q)
+    s = scale if scale is not None else float(np.sqrt(lq.sum() / lp.sum()))
+    gaps = np.array([min(abs(lq[k] - lq[j]) for j in range(3) if j != k) for k in range(3)])
+    axis = eq[:, int(np.argmax(gaps / lq))]
+    yaws = [Rotation.from_rotvec(axis * np.radians(a)).as_matrix()
+            for a in np.arange(0, 360, YAW_STEP_DEG)]
+    small = [(v, _coarse_mask(v)) for v in views]
+    scored = []
+    for g in _axis_maps():
+        for yaw in yaws:
+            R = yaw @ eq @ g @ ep.T
+            t = cq - s * R @ cp
+            scored.append((_score(s * p @ R.T + t, small, camera), Pose(s, R, t)))
+    scored.sort(key=lambda x: -x[0])
+    return [pose for _, pose in scored]
+
+
+COARSE = 4
+
+
+def _coarse_mask(view: SilhouetteView) -> np.ndarray:
+    inside = view.field.sdf <= 0
+    h, w = inside.shape
+    return inside[: h // COARSE * COARSE, : w // COARSE * COARSE].reshape(
+        h // COARSE, COARSE, w // COARSE, COARSE).any(axis=(1, 3))
+
+
+def _score(points: np.ndarray, small: list[tuple[SilhouetteView, np.ndarray]],
+           camera: Camera) -> float:
+    """Mean over views of (share of points inside the mask) x (share of the mask hit)."""
+    total = 0.0
+    for view, mask in small:
+        uv = camera.project(transform(view.cam_from_object, points)) / COARSE
+        col, row = np.rint(uv[:, 0]).astype(np.int64), np.rint(uv[:, 1]).astype(np.int64)
+        ok = (col >= 0) & (col < mask.shape[1]) & (row >= 0) & (row < mask.shape[0])
+        hit = np.zeros_like(mask)
+        hit[row[ok], col[ok]] = True
+        inside = mask[row[ok], col[ok]].sum() / len(points)
+        total += inside * (hit & mask).sum() / max(mask.sum(), 1)
+    return total / len(small)
+
+
+def agreement(silhouettes: MeshSilhouettes, views: list[SilhouetteView], pose: Pose,
+              masks: list[np.ndarray]) -> list[ViewAgreement]:
+    """Per view, the registered silhouette against the mask."""
+    out = []
+    for view, mask in zip(views, masks, strict=True):
+        drawn = silhouettes.mask(view.cam_from_object, pose.matrix())
+        iou = float((drawn & mask).sum() / max((drawn | mask).sum(), 1))
+        pts = silhouettes.contour_points(view.cam_from_object, pose.matrix())
+        cam_from_scan = view.cam_from_object @ pose.matrix()
+        d, _, ok = view.field.sample(silhouettes.camera.project(transform(cam_from_scan, pts)))
+        d = np.abs(d[ok]) if ok.any() else np.array([np.inf])
+        out.append(ViewAgreement(view.name, iou, float(d.mean()), float(d.max())))
+    return out
+
+
+def register(scan: trimesh.Trimesh, hull: trimesh.Trimesh, views: list[SilhouetteView],
+             masks: list[np.ndarray], camera: Camera, scale: float | None) -> Registration:
+    """Register ``scan`` (cleaned) to the views; ``scale`` fixed (metres per scan unit) or
+    None to estimate it."""
+    silhouettes = MeshSilhouettes(camera, scan)
+    best = None
+    for start in candidates(scan, hull, views, camera, scale)[:REFINED_CANDIDATES]:
+        pose, cov, rms, n = refine(silhouettes, views, camera, start, scale is None)
+        agree = agreement(silhouettes, views, pose, masks)
+        score = float(np.mean([a.iou for a in agree]))
+        if best is None or score > best[0]:
+            best = (score, pose, cov, rms, n, agree)
+    _, pose, cov, rms, n, agree = best
+    std = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    return Registration(pose, np.degrees(std[:3]), std[3:6] * 1000.0,
+                        float(std[6]) if scale is None else None, agree, rms, n)

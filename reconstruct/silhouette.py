@@ -1,0 +1,111 @@
+"""A mesh's silhouettes in calibrated views, and how far they lie from an image's mask.
+
+The silhouette of a mesh is drawn as the camera forms it (lens distortion included: each
+pixel's ray is OpenCV's undistortion of its centre, looked up in an undistorted id image).
+Its outline, for registration, is the mesh's contour generator: where the smoothed vertex
+normals turn from facing the camera to facing away, one point on each edge that it crosses
+(face normals would make a noisy scan's contour a zig-zag whose inner corners pull a fit
+inwards), kept where it falls on the border of the drawn silhouette (a fold inside it, or a
+contour hidden behind the mesh, is not part of the outline).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+from scipy import ndimage
+
+from reconstruct.camera import Camera, transform
+from reconstruct.gbuffer import SampleRays
+from reconstruct.rasterize import Part, Rasterizer
+
+OUTLINE_PX = 0.75  # a contour point this close to the drawn silhouette's border is on it
+
+
+@dataclass(frozen=True)
+class MaskField:
+    """A mask's signed distance (H, W) float32 in pixels: negative inside, positive outside,
+    zero on the border between a pixel of each (pixel centres at integers)."""
+
+    sdf: np.ndarray
+
+    @classmethod
+    def of(cls, mask: np.ndarray) -> MaskField:
+        """The field of a boolean mask (H, W)."""
+        outside = ndimage.distance_transform_edt(~mask)
+        inside = ndimage.distance_transform_edt(mask)
+        return cls(np.where(mask, 0.5 - inside, outside - 0.5).astype(np.float32))
+
+    def sample(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Bilinear value (N,) and gradient (N, 2) at pixel positions (N, 2), and which of
+        them lie inside the image (N,) bool (the others get 0)."""
+        h, w = self.sdf.shape
+        ok = (uv[:, 0] >= 0) & (uv[:, 0] <= w - 2) & (uv[:, 1] >= 0) & (uv[:, 1] <= h - 2)
+        u = np.where(ok, uv[:, 0], 0.0)
+        v = np.where(ok, uv[:, 1], 0.0)
+        x0, y0 = np.floor(u).astype(np.int64), np.floor(v).astype(np.int64)
+        fx, fy = u - x0, v - y0
+        f00, f10 = self.sdf[y0, x0], self.sdf[y0, x0 + 1]
+        f01, f11 = self.sdf[y0 + 1, x0], self.sdf[y0 + 1, x0 + 1]
+        value = (f00 * (1 - fx) + f10 * fx) * (1 - fy) + (f01 * (1 - fx) + f11 * fx) * fy
+        gu = (f10 - f00) * (1 - fy) + (f11 - f01) * fy
+        gv = (f01 - f00) * (1 - fx) + (f11 - f10) * fx
+        return (np.where(ok, value, 0.0), np.where(ok[:, None], np.c_[gu, gv], 0.0), ok)
+
+
+class MeshSilhouettes:
+    """Silhouettes of one mesh (in its own frame) seen by a calibrated camera."""
+
+    def __init__(self, camera: Camera, mesh: trimesh.Trimesh) -> None:
+        self.camera = camera
+        self.rays = SampleRays.build(camera, 1)
+        self.vertices = np.asarray(mesh.vertices, dtype=np.float64)
+        self.faces = np.asarray(mesh.faces, dtype=np.int64)
+        self.rasterizer = Rasterizer([Part(self.vertices, self.faces)])
+        self.edges = np.asarray(mesh.edges_unique, dtype=np.int64)
+        self.normals = _smoothed_normals(mesh, self.edges)
+
+    def mask(self, cam_from_object: np.ndarray, object_from_mesh: np.ndarray) -> np.ndarray:
+        """The mesh's silhouette (H, W) bool with the mesh placed by ``object_from_mesh``
+        (4, 4, a similarity) in a view ``cam_from_object`` (4, 4, rigid): pixels whose centre
+        ray meets the mesh."""
+        w, h = self.rays.id_size
+        ids = self.rasterizer.face_ids(self.rays.id_K, cam_from_object, w, h, [object_from_mesh])
+        cam = self.camera
+        return (ids.ravel()[self.rays.texel] >= 0).reshape(cam.height, cam.width)
+
+    def contour_points(self, cam_from_object: np.ndarray,
+                       object_from_mesh: np.ndarray) -> np.ndarray:
+        """Points (N, 3) of the mesh frame on its visible outline in the view (placed as in
+        :meth:`mask`), one per mesh edge the contour crosses."""
+        cam_from_mesh = cam_from_object @ object_from_mesh
+        eye = np.linalg.inv(cam_from_mesh)[:3, 3]
+        g = np.einsum("vj,vj->v", self.normals, eye - self.vertices)
+        a, b = self.edges[:, 0], self.edges[:, 1]
+        cross = np.nonzero(g[a] * g[b] < 0)[0]
+        if len(cross) == 0:
+            return np.zeros((0, 3))
+        t = g[a[cross]] / (g[a[cross]] - g[b[cross]])
+        points = self.vertices[a[cross]] + t[:, None] * (
+            self.vertices[b[cross]] - self.vertices[a[cross]])
+        drawn = MaskField.of(self.mask(cam_from_object, object_from_mesh))
+        pc = transform(cam_from_mesh, points)
+        value, _, ok = drawn.sample(self.camera.project(pc))
+        return points[ok & (pc[:, 2] > 0) & (np.abs(value) <= OUTLINE_PX)]
+
+
+def _smoothed_normals(mesh: trimesh.Trimesh, edges: np.ndarray, rounds: int = 2) -> np.ndarray:
+    """Vertex normals (V, 3) averaged with their edge neighbours ``rounds`` times."""
+    from scipy.sparse import coo_matrix
+
+    n = len(mesh.vertices)
+    adj = coo_matrix((np.ones(2 * len(edges)), (np.r_[edges[:, 0], edges[:, 1]],
+                                                 np.r_[edges[:, 1], edges[:, 0]])),
+                     shape=(n, n)).tocsr()
+    normals = np.asarray(mesh.vertex_normals, dtype=np.float64)
+    for _ in range(rounds):
+        normals = normals + adj @ normals
+        normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
+    return normals
