@@ -4,11 +4,12 @@ The unknown is ``object_from_scan``: a rotation, a translation and (for a scan w
 unknown) a scale. The start needs nothing from the user: the scan's principal frame is turned
 onto the visual hull's in every way an object's axes can be matched (24 axis assignments, each
 turned about the hull's most distinct axis in 15 degree steps), and the candidates whose
-points fall best inside the masks go on. Each is refined as silhouette alignment: the scan's
+points fall best inside the masks are refined in turn until one agrees with every mask.
+Each is refined as silhouette alignment: the scan's
 outline points in every view (its contour generators, found anew at each round as in ICP) are
 moved onto the mask's border, residuals in pixels of the mask's signed distance, solved with
-pyceres (analytic Jacobians through OpenCV's distortion). The refined candidate whose
-silhouettes agree best with the masks wins.
+pyceres (analytic Jacobians through OpenCV's distortion). Of the refined candidates the one
+whose silhouettes agree best with the masks wins.
 """
 
 from __future__ import annotations
@@ -28,8 +29,9 @@ from rig.errors import LumirigError
 
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
 YAW_STEP_DEG = 15.0
-REFINED_CANDIDATES = 3
-ROUNDS = 12
+REFINED_CANDIDATES = 4
+ACCEPT_IOU = 0.97  # a refined start whose every view agrees this well ends the search
+ROUNDS = 8
 HUBER_PX = 1.5
 STRAY_FRACTION = 0.01  # a connected piece with fewer faces than this share of the largest
 
@@ -226,7 +228,7 @@ def refine(silhouettes: MeshSilhouettes, views: list[SilhouetteView], camera: Ca
         step = max(float(np.linalg.norm(w)), float(np.linalg.norm(t - pose.t)) / 0.1,
                    abs(float(log_s[0]) - np.log(pose.s)))
         pose = Pose(float(np.exp(log_s[0])), Rotation.from_rotvec(w).as_matrix() @ pose.R, t)
-        if step < 1e-7:
+        if step < 1e-5:
             break
     cost = _round_cost(silhouettes, views, camera, pose)
     res, jac = cost.evaluate(np.zeros(3), pose.t, np.log(pose.s), jacobian=True)
@@ -335,6 +337,8 @@ def register(scan: trimesh.Trimesh, hull: trimesh.Trimesh, views: list[Silhouett
         score = float(np.mean([a.iou for a in agree]))
         if best is None or score > best[0]:
             best = (score, pose, cov, rms, n, agree)
+        if min(a.iou for a in agree) >= ACCEPT_IOU:
+            break
     _, pose, cov, rms, n, agree = best
     std = np.sqrt(np.maximum(np.diag(cov), 0.0))
     return Registration(pose, np.degrees(std[:3]), std[3:6] * 1000.0,

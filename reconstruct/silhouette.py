@@ -5,8 +5,9 @@ pixel's ray is OpenCV's undistortion of its centre, looked up in an undistorted 
 Its outline, for registration, is the mesh's contour generator: where the smoothed vertex
 normals turn from facing the camera to facing away, one point on each edge that it crosses
 (face normals would make a noisy scan's contour a zig-zag whose inner corners pull a fit
-inwards), kept where it falls on the border of the drawn silhouette (a fold inside it, or a
-contour hidden behind the mesh, is not part of the outline).
+inwards), kept where it falls on the border of the drawn silhouette, between pixels inside
+and outside it (a fold inside it, or a contour hidden behind the mesh, is not part of the
+outline).
 """
 
 from __future__ import annotations
@@ -20,8 +21,6 @@ from scipy import ndimage
 from reconstruct.camera import Camera, transform
 from reconstruct.gbuffer import SampleRays
 from reconstruct.rasterize import Part, Rasterizer
-
-OUTLINE_PX = 0.75  # a contour point this close to the drawn silhouette's border is on it
 
 
 @dataclass(frozen=True)
@@ -90,11 +89,19 @@ class MeshSilhouettes:
         t = g[a[cross]] / (g[a[cross]] - g[b[cross]])
         points = self.vertices[a[cross]] + t[:, None] * (
             self.vertices[b[cross]] - self.vertices[a[cross]])
-        drawn = MaskField.of(self.mask(cam_from_object, object_from_mesh))
+        drawn = self.mask(cam_from_object, object_from_mesh)
         pc = transform(cam_from_mesh, points)
-        value, _, ok = drawn.sample(self.camera.project(pc))
-        return points[ok & (pc[:, 2] > 0) & (np.abs(value) <= OUTLINE_PX)]
-
+        uv = self.camera.project(pc)
+        h, w = drawn.shape
+        ok = (pc[:, 2] > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < w - 1) & (uv[:, 1] >= 0) & (
+            uv[:, 1] < h - 1)
+        x0 = np.floor(uv[ok, 0]).astype(np.int64)
+        y0 = np.floor(uv[ok, 1]).astype(np.int64)
+        corners = (drawn[y0, x0].astype(np.int8) + drawn[y0, x0 + 1] + drawn[y0 + 1, x0]
+                   + drawn[y0 + 1, x0 + 1])
+        keep = np.zeros(len(points), bool)
+        keep[np.nonzero(ok)[0]] = (corners > 0) & (corners < 4)
+        return points[keep]
 
 def _smoothed_normals(mesh: trimesh.Trimesh, edges: np.ndarray, rounds: int = 2) -> np.ndarray:
     """Vertex normals (V, 3) averaged with their edge neighbours ``rounds`` times."""

@@ -30,7 +30,7 @@ class ScannerSettings:
 
     voxel_mm: float = 1.5
     noise_mm: float = 0.05
-    underside_deg: float = 50.0
+    underside_deg: float = 30.0
     strays: int = 5
     offset_mm: float = 200.0
 

@@ -115,7 +115,7 @@ def scan(
                                             help="the scanner's grid, mm")] = 1.5,
     underside_deg: Annotated[float, typer.Option(
         min=0.0, max=90.0, help="faces within this angle of facing straight down are "
-        "missing (0: none)")] = 50.0,
+        "missing (0: none)")] = 30.0,
     strays: Annotated[int, typer.Option(min=0, max=1000, help="stray triangles")] = 5,
 ) -> None:
     """Scan the scene's object as a structured-light scanner would deliver it: its own

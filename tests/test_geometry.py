@@ -1,0 +1,179 @@
+"""Geometry from the images: masks against the empty plate, the visual hull, the simulated
+scanner and the registration of its scans by silhouettes, judged against the truth."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial import cKDTree
+
+from reconstruct.geometry import run
+from reconstruct.masks import hdr_pairs, view_mask
+from sim.registration_errors import registration_errors
+from sim.scanner import ScannerSettings, scan_object
+from sim.silhouette_truth import object_coverage
+from sim.surface_distance import SurfaceDistance
+from sim.virtual_rig import load_scene
+from tests.geometry_scene import capture_gourd
+
+
+@pytest.fixture(scope="module")
+def capture(tmp_path_factory) -> Path:
+    return capture_gourd(tmp_path_factory.mktemp("gourd"))
+
+
+@pytest.fixture(scope="module")
+def scene(capture: Path):
+    from rig.configfile import load_config
+    from rig.rig_config import RigConfig
+
+    rig = capture.parent / "rig.toml"
+    return load_scene(load_config(rig, RigConfig), rig)
+
+
+@pytest.fixture(scope="module")
+def true_mesh(capture: Path) -> trimesh.Trimesh:
+    return trimesh.load(capture / "truth" / "object.ply", process=False)
+
+
+def _truth(capture: Path) -> dict:
+    return json.loads((capture / "truth" / "truth.json").read_text())
+
+
+def test_the_empty_part_is_shot_without_the_object_and_the_object_part_with_it(
+        capture: Path) -> None:
+    shots = [json.loads(line) for line in
+             (capture / "truth" / "shots.jsonl").read_text().splitlines()]
+    assert {s["object_present"] for s in shots if s["label"].startswith("raw/empty/")} == {False}
+    assert {s["object_present"] for s in shots if s["label"].startswith("raw/object/")} == {True}
+    assert len(list((capture / "hdr" / "empty").glob("*.exr"))) == 18
+
+
+def test_masks_match_the_true_silhouettes_despite_shadows_and_a_dark_material(
+        capture: Path, scene) -> None:
+    """The object part's cast shadows and its near-black material (albedo 0.05) must not
+    enter or leave the mask: each view's IoU with the true silhouette (pixels covered at
+    least half) >= 0.985 (the object is 200 px tall), the border off by at most 0.6 px on
+    average (where every LED shadows the plate right behind a dark border, the two look
+    alike)."""
+    from scipy import ndimage
+
+    truth = _truth(capture)
+    for angle, pairs in list(hdr_pairs(capture).items())[::2]:
+        mask = view_mask(pairs).mask
+        true = object_coverage(scene, truth["views"][angle]["angle_deg"], 3) >= 0.5
+        iou = (mask & true).sum() / (mask | true).sum()
+        border = (true & ~ndimage.binary_erosion(true)).sum()
+        assert iou >= 0.985, f"view {angle}: IoU {iou:.4f}"
+        assert (mask ^ true).sum() / border < 0.6, f"view {angle}: {(mask ^ true).sum()} px off"
+
+
+def test_the_visual_hull_holds_the_object_and_is_watertight(capture: Path, true_mesh,
+                                                            tmp_path: Path) -> None:
+    """The hull contains >= 99% of the true volume, and its volume IoU with the object is
+    >= 0.72 (0.76 measured: six views from 30 deg above leave the grooves between the lobes
+    filled and the top a cone; no ring of views at one elevation carves a horizontal
+    section below its convex hull)."""
+    outputs = run(capture, out=tmp_path / "geometry")
+    hull = trimesh.load(outputs.mesh, process=False)
+    assert hull.is_watertight
+    rng = np.random.default_rng(0)
+    lo, hi = true_mesh.bounds[0] - 0.01, true_mesh.bounds[1] + 0.01
+    points = rng.uniform(lo, hi, (200_000, 3))
+    inside_true = SurfaceDistance(true_mesh, 2e-4)(points) < 0
+    inside_hull = SurfaceDistance(hull, 2e-4)(points) < 0
+    assert (inside_true & inside_hull).sum() / inside_true.sum() >= 0.99
+    iou = (inside_true & inside_hull).sum() / (inside_true | inside_hull).sum()
+    assert iou >= 0.72, f"volume IoU {iou:.3f}"
+    meta = json.loads((tmp_path / "geometry" / "masks.json").read_text())
+    assert len(meta["views"]) == 6 and meta["hull"]["watertight"]
+
+
+def test_a_simulated_scan_has_its_own_triangles_noise_holes_strays_and_units(true_mesh) -> None:
+    settings = ScannerSettings(noise_mm=0.05, underside_deg=50.0, strays=4)
+    scan = scan_object(true_mesh, settings, seed=2)
+    back = np.linalg.inv(scan.scanner_from_object)
+    v = np.asarray(scan.mesh.vertices) @ back[:3, :3].T + back[:3, 3]
+    body, strays = v[:-12], v[-12:]
+    d = SurfaceDistance(true_mesh, 1e-4)(body) * 1000.0
+    assert 0.04 < np.sqrt(np.mean(d**2)) < 0.07 and abs(d.mean()) < 0.02
+    near, _ = cKDTree(true_mesh.vertices).query(body)
+    assert np.median(near) > 3e-4  # not the simulator's vertices
+    assert np.abs(SurfaceDistance(true_mesh, 1e-4)(strays)).max() > 5e-4
+    assert scan.mesh.bounding_box.extents.max() > 50  # millimetres
+    bottom = np.asarray(true_mesh.vertices)[np.asarray(true_mesh.vertex_normals)[:, 2] < -0.9]
+    gap, _ = cKDTree(body).query(bottom)
+    assert len(bottom) > 10 and gap.min() > 1e-3  # the underside is missing
+
+
+@pytest.mark.parametrize(("seed", "units"), [(0, "mm"), (5, "auto")])
+def test_a_scan_in_any_pose_is_registered_by_its_silhouettes(capture: Path, true_mesh,
+                                                             tmp_path: Path, seed: int,
+                                                             units: str) -> None:
+    """From a random scanner pose, with no hint: every view's IoU >= 0.98; with the units
+    given the registered scan lies within 0.1 mm RMS of the true surface and the pose is within
+    0.3 deg and 0.15 mm (at this scene's 0.5 mm per pixel, 0.3 deg turns the lobes by a
+    quarter of a pixel), with them estimated within 0.15 mm and the scale within 0.5%."""
+    scan = scan_object(true_mesh, ScannerSettings(), seed)
+    path = tmp_path / "scan.ply"
+    scan.mesh.export(path)
+    outputs = run(capture, path, units, tmp_path / "geometry")
+    registered = outputs.registration
+    doc = json.loads((tmp_path / "geometry" / "registration.json").read_text())
+    assert 0 < doc["stray_faces_removed"] < 0.01 * doc["scan_faces"]
+    cleaned = trimesh.load(tmp_path / "geometry" / "registered.ply", process=False)
+    err = registration_errors(registered.pose.matrix(), scan.truth(),
+                              np.asarray(cleaned.vertices), true_mesh)
+    assert err["surface_rms_mm"] < (0.1 if units == "mm" else 0.15), err
+    assert min(a.iou for a in registered.views) >= 0.98
+    if units == "mm":
+        assert err["rotation_err_deg"] < 0.3 and err["translation_err_mm"] < 0.15, err
+        assert registered.scale_std_rel is None
+    else:
+        assert abs(err["scale_err_rel"]) < 0.005, err
+        assert doc["units_nearest"] == "mm"
+
+
+def test_a_scan_of_another_object_is_refused(cli, capture: Path, tmp_path: Path) -> None:
+    box = trimesh.creation.box([80.0, 20.0, 20.0])
+    box.export(tmp_path / "box.ply")
+    code, _, err = cli("register", str(capture), "--scan", str(tmp_path / "box.ply"),
+                       "--out", str(tmp_path / "geometry"))
+    assert code == 2
+    assert "does not match the images" in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("content", [b"", b"ply\nformat ascii 1.0\nend_header\n", b"\x00" * 64])
+def test_a_scan_that_is_no_mesh_is_one_line_and_exit_2(cli, capture: Path, tmp_path: Path,
+                                                      content: bytes) -> None:
+    bad = tmp_path / "scan.ply"
+    bad.write_bytes(content)
+    code, _, err = cli("register", str(capture), "--scan", str(bad), "--out",
+                       str(tmp_path / "g"))
+    assert code == 2 and str(bad) in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "g").exists()
+
+
+def test_a_capture_without_an_empty_part_says_what_to_capture(cli, capture: Path,
+                                                              tmp_path: Path) -> None:
+    import shutil
+
+    copy = tmp_path / "capture"
+    shutil.copytree(capture / "hdr" / "object", copy / "hdr" / "object")
+    shutil.copytree(capture / "calibration", copy / "calibration")
+    code, _, err = cli("register", str(copy))
+    assert code == 2 and "'empty' part" in err
+
+
+def test_register_never_replaces_a_file_it_did_not_write(cli, capture: Path,
+                                                         tmp_path: Path) -> None:
+    out = tmp_path / "geometry"
+    out.mkdir()
+    (out / "hull.ply").write_text("mine")
+    code, _, err = cli("register", str(capture), "--out", str(out))
+    assert code == 2 and "not written by lumirig register" in err
+    assert (out / "hull.ply").read_text() == "mine"
