@@ -22,6 +22,7 @@ import trimesh
 from calibration import result
 from reconstruct.camera import Camera
 from reconstruct.masks import ViewMask, hdr_pairs, view_mask
+from reconstruct.mesh_check import MIN_IOU
 from reconstruct.registration import UNITS, Registration, clean_scan, register
 from reconstruct.silhouette import MaskField, MeshSilhouettes
 from reconstruct.visual_hull import SilhouetteView, carve
@@ -31,7 +32,6 @@ from rig.errors import LumirigError
 
 FORMAT_VERSION = 1
 MIN_VIEWS = 3
-MIN_IOU = 0.9  # a registration whose worst view agrees less than this has failed
 WRITTEN = ("masks.json", "hull.ply", "registered.ply", "registration.json")
 
 

@@ -139,12 +139,14 @@ def run(config: ReconstructConfig, capture_dir: Path, mesh_path: Path, out: Path
     if old is not None and old.meta.get("stamp") == stamp and not force:
         lumitexels = old
     else:
+        from reconstruct.mesh_check import check_mesh
         from reconstruct.resample import resample
 
+        mesh_check = check_mesh(mesh, Path(mesh_path), capture_dir, inputs.camera, inputs.views)
         t0 = time.perf_counter()
         lumitexels, heldout = resample(mesh, inputs, config.lumitexels, progress, chunks)
         extra = {"stamp": stamp, "mesh": str(mesh_path), "capture": str(capture_dir),
-                 "skipped_images": inputs.skipped}
+                 "skipped_images": inputs.skipped, "mesh_check": mesh_check}
         if heldout is not None:
             _guard(out / HELDOUT, _old_lumitexels(out / HELDOUT) is not None)
             heldout.meta.update(extra)
@@ -436,6 +438,7 @@ def _cluster(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
         "subset": len(subset),
         "unassigned": int((labels < 0).sum()),
         "faces_covered": lumitexels.meta.get("faces_covered"),
+        "mesh_check": lumitexels.meta.get("mesh_check"),
     }
     clusters = []
     for c, fit in enumerate(fits):

@@ -177,3 +177,33 @@ def test_register_never_replaces_a_file_it_did_not_write(cli, capture: Path,
     code, _, err = cli("register", str(capture), "--out", str(out))
     assert code == 2 and "not written by lumirig register" in err
     assert (out / "hull.ply").read_text() == "mine"
+
+
+def test_reconstruction_accepts_the_true_mesh(capture: Path, true_mesh) -> None:
+    from reconstruct.inputs import load_inputs
+    from reconstruct.mesh_check import check_mesh
+
+    inputs = load_inputs(capture)
+    check = check_mesh(true_mesh, Path("object.ply"), capture, inputs.camera, inputs.views)
+    assert check["checked"] and check["iou_min"] >= 0.98 and len(check["views"]) == 6
+
+
+@pytest.mark.parametrize("move", ["shift 5 cm", "scale 2x", "turn 30 deg"])
+def test_reconstruction_refuses_a_mesh_that_does_not_match_the_images(
+        cli, capture: Path, true_mesh, tmp_path: Path, move: str) -> None:
+    mesh = true_mesh.copy()
+    if move == "shift 5 cm":
+        mesh.apply_translation([0.05, 0.0, 0.0])
+    elif move == "scale 2x":
+        mesh.apply_scale(2.0)
+    else:
+        axis = trimesh.transformations.rotation_matrix(np.radians(30), [1, 0, 0],
+                                                       mesh.center_mass)
+        mesh.apply_transform(axis)
+    path = tmp_path / "moved.ply"
+    mesh.export(path)
+    code, _, err = cli("reconstruct", str(capture), "--mesh", str(path), "--out",
+                       str(tmp_path / "rec"))
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert "does not match the images: in object/a" in err and "IoU" in err
+    assert not (tmp_path / "rec" / "lumitexels.npz").exists()

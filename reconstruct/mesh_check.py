@@ -1,0 +1,91 @@
+"""Does a mesh agree with the images? Its silhouette against the object's mask in every
+calibrated object view, before reconstruction trusts it.
+
+The masks are those ``lumirig register`` wrote (``DIR/geometry``), or made afresh from the
+capture's empty part; a capture without one cannot be checked, which is said, not hidden.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import trimesh
+
+from reconstruct.camera import Camera
+from reconstruct.registration import Pose, agreement
+from reconstruct.silhouette import MaskField, MeshSilhouettes
+from reconstruct.visual_hull import SilhouetteView
+from rig.errors import LumirigError
+
+log = logging.getLogger("lumirig.reconstruct")
+MIN_IOU = 0.95  # a mesh whose silhouette overlaps a view's mask less than this is refused
+
+
+def _saved_masks(capture_dir: Path, names: set[str]) -> dict[str, np.ndarray]:
+    """The masks ``lumirig register`` left in ``DIR/geometry`` for this capture, by view."""
+    import cv2
+
+    doc_path = capture_dir / "geometry" / "masks.json"
+    if not doc_path.is_file():
+        return {}
+    try:
+        doc = json.loads(doc_path.read_text())
+        if Path(doc["capture"]) != capture_dir.resolve():
+            return {}
+        views = doc["views"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return {}
+    out = {}
+    for name, entry in views.items():
+        image = cv2.imread(str(capture_dir / "geometry" / entry["file"]), cv2.IMREAD_GRAYSCALE)
+        if name in names and image is not None:
+            out[name] = image > 127
+    return out
+
+
+def view_masks(capture_dir: Path, views: list[tuple[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """The object's mask (H, W) bool of every calibrated object view that has one."""
+    from reconstruct.masks import hdr_pairs, view_mask
+
+    names = {name for name, _ in views}
+    saved = _saved_masks(capture_dir, names)
+    if saved:
+        return saved
+    if not (capture_dir / "hdr" / "empty").is_dir():
+        return {}
+    out = {}
+    for angle, pairs in hdr_pairs(capture_dir).items():
+        name = f"object/a{angle:03d}"
+        if name in names:
+            out[name] = view_mask(pairs).mask
+    return out
+
+
+def check_mesh(mesh: trimesh.Trimesh, mesh_path: Path, capture_dir: Path, camera: Camera,
+               views: list[tuple[str, np.ndarray]]) -> dict[str, Any]:
+    """Per view IoU and contour distance (px) of ``mesh`` (object frame, metres) against the
+    masks; raises naming the worst view when it does not match, and says when there is
+    nothing to check against."""
+    masks = view_masks(Path(capture_dir), views)
+    if not masks:
+        log.warning("reconstruct: %s has no empty part, so the mesh is not checked against "
+                    "the images", capture_dir)
+        return {"checked": False, "why": "the capture has no empty part (no object masks)"}
+    posed = [(name, pose) for name, pose in views if name in masks]
+    sil_views = [SilhouetteView(name, pose, MaskField.of(masks[name])) for name, pose in posed]
+    agree = agreement(MeshSilhouettes(camera, mesh), sil_views,
+                      Pose(1.0, np.eye(3), np.zeros(3)), [masks[n] for n, _ in posed])
+    worst = min(agree, key=lambda a: a.iou)
+    if worst.iou < MIN_IOU:
+        raise LumirigError(
+            f"{mesh_path}: does not match the images: in {worst.name} its silhouette overlaps "
+            f"the object's mask by IoU {worst.iou:.3f} (mean contour distance "
+            f"{worst.contour_mean_px:.1f} px, needs IoU >= {MIN_IOU}); register a scan with "
+            "lumirig register DIR --scan SCAN, or use the visual hull it writes")
+    return {"checked": True, "iou_min": worst.iou, "worst_view": worst.name,
+            "views": [{"name": a.name, "iou": a.iou, "contour_mean_px": a.contour_mean_px,
+                       "contour_max_px": a.contour_max_px} for a in agree]}
