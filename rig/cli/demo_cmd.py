@@ -1,6 +1,8 @@
 """``lumirig demo``: the whole pipeline on the simulated rig, through the real drivers
-(capture, HDR, calibration, reconstruction), with the accuracy of each stage against the
-simulator's truth, which the evaluation alone reads; ``metrics.json`` and ``report.html``."""
+(capture, HDR, calibration, the object scanned by the simulated scanner and registered by its
+silhouettes, reconstruction on the registered scan), with the accuracy of each stage against
+the simulator's truth, which the evaluation alone reads; ``metrics.json`` and
+``report.html``."""
 
 from __future__ import annotations
 
@@ -17,7 +19,7 @@ from rich.console import Console
 from rich.table import Table
 
 from calibration import calibrate
-from reconstruct import reconstruction
+from reconstruct import geometry, reconstruction
 from reconstruct.lumitexels import Lumitexels
 from reconstruct.relight import predict
 from rig import __version__
@@ -30,8 +32,11 @@ from rig.errors import ConfigError
 from rig.exr import read_exr
 from sim.calibration_errors import calibration_errors
 from sim.reconstruction_errors import cluster_errors, lumitexel_brdf_errors
+from sim.registration_errors import registration_errors
 from sim.relight_errors import relight_errors
+from sim.scanner import ScannerSettings, scan_object
 from sim.truth import material_field
+from sim.virtual_rig import load_scene
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
@@ -109,6 +114,17 @@ def demo_configs(configs: Path, into: Path, scale: Scale, seed: int) -> tuple[Pa
     return rig, plan
 
 
+def _scan(scene, path: Path, truth_path: Path, seed: int) -> dict:
+    """The simulated scanner's scan of the scene's object at ``path`` (made once; a rerun
+    reuses it) and its truth."""
+    if not path.is_file() or not truth_path.is_file():
+        result = scan_object(scene.object_mesh, ScannerSettings(), seed)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_atomic(path, result.mesh.export(file_type="ply"))
+        write_atomic(truth_path, json.dumps(result.truth(), indent=1).encode() + b"\n")
+    return json.loads(truth_path.read_text())
+
+
 def demo(
     out: Annotated[Path, typer.Option(
         help="the run's folder: the capture session in capture/, the configs it used in "
@@ -144,12 +160,16 @@ def demo(
         calibrated = calibrate.run(calib_config, capture_dir)
     timings["calibrate"] = time.monotonic() - start
     start = time.monotonic()
+    scene = load_scene(load_any(rig_file, expect="rig")[1], rig_file)
+    scan = _scan(scene, out / "scan" / "scan.ply", capture_dir / "truth" / "scan.json", seed)
+    start = time.monotonic()
+    with console.status("masks, visual hull, registering the scan by its silhouettes"):
+        geo = geometry.run(capture_dir, out / "scan" / "scan.ply", "mm")
+    timings["register"] = time.monotonic() - start
+    start = time.monotonic()
     _, rec_config = load_any(configs / "reconstruct" / "default.toml", expect="reconstruct")
-    # In simulation the object's mesh stands in for the scan a real rig registers to the
-    # turntable: it is geometry the pipeline is given, not truth it is judged by.
-    mesh = capture_dir / "truth" / "object.ply"
     with console.status("reconstructing (resampling, fitting, clustering, projection)"):
-        rec = reconstruction.run(rec_config, capture_dir, mesh)
+        rec = reconstruction.run(rec_config, capture_dir, geo.mesh)
     timings["reconstruct"] = time.monotonic() - start
 
     cap = CaptureDir.open(capture_dir)
@@ -194,6 +214,18 @@ def demo(
                   f"({errors['light_err_mm_max']:.2f} mm)")
     table.add_row("calibration: radiometry", "k per LED and channel (plate white print)",
                   f"<= {errors['radiometry_err_rel_max'] * 100:.2f}% off")
+    import trimesh
+
+    reg_err = registration_errors(geo.registration.pose.matrix(), scan,
+                                  np.asarray(trimesh.load(geo.mesh, process=False).vertices),
+                                  scene.object_mesh)
+    reg_err["iou_min"] = min(a.iou for a in geo.registration.views)
+    table.add_row("geometry: registered scan",
+                  f"{len(geo.masks)} masks; worst view IoU {reg_err['iou_min']:.4f}, residual "
+                  f"RMS {geo.registration.rms_px:.3f} px",
+                  f"rotation {reg_err['rotation_err_deg']:.3f} deg, translation "
+                  f"{reg_err['translation_err_mm']:.3f} mm, surface RMS "
+                  f"{reg_err['surface_rms_mm']:.3f} mm")
     lumitexels = np.load(rec.lumitexels)["position"]
     doc = json.loads(rec.clusters.read_text())
     params = np.array([c["params"] for c in doc["clusters"]])
@@ -247,6 +279,9 @@ def demo(
             "light_err_rel_max": errors["light_err_rel_max"],
             "details": errors,
         },
+        "registration": {**{k: reg_err[k] for k in (
+            "rotation_err_deg", "translation_err_mm", "scale_err_rel", "surface_rms_mm",
+            "iou_min")}, "units": "mm (given)", "symmetries": reg_err["symmetries"]},
         "reconstruction": {
             **{k: summary[k] for k in ("T", "V", "L", "R", "C", "B")},
             **{k: summary[k] for k in ("one_rms", "c_rms", "p_rms", "f_rms")},
@@ -259,5 +294,6 @@ def demo(
         },
     }
     write_atomic(out / "metrics.json", json.dumps(metrics, indent=1).encode() + b"\n")
-    report = write_demo_report(out, metrics, table.rows, calibrated.calibration, rec.bases.parent)
+    report = write_demo_report(out, metrics, table.rows, calibrated.calibration, rec.bases.parent,
+                               geo.out)
     console.print(f"metrics: {out / 'metrics.json'}; report: {report}")

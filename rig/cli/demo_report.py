@@ -45,11 +45,23 @@ def _png(path: Path, caption: str) -> str:
             f"<figcaption>{html.escape(caption)}</figcaption></figure>")
 
 
+def _geometry(folder: Path | None) -> str:
+    """The geometry section: the overlays of the first views."""
+    if folder is None:
+        return ""
+    shots = sorted((Path(folder) / "overlays").glob("*.png"))[:2]
+    return ("<h2>Geometry: masks and the registered scan</h2><p>The object's mask (green) "
+            "and the registered scan's silhouette (magenta) over the image.</p>"
+            + "".join(_png(p, p.stem.replace("_", "/")) for p in shots))
+
+
 def write_demo_report(out: Path, metrics: dict[str, Any], stages: list[tuple[str, str, str]],
-                      calibration: Path, reconstruction: Path) -> Path:
+                      calibration: Path, reconstruction: Path,
+                      geometry: Path | None = None) -> Path:
     """Write ``out/report.html`` from the demo's ``metrics`` (as in ``metrics.json``), its
-    ``stages`` rows (stage, result, against truth), the ``calibration.json`` it calibrated and
-    the reconstruction folder (its ``report.json`` and pictures)."""
+    ``stages`` rows (stage, result, against truth), the ``calibration.json`` it calibrated,
+    the reconstruction folder (its ``report.json`` and pictures) and the geometry folder (its
+    overlay pictures: mask border green, registered scan's silhouette magenta)."""
     cal = json.loads(Path(calibration).read_text())
     plots = [_png(Path(calibration).parent / name, name.removesuffix(".png").replace("_", " "))
              for name in cal.get("plots", []) if (Path(calibration).parent / name).is_file()]
@@ -73,6 +85,7 @@ calibration and reconstruction; the simulator's truth is read by the evaluation 
 <h2>Calibration</h2>
 {_table(["quantity", "value"], cal_rows, "calibration")}
 {''.join(plots)}
+{_geometry(geometry)}
 <h2>Reconstruction</h2>
 {body(Path(reconstruction), doc)}
 </body></html>

@@ -1,0 +1,80 @@
+"""Scan registration: silhouette alignment against ICP of the scan onto the visual hull.
+
+Captures the 640x480 gourd of ``tests/geometry_scene.py`` (empty and object parts, six angles,
+three LEDs; a calibration made of the truth), scans the object with the simulated scanner at a
+few seeds, and registers each scan two ways from the same start (the best-scored candidate of
+``reconstruct.registration.candidates``):
+- baseline: trimesh's ICP of scan points onto the visual hull (a surface that no view's outline
+  carves where the object is concave);
+- lumirig: silhouette alignment (``reconstruct.registration.register``).
+Prints time per view and in all, and each result's errors against the truth (to the nearest
+symmetry of the object): rotation, translation, surface RMS.
+
+Run: .venv/bin/python bench/register.py [--seeds 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from calibration import result
+from reconstruct.geometry import _camera, object_views
+from reconstruct.registration import Pose, candidates, clean_scan, register
+from reconstruct.visual_hull import carve
+from sim.registration_errors import registration_errors
+from sim.scanner import ScannerSettings, scan_object
+from tests.geometry_scene import capture_gourd
+
+
+def _icp(scan: trimesh.Trimesh, hull: trimesh.Trimesh, start: Pose) -> Pose:
+    points = np.asarray(trimesh.sample.sample_surface(scan, 5000, seed=0)[0])
+    matrix, _, _ = trimesh.registration.icp(points, hull, initial=start.matrix(),
+                                            max_iterations=50, scale=False)
+    R = matrix[:3, :3] / np.cbrt(np.linalg.det(matrix[:3, :3]))
+    return Pose(start.s, R, matrix[:3, 3])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=3)
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory(prefix="lumirig-bench-register-") as tmp:
+        capture = capture_gourd(Path(tmp))
+        cal = result.load(capture / "calibration" / "calibration.json")
+        camera = _camera(cal)
+        views, masks = object_views(capture, cal)
+        hull = carve(views, camera, 0.001)
+        true_mesh = trimesh.load(capture / "truth" / "object.ply", process=False)
+        print(f"{len(views)} views, {camera.width}x{camera.height}")
+        print(f"{'seed':>4} {'method':>11} {'s/view':>7} {'s':>6} {'rot deg':>8} "
+              f"{'trans mm':>8} {'surf mm':>8}")
+        for seed in range(args.seeds):
+            scan = scan_object(true_mesh, ScannerSettings(), seed)
+            cleaned, _ = clean_scan(scan.mesh)
+            start = candidates(cleaned, hull, views, camera, 0.001)[0]
+            t0 = time.perf_counter()
+            icp = _icp(cleaned, hull, start)
+            t_icp = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            reg = register(cleaned, hull, views, [m.mask for m in masks], camera, 0.001)
+            t_sil = time.perf_counter() - t0
+            for name, pose, t in (("ICP (hull)", icp, t_icp), ("silhouette", reg.pose, t_sil)):
+                err = registration_errors(pose.matrix(), scan.truth(),
+                                          pose.apply(np.asarray(cleaned.vertices)), true_mesh)
+                print(f"{seed:>4} {name:>11} {t / len(views):>7.2f} {t:>6.1f} "
+                      f"{err['rotation_err_deg']:>8.3f} {err['translation_err_mm']:>8.3f} "
+                      f"{err['surface_rms_mm']:>8.3f}")
+
+
+if __name__ == "__main__":
+    main()
