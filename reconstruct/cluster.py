@@ -164,6 +164,11 @@ def _split_start(fit: Fit, covariance: np.ndarray, members: int, tau: float,
     values, vectors = np.linalg.eigh(covariance)
     lam, e = max(values[-1], 0.0), vectors[:, -1]
     step = tau * np.sqrt(lam * members) * e
+    # A direction the samples hardly determine (a huge eigenvalue) would throw the starts so
+    # far that the lobes overflow and LM cannot take a first step: no parameter moves by more
+    # than its own size (plus 0.1) from the fit.
+    reach = np.max(np.abs(step) / (np.abs(fit.params) + 0.1))
+    step = step / max(1.0, float(reach) if np.isfinite(reach) else 1.0)
     lower, upper = bounds(lobes)
     return np.clip(fit.params + step, lower, upper), np.clip(fit.params - step, lower, upper), lam
 

@@ -411,7 +411,9 @@ def test_a_terminated_run_stops_cleanly_and_leaves_no_partial_file(capture: Path
     proc = subprocess.Popen([str(exe), "reconstruct", str(capture), "--mesh",
                              str(capture / "truth" / "object.ply"), "--out", str(out)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    time.sleep(4.0)
+    deadline = time.monotonic() + 120
+    while not out.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)  # the run has begun once its output folder exists
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and "interrupted" in err
