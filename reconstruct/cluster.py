@@ -159,6 +159,9 @@ def _fit(samples: Samples, n: int, members: np.ndarray, metric: ErrorMetric,
     return dataclasses.replace(fit, covariance=cov)
 
 
+STEP_REACH = 10.0
+
+
 def _split_start(fit: Fit, covariance: np.ndarray, members: int, tau: float,
                  lobes: int) -> tuple[np.ndarray, ...]:
     values, vectors = np.linalg.eigh(covariance)
@@ -166,8 +169,8 @@ def _split_start(fit: Fit, covariance: np.ndarray, members: int, tau: float,
     step = tau * np.sqrt(lam * members) * e
     # A direction the samples hardly determine (a huge eigenvalue) would throw the starts so
     # far that the lobes overflow and LM cannot take a first step: no parameter moves by more
-    # than its own size (plus 0.1) from the fit.
-    reach = np.max(np.abs(step) / (np.abs(fit.params) + 0.1))
+    # than ten times its own size (plus 0.1) from the fit.
+    reach = np.max(np.abs(step) / (np.abs(fit.params) + 0.1)) / STEP_REACH
     step = step / max(1.0, float(reach) if np.isfinite(reach) else 1.0)
     lower, upper = bounds(lobes)
     return np.clip(fit.params + step, lower, upper), np.clip(fit.params - step, lower, upper), lam

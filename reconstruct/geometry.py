@@ -23,6 +23,7 @@ from calibration import result
 from reconstruct.camera import Camera
 from reconstruct.masks import ViewMask, hdr_pairs, view_mask
 from reconstruct.mesh_check import MIN_IOU
+from reconstruct.reconstruction import load_mesh
 from reconstruct.registration import UNITS, Registration, clean_scan, register
 from reconstruct.silhouette import MaskField, MeshSilhouettes
 from reconstruct.visual_hull import SilhouetteView, carve
@@ -70,22 +71,6 @@ def _json(path: Path) -> dict[str, Any]:
     return data if isinstance(data, dict) else {}
 
 
-def load_scan(path: Path) -> trimesh.Trimesh:
-    """A scan file trimesh reads, as a triangle mesh (its own frame and units)."""
-    path = Path(path)
-    if not path.is_file():
-        raise LumirigError(f"{path}: no such scan file")
-    try:
-        mesh = trimesh.load(path, force="mesh", process=True)
-    except Exception as exc:  # trimesh raises many types for unreadable files
-        raise LumirigError(f"{path}: not a mesh file trimesh can read ({exc})") from None
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise LumirigError(f"{path}: expected a triangle mesh, found no triangles")
-    if not np.all(np.isfinite(mesh.vertices)):
-        raise LumirigError(f"{path}: vertices: expected finite coordinates, found NaN or inf")
-    return mesh
-
-
 def object_views(capture_dir: Path, cal: dict[str, Any]) -> tuple[list[SilhouetteView],
                                                                  list[ViewMask]]:
     """The masks of every calibrated object view that has an empty view beside it."""
@@ -124,7 +109,9 @@ def run(capture_dir: Path, scan_path: Path | None = None, units: str = "auto",
     cal_path = Path(calibration_path or capture_dir / "calibration" / "calibration.json")
     cal = result.load(cal_path)
     camera = _camera(cal)
-    scan = load_scan(scan_path) if scan_path is not None else None
+    scan = load_mesh(scan_path) if scan_path is not None else None
+    if scan is not None:
+        scan.merge_vertices()  # an STL repeats every vertex: pieces are found on shared ones
     _guard(out)
     views, masks = object_views(capture_dir, cal)
     (out / "masks").mkdir(parents=True, exist_ok=True)

@@ -110,16 +110,18 @@ def test_a_simulated_scan_has_its_own_triangles_noise_holes_strays_and_units(tru
     assert len(bottom) > 10 and gap.min() > 1e-3  # the underside is missing
 
 
-@pytest.mark.parametrize(("seed", "units"), [(0, "mm"), (5, "auto")])
+@pytest.mark.parametrize(("seed", "units", "suffix"), [
+    (0, "mm", ".stl"), pytest.param(5, "auto", ".ply", marks=pytest.mark.slow)])
 def test_a_scan_in_any_pose_is_registered_by_its_silhouettes(capture: Path, true_mesh,
                                                              tmp_path: Path, seed: int,
-                                                             units: str) -> None:
+                                                             units: str, suffix: str) -> None:
     """From a random scanner pose, with no hint: every view's IoU >= 0.98; with the units
     given the registered scan lies within 0.1 mm RMS of the true surface and the pose is within
     0.3 deg and 0.15 mm (at this scene's 0.5 mm per pixel, 0.3 deg turns the lobes by a
-    quarter of a pixel), with them estimated within 0.15 mm and the scale within 0.5%."""
+    quarter of a pixel), with them estimated within 0.15 mm and the scale within 0.5%. An STL
+    scan (every triangle with vertices of its own) registers as a PLY does."""
     scan = scan_object(true_mesh, ScannerSettings(), seed)
-    path = tmp_path / "scan.ply"
+    path = tmp_path / f"scan{suffix}"
     scan.mesh.export(path)
     outputs = run(capture, path, units, tmp_path / "geometry")
     registered = outputs.registration
