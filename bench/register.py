@@ -4,7 +4,7 @@ Captures the 640x480 gourd of ``tests/geometry_scene.py`` (empty and object part
 three LEDs; a calibration made of the truth), scans the object with the simulated scanner at a
 few seeds, and registers each scan two ways from the same start (the best-scored candidate of
 ``reconstruct.registration.candidates``):
-- baseline: trimesh's ICP of scan points onto the visual hull (a surface that no view's outline
+- baseline: point-to-point ICP of scan points onto the visual hull (a surface that no view's outline
   carves where the object is concave);
 - lumirig: silhouette alignment (``reconstruct.registration.register``).
 Prints time per view and in all, and each result's errors against the truth (to the nearest
@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
+from scipy.spatial import cKDTree
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -36,12 +37,23 @@ from sim.scanner import ScannerSettings, scan_object
 from tests.geometry_scene import capture_gourd
 
 
-def _icp(scan: trimesh.Trimesh, hull: trimesh.Trimesh, start: Pose) -> Pose:
+def _icp(scan: trimesh.Trimesh, hull: trimesh.Trimesh, start: Pose,
+         rounds: int = 50) -> Pose:
+    """Point-to-point ICP (scale fixed) of scan points onto dense samples of the hull."""
     points = np.asarray(trimesh.sample.sample_surface(scan, 5000, seed=0)[0])
-    matrix, _, _ = trimesh.registration.icp(points, hull, initial=start.matrix(),
-                                            max_iterations=50, scale=False)
-    R = matrix[:3, :3] / np.cbrt(np.linalg.det(matrix[:3, :3]))
-    return Pose(start.s, R, matrix[:3, 3])
+    target = np.asarray(trimesh.sample.sample_surface(hull, 200_000, seed=0)[0])
+    tree = cKDTree(target)
+    pose = start
+    for _ in range(rounds):
+        moved = pose.apply(points)
+        _, i = tree.query(moved, workers=-1)
+        a, b = moved - moved.mean(axis=0), target[i] - target[i].mean(axis=0)
+        u, _, vt = np.linalg.svd(a.T @ b)
+        d = np.sign(np.linalg.det(vt.T @ u.T))
+        R = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+        t = target[i].mean(axis=0) - R @ moved.mean(axis=0)
+        pose = Pose(pose.s, R @ pose.R, R @ pose.t + t)
+    return pose
 
 
 def main() -> None:
