@@ -33,6 +33,7 @@ REFINED_CANDIDATES = 4
 ACCEPT_IOU = 0.97  # a refined start whose every view agrees this well ends the search
 ROUNDS = 8
 HUBER_PX = 1.5
+COARSE = 4  # the start's scoring runs at a quarter of the resolution
 STRAY_FRACTION = 0.01  # a connected piece with fewer faces than this share of the largest
 
 
@@ -284,8 +285,6 @@ def candidates(scan: trimesh.Trimesh, hull: trimesh.Trimesh, views: list[Silhoue
     scored.sort(key=lambda x: -x[0])
     return [pose for _, pose in scored]
 
-
-COARSE = 4
 
 
 def _coarse_mask(view: SilhouetteView) -> np.ndarray:

@@ -32,6 +32,8 @@ def symmetries(mesh: trimesh.Trimesh, distance: SurfaceDistance) -> list[np.ndar
              for a in np.radians(np.arange(0, 180, 7.5))]
     for r in [*turns, *flips]:
         R = r.as_matrix()
+        if any(np.allclose(R, m[:3, :3], atol=1e-9) for m in found):
+            continue  # the same turn reached again (1/3 and 2/6 of a circle)
         moved = (v - centre) @ R.T + centre
         if np.sqrt(np.mean(distance(moved) ** 2)) < SELF_RMS_M:
             m = np.eye(4)
@@ -51,8 +53,9 @@ def registration_errors(object_from_scan: np.ndarray, scan_truth: dict[str, Any]
     error = np.asarray(object_from_scan) @ np.asarray(scan_truth["scanner_from_object"])
     scale = float(np.cbrt(np.linalg.det(error[:3, :3])))
     centre = np.asarray(true_mesh.center_mass)
+    found = symmetries(true_mesh, distance)
     best = None
-    for sym in symmetries(true_mesh, distance):
+    for sym in found:
         R = error[:3, :3] / scale @ sym[:3, :3].T
         angle = float(np.degrees(Rotation.from_matrix(R).magnitude()))
         shift = float(np.linalg.norm(error[:3, :3] @ centre + error[:3, 3]
@@ -64,4 +67,4 @@ def registration_errors(object_from_scan: np.ndarray, scan_truth: dict[str, Any]
             "scale_err_rel": scale - 1.0,
             "surface_rms_mm": float(np.sqrt(np.mean(d**2)) * 1000.0),
             "surface_max_mm": float(d.max() * 1000.0),
-            "symmetries": len(symmetries(true_mesh, distance))}
+            "symmetries": len(found)}
