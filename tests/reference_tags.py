@@ -2,12 +2,15 @@
 
 In one pytest process with the render tests (Mesa's EGL) it aborted with heap corruption at
 exit, though neither crashed alone, so tests call :func:`reference_detect`, which runs this
-module on a folder of PNG images and reads back its JSON.
+module on a folder of PNG images and reads back its JSON. The child leaves without running the
+detector's destructor, where pupil-apriltags' single-threaded build corrupts the heap
+(pupil-labs/apriltags#34; AprilRobotics/apriltag#184).
 """
 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -39,7 +42,9 @@ def main(paths: list[str]) -> None:
     for path in paths:
         image = cv2.imread(path, cv2.IMREAD_GRAYSCALE)
         out.append({d.tag_id: np.asarray(d.corners).tolist() for d in detector.detect(image)})
-    print(json.dumps(out))
+    sys.stdout.write(json.dumps(out))
+    sys.stdout.flush()
+    os._exit(0)
 
 
 if __name__ == "__main__":
