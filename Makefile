@@ -31,11 +31,15 @@ lint: venv
 	$(BIN)/ruff check .
 	$(BIN)/lint-imports
 
+# One pytest worker per core of the CI machine; a module's tests share a worker (and its
+# module-scoped captures).
+WORKERS ?= 2
+
 test: lint
-	$(BIN)/pytest
+	$(BIN)/pytest -n $(WORKERS) --dist loadfile
 
 test-slow: venv
-	$(BIN)/pytest -m slow
+	$(BIN)/pytest -n $(WORKERS) --dist loadfile -m slow
 
 demo: venv
 	$(BIN)/lumirig demo

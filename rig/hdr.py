@@ -23,7 +23,6 @@ from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
-from scipy.ndimage import convolve
 
 from rig import __version__
 from rig.capture_dir import CaptureDir, ShotRecord, ViewKey
@@ -146,6 +145,8 @@ def merge(frames: list[Frame], noise: NoiseModel, saturation_margin: float = 0.0
 
 def demosaic(mosaic: np.ndarray, cfa: np.ndarray) -> np.ndarray:
     """Bilinear demosaic of a float mosaic (H, W) with channel map ``cfa`` to (H, W, 3)."""
+    from scipy.ndimage import convolve  # 0.6 s to import: the capture command never needs it
+
     out = np.empty((*mosaic.shape, 3))
     kernel = np.array([[0.25, 0.5, 0.25], [0.5, 1.0, 0.5], [0.25, 0.5, 0.25]])
     for c in range(3):

@@ -52,3 +52,16 @@ def test_forbidden_import_breaks_a_contract(
     assert result.returncode != 0
     assert contract in result.stdout
     assert "BROKEN" in result.stdout
+
+
+def test_the_command_line_starts_without_the_simulator_or_the_pipeline() -> None:
+    """Every command's options are known without the packages its work needs: a real-rig
+    capture runs without ``sim``, and no command pays for importing what it does not use."""
+    heavy = ("sim", "trimesh", "scipy", "cv2", "pyrender", "pycolmap", "pyceres", "dask")
+    probe = ("import sys, rig.cli.main; print(' '.join(sorted({m.split('.')[0] for m in "
+             "sys.modules})))")
+    run = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                         check=True, cwd=ROOT, timeout=120)
+    loaded = set(run.stdout.split())
+    assert "typer" in loaded
+    assert loaded.isdisjoint(heavy), sorted(loaded & set(heavy))
