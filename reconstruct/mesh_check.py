@@ -16,13 +16,14 @@ import numpy as np
 import trimesh
 
 from reconstruct.camera import Camera
-from reconstruct.registration import Pose, agreement
+from reconstruct.registration import ACCEPT_INSIDE, Pose, agreement
 from reconstruct.silhouette import MaskField, MeshSilhouettes
 from reconstruct.visual_hull import SilhouetteView
 from rig.errors import LumirigError
 
 log = logging.getLogger("lumirig.reconstruct")
 MIN_IOU = 0.95  # a mesh whose silhouette overlaps a view's mask less than this is refused
+MAX_INSIDE = ACCEPT_INSIDE  # a mesh showing its inside in more of a silhouette is warned of
 
 
 def _saved_masks(capture_dir: Path, names: set[str]) -> dict[str, np.ndarray]:
@@ -86,6 +87,14 @@ def check_mesh(mesh: trimesh.Trimesh, mesh_path: Path, capture_dir: Path, camera
             f"the object's mask by IoU {worst.iou:.3f} (mean contour distance "
             f"{worst.contour_mean_px:.1f} px, needs IoU >= {MIN_IOU}); register a scan with "
             "lumirig register DIR --scan SCAN, or use the visual hull it writes")
+    holed = max(agree, key=lambda a: a.inside_share)
+    if holed.inside_share > MAX_INSIDE:
+        log.warning("reconstruct: %s shows its inside through a hole in %s (%.1f%% of its "
+                    "silhouette): no lumitexel there sees the object's surface; fill the "
+                    "scan's holes, or register it again if it lies upside down", mesh_path,
+                    holed.name, 100 * holed.inside_share)
     return {"checked": True, "iou_min": worst.iou, "worst_view": worst.name,
+            "inside_share_max": holed.inside_share,
             "views": [{"name": a.name, "iou": a.iou, "contour_mean_px": a.contour_mean_px,
-                       "contour_max_px": a.contour_max_px} for a in agree]}
+                       "contour_max_px": a.contour_max_px, "inside_share": a.inside_share}
+                      for a in agree]}

@@ -61,14 +61,19 @@ class Outputs:
 
 
 def load_mesh(path: Path):
-    """A triangle mesh file (PLY, OBJ, STL, glTF, ...) in the object frame, metres."""
+    """A triangle mesh file (PLY, OBJ, STL, glTF, ...) in the object frame, metres, with the
+    vertex normals it carries (shading uses them; computed from the faces when it has none)."""
     import trimesh
 
     path = Path(path)
     if not path.is_file():
         raise LumirigError(f"{path}: no such mesh file")
     try:
-        mesh = trimesh.load(path, force="mesh", process=False)
+        # A file of one mesh keeps the vertex normals it carries (force="mesh" drops them);
+        # a scene of several is joined into one.
+        mesh = trimesh.load(path, process=False)
+        if not isinstance(mesh, trimesh.Trimesh):
+            mesh = trimesh.load(path, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many types for unreadable files
         raise LumirigError(f"{path}: not a mesh file trimesh can read ({exc})") from None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:

@@ -4,12 +4,14 @@ The unknown is ``object_from_scan``: a rotation, a translation and (for a scan w
 unknown) a scale. The start needs nothing from the user: the scan's principal frame is turned
 onto the visual hull's in every way an object's axes can be matched (24 axis assignments, each
 turned about the hull's most distinct axis in 15 degree steps), and the candidates whose
-points fall best inside the masks are refined in turn until one agrees with every mask.
+points fall best inside the masks (and whose holes face away from the cameras: a symmetric
+object's silhouettes cannot tell it upside down) are refined in turn until one agrees with
+every mask without showing the scan's inside through a hole.
 Each is refined as silhouette alignment: the scan's
 outline points in every view (its contour generators, found anew at each round as in ICP) are
 moved onto the mask's border, residuals in pixels of the mask's signed distance, solved with
 pyceres (analytic Jacobians through OpenCV's distortion). Of the refined candidates the one
-whose silhouettes agree best with the masks wins.
+whose silhouettes agree best with the masks, less the share that shows the inside, wins.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
 YAW_STEP_DEG = 15.0
 REFINED_CANDIDATES = 4
 ACCEPT_IOU = 0.97  # a refined start whose every view agrees this well ends the search
+ACCEPT_INSIDE = 0.002  # ... and shows the mesh's inside in at most this share of any silhouette
 ROUNDS = 8
 HUBER_PX = 1.5
 COARSE = 4  # the start's scoring runs at a quarter of the resolution
@@ -61,12 +64,14 @@ class Pose:
 @dataclass(frozen=True)
 class ViewAgreement:
     """How a registered mesh's silhouette agrees with one view's mask: intersection over
-    union, and the mean and largest distance (px) of its outline from the mask's border."""
+    union, the mean and largest distance (px) of its outline from the mask's border, and the
+    pixels (share of the silhouette) that show the mesh's inside through a hole."""
 
     name: str
     iou: float
     contour_mean_px: float
     contour_max_px: float
+    inside_share: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -276,15 +281,29 @@ def candidates(scan: trimesh.Trimesh, hull: trimesh.Trimesh, views: list[Silhoue
     yaws = [Rotation.from_rotvec(axis * np.radians(a)).as_matrix()
             for a in np.arange(0, 360, YAW_STEP_DEG)]
     small = [(v, _coarse_mask(v)) for v in views]
+    hole = _hole(scan)
+    eyes = np.array([np.linalg.inv(v.cam_from_object)[:3, 3] - cq for v in views])
+    eyes /= np.linalg.norm(eyes, axis=1, keepdims=True)
     scored = []
     for g in _axis_maps():
         for yaw in yaws:
             R = yaw @ eq @ g @ ep.T
             t = cq - s * R @ cp
-            scored.append((_score(s * p @ R.T + t, small, camera), Pose(s, R, t)))
+            facing = np.maximum(eyes @ (R @ hole), 0.0).mean()
+            scored.append((_score(s * p @ R.T + t, small, camera) - facing, Pose(s, R, t)))
     scored.sort(key=lambda x: -x[0])
     return [pose for _, pose in scored]
 
+
+
+def _hole(scan: trimesh.Trimesh) -> np.ndarray:
+    """The scan's missing surface as one vector (3,): the direction its holes face (minus
+    the vector area of its faces, zero for a closed surface) times their share of the area.
+    A scanner leaves its holes where it cannot look, underneath, where the cameras of a
+    turntable cannot look either; a start that turns them to the cameras is scored down."""
+    area = np.asarray(scan.area_faces)
+    missing = -(np.asarray(scan.face_normals) * area[:, None]).sum(axis=0)
+    return missing / max(float(area.sum()), 1e-300)
 
 
 def _coarse_mask(view: SilhouetteView) -> np.ndarray:
@@ -320,7 +339,9 @@ def agreement(silhouettes: MeshSilhouettes, views: list[SilhouetteView], pose: P
         cam_from_scan = view.cam_from_object @ pose.matrix()
         d, _, ok = view.field.sample(silhouettes.camera.project(transform(cam_from_scan, pts)))
         d = np.abs(d[ok]) if ok.any() else np.array([np.inf])
-        out.append(ViewAgreement(view.name, iou, float(d.mean()), float(d.max())))
+        inside = silhouettes.inside_seen(view.cam_from_object, pose.matrix())
+        out.append(ViewAgreement(view.name, iou, float(d.mean()), float(d.max()),
+                                 inside / max(int(drawn.sum()), 1)))
     return out
 
 
@@ -333,10 +354,11 @@ def register(scan: trimesh.Trimesh, hull: trimesh.Trimesh, views: list[Silhouett
     for start in candidates(scan, hull, views, camera, scale)[:REFINED_CANDIDATES]:
         pose, cov, rms, n = refine(silhouettes, views, camera, start, scale is None)
         agree = agreement(silhouettes, views, pose, masks)
-        score = float(np.mean([a.iou for a in agree]))
+        score = float(np.mean([a.iou - a.inside_share for a in agree]))
         if best is None or score > best[0]:
             best = (score, pose, cov, rms, n, agree)
-        if min(a.iou for a in agree) >= ACCEPT_IOU:
+        if min(a.iou for a in agree) >= ACCEPT_IOU and \
+                max(a.inside_share for a in agree) <= ACCEPT_INSIDE:
             break
     _, pose, cov, rms, n, agree = best
     std = np.sqrt(np.maximum(np.diag(cov), 0.0))

@@ -65,6 +65,8 @@ class MeshSilhouettes:
         self.rasterizer = Rasterizer([Part(self.vertices, self.faces)])
         self.edges = np.asarray(mesh.edges_unique, dtype=np.int64)
         self.normals = _smoothed_normals(mesh, self.edges)
+        self.face_normals = np.asarray(mesh.face_normals, dtype=np.float64)
+        self.face_centres = np.asarray(mesh.triangles_center, dtype=np.float64)
 
     def mask(self, cam_from_object: np.ndarray, object_from_mesh: np.ndarray) -> np.ndarray:
         """The mesh's silhouette (H, W) bool with the mesh placed by ``object_from_mesh``
@@ -74,6 +76,18 @@ class MeshSilhouettes:
         ids = self.rasterizer.face_ids(self.rays.id_K, cam_from_object, w, h, [object_from_mesh])
         cam = self.camera
         return (ids.ravel()[self.rays.texel] >= 0).reshape(cam.height, cam.width)
+
+    def inside_seen(self, cam_from_object: np.ndarray, object_from_mesh: np.ndarray) -> int:
+        """How many pixels of the view (mesh placed as in :meth:`mask`) show the mesh's inside:
+        their centre ray's first face turns its back to the camera, as where a hole of the
+        scan faces the view (faces wound outwards)."""
+        w, h = self.rays.id_size
+        ids = self.rasterizer.face_ids(self.rays.id_K, cam_from_object, w, h, [object_from_mesh])
+        face = ids.ravel()[self.rays.texel]
+        face = face[face >= 0]
+        eye = np.linalg.inv(cam_from_object @ object_from_mesh)[:3, 3]
+        facing = np.einsum("fj,fj->f", self.face_normals[face], eye - self.face_centres[face])
+        return int(np.count_nonzero(facing < 0))
 
     def contour_points(self, cam_from_object: np.ndarray,
                        object_from_mesh: np.ndarray) -> np.ndarray:

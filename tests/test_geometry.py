@@ -13,6 +13,7 @@ from scipy.spatial import cKDTree
 
 from reconstruct.geometry import run
 from reconstruct.masks import hdr_pairs, view_mask
+from reconstruct.registration import clean_scan
 from sim.registration_errors import registration_errors
 from sim.scanner import ScannerSettings, scan_object
 from sim.silhouette_truth import object_coverage
@@ -128,10 +129,17 @@ def test_a_scan_in_any_pose_is_registered_by_its_silhouettes(capture: Path, true
     doc = json.loads((tmp_path / "geometry" / "registration.json").read_text())
     assert 0 < doc["stray_faces_removed"] < 0.01 * doc["scan_faces"]
     cleaned = trimesh.load(tmp_path / "geometry" / "registered.ply", process=False)
-    err = registration_errors(registered.pose.matrix(), scan.truth(),
-                              np.asarray(cleaned.vertices), true_mesh)
+    as_scanned = registered.pose.apply(np.asarray(clean_scan(scan.mesh)[0].vertices))
+    err = registration_errors(registered.pose.matrix(), scan.truth(), as_scanned, true_mesh)
     assert err["surface_rms_mm"] < (0.1 if units == "mm" else 0.15), err
+    smooth = registration_errors(registered.pose.matrix(), scan.truth(),
+                                 np.asarray(cleaned.vertices), true_mesh)
+    assert smooth["surface_rms_mm"] < 0.15, smooth  # Taubin rounds: the open rim draws in
     assert min(a.iou for a in registered.views) >= 0.98
+    assert max(a.inside_share for a in registered.views) <= 0.002  # no hole faces a camera
+    rim = cleaned.vertices[np.unique(cleaned.edges[trimesh.grouping.group_rows(
+        cleaned.edges_sorted, require_count=1)])]
+    assert np.percentile(rim[:, 2], 99) < 0.1 * np.ptp(cleaned.vertices[:, 2])  # on the plate
     if units == "mm":
         assert err["rotation_err_deg"] < 0.3 and err["translation_err_mm"] < 0.15, err
         assert registered.scale_std_rel is None
@@ -188,6 +196,31 @@ def test_reconstruction_accepts_the_true_mesh(capture: Path, true_mesh) -> None:
     inputs = load_inputs(capture)
     check = check_mesh(true_mesh, Path("object.ply"), capture, inputs.camera, inputs.views)
     assert check["checked"] and check["iou_min"] >= 0.98 and len(check["views"]) == 6
+
+
+def test_a_scan_with_a_hole_facing_the_cameras_shows_its_inside_and_is_warned_of(
+        capture: Path, true_mesh, caplog) -> None:
+    """A scan placed by the truth has its hole (underneath, where the scanner could not
+    look) on the plate and shows no inside; with its top cut open as well its silhouettes
+    still match, but every view looks into it: the mesh check warns."""
+    from reconstruct.inputs import load_inputs
+    from reconstruct.mesh_check import MAX_INSIDE, check_mesh
+
+    scan = scan_object(true_mesh, ScannerSettings(strays=0), 0)
+    placed = scan.mesh.copy()
+    placed.apply_transform(np.linalg.inv(scan.scanner_from_object))
+    inputs = load_inputs(capture)
+    upright = check_mesh(placed, Path("upright.ply"), capture, inputs.camera, inputs.views)
+    assert upright["inside_share_max"] <= MAX_INSIDE
+    top = (placed.face_normals[:, 2] > np.cos(np.radians(30))) & (
+        placed.triangles_center[:, 2] > placed.bounds[:, 2].mean())
+    assert top.sum() > 50
+    placed.update_faces(~top)
+    with caplog.at_level("WARNING", logger="lumirig.reconstruct"):
+        opened = check_mesh(placed, Path("opened.ply"), capture, inputs.camera, inputs.views)
+    assert opened["iou_min"] >= 0.95  # the silhouettes cannot tell
+    assert opened["inside_share_max"] > 10 * MAX_INSIDE
+    assert "opened.ply shows its inside through a hole" in caplog.text
 
 
 @pytest.mark.parametrize("move", ["shift 5 cm", "scale 2x", "turn 30 deg"])

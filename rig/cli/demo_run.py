@@ -105,11 +105,7 @@ def _scan(scene, path: Path, truth_path: Path, seed: int) -> dict:
     """The simulated scanner's scan of the scene's object at ``path`` (made once; a rerun
     reuses it) and its truth."""
     if not path.is_file() or not truth_path.is_file():
-        # Without noise along the normal: at the scanner's default 0.05 mm the reconstruction
-        # on the registered scan is ten times worse (C-RMS 0.047 against 0.0046 on the exact
-        # mesh; noise-free 0.0078), which issue #22's note reports; the pose, triangles, holes,
-        # strays and units are a real scan's.
-        result = scan_object(scene.object_mesh, ScannerSettings(noise_mm=0.0), seed)
+        result = scan_object(scene.object_mesh, ScannerSettings(), seed)
         path.parent.mkdir(parents=True, exist_ok=True)
         write_atomic(path, result.mesh.export(file_type="ply"))
         write_atomic(truth_path, json.dumps(result.truth(), indent=1).encode() + b"\n")

@@ -25,6 +25,9 @@ def register(
                                             help="the visual hull's grid, mm")] = 1.0,
     calibration: Annotated[Path | None, typer.Option(
         help="calibration file (default DIR/calibration/calibration.json)")] = None,
+    smooth: Annotated[int, typer.Option(
+        min=0, max=100, help="Taubin smoothing rounds of the registered scan against the "
+        "scanner's noise (0: as scanned)")] = 5,
 ) -> None:
     """Mask the object in every object view (against the empty plate), carve its visual hull
     and register a scan to the calibrated views by its silhouettes."""
@@ -32,15 +35,16 @@ def register(
 
     console = Console(soft_wrap=True)
     with console.status("masks, visual hull" + (", registration" if scan else "")):
-        outputs = run(capture_dir, scan, units, out, voxel_mm / 1000.0, calibration)
+        outputs = run(capture_dir, scan, units, out, voxel_mm / 1000.0, calibration,
+                      smooth)
     reg = outputs.registration
     if reg is not None:
         table = Table(title=f"{scan} registered to {capture_dir}")
-        for col in ("view", "IoU", "contour mean px", "contour max px"):
+        for col in ("view", "IoU", "contour mean px", "contour max px", "inside shown"):
             table.add_column(col)
         for a in reg.views:
             table.add_row(a.name, f"{a.iou:.4f}", f"{a.contour_mean_px:.2f}",
-                          f"{a.contour_max_px:.2f}")
+                          f"{a.contour_max_px:.2f}", f"{100 * a.inside_share:.2f}%")
         console.print(table)
         console.print(f"scale {reg.pose.s:.6g} m per scan unit; residual RMS {reg.rms_px:.3f} "
                       f"px over {reg.points} outline points; rotation sigma "
