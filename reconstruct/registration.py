@@ -333,13 +333,14 @@ def agreement(silhouettes: MeshSilhouettes, views: list[SilhouetteView], pose: P
     """Per view, the registered silhouette against the mask."""
     out = []
     for view, mask in zip(views, masks, strict=True):
-        drawn = silhouettes.mask(view.cam_from_object, pose.matrix())
+        faces = silhouettes.first_faces(view.cam_from_object, pose.matrix())
+        drawn = faces >= 0
         iou = float((drawn & mask).sum() / max((drawn | mask).sum(), 1))
         pts = silhouettes.contour_points(view.cam_from_object, pose.matrix())
         cam_from_scan = view.cam_from_object @ pose.matrix()
         d, _, ok = view.field.sample(silhouettes.camera.project(transform(cam_from_scan, pts)))
         d = np.abs(d[ok]) if ok.any() else np.array([np.inf])
-        inside = silhouettes.inside_seen(view.cam_from_object, pose.matrix())
+        inside = silhouettes.inside_seen(view.cam_from_object, pose.matrix(), faces)
         out.append(ViewAgreement(view.name, iou, float(d.mean()), float(d.max()),
                                  inside / max(int(drawn.sum()), 1)))
     return out

@@ -68,23 +68,25 @@ class MeshSilhouettes:
         self.face_normals = np.asarray(mesh.face_normals, dtype=np.float64)
         self.face_centres = np.asarray(mesh.triangles_center, dtype=np.float64)
 
-    def mask(self, cam_from_object: np.ndarray, object_from_mesh: np.ndarray) -> np.ndarray:
-        """The mesh's silhouette (H, W) bool with the mesh placed by ``object_from_mesh``
-        (4, 4, a similarity) in a view ``cam_from_object`` (4, 4, rigid): pixels whose centre
-        ray meets the mesh."""
+    def first_faces(self, cam_from_object: np.ndarray,
+                    object_from_mesh: np.ndarray) -> np.ndarray:
+        """The face (H, W) int each pixel's centre ray meets first (-1: none), the mesh placed
+        by ``object_from_mesh`` (4, 4, a similarity) in a view ``cam_from_object`` (4, 4)."""
         w, h = self.rays.id_size
         ids = self.rasterizer.face_ids(self.rays.id_K, cam_from_object, w, h, [object_from_mesh])
-        cam = self.camera
-        return (ids.ravel()[self.rays.texel] >= 0).reshape(cam.height, cam.width)
+        return ids.ravel()[self.rays.texel].reshape(self.camera.height, self.camera.width)
 
-    def inside_seen(self, cam_from_object: np.ndarray, object_from_mesh: np.ndarray) -> int:
-        """How many pixels of the view (mesh placed as in :meth:`mask`) show the mesh's inside:
-        their centre ray's first face turns its back to the camera, as where a hole of the
-        scan faces the view (faces wound outwards)."""
-        w, h = self.rays.id_size
-        ids = self.rasterizer.face_ids(self.rays.id_K, cam_from_object, w, h, [object_from_mesh])
-        face = ids.ravel()[self.rays.texel]
-        face = face[face >= 0]
+    def mask(self, cam_from_object: np.ndarray, object_from_mesh: np.ndarray) -> np.ndarray:
+        """The mesh's silhouette (H, W) bool placed as in :meth:`first_faces`: pixels whose
+        centre ray meets the mesh."""
+        return self.first_faces(cam_from_object, object_from_mesh) >= 0
+
+    def inside_seen(self, cam_from_object: np.ndarray, object_from_mesh: np.ndarray,
+                    faces: np.ndarray) -> int:
+        """How many pixels of the view show the mesh's inside, of its ``faces`` (H, W) from
+        :meth:`first_faces` with the same placement: the first face turns its back to the
+        camera, as where a hole of the scan faces the view (faces wound outwards)."""
+        face = faces[faces >= 0]
         eye = np.linalg.inv(cam_from_object @ object_from_mesh)[:3, 3]
         facing = np.einsum("fj,fj->f", self.face_normals[face], eye - self.face_centres[face])
         return int(np.count_nonzero(facing < 0))
