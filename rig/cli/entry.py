@@ -5,7 +5,6 @@ command as cleanly as one later, with the same message and exit status, and agai
 from __future__ import annotations
 
 import importlib.abc
-import importlib.machinery
 import signal
 import sys
 from types import ModuleType
@@ -14,9 +13,32 @@ EXIT_INTERRUPTED = 130
 INTERRUPTED = ("interrupted: everything finished is kept (shots are journaled, outputs written "
                "atomically); rerun the same command to resume")
 
+_pending: list[str] = []
+
 
 def _stop(signum: int, frame) -> None:
-    raise KeyboardInterrupt(signal.Signals(signum).name)
+    name = signal.Signals(signum).name
+    _pending.append(name)
+    raise KeyboardInterrupt(name)
+
+
+def stop_pending() -> str | None:
+    """The signal that asked this process to stop, if one did and nothing has answered it:
+    a library that catches ``BaseException`` (trimesh around each optional import) swallows
+    the KeyboardInterrupt the handler raises, so the request outlives the exception."""
+    return _pending[-1] if _pending else None
+
+
+def stop_answered() -> None:
+    """The stop has been reported (its message printed, its exit status chosen)."""
+    _pending.clear()
+
+
+def raise_if_stop_swallowed() -> None:
+    """Raise the stop again where a library swallowed it; not while it is on its way out
+    (a ``finally`` or ``except`` of the clean-up sees it as the exception being handled)."""
+    if _pending and not isinstance(sys.exc_info()[1], KeyboardInterrupt):
+        raise KeyboardInterrupt(_pending[-1])
 
 
 def install_stop_handlers() -> None:
@@ -27,35 +49,48 @@ def install_stop_handlers() -> None:
         signal.signal(sig, _stop)
 
 
-class ReclaimAfterGlog(importlib.abc.MetaPathFinder):
-    """Puts the stop handlers back right after pyceres or pycolmap is imported: both load
-    glog, whose failure handler takes SIGTERM at import (a stack trace, then death by the
-    signal) from under Python's. The commands import them only when they need them."""
+class GuardedImports(importlib.abc.MetaPathFinder):
+    """Makes the end of every top-level import a point where the stop holds: the handlers are
+    put back after pyceres or pycolmap (both load glog, whose failure handler takes SIGTERM
+    at import: a stack trace, then death by the signal), and a stop that the package
+    swallowed while it imported is raised again."""
 
-    NAMES = frozenset({"pyceres", "pycolmap"})
+    GLOG = frozenset({"pyceres", "pycolmap"})
 
     def find_spec(self, name: str, path, target: ModuleType | None = None):
-        """The usual spec of ``name``, its loader made to reclaim the handlers after it."""
-        if name not in self.NAMES:
+        """The spec the finders after this one give ``name``, its loader made to check the
+        stop (and reclaim the handlers) once the module has run."""
+        if "." in name:
             return None
-        spec = importlib.machinery.PathFinder.find_spec(name, path, target)
-        if spec is None or spec.loader is None:
+        finders = sys.meta_path[sys.meta_path.index(self) + 1:] if self in sys.meta_path else []
+        for finder in finders:
+            find = getattr(finder, "find_spec", None)
+            spec = find(name, path, target) if find is not None else None
+            if spec is not None:
+                break
+        else:
+            return None
+        loader = spec.loader
+        if loader is None or isinstance(loader, type) or not hasattr(loader, "exec_module"):
             return spec
-        load = spec.loader.exec_module
+        load = loader.exec_module
+        glog = name in self.GLOG
 
-        def load_and_reclaim(module: ModuleType) -> None:
+        def load_and_check(module: ModuleType) -> None:
             load(module)
-            install_stop_handlers()
+            if glog:
+                install_stop_handlers()
+            raise_if_stop_swallowed()
 
-        spec.loader.exec_module = load_and_reclaim  # type: ignore[method-assign]
+        loader.exec_module = load_and_check  # type: ignore[method-assign]
         return spec
 
 
 def take_stop_signals() -> None:
-    """The stop handlers, now and after every later import of pyceres or pycolmap."""
+    """The stop handlers, now and after every later top-level import."""
     install_stop_handlers()
-    if not any(isinstance(f, ReclaimAfterGlog) for f in sys.meta_path):
-        sys.meta_path.insert(0, ReclaimAfterGlog())
+    if not any(isinstance(f, GuardedImports) for f in sys.meta_path):
+        sys.meta_path.insert(0, GuardedImports())
 
 
 def entry() -> None:

@@ -23,7 +23,7 @@ from rig.cli import (
     reprocess_cmd,
     sim_cmd,
 )
-from rig.cli.entry import EXIT_INTERRUPTED, INTERRUPTED
+from rig.cli.entry import EXIT_INTERRUPTED, INTERRUPTED, stop_answered, stop_pending
 from rig.errors import LumirigError
 
 app = typer.Typer(
@@ -69,7 +69,18 @@ UNWRITABLE = (errno.EROFS, errno.EACCES, errno.EPERM, errno.ENOSPC, errno.EDQUOT
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the CLI; bad input is one message on stderr and exit code 2."""
+    """Run the CLI; bad input is one message on stderr and exit code 2, a stop (SIGINT,
+    SIGTERM, SIGHUP) the resume hint and exit code 130."""
+    code = _run(argv)
+    if stop_pending() is not None:
+        stop_answered()
+        if code != EXIT_INTERRUPTED:  # swallowed by a library, and the command ran on
+            Console(stderr=True).print(INTERRUPTED, highlight=False, soft_wrap=True)
+            return EXIT_INTERRUPTED
+    return code
+
+
+def _run(argv: list[str] | None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     if "--debug" in args[1:]:  # a root option, accepted after the subcommand too
         args = ["--debug", *(a for a in args if a != "--debug")]

@@ -14,6 +14,7 @@ from rich.console import Console
 
 from rig import __version__
 from rig.cli.config_kinds import load_any
+from rig.cli.entry import stop_answered
 from rig.errors import ConfigError
 
 app = typer.Typer(help="The simulated rig.", no_args_is_help=True)
@@ -163,6 +164,7 @@ def serve(
         while True:
             time.sleep(0.5)
     except KeyboardInterrupt:
+        stop_answered()  # a stop is how a server ends, not an interruption
         console.print("stopped")
     finally:
         virtual.stop()
