@@ -69,7 +69,7 @@ def hdr_pairs(capture_dir: Path) -> dict[int, list[tuple[int, Path, Path]]]:
 
 def view_mask(pairs: list[tuple[int, Path, Path]]) -> ViewMask:
     """The object's mask from one angle's (light, object EXR, empty EXR) pairs."""
-    obs, emp, unchanged_lit = [], [], []
+    obs, emp, variances, unchanged_lit = [], [], [], []
     brighter = background = changed_any = None
     for _, obj_path, empty_path in pairs:
         o, so = _image(obj_path)
@@ -91,6 +91,7 @@ def view_mask(pairs: list[tuple[int, Path, Path]]) -> ViewMask:
             changed_any |= changed
         obs.append(o.astype(np.float32))
         emp.append(e.astype(np.float32))
+        variances.append(np.nan_to_num(var, nan=np.inf, posinf=np.inf).astype(np.float32))
         unchanged_lit.append(quiet)
     candidate = _largest_region(changed_any & ~(background & ~brighter))
     coverage = np.zeros(candidate.shape, np.float32)
@@ -101,6 +102,7 @@ def view_mask(pairs: list[tuple[int, Path, Path]]) -> ViewMask:
                slice(max(cols.min() - m, 0), cols.max() + m + 1))
         coverage[box] = _border_coverage(candidate[box], np.stack([o[box] for o in obs]),
                                          np.stack([e[box] for e in emp]),
+                                         np.stack([v[box] for v in variances]),
                                          np.stack([u[box] for u in unchanged_lit]))
     mask = _largest_region(coverage >= 0.5)
     return ViewMask(mask, coverage, [p[0] for p in pairs], float(mask.mean()))
@@ -115,28 +117,43 @@ def _largest_region(mask: np.ndarray) -> np.ndarray:
     return ndimage.binary_fill_holes(labels == sizes.argmax())
 
 
-def _border_coverage(mask: np.ndarray, obj: np.ndarray, emp: np.ndarray,
+def _border_coverage(mask: np.ndarray, obj: np.ndarray, emp: np.ndarray, var: np.ndarray,
                      unchanged_lit: np.ndarray) -> np.ndarray:
     """The object's share of every pixel (H, W): 1 inside the mask, 0 outside, estimated in
     a band of ``BAND_PX`` around its border. ``obj``, ``emp`` (L, H, W, 3) object and empty
-    images, ``unchanged_lit`` (L, H, W) where each light shows the plate lit and unchanged."""
+    images, ``var`` (L, H, W) their difference's noise variance, ``unchanged_lit`` (L, H, W)
+    where each light shows the plate lit and unchanged.
+
+    A border pixel is ``O = a X + (1 - a) B``: ``X`` the object's radiance, taken as the mean
+    ``R`` of the object pixels beside it, ``B`` the background, taken as the empty image
+    ``E``. So ``O - E = a (R - E)`` plus errors, and ``a`` is their least-squares solution
+    over every light and channel, each weighted by its variance: the pixel noise; ``X``'s
+    spread about ``R`` (the object pixels' variance in the window, times a^2 ~ 1/4); and where
+    the plate behind is not seen lit and unchanged, a shadow of the object that may darken
+    ``B`` anywhere from ``E`` to 0, ``(E / 2)^2``. A light that leaves the border dark adds
+    nothing; the dark sky above a plate is known background under every light."""
     inner = ndimage.binary_erosion(mask, iterations=BAND_PX)
     outer = ndimage.binary_dilation(mask, iterations=BAND_PX)
     band = outer & ~inner
     coverage = mask.astype(np.float32)
     w = WINDOW_PX
     have = ndimage.uniform_filter(inner.astype(np.float32), w)
-    R = ndimage.uniform_filter(obj * inner[None, :, :, None], (1, w, w, 1)) / np.maximum(
-        have, 1e-6)[None, :, :, None]
+    rows, cols = np.nonzero(band & (have > 0.5 / w**2))
+    if len(rows) == 0:
+        return coverage
+    inside = inner[None, :, :, None]
+    norm = np.maximum(have, 1e-6)[None, :, :, None]
+    R = ndimage.uniform_filter(obj * inside, (1, w, w, 1)) / norm
+    R2 = ndimage.uniform_filter(obj**2 * inside, (1, w, w, 1)) / norm
     plate = ndimage.uniform_filter((unchanged_lit & ~outer).astype(np.float32), (1, w, w)) / \
         np.maximum(ndimage.uniform_filter((~outer).astype(np.float32), w), 1e-6)[None]
-    ref = R - emp
-    contrast = (ref**2).sum(axis=3) / np.maximum((emp**2 + R**2).sum(axis=3), 1e-30)
-    best = np.where(plate > 0.5, contrast, contrast * 1e-3).argmax(axis=0)
-    rows, cols = np.nonzero(band & (have > 0))
-    b = best[rows, cols]
-    r = ref[b, rows, cols]
-    alpha = ((obj[b, rows, cols] - emp[b, rows, cols]) * r).sum(axis=1) / np.maximum(
-        (r**2).sum(axis=1), 1e-30)
+    e = emp[:, rows, cols]
+    r = R[:, rows, cols] - e
+    d = obj[:, rows, cols] - e
+    spread = np.maximum(R2[:, rows, cols] - R[:, rows, cols] ** 2, 0.0)
+    shadow = np.where(plate[:, rows, cols] > 0.5, 0.0, 1.0)[..., None] * (0.5 * e) ** 2
+    weight = 1.0 / (var[:, rows, cols, None] + 0.25 * spread + shadow)
+    alpha = (weight * d * r).sum(axis=(0, 2)) / np.maximum((weight * r * r).sum(axis=(0, 2)),
+                                                            1e-300)
     coverage[rows, cols] = np.clip(alpha, 0.0, 1.0)
     return coverage

@@ -38,6 +38,8 @@ ROUNDS = 8
 HUBER_PX = 1.5
 COARSE = 4  # the start's scoring runs at a quarter of the resolution
 STRAY_FRACTION = 0.01  # a connected piece with fewer faces than this share of the largest
+ARCS = 12  # stretches of each view's outline whose mask errors are taken as one
+HOLE_SHARE = 0.002  # a scan missing this share of its area has a hole that must face away
 
 
 @dataclass(frozen=True)
@@ -239,10 +241,41 @@ def refine(silhouettes: MeshSilhouettes, views: list[SilhouetteView], camera: Ca
     cost = _round_cost(silhouettes, views, camera, pose)
     res, jac = cost.evaluate(np.zeros(3), pose.t, np.log(pose.s), jacobian=True)
     J = np.concatenate(jac, axis=1)[:, : 7 if scale_free else 6]
-    var = float(res @ res) / max(len(res) - J.shape[1], 1)
     cov = np.zeros((7, 7))
-    cov[: J.shape[1], : J.shape[1]] = np.linalg.pinv(J.T @ J) * var
+    cov[: J.shape[1], : J.shape[1]] = _covariance(J, res, _arcs(cost, camera, pose))
     return pose, cov, float(np.sqrt(np.mean(res**2))), len(res)
+
+
+def _arcs(cost: OutlineCost, camera: Camera, pose: Pose) -> np.ndarray:
+    """The arc (N,) int of each outline point: its view and which of ``ARCS`` equal turns
+    about the view's outline centre its image falls in."""
+    obj = pose.s * cost.points + pose.t
+    arc = np.zeros(len(obj), np.int64)
+    for k, view in enumerate(cost.views):
+        sel = cost.view_of == k
+        uv = camera.project(transform(view.cam_from_object, obj[sel]))
+        d = uv - uv.mean(axis=0)
+        turn = np.floor((np.arctan2(d[:, 1], d[:, 0]) + np.pi) / (2 * np.pi) * ARCS)
+        arc[sel] = k * ARCS + np.clip(turn.astype(np.int64), 0, ARCS - 1)
+    return arc
+
+
+def _covariance(J: np.ndarray, res: np.ndarray, arc: np.ndarray) -> np.ndarray:
+    """The parameters' covariance (P, P) from Jacobian ``J`` (N, P) and residuals (N,): the
+    larger (per parameter) of the textbook one, scaled by the residual variance, and the
+    cluster-robust one with each arc of outline a cluster. A mask's errors are not
+    independent along its border (a shadow or a dark rim moves a stretch of it), which the
+    textbook covariance takes for as many independent measurements as there are points."""
+    A = np.linalg.pinv(J.T @ J)
+    var = float(res @ res) / max(len(res) - J.shape[1], 1)
+    scores = np.zeros((int(arc.max()) + 1, J.shape[1]))
+    np.add.at(scores, arc, J * res[:, None])
+    groups = int((np.abs(scores).sum(axis=1) > 0).sum())
+    robust = A @ (scores.T @ scores) @ A * groups / max(groups - 1, 1)
+    textbook = A * var
+    scale = np.sqrt(np.maximum(np.diag(robust), np.diag(textbook))
+                    / np.maximum(np.diag(textbook), 1e-300))
+    return textbook * np.outer(scale, scale)
 
 
 def _principal(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -282,6 +315,8 @@ def candidates(scan: trimesh.Trimesh, hull: trimesh.Trimesh, views: list[Silhoue
             for a in np.arange(0, 360, YAW_STEP_DEG)]
     small = [(v, _coarse_mask(v)) for v in views]
     hole = _hole(scan)
+    size = float(np.linalg.norm(hole))
+    hole = hole / max(size, 1e-300) * min(size / HOLE_SHARE, 1.0)
     eyes = np.array([np.linalg.inv(v.cam_from_object)[:3, 3] - cq for v in views])
     eyes /= np.linalg.norm(eyes, axis=1, keepdims=True)
     scored = []
@@ -300,7 +335,9 @@ def _hole(scan: trimesh.Trimesh) -> np.ndarray:
     """The scan's missing surface as one vector (3,): the direction its holes face (minus
     the vector area of its faces, zero for a closed surface) times their share of the area.
     A scanner leaves its holes where it cannot look, underneath, where the cameras of a
-    turntable cannot look either; a start that turns them to the cameras is scored down."""
+    turntable cannot look either; a start that turns them to the cameras is scored down by
+    as much as its hole faces them (in full from ``HOLE_SHARE`` of the area missing: the
+    silhouettes of a symmetric object match as well upside down, a few hundredths apart)."""
     area = np.asarray(scan.area_faces)
     missing = -(np.asarray(scan.face_normals) * area[:, None]).sum(axis=0)
     return missing / max(float(area.sum()), 1e-300)

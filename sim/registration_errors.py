@@ -45,10 +45,11 @@ def symmetries(mesh: trimesh.Trimesh, distance: SurfaceDistance) -> list[np.ndar
 
 def registration_errors(object_from_scan: np.ndarray, scan_truth: dict[str, Any],
                         registered: np.ndarray, true_mesh: trimesh.Trimesh) -> dict[str, Any]:
-    """Rotation (deg), translation at the centre of mass (mm) and relative scale error of an
-    estimated ``object_from_scan`` (4, 4) against the scanner's truth, to the nearest
-    symmetry of the object; and the RMS and largest distance (mm) of the registered scan's
-    vertices (N, 3, object frame, metres) from the true surface."""
+    """Rotation (deg; also as a rotation vector (3,) about the object frame's axes, the axes
+    of the registration's standard deviations), translation at the centre of mass (mm) and
+    relative scale error of an estimated ``object_from_scan`` (4, 4) against the scanner's
+    truth, to the nearest symmetry of the object; and the RMS and largest distance (mm) of
+    the registered scan's vertices (N, 3, object frame, metres) from the true surface."""
     distance = SurfaceDistance(true_mesh, 1e-4)
     error = np.asarray(object_from_scan) @ np.asarray(scan_truth["scanner_from_object"])
     scale = float(np.cbrt(np.linalg.det(error[:3, :3])))
@@ -57,13 +58,14 @@ def registration_errors(object_from_scan: np.ndarray, scan_truth: dict[str, Any]
     best = None
     for sym in found:
         R = error[:3, :3] / scale @ sym[:3, :3].T
-        angle = float(np.degrees(Rotation.from_matrix(R).magnitude()))
+        w = np.degrees(Rotation.from_matrix(R).as_rotvec())
         shift = float(np.linalg.norm(error[:3, :3] @ centre + error[:3, 3]
                                      - (sym[:3, :3] @ centre + sym[:3, 3]))) * 1000.0
-        if best is None or angle < best[0]:
-            best = (angle, shift)
+        if best is None or np.linalg.norm(w) < np.linalg.norm(best[0]):
+            best = (w, shift)
     d = distance.unsigned(np.asarray(registered))
-    return {"rotation_err_deg": best[0], "translation_err_mm": best[1],
+    return {"rotation_err_deg": float(np.linalg.norm(best[0])),
+            "rotation_err_vec_deg": best[0].tolist(), "translation_err_mm": best[1],
             "scale_err_rel": scale - 1.0,
             "surface_rms_mm": float(np.sqrt(np.mean(d**2)) * 1000.0),
             "surface_max_mm": float(d.max() * 1000.0),

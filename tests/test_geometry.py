@@ -58,9 +58,10 @@ def test_masks_match_the_true_silhouettes_despite_shadows_and_a_dark_material(
         capture: Path, scene) -> None:
     """The object part's cast shadows and its near-black material (albedo 0.05) must not
     enter or leave the mask: each view's IoU with the true silhouette (pixels covered at
-    least half) >= 0.985 (the object is 200 px tall), the border off by at most 0.6 px on
-    average (where every LED shadows the plate right behind a dark border, the two look
-    alike)."""
+    least half) >= 0.99 (the object is 200 px tall), the border off by at most 0.4 px on
+    average (0.15-0.34 measured; where every LED shadows the plate right behind a dark border,
+    the two look alike). Against the dark sky above the plate the border is read under the
+    lights that light it (one that leaves it dark gave 0.5 px off there)."""
     from scipy import ndimage
 
     truth = _truth(capture)
@@ -69,8 +70,8 @@ def test_masks_match_the_true_silhouettes_despite_shadows_and_a_dark_material(
         true = object_coverage(scene, truth["views"][angle]["angle_deg"], 3) >= 0.5
         iou = (mask & true).sum() / (mask | true).sum()
         border = (true & ~ndimage.binary_erosion(true)).sum()
-        assert iou >= 0.985, f"view {angle}: IoU {iou:.4f}"
-        assert (mask ^ true).sum() / border < 0.6, f"view {angle}: {(mask ^ true).sum()} px off"
+        assert iou >= 0.99, f"view {angle}: IoU {iou:.4f}"
+        assert (mask ^ true).sum() / border < 0.4, f"view {angle}: {(mask ^ true).sum()} px off"
 
 
 def test_the_visual_hull_holds_the_object_and_is_watertight(capture: Path, true_mesh,
@@ -118,9 +119,11 @@ def test_a_scan_in_any_pose_is_registered_by_its_silhouettes(capture: Path, true
                                                              units: str, suffix: str) -> None:
     """From a random scanner pose, with no hint: every view's IoU >= 0.98; with the units
     given the registered scan lies within 0.1 mm RMS of the true surface and the pose is within
-    0.3 deg and 0.15 mm (at this scene's 0.5 mm per pixel, 0.3 deg turns the lobes by a
-    quarter of a pixel), with them estimated within 0.15 mm and the scale within 0.5%. An STL
-    scan (every triangle with vertices of its own) registers as a PLY does."""
+    0.1 deg and 0.1 mm (at this scene's 0.5 mm per pixel, 0.1 deg moves the top by 0.2 px;
+    0.053 deg and 0.039 mm measured), each rotation component within 3 of its reported
+    standard deviations, which stay below 0.1 deg; with the units estimated within 0.15 mm
+    and the scale within 0.5%. An STL scan (every triangle with vertices of its own)
+    registers as a PLY does."""
     scan = scan_object(true_mesh, ScannerSettings(), seed)
     path = tmp_path / f"scan{suffix}"
     scan.mesh.export(path)
@@ -141,8 +144,10 @@ def test_a_scan_in_any_pose_is_registered_by_its_silhouettes(capture: Path, true
         cleaned.edges_sorted, require_count=1)])]
     assert np.percentile(rim[:, 2], 99) < 0.1 * np.ptp(cleaned.vertices[:, 2])  # on the plate
     if units == "mm":
-        assert err["rotation_err_deg"] < 0.3 and err["translation_err_mm"] < 0.15, err
+        assert err["rotation_err_deg"] < 0.1 and err["translation_err_mm"] < 0.1, err
         assert registered.scale_std_rel is None
+        z = np.abs(err["rotation_err_vec_deg"]) / registered.rotation_std_deg
+        assert z.max() < 3.0 and registered.rotation_std_deg.max() < 0.1, (z, err)
     else:
         assert abs(err["scale_err_rel"]) < 0.005, err
         assert doc["units_nearest"] == "mm"

@@ -195,6 +195,7 @@ def run_demo(out: Path, scale: Scale, seed: int, configs: Path) -> None:
                                   np.asarray(trimesh.load(geo.mesh, process=False).vertices),
                                   scene.object_mesh)
     reg_err["iou_min"] = min(a.iou for a in geo.registration.views)
+    reg_err["rotation_std_deg"] = geo.registration.rotation_std_deg.tolist()
     table.add_row("geometry: registered scan",
                   f"{len(geo.masks)} masks; worst view IoU {reg_err['iou_min']:.4f}, residual "
                   f"RMS {geo.registration.rms_px:.3f} px",
