@@ -1,0 +1,74 @@
+"""The light solve on highlights drawn from a known rig with known noise: LEDs found where
+they are, with standard deviations that match the scatter of repeated solves."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from calibration.lights import HighlightObservation, calibrate_lights, mirror_points
+from calibration.projection import project
+
+K = np.array([[2200.0, 0, 640.0], [0, 2200.0, 480.0], [0, 0, 1]])
+DIST = np.zeros(5)
+RADIUS = 0.0125
+SPHERES = np.array([[0.09, 0.09], [-0.09, -0.09]])
+LEDS = np.array([[0.45, -0.2, 0.25], [0.1, -0.5, 0.45], [-0.35, -0.3, 0.35]])
+NOISE_PX = 0.05
+VIEWS = 12
+
+
+def _cam_from_world() -> np.ndarray:
+    """A camera 0.6 m from the axis, 30 deg above the plate, looking at the origin."""
+    eye = 0.6 * np.array([0.0, -np.cos(np.radians(30)), np.sin(np.radians(30))])
+    forward = -eye / np.linalg.norm(eye)
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    down = np.cross(forward, right)
+    R = np.stack([right, down, forward])
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, -R @ eye
+    return T
+
+
+def _poses(cam_from_world: np.ndarray) -> dict[str, np.ndarray]:
+    out = {}
+    for k in range(VIEWS):
+        a = 2 * np.pi * k / VIEWS
+        turn = np.eye(4)
+        turn[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
+        out[f"lights/a{k:03d}"] = cam_from_world @ turn
+    return out
+
+
+def _highlights(poses, cam_from_world, rng) -> list[HighlightObservation]:
+    obs = []
+    for view, T in poses.items():
+        centres = np.c_[SPHERES, np.full(len(SPHERES), RADIUS)] @ T[:3, :3].T + T[:3, 3]
+        for light, led in enumerate(LEDS):
+            l_cam = cam_from_world[:3, :3] @ led + cam_from_world[:3, 3]
+            p = mirror_points(centres, RADIUS, np.broadcast_to(l_cam, centres.shape))
+            uv = project(p, K, DIST) + rng.normal(0.0, NOISE_PX, (len(p), 2))
+            obs += [HighlightObservation(view, light, u) for u in uv]
+    return obs
+
+
+def test_leds_are_found_where_they_are_with_standard_deviations_matching_their_scatter(
+        ) -> None:
+    cam_from_world = _cam_from_world()
+    poses = _poses(cam_from_world)
+    rng = np.random.default_rng(7)
+    found, stds = [], []
+    for _ in range(10):
+        sol = calibrate_lights(_highlights(poses, cam_from_world, rng), poses, cam_from_world,
+                               K, DIST, RADIUS, len(SPHERES), set())
+        found.append([sol.positions_world[light] for light in range(len(LEDS))])
+        stds.append([sol.std_m[light] for light in range(len(LEDS))])
+        assert abs(sol.rms_px / (NOISE_PX * np.sqrt(2)) - 1) < 0.3  # the noise is read back
+    found, stds = np.array(found), np.array(stds)
+    err = found - LEDS
+    assert np.abs(err).max() < 0.003  # metres: the right place, a mirror the right way round
+    z = err / stds
+    assert np.abs(z).max() < 4.5
+    spread = err.std(axis=0, ddof=1)  # 10 solves: the ratio within about 0.6..1.5 of 1
+    ratio = stds.mean(axis=0) / spread
+    assert 0.5 < np.median(ratio) < 2.0, ratio
