@@ -216,3 +216,20 @@ def test_bad_arguments_are_one_line_and_exit_2(cli, raw_capture: Path, monkeypat
                        "--mesh", MESH)
     assert code == 2 and "no Dask scheduler answered" in err
     assert time.monotonic() - t0 < 15
+
+
+def test_hdr_on_a_capture_another_command_holds_is_refused(cli, raw_capture: Path) -> None:
+    """Two merges (or a merge beside a capture) on one capture would write the same EXR
+    files at once: the second is one line naming the holder, exit 2, and merges nothing."""
+    import os
+
+    from rig.lock_file import directory_lock
+
+    before = sorted(p.name for p in (raw_capture / "hdr").rglob("*.exr")) \
+        if (raw_capture / "hdr").exists() else []
+    with directory_lock(raw_capture, "capture"):
+        code, _, err = cli("hdr", str(raw_capture))
+    assert code == 2 and f"is in use by pid {os.getpid()} (lumirig capture)" in err, err
+    after = sorted(p.name for p in (raw_capture / "hdr").rglob("*.exr")) \
+        if (raw_capture / "hdr").exists() else []
+    assert after == before
