@@ -294,6 +294,33 @@ def test_texture_maps_show_the_materials_and_mark_what_no_view_saw(capture: Path
         "bases"])
 
 
+def test_the_gltf_shows_each_point_of_the_mesh_in_its_true_colour(capture: Path,
+                                                                  reconstruction) -> None:
+    """Read as any glTF viewer reads it (each vertex's UV, the image's first row at v = 1),
+    the textured mesh's base colour at every face centre is the true diffuse albedo there:
+    a texture upside down, or a UV of another chart, shows another material's colour."""
+    scene = trimesh.load(reconstruction.lumitexels.parent / "object.glb")
+    mesh = next(iter(scene.geometry.values()))
+    image = np.asarray(mesh.visual.material.baseColorTexture.convert("RGB"), dtype=np.float64)
+    h, w = image.shape[:2]
+    uv = np.asarray(mesh.visual.uv)[np.asarray(mesh.faces)].mean(axis=1)
+    centre = np.asarray(mesh.triangles_center)
+    row = np.clip(((1.0 - uv[:, 1]) * h).astype(int), 0, h - 1)
+    col = np.clip((uv[:, 0] * w).astype(int), 0, w - 1)
+    srgb = image[row, col] / 255.0
+    linear = np.where(srgb <= 0.04045, srgb / 12.92, ((srgb + 0.055) / 1.055) ** 2.4)
+    unknown = np.all(np.abs(image[row, col] - np.array([255.0, 0.0, 255.0])) < 1, axis=1)
+    field = material_field(_truth(capture))
+    region = field.region(centre)
+    true = np.zeros_like(linear)
+    for m in np.unique(region):
+        true[region == m] = field.params(int(m), centre[region == m]).rho_d
+    seen = ~unknown
+    assert seen.mean() > 0.7
+    error = np.linalg.norm(linear[seen] - true[seen], axis=1) / np.linalg.norm(true[seen], axis=1)
+    assert np.median(error) < 0.1 and np.mean(error < 0.25) > 0.9, np.percentile(error, [50, 90])
+
+
 def test_rendering_a_captured_view_matches_the_capture(cli, capture: Path,
                                                      reconstruction) -> None:
     out = reconstruction.lumitexels.parent
