@@ -321,6 +321,22 @@ def test_the_gltf_shows_each_point_of_the_mesh_in_its_true_colour(capture: Path,
     assert np.median(error) < 0.1 and np.mean(error < 0.25) > 0.9, np.percentile(error, [50, 90])
 
 
+def test_a_rerun_redoes_exactly_the_steps_whose_inputs_changed(capture: Path, reconstruction,
+                                                                tmp_path: Path) -> None:
+    """The same mesh under another name redoes nothing (its content is the input, not its
+    path); a projection setting redoes projection, textures and report, never resampling or
+    clustering."""
+    out = tmp_path / "again"
+    shutil.copytree(reconstruction.lumitexels.parent, out)
+    mesh = tmp_path / "same.ply"
+    shutil.copyfile(capture / "truth" / "object.ply", mesh)
+    assert run(CONFIG, capture, mesh, out=out).redone == []
+    other = CONFIG.model_copy(update={"projection": CONFIG.projection.model_copy(
+        update={"weight_prior": CONFIG.projection.weight_prior * 2})})
+    assert run(other, capture, mesh, out=out).redone == ["projection", "textures", "report"]
+    assert run(other, capture, mesh, out=out).redone == []
+
+
 def test_rendering_a_captured_view_matches_the_capture(cli, capture: Path,
                                                      reconstruction) -> None:
     out = reconstruction.lumitexels.parent
