@@ -142,6 +142,41 @@ def test_a_second_calibration_of_an_unchanged_capture_is_not_redone(capture: Pat
     assert path.stat().st_mtime_ns == before
 
 
+def test_a_changed_setting_or_input_view_recalibrates(capture: Path, tmp_path: Path) -> None:
+    """The up-to-date test covers the whole config and every input view: a changed solver
+    setting, or an HDR view merged again (its modification time), starts the work again
+    (seen at its first progress report, where the test stops it); nothing changed starts
+    nothing."""
+    import os
+
+    from calibration.calibrate import run
+    from calibration.config import CalibrationConfig
+    from rig.configfile import load_config
+
+    class Started(Exception):
+        pass
+
+    def started(*args) -> None:
+        raise Started
+
+    assert main(["calibrate", str(capture), "--config", _config(capture)]) == 0
+    config = load_config(Path(_config(capture)), CalibrationConfig)
+    assert run(config, capture, progress=started).up_to_date
+    changed = config.model_copy(update={"solver": config.solver.model_copy(
+        update={"outlier_sigma": config.solver.outlier_sigma + 1})})
+    with pytest.raises(Started):
+        run(changed, capture, progress=started)
+    view = sorted((capture / "hdr" / "object").glob("*.exr"))[0]
+    stat = view.stat()
+    os.utime(view, ns=(stat.st_atime_ns, stat.st_mtime_ns + 10**9))
+    try:
+        with pytest.raises(Started):
+            run(config, capture, progress=started)
+    finally:
+        os.utime(view, ns=(stat.st_atime_ns, stat.st_mtime_ns))
+    assert run(config, capture, progress=started).up_to_date
+
+
 def test_stored_intrinsics_are_reused(capture: Path, tmp_path: Path) -> None:
     stored = capture / "calibration" / "calibration.json"
     assert main(["calibrate", str(capture), "--config", _config(capture)]) == 0

@@ -107,6 +107,22 @@ def test_fit_of_noisy_samples_lies_within_its_covariance() -> None:
     assert 0.75 < np.sqrt((z**2).mean()) < 1.25
 
 
+def test_the_covariance_follows_the_scatter_when_the_stated_noise_is_four_times_too_small(
+        ) -> None:
+    """A noise model off by a factor (a sensor calibrated wrongly, interreflections) leaves
+    the sample sigmas wrong; the covariance, scaled by chi2 / dof, still matches the scatter
+    of repeated fits (the clustering's split direction comes from it)."""
+    from dataclasses import replace
+
+    z = []
+    for seed in range(16):
+        s, _ = samples_of(TRUE, 1500, 300 + seed, noise_rel=0.02, floor=2e-3)
+        fit = fit_brdf(replace(s, sigma=s.sigma / 4), ErrorMetric(sigma_floor_rel=0.0))
+        assert 12 < fit.reduced_chi2 < 20
+        z.append((fit.params - TRUE) / np.sqrt(np.diag(fit.covariance)))
+    assert 0.7 < np.sqrt((np.concatenate(z) ** 2).mean()) < 1.3
+
+
 def test_a_bound_holds_and_an_unfittable_set_is_refused() -> None:
     a = TRUE.copy()
     a[:3] = 0.0  # no diffuse part: the fit must not go negative
