@@ -24,12 +24,20 @@ from reconstruct.camera import Camera
 from reconstruct.masks import ViewMask, hdr_pairs, view_mask
 from reconstruct.mesh_check import MIN_IOU
 from reconstruct.reconstruction import load_mesh
-from reconstruct.registration import UNITS, Registration, clean_scan, register
+from reconstruct.registration import (
+    UNITS,
+    Pose,
+    Registration,
+    ViewAgreement,
+    clean_scan,
+    register,
+)
 from reconstruct.silhouette import MaskField, MeshSilhouettes
 from reconstruct.visual_hull import SilhouetteView, carve
 from rig import __version__
-from rig.atomic import write_atomic
+from rig.atomic import sha256_file, write_atomic
 from rig.errors import LumirigError
+from rig.lock_file import directory_lock
 
 FORMAT_VERSION = 1
 MIN_VIEWS = 3
@@ -40,12 +48,14 @@ WRITTEN = ("masks.json", "hull.ply", "registered.ply", "registration.json")
 @dataclass(frozen=True)
 class GeometryOutputs:
     """What the stage wrote: the folder, the mesh reconstruction should use, the
-    registration (None without a scan) and the masks' summary per view."""
+    registration (None without a scan), the masks' summary per view, and whether all of it
+    was found up to date."""
 
     out: Path
     mesh: Path
     registration: Registration | None
     masks: dict[str, dict[str, Any]]
+    up_to_date: bool = False
 
 
 def _camera(cal: dict[str, Any]) -> Camera:
@@ -95,14 +105,58 @@ def object_views(capture_dir: Path, cal: dict[str, Any]) -> tuple[list[Silhouett
     return views, masks
 
 
+def _stamp(capture_dir: Path, cal_path: Path, scan_path: Path | None, units: str,
+           voxel_m: float, smooth_rounds: int) -> dict[str, Any]:
+    """Everything the stage's outputs depend on: the object and empty HDR views (name, size,
+    modification time), the calibration's and the scan's content, the settings, the
+    software version."""
+    hdr = capture_dir / "hdr"
+    views = sorted([str(p.relative_to(hdr)), p.stat().st_size, p.stat().st_mtime_ns]
+                   for part in ("object", "empty") for p in (hdr / part).glob("*.exr"))
+    return {"hdr_views": views, "calibration_sha256": sha256_file(cal_path),
+            "scan_sha256": None if scan_path is None else sha256_file(Path(scan_path)),
+            "units": units if scan_path is not None else None, "voxel_m": voxel_m,
+            "smooth_rounds": smooth_rounds if scan_path is not None else None,
+            "software": {"lumirig": __version__}}
+
+
+def _up_to_date(out: Path, stamp: dict[str, Any], scan: bool) -> GeometryOutputs | None:
+    """The outputs of an earlier run with the same stamp, when every one is still there."""
+    meta = _json(out / "masks.json")
+    if meta.get("stamp") != stamp or not (out / "hull.ply").is_file() or not all(
+            (out / v.get("file", "")).is_file() for v in meta.get("views", {}).values()):
+        return None
+    if not scan:
+        return GeometryOutputs(out, out / "hull.ply", None, meta["views"], True)
+    doc = _json(out / "registration.json")
+    if doc.get("stamp") != stamp or not (out / "registered.ply").is_file():
+        return None
+    return GeometryOutputs(out, out / "registered.ply", registration_of(doc), meta["views"],
+                           True)
+
+
+def registration_of(doc: dict[str, Any]) -> Registration:
+    """The registration a ``registration.json`` records."""
+    m = np.asarray(doc["object_from_scan"], dtype=np.float64)
+    s = float(doc["scale_m_per_unit"])
+    std = doc["std"]
+    return Registration(
+        Pose(s, m[:3, :3] / s, m[:3, 3]), np.asarray(std["rotation_deg"]),
+        np.asarray(std["translation_mm"]), std["scale_rel"],
+        [ViewAgreement(v["name"], v["iou"], v["contour_mean_px"], v["contour_max_px"],
+                       v["inside_share"]) for v in doc["views"]],
+        float(doc["residual_rms_px"]), int(doc["outline_points"]))
+
+
 def run(capture_dir: Path, scan_path: Path | None = None, units: str = "auto",
         out: Path | None = None, voxel_m: float = 0.001,
         calibration_path: Path | None = None,
-        smooth_rounds: int = SMOOTH_ROUNDS) -> GeometryOutputs:
+        smooth_rounds: int = SMOOTH_ROUNDS, force: bool = False) -> GeometryOutputs:
     """Masks, visual hull and (with ``scan_path``) the registered scan of a capture.
     ``units``: the scan's length unit (a key of ``UNITS``) or ``"auto"`` to estimate its
     scale from the silhouettes; ``smooth_rounds``: Taubin rounds of the registered scan (0:
-    as scanned)."""
+    as scanned). Outputs whose inputs and settings have not changed since they were written
+    are kept (``force`` redoes them); OUT is locked while the stage runs."""
     capture_dir = Path(capture_dir)
     if units != "auto" and units not in UNITS:
         raise LumirigError(f"--units: expected auto or one of {sorted(UNITS)}, found {units!r}")
@@ -116,6 +170,20 @@ def run(capture_dir: Path, scan_path: Path | None = None, units: str = "auto",
     if scan is not None:
         scan.merge_vertices()  # an STL repeats every vertex: pieces are found on shared ones
     _guard(out)
+    stamp = _stamp(capture_dir, cal_path, scan_path, units, voxel_m, smooth_rounds)
+    if not force and (kept := _up_to_date(out, stamp, scan is not None)) is not None:
+        return kept
+    out.mkdir(parents=True, exist_ok=True)
+    with directory_lock(out, "register"):
+        return _run(capture_dir, cal_path, cal, camera, scan, scan_path, units, out, voxel_m,
+                    smooth_rounds, stamp)
+
+
+def _run(capture_dir: Path, cal_path: Path, cal: dict[str, Any], camera: Camera,
+         scan: trimesh.Trimesh | None, scan_path: Path | None, units: str, out: Path,
+         voxel_m: float, smooth_rounds: int, stamp: dict[str, Any]) -> GeometryOutputs:
+    """The stage proper, OUT locked. ``masks.json`` gets the stamp once everything else is
+    written: an interrupted or refused run is redone."""
     views, masks = object_views(capture_dir, cal)
     (out / "masks").mkdir(parents=True, exist_ok=True)
     summary = _write_masks(out, views, masks)
@@ -145,12 +213,14 @@ def run(capture_dir: Path, scan_path: Path | None = None, units: str = "auto",
             process=False), smooth_rounds)
         mesh_path = out / "registered.ply"
         write_atomic(mesh_path, registered.export(file_type="ply"))
+        doc = _registration_doc(registration, scan_path, units, strays, len(scan.faces))
         write_atomic(out / "registration.json", json.dumps(
-            _registration_doc(registration, scan_path, units, strays, len(scan.faces)),
-            indent=1).encode() + b"\n")
+            {**doc, "stamp": stamp}, indent=1).encode() + b"\n")
         shown = cleaned
     _overlays(out, capture_dir, camera, views, masks, shown,
               registration.pose.matrix() if registration is not None else np.eye(4))
+    write_atomic(out / "masks.json", json.dumps({**meta, "stamp": stamp},
+                                                indent=1).encode() + b"\n")
     return GeometryOutputs(out, mesh_path, registration, summary)
 
 

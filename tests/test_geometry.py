@@ -194,6 +194,44 @@ def test_register_never_replaces_a_file_it_did_not_write(cli, capture: Path,
     assert (out / "hull.ply").read_text() == "mine"
 
 
+def test_a_rerun_is_up_to_date_until_an_input_changes_and_one_run_holds_out(
+        cli, capture: Path, true_mesh, tmp_path: Path) -> None:
+    """The same images, calibration, scan and settings: nothing redone, the same
+    registration read back; another smoothing or a re-merged view redoes the stage; a second
+    register while one holds OUT is refused naming it."""
+    import os
+
+    from rig.lock_file import directory_lock
+
+    scan = tmp_path / "scan.ply"
+    scan_object(true_mesh, ScannerSettings(), 0).mesh.export(scan)
+    out = tmp_path / "geometry"
+    first = run(capture, scan, "mm", out)
+    assert not first.up_to_date
+    written = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()}
+    again = run(capture, scan, "mm", out)
+    assert again.up_to_date and again.mesh == first.mesh
+    assert {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()} == written
+    np.testing.assert_allclose(again.registration.pose.matrix(),
+                               first.registration.pose.matrix(), atol=1e-12)
+    assert [a.iou for a in again.registration.views] == [a.iou for a in first.registration.views]
+    code, text, _ = cli("register", str(capture), "--scan", str(scan), "--units", "mm",
+                        "--out", str(out))
+    assert code == 0 and "up to date" in text
+    assert not run(capture, scan, "mm", out, smooth_rounds=2).up_to_date
+    view = sorted((capture / "hdr" / "empty").glob("*.exr"))[0]
+    stat = view.stat()
+    os.utime(view, ns=(stat.st_atime_ns, stat.st_mtime_ns + 10**9))
+    try:
+        assert not run(capture, scan, "mm", out, smooth_rounds=2).up_to_date
+    finally:
+        os.utime(view, ns=(stat.st_atime_ns, stat.st_mtime_ns))
+    with directory_lock(out, "register"):
+        code, _, err = cli("register", str(capture), "--scan", str(scan), "--units", "mm",
+                           "--out", str(out), "--force")
+    assert code == 2 and f"is in use by pid {os.getpid()} (lumirig register)" in err
+
+
 def test_reconstruction_accepts_the_true_mesh(capture: Path, true_mesh) -> None:
     from reconstruct.inputs import load_inputs
     from reconstruct.mesh_check import check_mesh

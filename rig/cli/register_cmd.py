@@ -28,6 +28,8 @@ def register(
     smooth: Annotated[int, typer.Option(
         min=0, max=100, help="Taubin smoothing rounds of the registered scan against the "
         "scanner's noise (0: as scanned)")] = 5,
+    force: Annotated[bool, typer.Option(
+        "--force", help="redo outputs that are up to date")] = False,
 ) -> None:
     """Mask the object in every object view (against the empty plate), carve its visual hull
     and register a scan to the calibrated views by its silhouettes."""
@@ -36,7 +38,10 @@ def register(
     console = Console(soft_wrap=True)
     with console.status("masks, visual hull" + (", registration" if scan else "")):
         outputs = run(capture_dir, scan, units, out, voxel_mm / 1000.0, calibration,
-                      smooth)
+                      smooth, force)
+    if outputs.up_to_date:
+        console.print(f"{outputs.out}: up to date (same images, calibration, scan and "
+                      "settings; --force redoes it)")
     reg = outputs.registration
     if reg is not None:
         table = Table(title=f"{scan} registered to {capture_dir}")
