@@ -124,6 +124,19 @@ def test_100_shots_under_faults_lose_and_duplicate_nothing(tmp_path: Path) -> No
         assert records[shot.key].exposure_s == truth["exposure_nominal_s"]
 
 
+def test_a_camera_whose_downloads_all_fail_ends_the_session_after_its_attempts(
+        tmp_path: Path) -> None:
+    """From the fourth shot on nothing downloads: the shot is taken CAPTURE_ATTEMPTS times in
+    all, then the session stops naming it; the three shots before it stay journaled."""
+    from rig.engine import CAPTURE_ATTEMPTS, EngineError
+
+    faults = FaultPlan(camera=Faults(download_fail_after=3))
+    with pytest.raises(EngineError, match=f"the download failed {CAPTURE_ATTEMPTS} times"):
+        run_engine(tmp_path, faults, angles=2, channels=(1, 3), exposures=(0.002, 0.008))
+    cap = CaptureDir.open(tmp_path / "out")
+    assert len(cap.shots()) == 3 and cap.verify() == []
+
+
 def test_a_power_cycle_without_homing_stops_the_capture_which_resumes(tmp_path: Path) -> None:
     """Homing off, the controller unplugged with the plate at 180 deg: it comes back at MPos 0
     there. The capture stops with PositionLost (lights off, journal intact) instead of shooting
@@ -183,6 +196,34 @@ def test_engine_waits_for_a_moving_plate(tmp_path: Path) -> None:
         tt.command("G1 X90 F3600")  # the plate starts turning away behind the engine's back
         time.sleep(0.01)
         assert virtual.world.plate_moving_at(time.monotonic())
+        engine.run([shot])
+        tt.close()
+        led.close()
+    truth = virtual.camera.truth[shot.key.relpath()]
+    assert not truth["plate_moving"]
+    assert truth["plate_angle_deg"] == pytest.approx(shot.angle_deg, abs=1e-3)
+
+
+def test_engine_does_not_shoot_a_plate_passing_through_the_planned_angle(
+        tmp_path: Path) -> None:
+    """A plate that crosses the planned angle while turning (a slow move the engine did not
+    order, from half a degree before the angle to half a degree after) is at the angle for a
+    moment but not still: the shot waits until it stands still at the angle."""
+    config = sim_rig(tmp_path, time_scale=20.0, scene=small_scene_file(tmp_path))
+    plan = load_config(plan_file(tmp_path, 1, (2,), (0.004,)), PlanConfig)
+    cap = CaptureDir.create(tmp_path / "out", {"x": 1})
+    with VirtualRig(config) as virtual:
+        tt, led = GrblTurntable(config.turntable), ScpiLight(config.light)
+        tt.connect()
+        led.connect()
+        virtual.camera.connect()
+        engine = Engine(tt, led, virtual.camera, cap)
+        (shot,) = plan_shots(plan)
+        engine._position(shot)
+        x = tt.status().mpos[0]
+        tt.command(f"G1 X{x - 0.5:.3f} F3600")
+        tt.wait_idle(30)
+        tt.command(f"G1 X{x + 0.5:.3f} F3")
         engine.run([shot])
         tt.close()
         led.close()
