@@ -233,3 +233,26 @@ def test_hdr_on_a_capture_another_command_holds_is_refused(cli, raw_capture: Pat
     after = sorted(p.name for p in (raw_capture / "hdr").rglob("*.exr")) \
         if (raw_capture / "hdr").exists() else []
     assert after == before
+
+
+def test_a_view_merged_with_another_shutter_precision_is_merged_again(raw_capture: Path,
+                                                                      tmp_path: Path) -> None:
+    """A merged view is up to date only for the same raws, noise model and shutter precision:
+    a rig config whose ``shutter_rel`` changed (its sigma depends on it) merges it again."""
+    from rig.capture_dir import CaptureDir
+    from rig.exr import read_exr
+    from rig.hdr import NoiseModel, hdr_path, merge_view
+
+    copy = tmp_path / "capture"
+    shutil.copytree(raw_capture, copy, ignore=shutil.ignore_patterns("hdr", ".lumirig.lock"))
+    cap = CaptureDir.open(copy)
+    view, records = next((v, r) for v, r in sorted(cap.brackets().items(),
+                                                   key=lambda item: str(item[0]))
+                         if v.part == "object")
+    assert merge_view(cap, view, records, NoiseModel(), shutter_rel=0.0)
+    assert not merge_view(cap, view, records, NoiseModel(), shutter_rel=0.0)
+    before = read_exr(hdr_path(cap, view))[0]["sigma"]
+    assert merge_view(cap, view, records, NoiseModel(), shutter_rel=0.01)
+    after = read_exr(hdr_path(cap, view))[0]["sigma"]
+    lit = before > 0
+    assert (after[lit] >= before[lit]).all() and (after[lit] > before[lit]).any()
