@@ -28,6 +28,10 @@ from sim.relight_errors import relight_errors
 from sim.truth import material_field
 from tests.materials_scene import capture_three_materials
 
+# The module's first test also waits for its capture and reconstruction (60-120 s each on
+# two loaded cores), which the default per-test limit would count against it.
+pytestmark = pytest.mark.timeout(360)
+
 CONFIG = ReconstructConfig(name="test", clustering={"materials": 3},
                            lumitexels={"heldout_every": 8})
 
