@@ -179,9 +179,9 @@ def test_a_power_cycle_without_homing_stops_the_capture_which_resumes(tmp_path: 
     assert {r.plate_zero for r in cap.shots().values()} == {"power-up"}
 
 
-def test_engine_waits_for_a_moving_plate(tmp_path: Path) -> None:
-    """Provoke a shot while the plate moves (a move the engine did not order, fast time
-    scale): the engine must wait until it stands still at the planned angle."""
+def _shot_after(tmp_path: Path, disturb) -> tuple[dict, float]:
+    """One shot's truth (and its planned angle) after ``disturb(turntable, virtual rig)``
+    has moved the plate behind the engine's back, once the engine had put it in place."""
     config = sim_rig(tmp_path, time_scale=20.0, scene=small_scene_file(tmp_path))
     plan = load_config(plan_file(tmp_path, 1, (2,), (0.004,)), PlanConfig)
     cap = CaptureDir.create(tmp_path / "out", {"x": 1})
@@ -193,15 +193,24 @@ def test_engine_waits_for_a_moving_plate(tmp_path: Path) -> None:
         engine = Engine(tt, led, virtual.camera, cap)
         (shot,) = plan_shots(plan)
         engine._position(shot)
-        tt.command("G1 X90 F3600")  # the plate starts turning away behind the engine's back
-        time.sleep(0.01)
-        assert virtual.world.plate_moving_at(time.monotonic())
+        disturb(tt, virtual)
         engine.run([shot])
         tt.close()
         led.close()
-    truth = virtual.camera.truth[shot.key.relpath()]
+    return virtual.camera.truth[shot.key.relpath()], shot.angle_deg
+
+
+def test_engine_waits_for_a_moving_plate(tmp_path: Path) -> None:
+    """Provoke a shot while the plate moves (a move the engine did not order, fast time
+    scale): the engine must wait until it stands still at the planned angle."""
+    def turn_away(tt: GrblTurntable, virtual: VirtualRig) -> None:
+        tt.command("G1 X90 F3600")
+        time.sleep(0.01)
+        assert virtual.world.plate_moving_at(time.monotonic())
+
+    truth, angle = _shot_after(tmp_path, turn_away)
     assert not truth["plate_moving"]
-    assert truth["plate_angle_deg"] == pytest.approx(shot.angle_deg, abs=1e-3)
+    assert truth["plate_angle_deg"] == pytest.approx(angle, abs=1e-3)
 
 
 def test_engine_does_not_shoot_a_plate_passing_through_the_planned_angle(
@@ -209,27 +218,15 @@ def test_engine_does_not_shoot_a_plate_passing_through_the_planned_angle(
     """A plate that crosses the planned angle while turning (a slow move the engine did not
     order, from half a degree before the angle to half a degree after) is at the angle for a
     moment but not still: the shot waits until it stands still at the angle."""
-    config = sim_rig(tmp_path, time_scale=20.0, scene=small_scene_file(tmp_path))
-    plan = load_config(plan_file(tmp_path, 1, (2,), (0.004,)), PlanConfig)
-    cap = CaptureDir.create(tmp_path / "out", {"x": 1})
-    with VirtualRig(config) as virtual:
-        tt, led = GrblTurntable(config.turntable), ScpiLight(config.light)
-        tt.connect()
-        led.connect()
-        virtual.camera.connect()
-        engine = Engine(tt, led, virtual.camera, cap)
-        (shot,) = plan_shots(plan)
-        engine._position(shot)
+    def cross(tt: GrblTurntable, virtual: VirtualRig) -> None:
         x = tt.status().mpos[0]
         tt.command(f"G1 X{x - 0.5:.3f} F3600")
         tt.wait_idle(30)
         tt.command(f"G1 X{x + 0.5:.3f} F3")
-        engine.run([shot])
-        tt.close()
-        led.close()
-    truth = virtual.camera.truth[shot.key.relpath()]
+
+    truth, angle = _shot_after(tmp_path, cross)
     assert not truth["plate_moving"]
-    assert truth["plate_angle_deg"] == pytest.approx(shot.angle_deg, abs=1e-3)
+    assert truth["plate_angle_deg"] == pytest.approx(angle, abs=1e-3)
 
 
 def test_full_disk_stops_before_the_shot_and_keeps_what_exists(tmp_path: Path) -> None:
