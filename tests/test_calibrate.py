@@ -99,6 +99,36 @@ def test_turntable_adjustment_recovers_synthetic_rig_within_its_uncertainty() ->
     assert (z < 3).mean() >= 0.95 and np.sqrt(np.mean(z**2)) < 1.5
 
 
+def test_the_journaled_angle_weighs_as_much_as_its_configured_sigma() -> None:
+    """One view journaled 0.2 deg off its true angle: a turntable trusted to 0.0005 deg holds
+    the view there (its angle's sigma no larger than the prior's), one trusted to 0.5 deg
+    lets the plate's corners put it where it is."""
+    plate = Target.of("plate", PlateTarget(squares_x=12, squares_y=12, square_m=0.025,
+                                           marker_m=0.019))
+    sc = scene(camera={"width": 1280, "height": 960, "fx": 2200.0, "fy": 2200.0})
+    rng = np.random.default_rng(0)
+    views = []
+    for k, angle in enumerate(np.arange(0.0, 360.0, 30.0)):
+        T = sc.cam_from_world @ rot_z(np.radians(angle))
+        uv = sc.camera.project(transform(T, plate.corners))
+        inside = np.nonzero((uv > 5).all(axis=1) & (uv[:, 0] < 1275) & (uv[:, 1] < 955))[0]
+        pick = rng.choice(inside, 40, replace=False)
+        views.append(PlateView(f"a{k}", angle + (0.2 if k == 3 else 0.0), plate.corners[pick],
+                               uv[pick] + rng.normal(0, 0.15, (40, 2))))
+    true = (sc.cam_from_world @ rot_z(np.radians(90.0)))[:3, :3]
+
+    def off_deg(angle_sigma_deg: float) -> tuple[float, float]:
+        sol = adjust(views, sc.camera.K, sc.camera.dist, angle_sigma_deg=angle_sigma_deg)
+        A = sol.cam_from_object[3][:3, :3] @ true.T
+        return (float(np.degrees(np.arccos(np.clip((np.trace(A) - 1) / 2, -1, 1)))),
+                float(sol.angles_std_deg[3]))
+
+    held, held_std = off_deg(0.0005)
+    free, _ = off_deg(0.5)
+    assert held > 0.18 and held_std <= 0.0005
+    assert free < 0.05
+
+
 def test_calibrating_a_simulated_capture_meets_the_truth(capture: Path) -> None:
     assert main(["calibrate", str(capture), "--config", _config(capture)]) == 0
     path = capture / "calibration" / "calibration.json"
