@@ -109,7 +109,8 @@ def _stamp(capture_dir: Path, cal_path: Path, scan_path: Path | None, units: str
            voxel_m: float, smooth_rounds: int) -> dict[str, Any]:
     """Everything the stage's outputs depend on: the object and empty HDR views (name, size,
     modification time), the calibration's and the scan's content, the settings, the
-    software version."""
+    software version. Not calibration's ``inputs_digest``: that needs the capture's journal,
+    and the stage runs on HDR views and a calibration alone."""
     hdr = capture_dir / "hdr"
     views = sorted([str(p.relative_to(hdr)), p.stat().st_size, p.stat().st_mtime_ns]
                    for part in ("object", "empty") for p in (hdr / part).glob("*.exr"))
