@@ -21,6 +21,7 @@ import trimesh
 
 from calibration import result
 from reconstruct.camera import Camera
+from reconstruct.jet_fit import jet_smoothed
 from reconstruct.masks import ViewMask, hdr_pairs, view_mask
 from reconstruct.mesh_check import MIN_IOU
 from reconstruct.reconstruction import load_mesh
@@ -41,7 +42,7 @@ from rig.lock_file import directory_lock
 
 FORMAT_VERSION = 1
 MIN_VIEWS = 3
-SMOOTH_ROUNDS = 5
+SMOOTH_ROUNDS = 3
 WRITTEN = ("masks.json", "hull.ply", "registered.ply", "registration.json")
 
 
@@ -117,7 +118,7 @@ def _stamp(capture_dir: Path, cal_path: Path, scan_path: Path | None, units: str
     return {"hdr_views": views, "calibration_sha256": sha256_file(cal_path),
             "scan_sha256": None if scan_path is None else sha256_file(Path(scan_path)),
             "units": units if scan_path is not None else None, "voxel_m": voxel_m,
-            "smooth_rounds": smooth_rounds if scan_path is not None else None,
+            "smooth_rounds": smooth_rounds,
             "software": {"lumirig": __version__}}
 
 
@@ -155,9 +156,10 @@ def run(capture_dir: Path, scan_path: Path | None = None, units: str = "auto",
         smooth_rounds: int = SMOOTH_ROUNDS, force: bool = False) -> GeometryOutputs:
     """Masks, visual hull and (with ``scan_path``) the registered scan of a capture.
     ``units``: the scan's length unit (a key of ``UNITS``) or ``"auto"`` to estimate its
-    scale from the silhouettes; ``smooth_rounds``: Taubin rounds of the registered scan (0:
-    as scanned). Outputs whose inputs and settings have not changed since they were written
-    are kept (``force`` redoes them); OUT is locked while the stage runs."""
+    scale from the silhouettes; ``smooth_rounds``: rounds of jet fitting of the hull and the
+    registered scan (:mod:`reconstruct.jet_fit`; 0: as carved and scanned, normals from the
+    faces). Outputs whose inputs and settings have not changed since they were written are
+    kept (``force`` redoes them); OUT is locked while the stage runs."""
     capture_dir = Path(capture_dir)
     if units != "auto" and units not in UNITS:
         raise LumirigError(f"--units: expected auto or one of {sorted(UNITS)}, found {units!r}")
@@ -188,7 +190,7 @@ def _run(capture_dir: Path, cal_path: Path, cal: dict[str, Any], camera: Camera,
     views, masks = object_views(capture_dir, cal)
     (out / "masks").mkdir(parents=True, exist_ok=True)
     summary = _write_masks(out, views, masks)
-    hull = carve(views, camera, voxel_m)
+    hull = jet_smoothed(carve(views, camera, voxel_m), smooth_rounds)
     write_atomic(out / "hull.ply", hull.export(file_type="ply"))
     meta = {"format_version": FORMAT_VERSION, "written_by": "lumirig register",
             "software": {"lumirig": __version__}, "capture": str(capture_dir.resolve()),
@@ -209,7 +211,7 @@ def _run(capture_dir: Path, cal_path: Path, cal: dict[str, Any], camera: Camera,
                                f"pose leaves {worst.name} at IoU {worst.iou:.3f} with its mask "
                                f"(mean contour distance {worst.contour_mean_px:.1f} px); is it "
                                "a scan of this object?")
-        registered = smoothed(trimesh.Trimesh(
+        registered = jet_smoothed(trimesh.Trimesh(
             registration.pose.apply(np.asarray(cleaned.vertices)), np.asarray(cleaned.faces),
             process=False), smooth_rounds)
         mesh_path = out / "registered.ply"
@@ -223,19 +225,6 @@ def _run(capture_dir: Path, cal_path: Path, cal: dict[str, Any], camera: Camera,
     write_atomic(out / "masks.json", json.dumps({**meta, "stamp": stamp},
                                                 indent=1).encode() + b"\n")
     return GeometryOutputs(out, mesh_path, registration, summary)
-
-
-def smoothed(mesh: trimesh.Trimesh, rounds: int) -> trimesh.Trimesh:
-    """``mesh`` after ``rounds`` of Taubin smoothing (itself for 0), which takes out a scan's
-    noise and keeps its shape. The noise matters through the normals: marching cubes leaves
-    slivers a fraction of a voxel wide, which 0.05 mm of noise tilts by tens of degrees (99th
-    percentile of the vertex normals' error 42 deg on the demo's scan, 3.9 deg after five
-    rounds, 4.2 deg for the same scan without noise)."""
-    if rounds == 0:
-        return mesh
-    out = trimesh.Trimesh(np.array(mesh.vertices), np.array(mesh.faces), process=False)
-    trimesh.smoothing.filter_taubin(out, lamb=0.5, nu=-0.53, iterations=rounds)
-    return out
 
 
 def _write_masks(out: Path, views: list[SilhouetteView], masks: list[ViewMask]

@@ -41,6 +41,22 @@ def true_mesh(capture: Path) -> trimesh.Trimesh:
     return trimesh.load(capture / "truth" / "object.ply", process=False)
 
 
+def _normal_error_deg(mesh: trimesh.Trimesh, true_mesh: trimesh.Trimesh) -> np.ndarray:
+    """Angle (deg) between ``mesh``'s interpolated vertex normals and the true mesh's at the
+    nearest of 10^6 points on the true surface (0.1 deg of it is that sampling), at 20 000
+    points of ``mesh``."""
+    def interpolated(m: trimesh.Trimesh, count: int) -> tuple[np.ndarray, np.ndarray]:
+        points, face = trimesh.sample.sample_surface(m, count, seed=1)[:2]
+        bary = trimesh.triangles.points_to_barycentric(m.triangles[face], points)
+        n = np.einsum("nk,nkj->nj", bary, np.asarray(m.vertex_normals)[m.faces[face]])
+        return points, n / np.linalg.norm(n, axis=1, keepdims=True)
+    true_points, true_normals = interpolated(true_mesh, 1_000_000)
+    points, normals = interpolated(mesh, 20_000)
+    _, nearest = cKDTree(true_points).query(points)
+    cos = np.einsum("ij,ij->i", normals, true_normals[nearest])
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
 def _truth(capture: Path) -> dict:
     return json.loads((capture / "truth" / "truth.json").read_text())
 
@@ -122,8 +138,10 @@ def test_a_scan_in_any_pose_is_registered_by_its_silhouettes(capture: Path, true
     0.1 deg and 0.1 mm (at this scene's 0.5 mm per pixel, 0.1 deg moves the top by 0.2 px;
     0.053 deg and 0.039 mm measured), each rotation component within 3 of its reported
     standard deviations, which stay below 0.1 deg; with the units estimated within 0.15 mm
-    and the scale within 0.5%. An STL scan (every triangle with vertices of its own)
-    registers as a PLY does."""
+    and the scale within 0.5%. The registered scan's jets put it within 0.05 mm of the
+    true surface (0.031 mm measured) and its normals within 0.5 deg at the median (0.33 deg;
+    the scanned facets' 1.8 deg, 26 deg at the 99th percentile). An STL scan (every
+    triangle with vertices of its own) registers as a PLY does."""
     scan = scan_object(true_mesh, ScannerSettings(), seed)
     path = tmp_path / f"scan{suffix}"
     scan.mesh.export(path)
@@ -132,12 +150,18 @@ def test_a_scan_in_any_pose_is_registered_by_its_silhouettes(capture: Path, true
     doc = json.loads((tmp_path / "geometry" / "registration.json").read_text())
     assert 0 < doc["stray_faces_removed"] < 0.01 * doc["scan_faces"]
     cleaned = trimesh.load(tmp_path / "geometry" / "registered.ply", process=False)
-    as_scanned = registered.pose.apply(np.asarray(clean_scan(scan.mesh)[0].vertices))
+    raw = clean_scan(scan.mesh)[0]
+    as_scanned = registered.pose.apply(np.asarray(raw.vertices))
     err = registration_errors(registered.pose.matrix(), scan.truth(), as_scanned, true_mesh)
     assert err["surface_rms_mm"] < (0.1 if units == "mm" else 0.15), err
     smooth = registration_errors(registered.pose.matrix(), scan.truth(),
                                  np.asarray(cleaned.vertices), true_mesh)
-    assert smooth["surface_rms_mm"] < 0.15, smooth  # Taubin rounds: the open rim draws in
+    assert smooth["surface_rms_mm"] < (0.05 if units == "mm" else 0.15), smooth
+    facets = _normal_error_deg(trimesh.Trimesh(as_scanned, raw.faces, process=False),
+                               true_mesh)
+    jets = _normal_error_deg(cleaned, true_mesh)
+    assert np.median(jets) < min(0.5, 0.25 * np.median(facets)), (facets, jets)
+    assert np.percentile(jets, 99) < 4.0
     assert min(a.iou for a in registered.views) >= 0.98
     assert max(a.inside_share for a in registered.views) <= 0.002  # no hole faces a camera
     rim = cleaned.vertices[np.unique(cleaned.edges[trimesh.grouping.group_rows(

@@ -1,0 +1,76 @@
+"""A scan's surface and normals from local polynomial fits (jets) instead of its facets.
+
+Reconstruction reads the shading normal of every lumitexel from its mesh; a highlight of a
+Lafortune lobe of exponent 60 moves by twice any normal error, and a scanner's triangles
+(marching cubes on its grid, noise along the normal) give normals off by tenths of a degree
+to tens of degrees. Around each vertex the surface is fitted as a height field over the
+vertex's tangent plane, ``z = c0 + c1 x + c2 y + c3 x^2 + c4 x y + c5 y^2``, by least squares
+over its nearest vertices with Gaussian weights; the vertex moves to the fitted surface
+(``c0`` along the normal) and takes the fitted normal, and the fit is repeated from there.
+Neighbours whose normal turns more than 60 degrees away are left out, so the far side of a
+thin part does not pull the fit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
+
+NEIGHBOURS = 60
+RADIUS_EDGES = 1.6  # Gaussian radius in median edge lengths: 2.4 mm for a 1.5 mm scanner grid
+SAME_SIDE_COS = 0.5
+CHUNK = 8192  # vertices fitted at once (NEIGHBOURS x 6 x 6 floats each)
+
+
+def jet_smoothed(mesh: trimesh.Trimesh, rounds: int) -> trimesh.Trimesh:
+    """``mesh`` (V vertices, metres or any unit) after ``rounds`` of jet fitting: vertices
+    (V, 3) moved onto their fitted surface and unit vertex normals (V, 3) those of the fit,
+    carried by the returned mesh (and by a PLY written from it). ``rounds`` 0 returns the
+    mesh itself."""
+    if rounds == 0:
+        return mesh
+    v = np.array(mesh.vertices, dtype=np.float64)
+    n = np.array(mesh.vertex_normals, dtype=np.float64)
+    radius = RADIUS_EDGES * float(np.median(mesh.edges_unique_length))
+    k = min(NEIGHBOURS, len(v))
+    for _ in range(rounds):
+        distance, idx = cKDTree(v).query(v, k)
+        moved, fitted = v.copy(), n.copy()
+        for lo in range(0, len(v), CHUNK):
+            sl = slice(lo, lo + CHUNK)
+            shift, fitted[sl] = _fit(v, n, distance[sl], idx[sl], np.arange(len(v))[sl],
+                                     radius)
+            moved[sl] += shift
+        v, n = moved, fitted
+    return trimesh.Trimesh(v, np.array(mesh.faces), vertex_normals=n, process=False)
+
+
+def _fit(v: np.ndarray, n: np.ndarray, distance: np.ndarray, idx: np.ndarray,
+         at: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """For vertices ``at`` (c,) with neighbours ``idx`` (c, k) at ``distance`` (c, k): the
+    move onto the fitted surface (c, 3) and the fitted unit normal (c, 3)."""
+    normal = n[at]
+    t, b = _tangents(normal)
+    p = v[idx] - v[at][:, None, :]
+    x = np.einsum("ckj,cj->ck", p, t) / radius
+    y = np.einsum("ckj,cj->ck", p, b) / radius
+    z = np.einsum("ckj,cj->ck", p, normal)
+    w = np.exp(-((distance / radius) ** 2))
+    w *= np.einsum("ckj,cj->ck", n[idx], normal) > SAME_SIDE_COS
+    a = np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], axis=-1)
+    ata = np.einsum("cki,ck,ckj->cij", a, w, a) + 1e-9 * np.eye(6)
+    atz = np.einsum("cki,ck,ck->ci", a, w, z)
+    c = np.linalg.solve(ata, atz[..., None])[..., 0]
+    local = np.stack([-c[:, 1] / radius, -c[:, 2] / radius, np.ones(len(c))], axis=1)
+    local /= np.linalg.norm(local, axis=1, keepdims=True)
+    fitted = local[:, :1] * t + local[:, 1:2] * b + local[:, 2:] * normal
+    return c[:, :1] * normal, fitted
+
+
+def _tangents(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit tangents (c, 3) orthogonal to each other and to ``normal`` (c, 3)."""
+    ref = np.where(np.abs(normal[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    t = np.cross(normal, ref)
+    t /= np.linalg.norm(t, axis=1, keepdims=True)
+    return t, np.cross(normal, t)

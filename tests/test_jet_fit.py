@@ -1,0 +1,83 @@
+"""Jet fitting of a scanned surface: normals and vertices against an analytic ellipsoid."""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+
+from reconstruct.jet_fit import jet_smoothed
+
+AXES = np.array([0.030, 0.020, 0.015])  # metres
+NOISE = 5e-5  # 0.05 mm along the normal, as the simulated scanner's default
+
+
+def _ellipsoid_normals(v: np.ndarray) -> np.ndarray:
+    g = v / AXES**2
+    return g / np.linalg.norm(g, axis=1, keepdims=True)
+
+
+def _angles_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", a, b), -1.0, 1.0)))
+
+
+def _noisy_ellipsoid(seed: int) -> tuple[trimesh.Trimesh, np.ndarray]:
+    sphere = trimesh.creation.icosphere(subdivisions=5)
+    v = np.asarray(sphere.vertices) * AXES
+    normals = _ellipsoid_normals(v)
+    noisy = v + normals * np.random.default_rng(seed).normal(0, NOISE, (len(v), 1))
+    return trimesh.Trimesh(noisy, sphere.faces, process=False), v
+
+
+def _off_surface(v: np.ndarray) -> np.ndarray:
+    """Distance (m) of points from the ellipsoid, to first order."""
+    level = np.sqrt(((v / AXES) ** 2).sum(axis=1))
+    grad = np.linalg.norm(v / AXES**2, axis=1) / level
+    return (level - 1.0) / grad
+
+
+def test_jets_take_out_the_noise_that_tilts_facet_normals() -> None:
+    """On a 0.05 mm noisy ellipsoid (1 mm edges, curvature radii 7.5-60 mm) the facet-based
+    vertex normals are off by 2.5 deg at the median (0.05 mm over 0.8 mm edges); the jets'
+    lie within a fifth of that (0.42 deg measured, 1.05 deg at the 99th percentile) and the
+    vertices move towards the surface (the noise's RMS shrinks to a quarter)."""
+    mesh, _ = _noisy_ellipsoid(seed=3)
+    before = _angles_deg(np.asarray(mesh.vertex_normals), _ellipsoid_normals(mesh.vertices))
+    fitted = jet_smoothed(mesh, 3)
+    v = np.asarray(fitted.vertices)
+    after = _angles_deg(np.asarray(fitted.vertex_normals), _ellipsoid_normals(v))
+    assert np.median(before) > 1.0
+    assert np.median(after) < 0.2 * np.median(before), (np.median(before), np.median(after))
+    assert np.percentile(after, 99) < 1.5
+    assert np.sqrt(np.mean(_off_surface(v) ** 2)) < 0.5 * NOISE
+    assert np.allclose(np.linalg.norm(fitted.vertex_normals, axis=1), 1.0)
+    assert (fitted.faces == mesh.faces).all()
+
+
+def test_without_noise_the_fit_keeps_a_curved_surface_where_it_is() -> None:
+    """Exact vertices stay on the surface (quadrics follow its curvature) and their normals
+    come out within 0.15 deg at the median and 0.4 deg at the 99th percentile (0.09 and 0.29
+    measured: the quadric misses the change of curvature along the long axis); zero rounds
+    return the mesh as it is."""
+    sphere = trimesh.creation.icosphere(subdivisions=5)
+    mesh = trimesh.Trimesh(np.asarray(sphere.vertices) * AXES, sphere.faces, process=False)
+    fitted = jet_smoothed(mesh, 3)
+    assert np.abs(_off_surface(np.asarray(fitted.vertices))).max() < 2e-6
+    err = _angles_deg(np.asarray(fitted.vertex_normals), _ellipsoid_normals(fitted.vertices))
+    assert np.median(err) < 0.15 and np.percentile(err, 99) < 0.4
+    assert jet_smoothed(mesh, 0) is mesh
+
+
+def test_the_far_side_of_a_thin_part_does_not_pull_the_fit() -> None:
+    """A slab 1.2 mm thick (each side's vertices have the other side's within reach): its two
+    large faces stay where they are, their normals straight up and down."""
+    slab = trimesh.creation.box([0.04, 0.04, 0.0012])
+    fine = trimesh.Trimesh(*trimesh.remesh.subdivide_to_size(slab.vertices, slab.faces, 0.001))
+    fine.merge_vertices()
+    fitted = jet_smoothed(fine, 3)
+    v, n = np.asarray(fitted.vertices), np.asarray(fitted.vertex_normals)
+    inner = (np.abs(v[:, 0]) < 0.015) & (np.abs(v[:, 1]) < 0.015)
+    top, bottom = inner & (v[:, 2] > 0), inner & (v[:, 2] < 0)
+    assert top.sum() > 100 and bottom.sum() > 100
+    assert np.degrees(np.arccos(n[top, 2].min())) < 0.5
+    assert np.abs(np.abs(v[top | bottom, 2]) - 0.0006).max() < 1e-6
+    assert np.degrees(np.arccos(-n[bottom, 2].max())) < 0.5
