@@ -102,6 +102,28 @@ def test_tag_corners_come_in_the_apriltag_reference_order(tmp_path: Path) -> Non
         assert np.abs(diff).max() < 1.0, f"tag {7 + k}: corners differ by {diff}"
 
 
+@pytest.mark.parametrize(("method", "tolerance_px"), [("apriltag", 0.2), ("subpix", 0.4)])
+def test_tag_corners_are_given_in_pixel_centre_coordinates(method: str,
+                                                          tolerance_px: float) -> None:
+    """A tag turned and shifted by a fraction of a pixel: its outer corners (where the first
+    black pixel's outer edge lies, x.5 in the pixel-centre convention before the move) are
+    found within 0.2 px by the AprilTag refinement (0.08 measured; it reports pixel-corner
+    coordinates, half a pixel off) and 0.4 px by OpenCV's subpixel one (0.26)."""
+    dictionary = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11)
+    page = np.full((300, 300), 255, np.uint8)
+    page[110:190, 110:190] = cv2.aruco.generateImageMarker(dictionary, 7, 80, 1)
+    outer = np.array([[109.5, 109.5], [189.5, 109.5], [189.5, 189.5], [109.5, 189.5]])
+    for angle in (23, 161):
+        move = cv2.getRotationMatrix2D((150, 150), angle, 1.0)
+        move[:, 2] += (0.3, -0.4)
+        image = cv2.GaussianBlur(cv2.warpAffine(page, move, (300, 300), flags=cv2.INTER_LINEAR,
+                                                borderValue=255), (0, 0), 0.8)
+        found = detect_tags(from_display(image), Detection(corner_refinement=method))
+        assert found.ids.tolist() == [7]
+        err = np.abs(found.corners[0] - (outer @ move[:, :2].T + move[:, 2])).max()
+        assert err < tolerance_px, f"{angle} deg: corners {err:.3f} px off"
+
+
 def test_hard_photographs_recall_and_corners_against_the_reference_detector(
         tmp_path: Path) -> None:
     """30 seeded hard images (tags 25-45 px, perspective, a dark corner, blur, noise,

@@ -161,6 +161,10 @@ def test_pfa_lowers_the_error_of_a_misplaced_basis() -> None:
     assert refined.error_after < 0.3 * refined.error_before
     with pytest.raises(ValueError, match="s = 1"):
         pfa(start, s, 400, ErrorMetric(intensity_weight=0.5, sigma_floor_rel=0.0))
+    start[:, 9:] = truth[:, 9:] * 0.2  # so far off that one round leaves much to gain
+    once = pfa(start, s, 400, metric, max_rounds=1)
+    rounds = pfa(start, s, 400, metric, max_rounds=5)
+    assert rounds.rounds > 1 and rounds.error_after < 0.05 * once.error_after, (once, rounds)
 
 
 def test_a_basis_takes_the_bordering_clusters_before_the_similar_ones() -> None:
