@@ -90,15 +90,17 @@ def test_masks_match_the_true_silhouettes_despite_shadows_and_a_dark_material(
         assert (mask ^ true).sum() / border < 0.4, f"view {angle}: {(mask ^ true).sum()} px off"
 
 
-def test_the_visual_hull_holds_the_object_and_is_watertight(capture: Path, true_mesh,
+def test_the_visual_hull_holds_the_object_and_is_watertight(cli, capture: Path, true_mesh,
                                                             tmp_path: Path) -> None:
     """The hull contains >= 99% of the true volume, and its volume IoU with the object is
     >= 0.72 (0.76 measured: six views from 30 deg above leave the grooves between the lobes
     filled and the top a cone; no ring of views at one elevation carves a horizontal
-    section below its convex hull)."""
-    outputs = run(capture, out=tmp_path / "geometry")
-    hull = trimesh.load(outputs.mesh, process=False)
+    section below its convex hull). `register` without a scan says what the hull lacks."""
+    code, text, _ = cli("register", str(capture), "--out", str(tmp_path / "geometry"))
+    assert code == 0 and "no scan" in text and "concavity" in text
+    hull = trimesh.load(tmp_path / "geometry" / "hull.ply", process=False)
     assert hull.is_watertight
+    assert np.allclose(np.linalg.norm(hull.vertex_normals, axis=1), 1.0, atol=1e-5)
     rng = np.random.default_rng(0)
     lo, hi = true_mesh.bounds[0] - 0.01, true_mesh.bounds[1] + 0.01
     points = rng.uniform(lo, hi, (200_000, 3))

@@ -56,3 +56,8 @@ def register(
                       f"{max(reg.rotation_std_deg):.3f} deg, translation sigma "
                       f"{max(reg.translation_std_mm):.3f} mm")
     console.print(f"{len(outputs.masks)} masks; mesh for reconstruction: {outputs.mesh}")
+    if reg is None:
+        console.print("[yellow]no scan[/]: the visual hull fills every concavity that no view's "
+                      "outline shows, and reconstruction on it puts those points' colours and "
+                      "normals where the object is not (docs/decisions/0017); register a scan "
+                      "with --scan for a measurement")
