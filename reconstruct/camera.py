@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import cv2
 import numpy as np
@@ -38,6 +39,25 @@ class Camera:
         yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
         K = self.K
         return np.stack([K[0, 0] * xd + K[0, 2], K[1, 1] * yd + K[1, 2]], axis=1)
+
+    def in_domain(self, points_cam: np.ndarray) -> np.ndarray:
+        """Whether camera-frame points (N, 3) lie in front of the camera and within the field
+        of view the image spans (undistorted radius at most 1.05 times the image corners'):
+        beyond it a fitted distortion polynomial may fold a point back into the frame (the
+        quick demo's calibration, k2 0.77 and k3 -8.7, sends points 38 deg off the axis to
+        the image centre), so :meth:`project` of such a point means nothing."""
+        p = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r2 = (p[:, 0] ** 2 + p[:, 1] ** 2) / p[:, 2] ** 2
+        return (p[:, 2] > 0) & (r2 <= self._domain_r2)
+
+    @cached_property
+    def _domain_r2(self) -> float:
+        w, h = self.width - 0.5, self.height - 0.5
+        edge = np.array([[-0.5, -0.5], [w, -0.5], [w, h], [-0.5, h], [w / 2, -0.5],
+                         [w / 2, h], [-0.5, h / 2], [w, h / 2]])
+        xy = self.rays(edge)[:, :2]
+        return float((1.05**2) * (xy**2).sum(axis=1).max())
 
     def rays(self, uv: np.ndarray) -> np.ndarray:
         """Undistorted ray directions (N, 3), z = 1, of distorted pixel positions (N, 2).

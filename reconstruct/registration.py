@@ -167,8 +167,9 @@ class OutlineCost(pyceres.CostFunction):
             sel = self.view_of == k
             pc = transform(view.cam_from_object, obj[sel])
             value, grad, ok = view.field.sample(self.camera.project(pc))
+            ok &= self.camera.in_domain(pc)
             res[sel] = np.where(ok, value, 0.0)
-            grads[sel] = grad
+            grads[sel] = np.where(ok[:, None], grad, 0.0)
             pcs[sel] = pc
         res *= self.weights
         if not jacobian:
@@ -355,9 +356,11 @@ def _score(points: np.ndarray, small: list[tuple[SilhouetteView, np.ndarray]],
     """Mean over views of (share of points inside the mask) x (share of the mask hit)."""
     total = 0.0
     for view, mask in small:
-        uv = camera.project(transform(view.cam_from_object, points)) / COARSE
+        pc = transform(view.cam_from_object, points)
+        uv = camera.project(pc) / COARSE
         col, row = np.rint(uv[:, 0]).astype(np.int64), np.rint(uv[:, 1]).astype(np.int64)
         ok = (col >= 0) & (col < mask.shape[1]) & (row >= 0) & (row < mask.shape[0])
+        ok &= camera.in_domain(pc)
         hit = np.zeros_like(mask)
         hit[row[ok], col[ok]] = True
         inside = mask[row[ok], col[ok]].sum() / len(points)
@@ -375,7 +378,9 @@ def agreement(silhouettes: MeshSilhouettes, views: list[SilhouetteView], pose: P
         iou = float((drawn & mask).sum() / max((drawn | mask).sum(), 1))
         pts = silhouettes.contour_points(view.cam_from_object, pose.matrix())
         cam_from_scan = view.cam_from_object @ pose.matrix()
-        d, _, ok = view.field.sample(silhouettes.camera.project(transform(cam_from_scan, pts)))
+        pc = transform(cam_from_scan, pts)
+        d, _, ok = view.field.sample(silhouettes.camera.project(pc))
+        ok &= silhouettes.camera.in_domain(pc)
         d = np.abs(d[ok]) if ok.any() else np.array([np.inf])
         inside = silhouettes.inside_seen(view.cam_from_object, pose.matrix(), faces)
         out.append(ViewAgreement(view.name, iou, float(d.mean()), float(d.max()),

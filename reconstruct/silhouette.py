@@ -109,7 +109,7 @@ class MeshSilhouettes:
         pc = transform(cam_from_mesh, points)
         uv = self.camera.project(pc)
         h, w = drawn.shape
-        ok = (pc[:, 2] > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < w - 1) & (uv[:, 1] >= 0) & (
+        ok = self.camera.in_domain(pc) & (uv[:, 0] >= 0) & (uv[:, 0] < w - 1) & (uv[:, 1] >= 0) & (
             uv[:, 1] < h - 1)
         x0 = np.floor(uv[ok, 0]).astype(np.int64)
         y0 = np.floor(uv[ok, 1]).astype(np.int64)

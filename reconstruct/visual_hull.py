@@ -35,7 +35,8 @@ def outside_distance(points: np.ndarray, views: list[SilhouetteView], camera: Ca
                      chunk: int = 1 << 20) -> np.ndarray:
     """How far (N,) metres each object-frame point (N, 3) lies outside the hull: the largest
     over the views of its mask distance at its depth; below the plate its depth below it; out
-    of any view's frame, infinitely far (the object is seen whole in every view)."""
+    of any view's frame or its field of view, infinitely far (the object is seen whole in
+    every view)."""
     out = np.empty(len(points))
     f = float(camera.K[0, 0])
     for start in range(0, len(points), chunk):
@@ -45,7 +46,7 @@ def outside_distance(points: np.ndarray, views: list[SilhouetteView], camera: Ca
             pc = transform(view.cam_from_object, p)
             uv = camera.project(pc)
             value, _, ok = view.field.sample(uv)
-            seen = ok & (pc[:, 2] > 0)
+            seen = ok & camera.in_domain(pc)
             best = np.maximum(best, np.where(seen, value * np.abs(pc[:, 2]) / f, np.inf))
         out[start : start + chunk] = best
     return out
