@@ -26,8 +26,8 @@ def register(
     calibration: Annotated[Path | None, typer.Option(
         help="calibration file (default DIR/calibration/calibration.json)")] = None,
     smooth: Annotated[int, typer.Option(
-        min=0, max=100, help="rounds of local surface fits (jets) of the registered scan, "
-        "against the scanner's noise and facets (0: as scanned)")] = 3,
+        min=0, max=100, help="rounds of local surface fits (jets) of the hull and the "
+        "registered scan, against noise and facets (0: as carved and scanned)")] = 3,
     force: Annotated[bool, typer.Option(
         "--force", help="redo outputs that are up to date")] = False,
 ) -> None:
