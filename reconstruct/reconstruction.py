@@ -38,6 +38,7 @@ from reconstruct.lumitexels import Lumitexels, save_npz
 from rig import __version__
 from rig.atomic import write_atomic
 from rig.errors import LumirigError
+from rig.lock_file import directory_lock
 
 log = logging.getLogger("lumirig.reconstruct")
 FORMAT_VERSION = 1
@@ -125,12 +126,22 @@ def run(config: ReconstructConfig, capture_dir: Path, mesh_path: Path, out: Path
     ``calibration/calibration.json``; ``progress`` (optional) is called with (stage, done,
     total); ``force`` redoes every step; ``chunks`` runs the pieces of resampling,
     assignment and projection (default: in this process; the results do not depend on it).
+    OUT is locked while it runs: a second reconstruction into it is refused naming the first.
     """
     capture_dir = Path(capture_dir)
     out = Path(out) if out is not None else capture_dir / "reconstruction"
     if out.exists() and not out.is_dir():
         raise LumirigError(f"{out}: --out must be a directory, found a file")
     out.mkdir(parents=True, exist_ok=True)
+    with directory_lock(out, "reconstruct"):
+        return _run(config, capture_dir, mesh_path, out, calibration_path, progress, force,
+                    chunks)
+
+
+def _run(config: ReconstructConfig, capture_dir: Path, mesh_path: Path, out: Path,
+         calibration_path: Path | None, progress, force: bool,
+         chunks: ChunkMap | None) -> Outputs:
+    """:func:`run` with OUT locked."""
     inputs = load_inputs(capture_dir, calibration_path)
     mesh = load_mesh(mesh_path)
     redone: list[str] = []

@@ -8,6 +8,7 @@ clustering alone. The truth is read only here, never by the stage.
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import time
 from pathlib import Path
@@ -23,6 +24,7 @@ from reconstruct.reconstruction import run
 from reconstruct.relight import predict
 from reconstruct.textures import Atlas, texels
 from rig.exr import read_exr
+from rig.lock_file import directory_lock
 from sim.reconstruction_errors import cluster_errors, lumitexel_brdf_errors
 from sim.relight_errors import relight_errors
 from sim.truth import material_field
@@ -445,6 +447,12 @@ def test_bad_inputs_are_one_line_and_exit_2(cli, capture: Path, reconstruction,
     code, _, err = cli("reconstruct", str(capture), "--mesh", str(tmp_path / "far.ply"),
                        "--out", str(tmp_path / "far"))
     assert code == 2 and "no lumitexel has a sample" in err
+    out = reconstruction.lumitexels.parent
+    written = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()}
+    with directory_lock(out, "reconstruct"):  # another run holds OUT
+        code, _, err = cli("reconstruct", str(capture), "--mesh", str(mesh), "--force")
+    assert code == 2 and f"is in use by pid {os.getpid()} (lumirig reconstruct)" in err
+    assert {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()} == written
 
 
 def test_a_terminated_run_stops_cleanly_and_leaves_no_partial_file(capture: Path,
