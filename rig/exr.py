@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import struct
 from pathlib import Path
 from typing import Any
 
@@ -12,6 +13,10 @@ from rig.atomic import commit, removing_on_failure, temp_path
 from rig.errors import LumirigError
 
 METADATA_KEY = "lumirig"
+# Scanlines per chunk by compression (OpenEXR's enum: NONE, RLE, ZIPS, ZIP, PIZ, PXR24, B44,
+# B44A, DWAA, DWAB).
+LINES_PER_CHUNK = {0: 1, 1: 1, 2: 1, 3: 16, 4: 32, 5: 16, 6: 32, 7: 32, 8: 32, 9: 256}
+MAGIC = 20000630
 
 
 def write_exr(path: Path, channels: dict[str, np.ndarray], metadata: dict[str, Any]) -> None:
@@ -37,6 +42,59 @@ def write_exr(path: Path, channels: dict[str, np.ndarray], metadata: dict[str, A
         commit(tmp, path)
 
 
+def exr_intact(path: Path) -> bool:
+    """Whether a single-part scanline EXR file holds every chunk its header and offset table
+    promise (the header, the offset table and one chunk's leader are read, nothing decoded):
+    False for a file cut short or with an offset table pointing past its end. Files of other
+    kinds (tiled, deep, multi-part, an unknown compression) are not judged: True."""
+    try:
+        with open(path, "rb") as f:
+            data = f.read(1 << 16)
+            size = f.seek(0, 2)
+            magic, version = struct.unpack_from("<ii", data, 0)
+            if magic != MAGIC:
+                return False
+            if version & 0x1A00:  # tiled, deep or multi-part
+                return True
+            pos, attrs = 8, {}
+            while True:
+                end = data.index(b"\0", pos)
+                name = data[pos:end].decode("latin-1")
+                if not name:
+                    pos = end + 1
+                    break
+                type_end = data.index(b"\0", end + 1)
+                (length,) = struct.unpack_from("<i", data, type_end + 1)
+                value_at = type_end + 5
+                if value_at + length > len(data):
+                    f.seek(0)
+                    data = f.read(value_at + length + (1 << 16))
+                attrs[name] = data[value_at:value_at + length]
+                pos = value_at + length
+            lines = LINES_PER_CHUNK.get(attrs["compression"][0])
+            if lines is None:
+                return True
+            _, y0, _, y1 = struct.unpack("<iiii", attrs["dataWindow"])
+            chunks = -(-(y1 - y0 + 1) // lines)
+            f.seek(pos)
+            table = f.read(8 * chunks)
+            if len(table) < 8 * chunks:
+                return False
+            offsets = np.frombuffer(table, dtype="<u8")
+            if offsets.min() < pos + 8 * chunks or offsets.max() + 8 > size:
+                return False
+            f.seek(int(offsets.max()))
+            _, length = struct.unpack("<ii", f.read(8))
+            return int(offsets.max()) + 8 + length <= size
+    except (OSError, ValueError, KeyError, IndexError, struct.error):
+        return False
+
+
+def _damaged(path: Path, exc: Exception) -> LumirigError:
+    return LumirigError(f"{path}: a damaged or truncated EXR image ({exc}); if it is a merged "
+                        "view, `lumirig hdr DIR` merges it again")
+
+
 def read_exr(path: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """Channels (name -> array; R, G, B come back together as "RGB") and lumirig metadata."""
     import OpenEXR
@@ -44,9 +102,12 @@ def read_exr(path: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     path = Path(path)
     if not path.is_file():
         raise LumirigError(f"{path}: no such EXR file")
-    with OpenEXR.File(str(path)) as f:
-        meta = f.header().get(METADATA_KEY)
-        channels = {name: np.array(ch.pixels) for name, ch in f.channels().items()}
+    try:
+        with OpenEXR.File(str(path)) as f:
+            meta = f.header().get(METADATA_KEY)
+            channels = {name: np.array(ch.pixels) for name, ch in f.channels().items()}
+    except (OSError, ValueError, RuntimeError) as exc:
+        raise _damaged(path, exc) from None
     return channels, json.loads(meta) if isinstance(meta, str) else {}
 
 
@@ -94,8 +155,11 @@ def read_exr_rows(path: Path, names: list[str], first: int, last: int,
         if not 0 <= first <= last < height:
             raise LumirigError(f"{path}: rows {first} to {last} asked for, the image has rows "
                                f"0 to {height - 1}")
-        data = f.channels(wanted, Imath.PixelType(Imath.PixelType.FLOAT),
-                          box.min.y + first, box.min.y + last)
+        try:
+            data = f.channels(wanted, Imath.PixelType(Imath.PixelType.FLOAT),
+                              box.min.y + first, box.min.y + last)
+        except (OSError, ValueError, RuntimeError) as exc:
+            raise _damaged(path, exc) from None
         meta = header.get(METADATA_KEY)
     finally:
         f.close()

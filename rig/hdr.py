@@ -18,6 +18,7 @@ error over the square root of the frame count, added to every photosite's ``sigm
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from itertools import pairwise
 from pathlib import Path
@@ -27,7 +28,9 @@ import numpy as np
 from rig import __version__
 from rig.capture_dir import CaptureDir, ShotRecord, ViewKey
 from rig.errors import CaptureDirError
-from rig.exr import read_exr_meta, write_exr
+from rig.exr import exr_intact, read_exr_meta, write_exr
+
+log = logging.getLogger("lumirig.hdr")
 
 
 @dataclass(frozen=True)
@@ -164,11 +167,14 @@ def hdr_path(capture: CaptureDir, view: ViewKey) -> Path:
 
 def merge_view(capture: CaptureDir, view: ViewKey, records: list[ShotRecord],
                noise: NoiseModel, force: bool = False, shutter_rel: float = 0.0) -> bool:
-    """Merge one view's bracket into its EXR; False if it was up to date (same raw hashes)."""
+    """Merge one view's bracket into its EXR; False if it was up to date (same raw hashes,
+    and the EXR holds every chunk it promises: one cut short is merged again)."""
     out = hdr_path(capture, view)
     hashes = [r.sha256 for r in records]
     noise_meta = {"gain_dn_per_e": noise.gain_dn_per_e, "read_noise_dn": noise.read_noise_dn}
-    if out.exists() and not force:
+    if out.exists() and not force and not exr_intact(out):
+        log.warning("%s: damaged or cut short; merged again", out)
+    elif out.exists() and not force:
         meta = read_exr_meta(out)
         if meta.get("raw_sha256") == hashes and meta.get("noise_model") == noise_meta and \
                 meta.get("shutter_rel") == shutter_rel:

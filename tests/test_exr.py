@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from rig.errors import LumirigError
-from rig.exr import read_exr, read_exr_meta, read_exr_rows, write_exr
+from rig.exr import exr_intact, read_exr, read_exr_meta, read_exr_rows, write_exr
 
 
 @pytest.fixture
@@ -47,3 +47,21 @@ def test_the_header_alone_gives_the_metadata(exr, tmp_path) -> None:
     assert read_exr_meta(exr) == read_exr(exr)[1] == {"cfa_2x2": [[0, 1], [1, 2]]}
     with pytest.raises(LumirigError, match=r"b\.exr: no such EXR file"):
         read_exr_meta(tmp_path / "b.exr")
+
+
+@pytest.mark.parametrize("keep", [0.999, 0.7, 0.3, 0.05])
+def test_a_file_cut_short_is_not_intact_and_reads_as_one_clear_error(exr, tmp_path,
+                                                                    keep: float) -> None:
+    """Cut anywhere after its header, a file still gives its metadata, so only the check of
+    its chunks tells it from a whole one; reading its pixels names the file."""
+    whole = exr.read_bytes()
+    assert exr_intact(exr)
+    cut = tmp_path / "cut.exr"
+    cut.write_bytes(whole[: int(len(whole) * keep)])
+    assert not exr_intact(cut)
+    with pytest.raises(LumirigError, match=r"cut\.exr: a damaged or truncated EXR image"):
+        read_exr(cut)
+    with pytest.raises(LumirigError, match=r"cut\.exr: a damaged or truncated EXR image"):
+        read_exr_rows(cut, ["sigma"], 60, 69)
+    (tmp_path / "zeros.exr").write_bytes(bytes(len(whole)))
+    assert not exr_intact(tmp_path / "zeros.exr")

@@ -238,7 +238,8 @@ def test_hdr_on_a_capture_another_command_holds_is_refused(cli, raw_capture: Pat
 def test_a_view_merged_with_another_shutter_precision_is_merged_again(raw_capture: Path,
                                                                       tmp_path: Path) -> None:
     """A merged view is up to date only for the same raws, noise model and shutter precision:
-    a rig config whose ``shutter_rel`` changed (its sigma depends on it) merges it again."""
+    a rig config whose ``shutter_rel`` changed (its sigma depends on it) merges it again, and
+    so does a merged file cut short (its header, all that the up-to-date test reads, intact)."""
     from rig.capture_dir import CaptureDir
     from rig.exr import read_exr
     from rig.hdr import NoiseModel, hdr_path, merge_view
@@ -256,3 +257,7 @@ def test_a_view_merged_with_another_shutter_precision_is_merged_again(raw_captur
     after = read_exr(hdr_path(cap, view))[0]["sigma"]
     lit = before > 0
     assert (after[lit] >= before[lit]).all() and (after[lit] > before[lit]).any()
+    path = hdr_path(cap, view)
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])  # a copy cut short
+    assert merge_view(cap, view, records, NoiseModel(), shutter_rel=0.01)
+    np.testing.assert_array_equal(read_exr(path)[0]["sigma"], after)
