@@ -90,9 +90,15 @@ def exr_intact(path: Path) -> bool:
         return False
 
 
-def _damaged(path: Path, exc: Exception) -> LumirigError:
-    return LumirigError(f"{path}: a damaged or truncated EXR image ({exc}); if it is a merged "
+def _damaged(path: Path, why: object) -> LumirigError:
+    return LumirigError(f"{path}: a damaged or truncated EXR image ({why}); if it is a merged "
                         "view, `lumirig hdr DIR` merges it again")
+
+
+def _check_intact(path: Path) -> None:
+    """Refuse a file cut short before OpenEXR reads it (it would print its own complaints)."""
+    if not exr_intact(path):
+        raise _damaged(path, "its chunks do not all lie in the file")
 
 
 def read_exr(path: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
@@ -102,6 +108,7 @@ def read_exr(path: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     path = Path(path)
     if not path.is_file():
         raise LumirigError(f"{path}: no such EXR file")
+    _check_intact(path)
     try:
         with OpenEXR.File(str(path)) as f:
             meta = f.header().get(METADATA_KEY)
@@ -140,6 +147,7 @@ def read_exr_rows(path: Path, names: list[str], first: int, last: int,
     path = Path(path)
     if not path.is_file():
         raise LumirigError(f"{path}: no such EXR file")
+    _check_intact(path)
     if OpenEXR.global_thread_count() != threads:
         OpenEXR.set_global_thread_count(threads)
     wanted = [c for n in names for c in (("R", "G", "B") if n == "RGB" else (n,))]
