@@ -7,6 +7,7 @@ parts. A calibration whose inputs, config and software version are unchanged is 
 
 from __future__ import annotations
 
+import json
 import logging
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,7 +26,7 @@ from calibration.capture_views import (
 from calibration.config import CalibrationConfig
 from calibration.detect import detect_board, detect_tags
 from calibration.intrinsics import ViewPoints, calibrate_intrinsics
-from calibration.plots import residual_plot, view_plot
+from calibration.plots import residual_plot, view_plot, written_by_lumirig
 from calibration.targets import Target
 from calibration.turntable import PlateView, RigSolution, adjust, camera_of
 from rig import __version__
@@ -34,6 +35,8 @@ from rig.errors import LumirigError
 
 log = logging.getLogger("lumirig.calibration")
 TURNTABLE_PARTS = ("lights", "object")
+PLOTS = ("turntable_views.png", "intrinsics_residuals.png")  # written beside the calibration
+SPARSE_POINTS = "sparse_points.npz"
 
 
 @dataclass(frozen=True)
@@ -58,6 +61,7 @@ def run(config: CalibrationConfig, capture_dir: Path, out: Path | None = None,
     called with (stage, done, total); ``force`` recalibrates an up-to-date capture."""
     capture = CaptureDir.open(capture_dir)
     out = Path(out) if out is not None else default_output(capture_dir)
+    _guard(out)
     tg = targets(capture)
     parts = TURNTABLE_PARTS if intrinsics_from is not None else ("intrinsics", *TURNTABLE_PARTS)
     digest = inputs_digest(capture, parts)
@@ -103,10 +107,10 @@ def run(config: CalibrationConfig, capture_dir: Path, out: Path | None = None,
     if lights is not None and tg.plate.paper_albedo is not None:
         radiometry = _radiometry(capture, tg, rig, lights["lights"], camera["json"])
     colmap = _colmap(capture, config, images, rig, out.parent) if config.colmap.enabled else None
-    plots = [view_plot(out.parent / "turntable_views.png", rig.views, rig.view_rms_px,
+    plots = [view_plot(out.parent / PLOTS[0], rig.views, rig.view_rms_px,
                        "turntable bundle adjustment: RMS per view")]
     if intr is not None:
-        plots.append(residual_plot(out.parent / "intrinsics_residuals.png", intr.residual_uv,
+        plots.append(residual_plot(out.parent / PLOTS[1], intr.residual_uv,
                                    intr.residuals, intr.width, intr.height, "intrinsics"))
     data = {
         "format_version": result.FORMAT_VERSION,
@@ -211,6 +215,46 @@ def _lights(capture: CaptureDir, tg, rig: RigSolution,
     }
 
 
+def _guard(out: Path) -> None:
+    """Refuse to replace a file lumirig calibrate did not write: OUT itself (a calibration is
+    a JSON document whose ``software`` names lumirig), or beside it a plot or the sparse
+    points of those names that are neither listed by OUT nor marked as lumirig's (a plot's
+    PNG Software text, the sparse points' arrays: a run stopped before OUT was written left
+    them)."""
+    if out.is_dir():
+        raise LumirigError(f"{out}: --out is a folder; expected the calibration file's path")
+    ours: set[str] = set()
+    if out.exists():
+        try:
+            old = json.loads(out.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+            old = None
+        if not isinstance(old, dict) or not isinstance(old.get("software"), dict) or \
+                "lumirig" not in old["software"]:
+            raise LumirigError(f"{out}: exists and was not written by lumirig calibrate (kept); "
+                               "give another --out")
+        ours = set(old.get("plots") or [])
+        colmap = old.get("colmap_check")
+        if isinstance(colmap, dict) and "skipped" not in colmap:
+            ours.add(SPARSE_POINTS)
+    for name in (*PLOTS, SPARSE_POINTS):
+        path = out.parent / name
+        mine = name in ours or (name in PLOTS and written_by_lumirig(path)) or \
+            (name == SPARSE_POINTS and _our_sparse_points(path))
+        if path.exists() and not mine:
+            raise LumirigError(f"{out.parent / name}: exists and was not written by this "
+                               "calibration (kept); give --out a path in another folder")
+
+
+def _our_sparse_points(path: Path) -> bool:
+    """Whether ``path`` is a sparse-points file of the kind :func:`_colmap` writes."""
+    try:
+        with np.load(path) as data:
+            return set(data.files) == {"points_object_m", "track_length"}
+    except (OSError, ValueError):
+        return False
+
+
 def _colmap(capture: CaptureDir, config: CalibrationConfig, images: list[AngleImage],
             rig: RigSolution, folder: Path) -> dict[str, Any]:
     """The feature-based cross-check of the object part's poses (calibration.colmap_check);
@@ -227,7 +271,7 @@ def _colmap(capture: CaptureDir, config: CalibrationConfig, images: list[AngleIm
     if check is None:
         return {"skipped": f"no two object views within {config.colmap.max_step_deg} deg of "
                            "each other: features do not match across wider turns"}
-    points = folder / "sparse_points.npz"
+    points = folder / SPARSE_POINTS
     folder.mkdir(parents=True, exist_ok=True)
     tmp = folder / ".tmp-sparse_points.npz"
     np.savez(tmp, points_object_m=check.points_object_m, track_length=check.track_length)

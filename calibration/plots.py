@@ -6,6 +6,10 @@ from pathlib import Path
 
 import numpy as np
 
+from rig import __version__
+
+SOFTWARE = f"lumirig {__version__}"  # the PNG's Software text: how a rerun knows its own plots
+
 
 def _figure():
     import matplotlib
@@ -40,9 +44,20 @@ def residual_plot(path: Path, uv: np.ndarray, residuals: np.ndarray, width: int,
     hist.legend()
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=90)
+    fig.savefig(path, dpi=90, metadata={"Software": SOFTWARE})
     plt.close(fig)
     return path
+
+
+def written_by_lumirig(path: Path) -> bool:
+    """Whether the PNG at ``path`` carries lumirig's Software text."""
+    from PIL import Image
+
+    try:
+        with Image.open(path) as image:
+            return str(image.info.get("Software", "")).startswith("lumirig")
+    except (OSError, ValueError):
+        return False
 
 
 def view_plot(path: Path, names: list[str], rms_px: list[float], title: str) -> Path:
@@ -55,6 +70,6 @@ def view_plot(path: Path, names: list[str], rms_px: list[float], title: str) -> 
     ax.set_title(title)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=90)
+    fig.savefig(path, dpi=90, metadata={"Software": SOFTWARE})
     plt.close(fig)
     return path

@@ -233,6 +233,39 @@ def test_bad_inputs_are_one_line_and_exit_2(cli, capture: Path, tmp_path: Path) 
     assert code == 2 and "lumirig hdr" in err and "Traceback" not in err
 
 
+def test_calibrate_never_replaces_a_file_it_did_not_write(cli, capture: Path,
+                                                          tmp_path: Path) -> None:
+    """Not OUT, not a picture beside it of a plot's name; lumirig's own plots, left by a run
+    stopped before OUT was written, are its to replace."""
+    from calibration.calibrate import _guard
+    from rig.errors import LumirigError
+
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.json").write_text('{"mine": true}\n')
+    code, _, err = cli("calibrate", str(capture), "--config", _config(capture), "--out",
+                       str(mine / "notes.json"))
+    assert code == 2 and "was not written by lumirig calibrate" in err
+    assert len(err.strip().splitlines()) == 1
+    assert (mine / "notes.json").read_text() == '{"mine": true}\n'
+    (mine / "turntable_views.png").write_bytes(b"my picture")
+    code, _, err = cli("calibrate", str(capture), "--config", _config(capture), "--out",
+                       str(mine / "cal.json"))
+    assert code == 2 and "turntable_views.png: exists and was not written" in err
+    assert (mine / "turntable_views.png").read_bytes() == b"my picture"
+    assert not (mine / "cal.json").exists()
+    assert main(["calibrate", str(capture), "--config", _config(capture)]) == 0
+    left = tmp_path / "left"
+    left.mkdir()
+    shutil.copy2(capture / "calibration" / "turntable_views.png", left)
+    np.savez(left / "sparse_points.npz", points_object_m=np.zeros((2, 3)),
+             track_length=np.array([2, 3]))
+    _guard(left / "calibration.json")
+    np.savez(left / "sparse_points.npz", mine=np.zeros(3))
+    with pytest.raises(LumirigError, match=r"sparse_points\.npz: exists and was not written"):
+        _guard(left / "calibration.json")
+
+
 def _check_capture(tmp: Path, scene_text: str, seed: int) -> Path:
     """A lights-part capture (the plate and spheres at 4 angles) of a variant of the
     calibration scene, merged."""
