@@ -49,28 +49,22 @@ def exr_intact(path: Path) -> bool:
     kinds (tiled, deep, multi-part, an unknown compression) are not judged: True."""
     try:
         with open(path, "rb") as f:
-            data = f.read(1 << 16)
-            size = f.seek(0, 2)
-            magic, version = struct.unpack_from("<ii", data, 0)
-            if magic != MAGIC:
+            if f.read(4) != struct.pack("<i", MAGIC):
                 return False
+            size = f.seek(0, 2)
+            read = 1 << 16
+            while True:  # a header longer than what was read is read again, longer
+                f.seek(0)
+                data = f.read(read)
+                try:
+                    version, attrs, pos = _header(data)
+                    break
+                except (ValueError, KeyError, IndexError, struct.error):
+                    if read >= size:
+                        return False
+                    read *= 8
             if version & 0x1A00:  # tiled, deep or multi-part
                 return True
-            pos, attrs = 8, {}
-            while True:
-                end = data.index(b"\0", pos)
-                name = data[pos:end].decode("latin-1")
-                if not name:
-                    pos = end + 1
-                    break
-                type_end = data.index(b"\0", end + 1)
-                (length,) = struct.unpack_from("<i", data, type_end + 1)
-                value_at = type_end + 5
-                if value_at + length > len(data):
-                    f.seek(0)
-                    data = f.read(value_at + length + (1 << 16))
-                attrs[name] = data[value_at:value_at + length]
-                pos = value_at + length
             lines = LINES_PER_CHUNK.get(attrs["compression"][0])
             if lines is None:
                 return True
@@ -88,6 +82,28 @@ def exr_intact(path: Path) -> bool:
             return int(offsets.max()) + 8 + length <= size
     except (OSError, ValueError, KeyError, IndexError, struct.error):
         return False
+
+
+def _header(data: bytes) -> tuple[int, dict[str, bytes], int]:
+    """The version field, the attributes (name -> raw value) and the offset table's position
+    of an EXR header held whole in ``data``; raises where ``data`` ends too soon or is no
+    EXR header (a wrong magic number is a ValueError)."""
+    magic, version = struct.unpack_from("<ii", data, 0)
+    if magic != MAGIC:
+        raise ValueError("not an EXR file")
+    pos, attrs = 8, {}
+    while True:
+        end = data.index(b"\0", pos)
+        name = data[pos:end].decode("latin-1")
+        if not name:
+            return version, attrs, end + 1
+        type_end = data.index(b"\0", end + 1)
+        (length,) = struct.unpack_from("<i", data, type_end + 1)
+        value_at = type_end + 5
+        if length < 0 or value_at + length > len(data):
+            raise IndexError("attribute past the end of what was read")
+        attrs[name] = data[value_at:value_at + length]
+        pos = value_at + length
 
 
 def _damaged(path: Path, why: object) -> LumirigError:
