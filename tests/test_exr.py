@@ -65,3 +65,14 @@ def test_a_file_cut_short_is_not_intact_and_reads_as_one_clear_error(exr, tmp_pa
         read_exr_rows(cut, ["sigma"], 60, 69)
     (tmp_path / "zeros.exr").write_bytes(bytes(len(whole)))
     assert not exr_intact(tmp_path / "zeros.exr")
+
+
+def test_a_header_longer_than_the_first_read_is_judged_whole(tmp_path) -> None:
+    path = tmp_path / "long.exr"
+    write_exr(path, {"RGB": np.zeros((40, 30, 3))}, {"notes": "x" * 300_000})
+    assert exr_intact(path)
+    whole = path.read_bytes()
+    path.write_bytes(whole[:-10])
+    assert not exr_intact(path)
+    (tmp_path / "text.exr").write_text("not an image\n" * 10_000)
+    assert not exr_intact(tmp_path / "text.exr")
