@@ -24,42 +24,57 @@ ERRORS = {
     3: "Grbl '$' system command was not recognized or supported.",
     4: "Negative value received for an expected positive value.",
     5: "Homing cycle is not enabled via settings.",
+    6: "Minimum step pulse time must be greater than 3 us.",
     7: "EEPROM read failed. Reset and restored to default values.",
     8: "Grbl '$' command cannot be used unless Grbl is IDLE.",
     9: "G-code locked out during alarm or jog state.",
+    10: "Soft limits cannot be enabled without homing also enabled.",
     11: "Max characters per line exceeded. Line was not processed and executed.",
+    12: "Grbl '$' setting value exceeds the maximum step rate supported.",
+    13: "Safety door detected as opened and door state initiated.",
+    14: "Build info or startup line exceeded EEPROM line length limit.",
     15: "Jog target exceeds machine travel. Command ignored.",
+    16: "Jog command with no '=' or contains prohibited g-code.",
+    17: "Laser mode requires PWM output.",
     20: "Unsupported or invalid g-code command found in block.",
+    21: "More than one g-code command from same modal group found in block.",
     22: "Feed rate has not yet been set or is undefined.",
+    23: "G-code command in block requires an integer value.",
+    24: "Two G-code commands that both require the use of the XYZ axis words were detected.",
+    25: "A G-code word was repeated in the block.",
+    26: "A G-code command implicitly or explicitly requires XYZ axis words in the block.",
+    27: "N line number value is not within the valid range of 1 - 9,999,999.",
+    28: "A G-code command was sent, but is missing some required P or L value words.",
+    29: "Grbl supports six work coordinate systems G54-G59. G59.1, G59.2, and G59.3 are not "
+        "supported.",
+    30: "The G53 G-code command requires either a G0 seek or G1 feed motion mode to be active.",
+    31: "There are unused axis words in the block and G80 motion mode cancel is active.",
+    32: "A G2 or G3 arc was commanded but there are no XYZ axis words in the selected plane.",
     33: "Motion command target is invalid.",
+    34: "Arc radius value is invalid.",
+    35: "A G2 or G3 arc was commanded but there are no IJK offset words in the selected plane.",
+    36: "There are unused, leftover G-code words that aren't used by any command in the block.",
+    37: "The G43.1 dynamic tool length offset command cannot apply an offset to an axis other "
+        "than its configured axis.",
+    38: "Tool number greater than max supported value.",
 }
 
 ALARMS = {
     1: "Hard limit triggered. Machine position is likely lost due to sudden stop.",
     2: "Soft limit alarm. G-code motion target exceeds machine travel.",
     3: "Reset while in motion. Position is likely lost. Re-homing is highly recommended.",
-    4: "Probe fail.",
-    5: "Probe fail.",
+    4: "Probe fail. The probe is not in the expected initial state before starting the probe "
+       "cycle.",
+    5: "Probe fail. The probe did not contact the workpiece within the programmed travel.",
     6: "Homing fail. Reset during active homing cycle.",
     7: "Homing fail. Safety door was opened during active homing cycle.",
     8: "Homing fail. Cycle failed to clear limit switch when pulling off.",
     9: "Homing fail. Could not find limit switch within search distance.",
+    10: "Homing fail. On a dual-axis machine, the second limit switch did not trigger within "
+        "the configured distance after the first.",
 }
 
 
-SETTING_NAMES = {
-    0: "step pulse, us", 1: "step idle delay, ms", 2: "step port invert mask",
-    3: "direction port invert mask", 4: "step enable invert", 5: "limit pins invert",
-    6: "probe pin invert", 10: "status report mask (1: MPos)", 11: "junction deviation",
-    12: "arc tolerance", 13: "report inches", 20: "soft limits", 21: "hard limits",
-    22: "homing cycle", 23: "homing direction invert mask", 24: "homing feed (locate), /min",
-    25: "homing seek, /min", 26: "homing debounce, ms", 27: "homing pull-off",
-    30: "max spindle speed", 31: "min spindle speed", 32: "laser mode",
-    100: "X steps per unit", 101: "Y steps per unit", 102: "Z steps per unit",
-    110: "X max rate, /min", 111: "Y max rate, /min", 112: "Z max rate, /min",
-    120: "X acceleration, /s^2", 121: "Y acceleration, /s^2", 122: "Z acceleration, /s^2",
-    130: "X max travel", 131: "Y max travel", 132: "Z max travel",
-}
 
 
 class GrblError(LumirigError):
@@ -81,7 +96,7 @@ class GrblAlarm(LumirigError):
     @property
     def position_lost(self) -> bool:
         """Whether the machine position can no longer be trusted (re-home)."""
-        return self.code in (1, 3, 6, 7, 8, 9)
+        return self.code in (1, 3, 6, 7, 8, 9, 10)
 
 
 class GrblReset(LumirigError):

@@ -3,13 +3,17 @@ calibration targets."""
 
 from __future__ import annotations
 
+import math
 import re
 from typing import Literal
 
 from pydantic import Field, model_validator
 
 from rig.configfile import StrictModel
+from rig.grbl_settings import SETTING_NAMES
 from rig.target_config import Targets
+
+MAX_SETTING = 1e6
 
 
 class SerialPort(StrictModel):
@@ -59,9 +63,22 @@ class Turntable(SerialPort):
 
     @model_validator(mode="after")
     def _firmware_keys(self) -> Turntable:
-        for key in self.firmware:
-            if not re.fullmatch(r"\$\d{1,3}", key):
-                raise ValueError(f"firmware: key {key!r} is not a GRBL setting such as \"$100\"")
+        for key, value in self.firmware.items():
+            if not re.fullmatch(r"\$\d{1,3}", key) or int(key[1:]) not in SETTING_NAMES:
+                raise ValueError(f"firmware: key {key!r} is not a GRBL 1.1 setting such as "
+                                 "\"$100\"")
+            if not math.isfinite(value) or not 0 <= value <= MAX_SETTING:
+                raise ValueError(f"firmware: {key} = {value!r} is not a value GRBL stores "
+                                 f"(0 to {MAX_SETTING:g})")
+        wanted = self.firmware_settings()
+        if wanted.get(20):
+            raise ValueError("firmware: \"$20\" = 1 (soft limits) cannot work on a turntable: "
+                             "its forward-only moves leave the soft-limit space [-$130, 0]; "
+                             "set it to 0")
+        if wanted.get(21) and self.homing:
+            raise ValueError("firmware: \"$21\" = 1 (hard limits) with homing on: the plate's "
+                             "once-per-turn switch would stop every turn in ALARM:1; set it "
+                             "to 0")
         return self
 
     def firmware_settings(self) -> dict[int, float]:
@@ -154,6 +171,15 @@ class Simulation(StrictModel):
     )
     switch_deg: float = Field(
         0.0, ge=0, lt=360, description="physical plate angle where the homing switch closes, deg"
+    )
+    homing_build: Literal["stock", "x-only"] = Field(
+        "stock", description="the homing cycles the emulated GRBL was built with: stock 1.1h "
+        "(Z, then X and Y together, so it needs switches on Y and Z as well) or "
+        "HOMING_CYCLE_0 (1<<X_AXIS) alone, as a one-switch turntable needs",
+    )
+    extra_switches: list[Literal["Y", "Z"]] = Field(
+        [], description="axes besides the plate's with a homing switch wired (a turntable has "
+        "none; a stock build homes Y and Z too)",
     )
 
 

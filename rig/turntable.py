@@ -26,6 +26,7 @@ reports, so a move is never executed twice. Without homing, a firmware that powe
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections import deque
 from collections.abc import Iterator
@@ -58,6 +59,10 @@ MOVE_ATTEMPTS = 6
 PRINT_DEG = 0.0005
 SEARCH_SCALAR = 1.5
 LOCATE_SCALAR = 5.0
+STOCK_CYCLES = ((2,), (0, 1))
+LIMIT_ALARMS = (1, 2)
+RESET_TO_CONTINUE = "[MSG:Reset to continue]"
+SETTLE_AFTER_RESET_S = 0.2
 
 
 class TurntableError(LumirigError):
@@ -106,22 +111,39 @@ class MotionSettings:
         return move_time_s(distance_deg, min(feed_deg_min, self.max_rate_deg_min),
                            self.accel_deg_s2)
 
-    def homing_time_s(self) -> float:
-        """Longest homing cycle the settings allow, s: the default build homes Z, then X and
-        Y together; each axis searches 1.5 x ``$13x`` at ``$25``, pulls off ``$27`` at
-        ``$25``, locates within 5 x ``$27`` at ``$24``, pulls off again, with the debounce
-        delay ``$26`` after every move."""
+    def _block_s(self, distances: dict[int, float], rate_per_min: float) -> float:
+        """Duration of one homing block moving axis ``i`` by ``distances[i]``: GRBL asks
+        ``rate x sqrt(n)`` along the block, capped so that no axis exceeds its ``$11x`` and
+        ``$12x``."""
+        v = self.values
+        distances = {i: d for i, d in distances.items() if d > 0}
+        if not distances:
+            return 0.0
+        length = math.sqrt(sum(d * d for d in distances.values()))
+        speed, accel = rate_per_min * math.sqrt(len(distances)), math.inf
+        for i, d in distances.items():
+            speed = min(speed, v.get(110 + i, 500.0) * length / d)
+            accel = min(accel, v.get(120 + i, 10.0) * length / d)
+        return move_time_s(length, speed, accel)
+
+    def homing_time_s(self, axis: int = 0) -> float:
+        """Longest homing cycle the settings allow, s, for either build a turntable may have:
+        the stock one (Z, then X and Y together) or one that homes the plate's ``axis``
+        alone. Each cycle searches 1.5 x its largest ``$13x`` at ``$25``, pulls off ``$27``
+        at ``$25``, locates within 5 x ``$27`` at ``$24``, pulls off again, with the debounce
+        delay ``$26`` after every phase; a multi-axis block is as slow as its slowest axis
+        allows."""
         v = self.values
         seek, feed, pulloff = v.get(25, 500.0), v.get(24, 25.0), v.get(27, 1.0)
 
-        def axis(i: int) -> float:
-            accel = v.get(120 + i, 10.0)
-            return (move_time_s(SEARCH_SCALAR * v.get(130 + i, 200.0), seek, accel)
-                    + 2 * move_time_s(pulloff, seek, accel)
-                    + move_time_s(LOCATE_SCALAR * pulloff, feed, accel)
+        def cycle(axes: tuple[int, ...]) -> float:
+            search = SEARCH_SCALAR * max(v.get(130 + i, 200.0) for i in axes)
+            return (self._block_s({i: search for i in axes}, seek)
+                    + 2 * self._block_s({i: pulloff for i in axes}, seek)
+                    + self._block_s({i: LOCATE_SCALAR * pulloff for i in axes}, feed)
                     + 4 * v.get(26, 250.0) / 1000.0)
 
-        return axis(2) + max(axis(0), axis(1))
+        return max(sum(cycle(c) for c in STOCK_CYCLES), cycle((axis,)))
 
 
 class GrblTurntable:
@@ -141,6 +163,7 @@ class GrblTurntable:
         self._replies: deque[str] = deque()
         self._last_dir = 0.0
         self._known: tuple[float, bool] | None = None
+        self._limit_alarm = False
 
     # -- connection ---------------------------------------------------------------------------
 
@@ -220,6 +243,21 @@ class GrblTurntable:
         self._known = (status.mpos[self.axis_index], status.state == "Idle")
         self.command("G90", attempts=3)
 
+    def _wait_message(self, text: str, timeout_s: float) -> bool:
+        """Read until the push message ``text`` (True) or the timeout (False)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            try:
+                line = self.link.read_line(max(0.01, deadline - time.monotonic()))
+            except LinkTimeout:
+                return False
+            if line:
+                self.messages.append(line)
+            if line == text:
+                self._limit_alarm = False
+                return True
+        return False
+
     def _same_place(self, status: Status) -> bool:
         assert self._known is not None
         mpos, idle = self._known
@@ -237,6 +275,8 @@ class GrblTurntable:
             m = BANNER.match(line)
             if m:
                 self.version = m.group(1)
+                self._replies.clear()
+                self._limit_alarm = False
                 return True
             if line:
                 self.messages.append(line)
@@ -251,6 +291,9 @@ class GrblTurntable:
             except GrblReset:
                 log.info("%s: the firmware reset again while booting; reading the settings "
                          "anew", self.device)
+                # A `$$` sent before that reset may still be answered after its banner.
+                self.messages += [line for line in self.link.drain(SETTLE_AFTER_RESET_S)
+                                  if line.startswith(("ALARM:", "["))]
             except LinkTimeout:
                 if attempt == 2:
                     raise
@@ -299,6 +342,12 @@ class GrblTurntable:
         values = self.motion.values
         if self.config.homing and not self.motion.homing:
             problems.append("$22=0 (homing disabled) while turntable.homing is true")
+        if values.get(20, 0):
+            problems.append("$20=1: soft limits cannot work on a turntable, whose forward-only "
+                            f"moves leave their space [-$13{self.axis_index}, 0] (set $20=0)")
+        if values.get(21, 0) and self.config.homing:
+            problems.append("$21=1: hard limits with the plate's once-per-turn homing switch stop "
+                            "every turn that passes it in ALARM:1 (set $21=0)")
         if int(values.get(10, 1)) & 1 == 0:
             problems.append(f"$10={int(values[10])}: status reports give WPos, the driver reads "
                             "MPos (set $10=1)")
@@ -316,7 +365,8 @@ class GrblTurntable:
         """Write every setting in :meth:`differences` (``$N=V``), then read ``$$`` again;
         returns the numbers written."""
         written = []
-        for key, want, _ in self.differences():
+        # $22 first: GRBL refuses $20=1 while homing is off (error:10), and $22=0 clears $20.
+        for key, want, _ in sorted(self.differences(), key=lambda d: d[0] != 22):
             self.command(f"${key}={want:.6f}".rstrip("0").rstrip("."), attempts=3)
             written.append(key)
         self.motion = self._read_settings()
@@ -345,8 +395,11 @@ class GrblTurntable:
             except ValueError:
                 return "garbage"
             self.messages.append(line)
+            self._limit_alarm = code in LIMIT_ALARMS
             raise GrblAlarm(self.device, code)
         if BANNER.match(line):
+            self._replies.clear()  # replies before a reset answer nothing sent after it
+            self._limit_alarm = False
             raise GrblReset(f"{self.device}: the firmware reset unexpectedly ({line!r})")
         if line.startswith("<"):
             status = Status.parse(line)
@@ -356,6 +409,8 @@ class GrblTurntable:
             return "garbage"
         if line.startswith("["):
             self.messages.append(line)
+            if line == RESET_TO_CONTINUE:
+                self._limit_alarm = False
             log.info("%s: %s", self.device, line)
             return "message"
         if line == "ok" or line.startswith("error:") or SETTING.match(line):
@@ -372,6 +427,7 @@ class GrblTurntable:
         """
         timeout = self.config.timeout_s if timeout_s is None else timeout_s
         for attempt in range(attempts):
+            self._replies.clear()  # one line outstanding: what came before answers nothing now
             self.link.send_line(line)
             try:
                 reply = self._next_line(timeout)
@@ -463,8 +519,10 @@ class GrblTurntable:
         before = self.status()
         if self._homed_at(before) and self.zero == "homed":
             return
-        budget = self.motion.homing_time_s() * HOMING_MARGIN + self.config.timeout_s
+        budget = self.motion.homing_time_s(self.axis_index) * HOMING_MARGIN \
+            + self.config.timeout_s
         deadline = time.monotonic() + budget
+        self._replies.clear()
         self.link.send_line("$H")
         ended: float | None = None
         next_poll = time.monotonic() + HOMING_POLL_S
@@ -495,12 +553,39 @@ class GrblTurntable:
                         ended = time.monotonic()
         except GrblAlarm as exc:
             self._wait_banner(self.config.connect_timeout_s)
-            raise TurntableError(
-                f"{self.device}: homing failed: {exc}. Check the switch and its wiring, "
-                "$23 (homing direction), $27 (pull-off) and $130 (search distance)") from exc
+            raise TurntableError(self._homing_failure(exc, before)) from exc
         self.zero = "homed"
         self._last_dir = -1.0
         self._known = (-self.motion.pulloff_deg, True)
+
+    def _homing_failure(self, alarm: GrblAlarm, before: Status) -> str:
+        """What a failed ``$H`` says: which axes besides the plate's the cycle moved (a stock
+        build homes Z, then X and Y, and stops in ALARM:9 where no switch is wired), or the
+        plate's own switch settings to check."""
+        plate = self.axis
+        try:
+            after = self.status()
+        except LumirigError:
+            after = None
+        moved = {} if after is None else {
+            a: after.mpos[i] - before.mpos[i] for i, a in enumerate("XYZ")
+            if i < min(len(after.mpos), len(before.mpos)) and a != plate
+            and abs(after.mpos[i] - before.mpos[i]) > 0.5}
+        if alarm.code == 9 and moved:
+            still = (f"; the plate's axis {plate} did not move"
+                     if after is not None and abs(after.mpos[self.axis_index]
+                                                  - before.mpos[self.axis_index]) < 0.5 else "")
+            return (
+                f"{self.device}: homing failed: {alarm}. The cycle also moved "
+                + ", ".join(f"{a} by {d:+.3f}" for a, d in sorted(moved.items()))
+                + f"{still}: the firmware homes axes that have no switch. A stock GRBL 1.1 "
+                "build homes Z first, then X and Y together (HOMING_CYCLE_0 and "
+                "HOMING_CYCLE_1 in config.h); a one-switch turntable needs GRBL built with "
+                f"`#define HOMING_CYCLE_0 (1<<{plate}_AXIS)` and no other HOMING_CYCLE "
+                "lines, or switches on those axes (see the README's real-rig section)")
+        return (f"{self.device}: homing failed: {alarm}. Check the switch and its wiring, "
+                f"$23 (homing direction), $27 (pull-off) and $13{self.axis_index} (search "
+                "distance)")
 
     def unlock(self) -> None:
         """Clear an alarm without homing ($X): only if the position is known to be right."""
@@ -516,11 +601,24 @@ class GrblTurntable:
 
     def soft_reset(self) -> None:
         """Reset the firmware (0x18) and go through boot again: re-home if homing is on and it
-        comes up locked; without homing, unlock after a reset in motion."""
-        self.link.write(RESET)
+        comes up locked; without homing, unlock after a reset in motion.
+
+        After a limit alarm GRBL discards a reset that comes before its ``[MSG:Reset to
+        continue]``, so the driver waits for that message first, and sends the reset once more
+        if no banner follows."""
         self._replies.clear()
-        if not self._wait_banner(self.config.connect_timeout_s):
-            raise TransportError(f"{self.device}: no banner after a soft reset")
+        if self._limit_alarm:
+            self._wait_message(RESET_TO_CONTINUE, self.config.connect_timeout_s)
+        for attempt in range(2):
+            self.link.write(RESET)
+            if self._wait_banner(self.config.connect_timeout_s):
+                break
+            log.warning("%s: no banner after a soft reset%s", self.device,
+                        "; sending it again" if attempt == 0 else "")
+        else:
+            raise TransportError(f"{self.device}: no banner after two soft resets, "
+                                 f"{self.config.connect_timeout_s} s apart; its last messages "
+                                 f"{self.messages[-3:]!r}")
         self.motion = self._read_settings()
         status = self.status()
         self._known = (status.mpos[self.axis_index], True)

@@ -7,10 +7,14 @@ an alarm lock; on a blank EEPROM ``error:7`` and the restored settings before th
 a 128-byte receive buffer that drops what overflows; a planner of 16 blocks; rest-to-rest
 trapezoidal motion at ``$110``/``$120`` on whole steps (1/``$100``), printed with 3 decimals;
 status reports with the live rate, ``Pn:`` while a switch is closed, ``WCO:`` and ``Ov:`` every
-few reports; the homing cycle of :mod:`sim.grbl_homing`, during which ``?`` gets no answer
-until one ``<Home|...>`` just before the ``ok`` (or the alarm); ``ALARM:3`` at once on a reset
-while moving and the banner 0.55 s later; a hard limit that leaves the firmware mute until a
-soft reset; ``[MSG:Check Limits]`` after a reset with a switch closed and hard limits on.
+few reports; the homing cycle of :mod:`sim.grbl_homing` for the build's cycles (stock: Z, then
+X and Y), during which ``?`` gets no answer until one ``<Home|...>`` just before the ``ok`` (or
+the alarm); ``ALARM:3`` at once on a reset while moving and the banner 0.55 s later; with hard
+limits on (``$21=1``), ``ALARM:1`` the moment a move reaches or leaves the plate's switch (a
+once-per-turn flag trips it every turn), ``[MSG:Reset to continue]`` 0.5 s later, a reset
+before that message discarded and the firmware mute until a reset after it;
+``[MSG:Check Limits]`` after a reset with a switch closed and hard limits on; ``error:10`` for
+soft limits without homing (``$22=0`` clears ``$20``); ``$RST=*`` restoring the defaults.
 Time runs ``time_scale`` times faster than the wall clock.
 
 The physical plate angle is kept apart from the machine position (MPos): a power-up (DTR
@@ -26,7 +30,7 @@ from collections import deque
 from dataclasses import dataclass
 
 from sim.faults import Faults, Outbox
-from sim.grbl_homing import Switch, plan_homing
+from sim.grbl_homing import STOCK_BUILD, Switch, plan_homing
 from sim.motion import Chain, Stop, Trapezoid
 from sim.world import World
 
@@ -39,6 +43,7 @@ RX_BUFFER = 128
 PLANNER_BLOCKS = 16
 LINE_MAX = 80
 RESET_BANNER_DELAY_S = 0.55
+LIMIT_MESSAGE_DELAY_S = 0.5
 LATE_RESET_S = 0.03
 FACTORY_SETTINGS = {
     0: 10.0, 1: 25.0, 2: 0.0, 3: 0.0, 4: 0.0, 5: 0.0, 6: 0.0, 10: 1.0, 11: 0.010,
@@ -78,25 +83,28 @@ class GrblEmulator:
     ``settings`` is what the EEPROM holds (None: blank, so the first boot restores the factory
     defaults and says ``error:7``); ``plate_start_deg`` where the plate stands at power-up;
     ``switch_deg`` the physical plate angle where its homing switch closes (``switch_width_deg``
-    wide; None: no switch); ``aux_switch_mm`` where the Y and Z switches the default build also
-    homes close, from their power-up positions.
+    wide; None: no switch); ``homing_build`` the cycles the firmware was built to home (stock
+    1.1h: Z, then X and Y); ``aux_switch_mm`` where switches on Y and Z close, from their
+    power-up positions (None or left out: not wired).
     """
 
     def __init__(self, world: World, time_scale: float = 1.0, boot_delay_s: float = 0.05,
                  faults: Faults | None = None, settings: dict[int, float] | None = None,
                  plate_start_deg: float = 0.0, switch_deg: float | None = 0.0,
                  switch_width_deg: float = 1.0,
-                 aux_switch_mm: dict[str, float | None] | None = None) -> None:
+                 aux_switch_mm: dict[str, float | None] | None = None,
+                 homing_build: tuple[tuple[str, ...], ...] = STOCK_BUILD) -> None:
         self.world = world
         self.scale = time_scale
         self.boot_delay_s = boot_delay_s
         self.faults = faults or Faults()
         self.blank_eeprom = settings is None
+        self.homing_build = homing_build
         self.settings = dict(FACTORY_SETTINGS if settings is None else settings)
-        aux = {"Y": 3.0, "Z": 3.0} if aux_switch_mm is None else aux_switch_mm
+        aux = aux_switch_mm or {}
         self.switches: dict[str, Switch | None] = {
             "X": None if switch_deg is None else Switch(switch_deg, switch_width_deg, 360.0),
-            **{k: None if v is None else Switch(v, float("inf")) for k, v in aux.items()},
+            **{k: None if aux.get(k) is None else Switch(aux[k], float("inf")) for k in "YZ"},
         }
         self.port = None
         self.physical = plate_start_deg
@@ -119,6 +127,7 @@ class GrblEmulator:
         self.homing_aux: dict[str, float] = {}
         self.home_queries = 0
         self.alarm_at: float | None = None
+        self.limit_message_at: float | None = None
         self.dwell_until: float | None = None
         self.outbox = Outbox(self.faults)
         self.boot_at: float | None = None
@@ -191,6 +200,7 @@ class GrblEmulator:
         self.boot_at = now + self.boot_delay_s
         self.boot_locked = False
         self.reset_at = None
+        self.limit_message_at = None
 
     def _boot(self, now: float) -> None:
         self.boot_at = None
@@ -252,6 +262,8 @@ class GrblEmulator:
         for byte in data:
             b = bytes([byte])
             if b == b"\x18":
+                if self.limit_message_at is not None:
+                    continue  # GRBL clears a reset that comes before its critical message
                 if self.boot_at is None:
                     self._soft_reset(now)
                 elif self.reset_at is None:
@@ -340,8 +352,20 @@ class GrblEmulator:
                 return self._send("error:3", now)
             if self.state != "Idle" and self.state != "Alarm":
                 return self._send("error:8", now)
+            if key == 20 and value and not self.settings[22]:
+                return self._send("error:10", now)
             self.settings[key] = value
+            if key == 22 and not value:
+                self.settings[20] = 0.0
             return self._send("ok", now)
+        if line in ("$RST=*", "$RST=$", "$RST=#"):
+            if self.state not in ("Idle", "Alarm"):
+                return self._send("error:8", now)
+            if line != "$RST=#":
+                self.settings = dict(FACTORY_SETTINGS)
+            self._send("[MSG:Restoring defaults]", now, reply=False)
+            self._send("ok", now)
+            return self._soft_reset(now)
         self._send("error:3", now)
 
     def _gcode(self, line: str, now: float) -> None:
@@ -417,10 +441,17 @@ class GrblEmulator:
         self.moves_started += 1
         if self.moves_started in self.faults.alarm_on_moves:
             self.alarm_at = now + self.segment.duration / self.scale / 2
+        switch = self.switches["X"]
+        if self.settings[21] and switch is not None:
+            edge = switch.edge(start, 1.0 if goal_physical >= start else -1.0)
+            if edge <= abs(goal_physical - start):
+                trip = now + self.segment.time_to(edge) / self.scale
+                self.alarm_at = trip if self.alarm_at is None else min(self.alarm_at, trip)
 
     def _home(self, now: float) -> None:
         self._hard_stop(now)
-        plan = plan_homing(self.settings, self.physical, self.switches, self.aux)
+        plan = plan_homing(self.settings, self.physical, self.switches, self.aux,
+                           self.homing_build)
         self.segment = plan.plate
         self.segment_t0, self.segment_kind = now, "home"
         self.segment_target, self.segment_start = -self.settings[27], self.physical
@@ -507,6 +538,9 @@ class GrblEmulator:
             self.state = "Alarm"
             self.mute = True
             self._send("ALARM:1", now, reply=False)
+            self.limit_message_at = now + LIMIT_MESSAGE_DELAY_S / self.scale
+        if self.limit_message_at is not None and now >= self.limit_message_at:
+            self.limit_message_at = None
             self._send("[MSG:Reset to continue]", now, reply=False)
         seg = self.segment
         if seg is not None and (now - self.segment_t0) * self.scale >= seg.duration:

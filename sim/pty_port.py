@@ -10,8 +10,10 @@ same path, as a USB adapter does when unplugged and plugged back in.
 Who serves a port path is recorded in a lock file beside it (``.<name>.lock``, holding the
 server's pid, locked with ``flock`` for as long as it serves): a port link whose lock nobody
 holds is stale (its server died) and is replaced; a path held by a live server is refused; and
-lumirig creates a port link only where nothing stands or its own stale pty link does, and
-removes only the link it created. A regular file, a folder or a link to anything but a
+lumirig creates a port link only where nothing stands or its own stale pty link does (one
+beside its left-over lock file, or one whose pseudo-terminal is gone: a link to a live
+pseudo-terminal that no lumirig server made is another program's port), and removes only the
+link it created. A regular file, a folder or a link to anything but a
 pseudo-terminal at a port path is never touched.
 """
 
@@ -88,13 +90,18 @@ class PtyPort:
         replace (module docstring); raises PortPathError."""
         self.path.parent.mkdir(parents=True, exist_ok=True)
         lock = _lock_path(self.path)
+        ours_before = lock.exists()
         try:
             fd = acquire(lock, str(os.getpid()))
         except Held as exc:
             raise PortPathError(f"{self.path}: served by pid {exc}") from None
-        if os.path.lexists(self.path) and not _is_pty_link(self.path):
+        live_foreign = (_is_pty_link(self.path) and not ours_before
+                        and os.path.exists(os.readlink(self.path)))
+        if os.path.lexists(self.path) and (not _is_pty_link(self.path) or live_foreign):
             release(lock, fd)
-            what = ("a link to " + os.readlink(self.path) if self.path.is_symlink()
+            what = ("a link to the live pseudo-terminal " + os.readlink(self.path)
+                    + " that no lumirig server made (another program's port)" if live_foreign
+                    else "a link to " + os.readlink(self.path) if self.path.is_symlink()
                     else "a folder" if self.path.is_dir() else "a file")
             raise PortPathError(f"{self.path}: {what} stands there; lumirig creates a port link "
                                 "only where nothing is (or its own stale link)")

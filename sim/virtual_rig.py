@@ -13,6 +13,7 @@ from rig.rig_config import RigConfig
 from sim.camera import SimulatedCamera
 from sim.faults import Faults
 from sim.grbl_emulator import FACTORY_SETTINGS, GrblEmulator
+from sim.grbl_homing import BUILDS
 from sim.operator import SimulatedOperator
 from sim.pty_port import PortPathError, PtyPort
 from sim.scene import Scene, build_scene
@@ -21,6 +22,7 @@ from sim.scpi_emulator import ScpiEmulator
 from sim.world import World
 
 BOOT_DELAY_S = 2.0  # simulated seconds from DTR reset to banner, as measured on an Arduino
+AUX_SWITCH_MM = 3.0  # where a wired Y or Z switch closes, from the axis's power-up position
 
 
 @dataclass
@@ -108,7 +110,10 @@ class VirtualRig:
         sim = rig.simulation
         self.grbl = GrblEmulator(self.world, sim.time_scale, BOOT_DELAY_S / sim.time_scale,
                                  self.faults.turntable, eeprom(rig),
-                                 plate_start_deg=sim.plate_start_deg, switch_deg=sim.switch_deg)
+                                 plate_start_deg=sim.plate_start_deg, switch_deg=sim.switch_deg,
+                                 aux_switch_mm={a: AUX_SWITCH_MM if a in sim.extra_switches
+                                                else None for a in "YZ"},
+                                 homing_build=BUILDS[sim.homing_build])
         channels = max(len(scene.led_positions), max(c.index for c in rig.light.channels))
         self.scpi = ScpiEmulator(self.world, channels, self.faults.light)
         self.ports = [PtyPort(Path(rig.turntable.port), self.grbl),

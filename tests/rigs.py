@@ -28,8 +28,6 @@ feed_deg_min = 7200.0
 "$100" = 40.0
 "$110" = 7200.0
 "$120" = 720.0
-"$121" = 500.0
-"$122" = 500.0
 "$130" = 360.0
 
 [light]
@@ -48,6 +46,7 @@ backend = "simulated"
 scene = "{scene}"
 time_scale = {time_scale}
 seed = {seed}
+homing_build = "x-only"
 """
 
 

@@ -12,11 +12,13 @@ import pytest
 import serial
 
 from rig.devices import PositionLost
+from rig.grbl_protocol import ALARMS, ERRORS, GrblError
 from rig.rig_config import Turntable
-from rig.turntable import GrblTurntable, MotionSettings, TurntableError
+from rig.turntable import HOMING_MARGIN, GrblTurntable, MotionSettings, TurntableError
 from sim.faults import Faults
 from sim.grbl_emulator import FACTORY_SETTINGS, GrblEmulator
-from sim.grbl_homing import Switch, plan_homing
+from sim.grbl_homing import ONE_AXIS_BUILD, STOCK_BUILD, Switch, plan_homing
+from sim.motion import Cut
 from sim.pty_port import PtyPort
 from sim.world import World
 
@@ -30,8 +32,13 @@ def settings(**changes: float) -> dict[int, float]:
     return out
 
 
+STOCK_WITH_SWITCHES = dict(homing_build=STOCK_BUILD, aux_switch_mm={"Y": 3.0, "Z": 3.0})
+
+
 def serve(tmp_path: Path, scale: float, **kwargs) -> tuple[PtyPort, GrblEmulator]:
+    """An emulator at time ``scale`` on a pty; a board built to home X alone unless told."""
     kwargs.setdefault("settings", settings())
+    kwargs.setdefault("homing_build", ONE_AXIS_BUILD)
     emulator = GrblEmulator(World(), scale, kwargs.pop("boot_delay_s", 0.02), **kwargs)
     return PtyPort(tmp_path / "tt", emulator).start(), emulator
 
@@ -100,13 +107,14 @@ def emulated(tmp_path: Path, port_stack):
 
 def test_emulator_answers_no_status_while_homing_then_one_home_report_before_ok(
         tmp_path: Path, port_stack) -> None:
-    port, emu = serve(tmp_path, 10.0, plate_start_deg=200.0)
+    port, emu = serve(tmp_path, 20.0, plate_start_deg=200.0, **STOCK_WITH_SWITCHES)
     port_stack.append(port)
     raw = Raw(tmp_path / "tt")
     port_stack.append(raw.s)
     raw.until("[MSG:'$H'", 1.0)
-    expected = plan_homing(emu.settings, 200.0, emu.switches, {"Y": 0.0, "Z": 0.0}).duration
-    assert 6.5 < expected < 16, "the measured 6.5 to 13 s, give or take the start angle"
+    expected = plan_homing(emu.settings, 200.0, emu.switches, {"Y": 0.0, "Z": 0.0},
+                           STOCK_BUILD).duration
+    assert 20 < expected < 30, "Z, then X capped at Y's 500/min: 160 deg take 19 s"
     raw.send(b"$H\n")
     t0 = time.monotonic()
     time.sleep(0.02)  # a `?` in the same chunk is answered before the line is parsed
@@ -118,7 +126,7 @@ def test_emulator_answers_no_status_while_homing_then_one_home_report_before_ok(
     took = time.monotonic() - t0
     assert [line.split("|")[0] for _, line in got] == ["<Home", "ok"]
     assert "MPos:-6.000,-6.000,-6.000" in got[0][1]
-    assert took == pytest.approx(expected / 10.0, abs=0.1)
+    assert took == pytest.approx(expected / 20.0, abs=0.1)
     assert emu.physical % 360 == pytest.approx(354.0)
 
 
@@ -282,27 +290,36 @@ def test_blank_eeprom_is_reported_and_devices_configure_writes_the_settings(
     tt.close()
 
 
-def test_emulator_pushes_after_resets_and_limits(tmp_path: Path, port_stack) -> None:
-    port, _ = serve(tmp_path, 10.0, settings=settings(**{"$22": 0.0, "$21": 1.0}),
-                      plate_start_deg=0.5, faults=Faults(alarm_on_moves={2}))
+def test_emulator_pushes_after_resets_and_hard_limits(tmp_path: Path, port_stack) -> None:
+    """With hard limits on, a move leaving the plate's switch trips ALARM:1; GRBL prints
+    [MSG:Reset to continue] 0.5 s later and discards a reset that comes before it."""
+    port, emu = serve(tmp_path, 0.5, settings=settings(**{"$22": 0.0, "$21": 1.0}),
+                      plate_start_deg=0.5)
     port_stack.append(port)
     raw = Raw(tmp_path / "tt")
     port_stack.append(raw.s)
-    boot = raw.until("[MSG:Check Limits]", 1.0)
+    boot = raw.until("[MSG:Check Limits]", 2.0)
     assert [line for _, line in boot][-2:] == ["Grbl 1.1h ['$' for help]", "[MSG:Check Limits]"]
     raw.send(b"$X\nG1 X200 F7200\n")
-    time.sleep(0.05)
+    got = raw.until("ALARM:", 2.0)
+    assert got[-1][1] == "ALARM:1", "leaving the once-per-turn switch is a limit-pin change"
+    raw.send(b"\x18")  # before the message: discarded
+    got = raw.until("[MSG:Reset to continue]", 3.0)
+    assert not any(line.startswith("Grbl") for _, line in got)
+    assert got[-1][0] == pytest.approx(1.0, abs=0.3), "0.5 s after the alarm at half speed"
+    raw.send(b"?$$\n")
+    assert raw.lines(0.3) == [], "mute: the early reset was lost"
+    raw.send(b"\x18")
+    assert raw.until("[MSG:'$H'", 2.0)[-1][1] == "[MSG:'$H'|'$X' to unlock]"
+    assert emu.record[-1].end_deg == pytest.approx(1.0, abs=0.1), "stopped at the switch's edge"
+    raw.send(b"$X\n$21=0\nG1 X200 F7200\n")
+    raw.until("ok", 1.0)
+    time.sleep(0.1)
     raw.lines(0.05)
     raw.send(b"\x18")
-    got = raw.until("Grbl", 1.0)
-    assert got[0][1] == "ALARM:3" and got[0][0] < 0.03
-    assert got[-1][0] - got[0][0] == pytest.approx(0.055, abs=0.02), "banner 0.55 s later"
-    raw.send(b"$X\nG1 X10 F7200\n")
-    raw.until("[MSG:Reset to continue]", 2.0)  # move 2 ends in a hard limit
-    raw.send(b"?$$\n")
-    assert raw.lines(0.2) == [], "mute until a soft reset"
-    raw.send(b"\x18")
-    assert raw.until("[MSG:'$H'", 1.0)[-1][1] == "[MSG:'$H'|'$X' to unlock]"
+    got = raw.until("Grbl", 3.0)
+    assert got[0][1] == "ALARM:3" and got[0][0] < 0.1
+    assert got[-1][0] - got[0][0] == pytest.approx(1.1, abs=0.2), "banner 0.55 s later"
 
 
 def test_emulator_settings_and_status_fields_are_the_firmwares(tmp_path: Path, port_stack) -> None:
@@ -336,3 +353,125 @@ def test_emulator_settings_and_status_fields_are_the_firmwares(tmp_path: Path, p
         rates.append(raw.until("<", 1.0)[-1][1].split("FS:")[1].split(",")[0])
         time.sleep(0.02)
     assert len(set(rates)) > 2, f"FS is the live rate during the ramps: {rates}"
+
+
+# -- second pass on the firmware: build options, limits, settings order, resets ---------------
+
+def test_a_stock_build_homes_z_first_and_a_one_switch_turntable_is_told_which_build_it_needs(
+        emulated) -> None:
+    tt, emu, _ = emulated(200.0, dict(homing_build=STOCK_BUILD, plate_start_deg=90.0))
+    with pytest.raises(TurntableError, match=r"ALARM:9.*moved Z by \+300\.000; the plate's axis "
+                                             r"X did not move.*HOMING_CYCLE_0 \(1<<X_AXIS\)"):
+        tt.connect()
+    assert emu.physical == pytest.approx(90.0), "the plate never moved"
+
+
+def test_homing_of_a_stock_build_is_as_slow_as_its_slowest_axis() -> None:
+    """On GRBL 1.1h with these settings one homing took 49.2 s: the X+Y search runs at Y's
+    500/min, not at $25; the driver's deadline then (56.5 s) nearly ran out."""
+    values = settings()
+    switches = {"X": Switch(0.0, 1.0, 360.0), "Y": Switch(3.0, float("inf")),
+                "Z": Switch(3.0, float("inf"))}
+    aux = {"Y": 0.0, "Z": 0.0}
+    stock = [plan_homing(values, a, switches, aux, STOCK_BUILD) for a in range(2, 360, 7)]
+    alone = [plan_homing(values, a, switches, aux, ONE_AXIS_BUILD) for a in range(2, 360, 7)]
+    worst = max(p.duration for p in stock)
+    assert 45 < worst < 52
+    search = [next(p for p in plan.plate.pieces if isinstance(p, Cut)) for plan in stock[:1]
+              + alone[:1]]
+    assert search[0].move.vmax == pytest.approx(500 / 60) and search[1].move.vmax == 30.0
+    motion = MotionSettings(40.0, 7200.0, 720.0, 360.0, True, values)
+    assert worst * 1.5 < motion.homing_time_s() * HOMING_MARGIN
+    assert max(p.duration for p in alone) <= motion.homing_time_s()
+
+
+def test_a_limit_alarm_mid_move_is_recovered_after_reset_to_continue(emulated) -> None:
+    """GRBL discards a reset sent before [MSG:Reset to continue]; the driver's immediate one
+    was lost and move_to ended in `no banner after a soft reset`."""
+    tt, emu, _ = emulated(5.0, dict(faults=Faults(alarm_on_moves={2})))
+    tt.connect()
+    assert tt.move_to(90.0) == pytest.approx(90.0)
+    assert tt.move_to(270.0) == pytest.approx(270.0)
+    assert "ALARM:1" in tt.messages and "[MSG:Reset to continue]" in tt.messages
+    assert sum(m.kind == "home" and m.completed for m in emu.record) == 2, "homed again"
+    assert emu.physical % 360 == pytest.approx(270.0)
+
+
+@pytest.mark.parametrize("setting, why", [("$20", "soft limits cannot work"),
+                                          ("$21", "once-per-turn homing switch")])
+def test_limits_that_cannot_work_on_a_turntable_are_refused(emulated, setting: str,
+                                                            why: str) -> None:
+    board = settings(**{setting: 1.0})
+    tt, *_ = emulated(50.0, dict(settings=board))
+    with pytest.raises(TurntableError, match=rf"\{setting}=1: .*{why}"):
+        tt.connect()
+    with pytest.raises(ValueError, match=rf"\{setting}.*= 1"):
+        Turntable(port="x", firmware={setting: 1.0})
+
+
+@pytest.mark.parametrize("firmware, what", [({"$999": 1.0}, "not a GRBL 1.1 setting"),
+                                            ({"$100": 1e300}, "not a value GRBL stores"),
+                                            ({"$24": -5.0}, "not a value GRBL stores")])
+def test_rig_config_refuses_settings_grbl_does_not_have(firmware: dict, what: str) -> None:
+    with pytest.raises(ValueError, match=what):
+        Turntable(port="x", firmware=firmware)
+
+
+def test_settings_are_written_homing_first_and_every_error_code_is_named(
+        tmp_path: Path, port_stack) -> None:
+    port, emu = serve(tmp_path, 20.0, settings=dict(FACTORY_SETTINGS))
+    port_stack.append(port)
+    raw = Raw(tmp_path / "tt")
+    port_stack.append(raw.s)
+    raw.until("Grbl", 1.0)
+    raw.send(b"$20=1\n")
+    assert raw.until("error", 1.0)[-1][1] == "error:10"
+    for line in (b"$22=1\n", b"$20=1\n"):
+        raw.send(line)
+        assert raw.until("ok", 1.0)[-1][1] == "ok"
+    assert emu.settings[20] == 1.0
+    raw.send(b"$22=0\n")
+    raw.until("ok", 1.0)
+    assert emu.settings[20] == 0.0, "homing off takes soft limits with it"
+    raw.s.close()
+    port_stack.remove(raw.s)
+    wants = Turntable.model_construct(**(Turntable(port=str(tmp_path / "tt"), homing=False,
+                                                    timeout_s=0.3, settle_s=0.0).model_dump()
+                                         | {"firmware": {"$20": 1.0, "$22": 1.0}}))
+    tt = GrblTurntable(wants)
+    port_stack.append(tt)
+    tt.open()
+    assert tt.write_settings() == [22, 20], "in numeric order $20=1 is error:10"
+    assert set(ERRORS) == set(range(1, 18)) | set(range(20, 39)) and set(ALARMS) == set(
+        range(1, 11))
+    assert "Soft limits cannot be enabled" in str(GrblError("tt", 10, "$20=1"))
+
+
+def test_restoring_defaults_then_booting_says_no_error_7(tmp_path: Path, port_stack) -> None:
+    port, emu = serve(tmp_path, 20.0)
+    port_stack.append(port)
+    raw = Raw(tmp_path / "tt")
+    port_stack.append(raw.s)
+    raw.until("[MSG:'$H'", 1.0)
+    raw.send(b"$RST=*\n")
+    got = [line for _, line in raw.until("Grbl", 1.0)]
+    assert got == ["[MSG:Restoring defaults]", "ok", "Grbl 1.1h ['$' for help]"]
+    assert emu.settings == FACTORY_SETTINGS
+    raw.s.close()
+    port.replug()  # a power cycle
+    raw = Raw(tmp_path / "tt")
+    port_stack.append(raw.s)
+    boot = [line for _, line in raw.until("Grbl", 1.0)]
+    assert not any(line.startswith("error") for line in boot)
+
+
+def test_a_reset_that_lands_after_the_first_banner_does_not_answer_homing(emulated) -> None:
+    """A slow boot: the driver's reset waits in the UART and resets the firmware again just
+    after its first banner; a reply from before that reset must not be taken for $H's."""
+    tt, emu, _ = emulated(1.0, dict(boot_delay_s=0.5, plate_start_deg=200.0),
+                          connect_timeout_s=0.4)
+    tt.connect()
+    status = tt.status()
+    assert status.state == "Idle" and status.mpos[0] == -6.0
+    assert emu.record[-1].kind == "home" and emu.record[-1].completed
+    assert tt.move_to(10.0) == pytest.approx(10.0)

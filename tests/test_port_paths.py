@@ -54,6 +54,23 @@ def test_a_stale_link_of_a_dead_server_is_replaced_and_removed_at_the_end(tmp_pa
     assert not os.path.lexists(tmp_path / "light")
 
 
+def test_a_link_to_another_programs_live_pty_is_refused_and_kept(tmp_path: Path) -> None:
+    """A mixed rig: the light's port is a link to a live pty that another program serves
+    (a bridge to a real device); the simulated turntable must not take it over."""
+    config = sim_rig(tmp_path, scene=small_scene_file(tmp_path))
+    master, slave = os.openpty()
+    try:
+        live = os.ttyname(slave)
+        (tmp_path / "light").symlink_to(live)
+        with pytest.raises(ConfigError, match=r"light.port: .*live pseudo-terminal .*no lumirig"):
+            VirtualRig(config).start()
+        assert os.readlink(tmp_path / "light") == live
+        assert not os.path.lexists(tmp_path / "turntable"), "the port it did create is removed"
+    finally:
+        os.close(slave)
+        os.close(master)
+
+
 def test_a_second_server_on_the_same_ports_is_refused(tmp_path: Path) -> None:
     config = sim_rig(tmp_path, scene=small_scene_file(tmp_path))
     with VirtualRig(config) as first:

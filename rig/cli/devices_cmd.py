@@ -72,7 +72,7 @@ def configure(
 ) -> None:
     """Show the GRBL settings the rig config asks for (turntable.firmware) against the
     firmware's; with --write, write those that differ. Exit 0 only if all match at the end."""
-    from rig.grbl_protocol import SETTING_NAMES
+    from rig.grbl_settings import SETTING_NAMES
 
     _, rig = load_any(rig_file, expect="rig")
     wanted = rig.turntable.firmware_settings()
