@@ -79,6 +79,39 @@ def test_grbl_wraps_forward_and_reports_errors_and_alarms(tmp_path: Path) -> Non
         peer.verify()
 
 
+def test_grbl_limit_alarm_mid_move_then_reset_to_continue_rehome_and_move_again(
+        tmp_path: Path) -> None:
+    """GRBL 1.1h after a hard limit: ALARM:1, then [MSG:Reset to continue]; only a reset after
+    that message is taken. The driver resets, re-homes and makes the move once more."""
+    pairs = [
+        *BOOT,
+        (b"?", status("Idle", -1.0)),
+        (b"G1 X90.0000 F3600.0\n", b"ok\r\n"),
+        (b"?", status("Run", 30.0)),
+        (b"?", b"ALARM:1\r\n"),
+        (b"", b"[MSG:Reset to continue]\r\n"),
+        (b"\x18", BANNER + b"[MSG:'$H'|'$X' to unlock]\r\n"),
+        (b"$$\n", SETTINGS),
+        (b"?", status("Alarm", 41.0)),
+        (b"?", status("Alarm", 41.0)),
+        (b"?", status("Alarm", 41.0)),
+        (b"$H\n", status("Home", -1.0) + b"ok\r\n"),
+        (b"?", status("Idle", -1.0)),
+        (b"G90\n", b"ok\r\n"),
+        (b"?", status("Idle", -1.0)),
+        (b"G1 X90.0000 F3600.0\n", b"ok\r\n"),
+        (b"?", status("Idle", 90.0)),
+        (b"?", status("Idle", 90.0)),
+    ]
+    tt = turntable(tmp_path / "tt")
+    with session(tmp_path / "tt", pairs, tt) as peer:
+        tt.connect()
+        assert tt.move_to(90.0) == pytest.approx(90.0)
+        at = tt.messages.index("ALARM:1")
+        assert tt.messages[at + 1] == "[MSG:Reset to continue]"
+        peer.verify()
+
+
 def test_grbl_transcript_catches_an_unexpected_byte(tmp_path: Path) -> None:
     """The peer itself must fail a driver that sends something the transcript lacks."""
     tt = turntable(tmp_path / "tt")

@@ -144,7 +144,7 @@ def test_driver_homes_without_status_replies(emulated) -> None:
 
 @pytest.mark.slow
 def test_driver_homes_with_the_shipped_timeouts(tmp_path: Path, port_stack) -> None:
-    port, _ = serve(tmp_path, 1.5, plate_start_deg=200.0)  # 9.7 s simulated: 6.5 s here
+    port, _ = serve(tmp_path, 1.0, plate_start_deg=200.0)  # X alone: 7.4 s simulated and here
     port_stack.append(port)
     tt = GrblTurntable(Turntable(port=str(tmp_path / "tt")))
     port_stack.append(tt)
