@@ -19,12 +19,15 @@ from pathlib import Path
 from typing import Any
 
 from rig.camera import CameraBusy, CameraError, Capture, Exposure
+from rig.camera_widgets import WIDGET_NAMES, expected_kind, file_kind, match_choice
 from rig.rig_config import Camera as CameraConfig
 from rig.shutter import nearest_choice
 
 log = logging.getLogger("lumirig.camera")
 
 BUSY = -110
+NO_MEMORY = -3
+UNSPECIFIED = -1
 GONE = (-105, -52)
 EVENT_DRAIN_MS = 200
 REINIT_ATTEMPTS = 3
@@ -45,11 +48,15 @@ class Gphoto2Camera:
         self.summary: dict[str, Any] = {}
         self.applied: dict[str, str] = {}
         self.skipped: list[str] = []
+        self.widgets: dict[str, str] = {}
+        self._store_full = False
 
     # -- connection ---------------------------------------------------------------------------
 
     def connect(self) -> None:
-        """Initialise the camera and apply ISO, aperture, image format and capture target."""
+        """Initialise the camera and apply ISO, aperture, image format and capture target,
+        each under the widget name the camera's family uses (:mod:`rig.camera_widgets`);
+        every setting the camera lacks or refuses is named in one error."""
         self._init()
         settings = {"iso": str(self.config.iso), "imageformat": self.config.image_format,
                     "capturetarget": {"sdram": "Internal RAM", "card": "Memory card"}[
@@ -57,27 +64,72 @@ class Gphoto2Camera:
         if self.config.aperture is not None:
             settings["aperture"] = self.config.aperture
         config = self._call(self.camera.get_config)
+        found = {name: self._find(config, name) for name in settings}
         self.skipped = sorted(name for name in settings if name in self.config.skip_settings
-                              and self._widget(config, name) is None)
-        self.applied = {k: v for k, v in settings.items() if k not in self.skipped}
+                              and found[name] is None)
         if self.skipped:
             log.info("%s: the camera has no %s setting; skipped (camera.skip_settings)",
                      self.device, ", ".join(self.skipped))
-        self._apply(self.applied)
+        self.widgets = {name: found[name][0] for name in settings if name not in self.skipped
+                        and found[name] is not None}
+        problems = [self._problem(name, value, found[name]) for name, value in settings.items()
+                    if name not in self.skipped]
+        problems = [p for p in problems if p]
+        if problems:
+            raise CameraError(
+                f"{self.device}: the {self.summary.get('model', 'camera')} cannot take the "
+                f"rig config's camera settings: {'; '.join(problems)}. Set camera.skip_settings "
+                "for a setting the camera lacks; configs/rig/lab.toml gives values for Canon "
+                "EOS, Nikon and Sony bodies")
+        self._apply({self.widgets[n]: match_choice(n, v, found[n][1])
+                     for n, v in settings.items() if n in self.widgets})
+        self.applied = self._read_back()
         self.shutter_choices = self._choices("shutterspeed")
+
+    def _find(self, config: Any, name: str) -> tuple[str, list[str]] | None:
+        """The widget name lumirig ``name`` has on this camera and its choices, or None."""
+        for widget_name in WIDGET_NAMES[name]:
+            widget = self._widget(config, widget_name)
+            if widget is not None:
+                return widget_name, [str(c) for c in widget.get_choices()]
+        return None
+
+    @staticmethod
+    def _problem(name: str, value: str, found: tuple[str, list[str]] | None) -> str | None:
+        if found is None:
+            return f"no {name} setting (looked for {' or '.join(WIDGET_NAMES[name])!s})"
+        widget, choices = found
+        if match_choice(name, value, choices) is None:
+            return f"{name} {value!r} is not offered ({widget} offers {choices})"
+        return None
+
+    def _read_back(self) -> dict[str, str]:
+        """What the camera reports for each setting applied, after applying it."""
+        config = self._call(self.camera.get_config)
+        return {name: self._value(config, widget) or "?" for name, widget in self.widgets.items()}
 
     def _init(self) -> None:
         gp = self.gp
         camera = gp.Camera()
+        where = "on any port (camera.port not set)"
         if self.config.port is not None:
+            where = f"on camera.port {self.config.port!r}"
             ports = gp.PortInfoList()
             ports.load()
-            camera.set_port_info(ports[ports.lookup_path(self.config.port)])
+            try:
+                index = ports.lookup_path(self.config.port)
+            except gp.GPhoto2Error:
+                known = [ports[i].get_path() for i in range(len(ports))]
+                raise CameraError(f"{self.device}: camera.port {self.config.port!r} is no port "
+                                  f"gphoto2 knows ({known}, each with an address such as "
+                                  "usb:001,004; `gphoto2 --auto-detect` lists the cameras)"
+                                  ) from None
+            camera.set_port_info(ports[index])
         try:
             self._call(camera.init)
         except CameraError as exc:
-            raise CameraError(f"{self.device}: no camera found ({exc}); is it on and in PC "
-                              "mode, and not claimed by another program (gvfs)?") from None
+            raise CameraError(f"{self.device}: no camera found {where} ({exc}); is it on and "
+                              "in PC mode, and not claimed by another program (gvfs)?") from None
         self.camera = camera
         config = self._call(camera.get_config)
         model = self._value(config, "cameramodel") or self._value(config, "model") or "unknown"
@@ -94,10 +146,13 @@ class Gphoto2Camera:
             self.camera = None
 
     def describe(self) -> dict[str, Any]:
-        """Model, serial and the fixed settings."""
-        return {**self.summary, "iso": self.config.iso, "aperture": self.config.aperture,
-                "image_format": self.config.image_format, "backend": "gphoto2",
-                "settings_applied": dict(self.applied), "settings_skipped": list(self.skipped)}
+        """Model, serial and the fixed settings as the camera reported them after they were
+        applied (None: skipped, so unknown), with the widget each was set through."""
+        return {**self.summary, "iso": self.applied.get("iso"),
+                "aperture": self.applied.get("aperture"),
+                "image_format": self.applied.get("imageformat"), "backend": "gphoto2",
+                "settings_applied": dict(self.applied), "settings_skipped": list(self.skipped),
+                "setting_widgets": dict(self.widgets)}
 
     # -- config tree --------------------------------------------------------------------------
 
@@ -117,16 +172,12 @@ class Gphoto2Camera:
         return [str(c) for c in widget.get_choices()]
 
     def _apply(self, settings: dict[str, str]) -> None:
+        """Set widgets (by their camera names) to values among their choices."""
         config = self._call(self.camera.get_config)
         for name, value in settings.items():
             widget = self._widget(config, name)
             if widget is None:
-                raise CameraError(f"{self.device}: the camera has no {name!r} setting (list it "
-                                  "in camera.skip_settings if the camera lacks it)")
-            choices = [str(c) for c in widget.get_choices()]
-            if choices and value not in choices:
-                raise CameraError(f"{self.device}: {name} {value!r} is not offered; the "
-                                  f"camera offers {choices}")
+                raise CameraError(f"{self.device}: the camera has no {name!r} setting")
             widget.set_value(value)
         self._call(self.camera.set_config, config)
 
@@ -162,6 +213,17 @@ class Gphoto2Camera:
         camera_file = self._call(self.camera.file_get, folder, name, self.gp.GP_FILE_TYPE_NORMAL)
         tmp = dest.with_name(dest.name + ".part")
         camera_file.save(str(tmp))
+        with open(tmp, "rb") as fh:
+            kind = file_kind(fh.read(16))
+        wanted = expected_kind(self.config.image_format)
+        if wanted is not None and kind != wanted:
+            tmp.unlink()
+            raise CameraError(
+                f"{self.device}: the camera delivered {name} as {kind} data where "
+                f"camera.image_format {self.config.image_format!r} asks for {wanted}; the shot "
+                "is not kept. Set the camera's image format (or quality) to "
+                f"{self.config.image_format!r} on the body, or camera.image_format to what it "
+                "delivers")
         shutil.move(tmp, dest)
         if self.config.delete_from_card:
             self._call(self.camera.file_delete, folder, name)
@@ -206,6 +268,14 @@ class Gphoto2Camera:
                     continue
                 if exc.code == BUSY:
                     raise CameraBusy(f"{self.device}: still busy after {busy} retries") from None
+                if exc.code == NO_MEMORY or (exc.code == UNSPECIFIED and self._store_full):
+                    self._store_full = True
+                    raise CameraError(
+                        f"{self.device}: the camera's store is full (gphoto2 error {exc.code}: "
+                        f"{exc}; capture target {self.config.capture_target!r}). Free its card "
+                        "or RAM: keep camera.delete_from_card = true, set camera.capture_target "
+                        "to 'card' if its RAM fills, and power-cycle the camera; then rerun to "
+                        "resume") from None
                 raise CameraError(f"{self.device}: gphoto2 error {exc.code}: {exc}") from None
 
     def _reinit(self) -> None:

@@ -122,8 +122,12 @@ class Camera(StrictModel):
     model: str | None = Field(None, description="substring the camera's model name must contain")
     port: str | None = Field(None, description="gphoto2 port such as usb:001,004; None: autodetect")
     iso: int = Field(100, gt=0, le=409600, description="ISO sensitivity")
-    aperture: str | None = Field(None, description="aperture choice string, e.g. '8'")
-    image_format: str = Field("RAW", description="gphoto2 imageformat choice for raw capture")
+    aperture: str | None = Field(
+        None, description="f-number, e.g. '8' (matched to the camera's choice, 'f/8' on a "
+        "f-number widget)")
+    image_format: str = Field(
+        "RAW", description="image format or quality choice; 'RAW' is the one raw-only choice "
+        "(NEF (Raw) on a Nikon). Each downloaded file is checked against it (raw or JPEG)")
     capture_target: Literal["sdram", "card"] = Field(
         "sdram", description="where the camera stores the shot before download"
     )

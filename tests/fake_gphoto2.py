@@ -18,6 +18,15 @@ GP_FILE_TYPE_NORMAL = 1
 GP_EVENT_UNKNOWN, GP_EVENT_TIMEOUT, GP_EVENT_FILE_ADDED = 0, 1, 2
 
 
+CR3_HEAD = b"\x00\x00\x00\x18ftypcrx "
+JPEG_HEAD = b"\xff\xd8\xff\xe0"
+
+
+def raw_bytes(n: int, shutter: str) -> bytes:
+    """What the fake's raw file of shot ``n`` at ``shutter`` holds: a CR3 header and a label."""
+    return CR3_HEAD + f"raw {n} at {shutter}".encode()
+
+
 class GPhoto2Error(Exception):
     def __init__(self, code: int) -> None:
         super().__init__(f"[{code}] fake gphoto2 error")
@@ -74,12 +83,29 @@ class FakeBody:
                                    ["bulb", "2", "1", "0.5", "1/4", "1/8", "1/15", "1/30",
                                     "1/60", "1/125", "1/250", "1/500", "1/1000"]),
         }
+        self.jpeg_only = {"Large Fine JPEG", "JPEG Fine"}
         self.card: dict[str, bytes] = {}
         self.events: list[tuple[int, object]] = []
         self.fail: dict[str, list[int]] = {}
         self.shots = 0
         self.inits = 0
         self.calls: list[str] = []
+
+    def image_format(self) -> str:
+        """The body's image format, under the name its family gives the widget."""
+        widget = self.settings.get("imageformat") or self.settings["imagequality"]
+        return widget.value
+
+    def as_nikon(self) -> FakeBody:
+        """Rename the widgets and choices as libgphoto2 shows a Nikon DSLR."""
+        self.settings["cameramodel"].value = "Nikon D750"
+        del self.settings["aperture"], self.settings["imageformat"]
+        self.settings["f-number"] = Widget("f-number", "f/5.6", ["f/4", "f/5.6", "f/8", "f/11"])
+        self.settings["imagequality"] = Widget("imagequality", "JPEG Fine",
+                                               ["JPEG Basic", "JPEG Fine", "NEF (Raw)",
+                                                "NEF+Fine"])
+        self.settings["iso"] = Widget("iso", "100", ["100", "200", "400"])
+        return self
 
     def maybe_fail(self, name: str) -> None:
         self.calls.append(name)
@@ -105,6 +131,10 @@ def gp_widget_get_child_by_name(config: Config, name: str):
 class Camera:
     def __init__(self) -> None:
         self.body = BODY
+        self.port: PortInfo | None = None
+
+    def set_port_info(self, port: PortInfo) -> None:
+        self.port = port
 
     def init(self) -> None:
         self.body.maybe_fail("init")
@@ -128,10 +158,14 @@ class Camera:
         n = self.body.shots
         raw = f"IMG_{n:04d}.CR3"
         shutter = self.body.settings["shutterspeed"].value
-        self.body.card[raw] = f"raw {n} at {shutter}".encode()
-        if "JPEG" in self.body.settings["imageformat"].value:
-            jpg = f"IMG_{n:04d}.JPG"
-            self.body.card[jpg] = b"jpeg"
+        fmt = self.body.image_format()
+        jpg = f"IMG_{n:04d}.JPG"
+        if fmt in self.body.jpeg_only:
+            self.body.card[jpg] = JPEG_HEAD + f"jpeg {n} at {shutter}".encode()
+            return CameraFilePath("/store", jpg)
+        self.body.card[raw] = raw_bytes(n, shutter)
+        if "JPEG" in fmt or "Fine" in fmt:
+            self.body.card[jpg] = JPEG_HEAD + b"jpeg"
             self.body.events.append((GP_EVENT_FILE_ADDED, CameraFilePath("/store", jpg)))
         return CameraFilePath("/store", raw)
 
@@ -148,6 +182,37 @@ class Camera:
         if self.body.events:
             return self.body.events.pop(0)
         return GP_EVENT_TIMEOUT, None
+
+
+class PortInfo:
+    def __init__(self, path: str) -> None:
+        self.path = path
+
+    def get_path(self) -> str:
+        return self.path
+
+
+class PortInfoList:
+    """libgphoto2's port list: generic entries; a specific address under one of them is
+    added on lookup, anything else is -5 (unknown port)."""
+
+    def __init__(self) -> None:
+        self.ports = [PortInfo("usb:"), PortInfo("serial:")]
+
+    def load(self) -> None:
+        pass
+
+    def __len__(self) -> int:
+        return len(self.ports)
+
+    def __getitem__(self, index: int) -> PortInfo:
+        return self.ports[index]
+
+    def lookup_path(self, path: str) -> int:
+        if not any(path.startswith(p.path) for p in self.ports):
+            raise GPhoto2Error(-5)
+        self.ports.append(PortInfo(path))
+        return len(self.ports) - 1
 
 
 def reset() -> FakeBody:

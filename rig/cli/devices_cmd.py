@@ -128,4 +128,7 @@ def _light(light) -> tuple[str, str]:
 def _camera(camera) -> tuple[str, str]:
     camera.connect()
     d = camera.describe()
-    return f"{d.get('model')} ({d.get('serial')})", f"ISO {d.get('iso')}, {d.get('image_format')}"
+    unknown = "unknown (not set)"
+    aperture = f", aperture {d['aperture']}" if d.get("aperture") is not None else ""
+    return (f"{d.get('model')} ({d.get('serial')})",
+            f"ISO {d.get('iso') or unknown}{aperture}, format {d.get('image_format') or unknown}")
