@@ -36,7 +36,7 @@ class AngleImage:
 
 def rig_config(capture: CaptureDir) -> RigConfig:
     """The rig config the capture was taken with."""
-    return RigConfig.model_validate(capture.metadata()["configs"]["rig"])
+    return capture.config("rig", RigConfig)
 
 
 def targets(capture: CaptureDir) -> Targets:

@@ -11,6 +11,7 @@ Layout (``docs/formats.md`` has the full description)::
 from __future__ import annotations
 
 import json
+import uuid
 from collections import defaultdict
 from dataclasses import asdict, dataclass, field
 from datetime import UTC, datetime
@@ -19,6 +20,7 @@ from typing import Any
 
 from rig import __version__
 from rig.atomic import adopt_atomic, sha256_file, temp_path, write_atomic
+from rig.configfile import M, validate
 from rig.errors import CaptureDirError
 from rig.journal import JournalWriter, scan
 
@@ -100,7 +102,7 @@ class ShotRecord:
     @classmethod
     def from_entry(cls, entry: dict[str, Any]) -> ShotRecord:
         """Rebuild a record from a journal entry."""
-        data = {k: v for k, v in entry.items() if k != "format_version"}
+        data = {k: v for k, v in entry.items() if k not in ("format_version", "session")}
         data["key"] = ShotKey(**data["key"])
         return cls(**data)
 
@@ -135,6 +137,7 @@ class CaptureDir:
         self.root = Path(root)
         self._writer: JournalWriter | None = None
         self.rebound: list[str] = []  # config keys changed when an empty session was rebound
+        self._session: str | bool | None = False
 
     @property
     def journal_path(self) -> Path:
@@ -156,6 +159,7 @@ class CaptureDir:
             "format_version": FORMAT_VERSION,
             "software": {"lumirig": __version__},
             "created": now_iso(),
+            "session": uuid.uuid4().hex,
             "configs": configs,
         }
         how, changed = cls.binding(root, configs)
@@ -209,6 +213,9 @@ class CaptureDir:
             data = json.loads(path.read_text())
         except json.JSONDecodeError as exc:
             raise CaptureDirError(f"{path}: not valid JSON: {exc}") from None
+        if not isinstance(data, dict):
+            raise CaptureDirError(f"{path}: holds a JSON {type(data).__name__}, expected the "
+                                  "object lumirig writes (format_version, configs, ...)")
         version = data.get("format_version")
         if version != FORMAT_VERSION:
             raise CaptureDirError(
@@ -216,11 +223,40 @@ class CaptureDir:
             )
         return data
 
+    def config(self, name: str, model: type[M]) -> M:
+        """The resolved ``name`` config (``rig``, ``plan``) the capture was taken with,
+        validated as ``model``; a missing or hand-broken one names the file and key."""
+        path = self.root / CAPTURE_FILE
+        configs = self.metadata().get("configs")
+        if not isinstance(configs, dict) or not isinstance(configs.get(name), dict):
+            raise CaptureDirError(f"{path}: configs.{name}: missing or not a table; the file "
+                                  "is damaged or was not written by lumirig capture")
+        return validate(model, configs[name], f"{path}: configs.{name}")
+
+    @property
+    def session(self) -> str | None:
+        """The session id ``capture.json`` was created with (None: a ``capture.json`` from
+        before sessions were recorded); every journal line carries it."""
+        if self._session is False:
+            path = self.root / CAPTURE_FILE
+            self._session = self.metadata().get("session") if path.is_file() else None
+        return self._session
+
     def shots(self) -> dict[ShotKey, ShotRecord]:
-        """Every journaled shot in journal order; a retaken shot by its latest take."""
+        """Every journaled shot in journal order; a retaken shot by its latest take. A line
+        of another session (a journal copied or left under this ``capture.json``) is an
+        error naming both."""
         found = scan(self.journal_path, _entry_key)
         latest: dict[ShotKey, ShotRecord] = {}
+        ours = self.session
         for entry in found.entries:
+            theirs = entry.get("session")
+            if ours is not None and theirs != ours:
+                raise CaptureDirError(
+                    f"{self.journal_path}: the shot {ShotKey(**entry['key'])} was journaled by "
+                    f"session {theirs!r}, not by this capture's {ours!r} ({CAPTURE_FILE}): the "
+                    "journal and raw files belong to another capture. Move them back to their "
+                    "own capture directory, or use a new --out directory")
             record = ShotRecord.from_entry(entry)
             if record.key not in latest or record.attempt > latest[record.key].attempt:
                 latest[record.key] = record
@@ -275,8 +311,11 @@ class CaptureDir:
         return rel, digest, final.stat().st_size
 
     def record(self, record: ShotRecord) -> None:
-        """Journal a completed shot durably (after its file is stored)."""
-        self._journal().append(record.to_entry())
+        """Journal a completed shot durably (after its file is stored), under this session."""
+        entry = record.to_entry()
+        if self.session is not None:
+            entry["session"] = self.session
+        self._journal().append(entry)
 
     def _journal(self) -> JournalWriter:
         if self._writer is None:

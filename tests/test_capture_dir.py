@@ -94,6 +94,63 @@ def test_a_session_without_shots_takes_the_new_configs(tmp_path: Path) -> None:
         CaptureDir.create(tmp_path, CONFIGS)  # a raw file exists: something was taken
 
 
+def test_a_journal_of_another_session_is_refused_not_adopted(tmp_path: Path, cli) -> None:
+    """A 2-angle session's journal and raw files under a 4-angle session's capture.json: a
+    view journaled at 180 deg stood where the plan wants 90, and `hdr` called it captured."""
+    import shutil
+
+    configs = _real_configs()
+    two = CaptureDir.create(tmp_path / "two", configs)
+    shoot(two, ShotKey("object", 1, 0, 0), b"raw of the other session")
+    two.close()
+    wider = dict(configs["plan"], name="four angles")
+    four = CaptureDir.create(tmp_path / "four", {**configs, "plan": wider})
+    four.close()
+    shutil.copy(tmp_path / "two" / "journal.jsonl", tmp_path / "four" / "journal.jsonl")
+    shutil.copytree(tmp_path / "two" / "raw", tmp_path / "four" / "raw")
+    with pytest.raises(CaptureDirError, match=r"journal.jsonl: the shot .* was journaled by "
+                                              r"session '[0-9a-f]{32}', not by this capture's"):
+        CaptureDir.open(tmp_path / "four").shots()
+    assert CaptureDir.open(tmp_path / "two").shots(), "its own session reads it"
+    code, _, err = cli("hdr", str(tmp_path / "four"))
+    assert code == 2 and "another capture" in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def _real_configs() -> dict:
+    """The resolved rig and plan configs a capture of the simulated rig stores."""
+    from rig.configfile import load_config
+    from rig.plan_config import PlanConfig
+    from rig.rig_config import RigConfig
+    from tests.conftest import CONFIGS as CONFIG_DIR
+
+    rig = load_config(CONFIG_DIR / "rig" / "sim.toml", RigConfig)
+    plan = load_config(CONFIG_DIR / "session" / "quick.toml", PlanConfig)
+    return {"rig": rig.model_dump(mode="json"), "plan": plan.model_dump(mode="json")}
+
+
+@pytest.mark.parametrize("damage", ["list", "no configs", "plan not a table", "bad plan"])
+def test_a_hand_broken_capture_json_is_one_line_naming_the_key(tmp_path: Path, cli,
+                                                               damage: str) -> None:
+    CaptureDir.create(tmp_path, _real_configs()).close()
+    path = tmp_path / "capture.json"
+    data = json.loads(path.read_text())
+    if damage == "list":
+        data = [data]
+    elif damage == "no configs":
+        del data["configs"]
+    elif damage == "plan not a table":
+        data["configs"]["plan"] = "quick"
+    else:
+        data["configs"]["plan"]["turntable"]["count"] = "four"
+    path.write_text(json.dumps(data))
+    code, _, err = cli("hdr", str(tmp_path))
+    assert code == 2 and "Traceback" not in err, err
+    assert len(err.strip().splitlines()) == 1 and str(path) in err
+    if damage == "bad plan":
+        assert "configs.plan" in err and "turntable.count" in err
+
+
 def test_open_requires_a_capture_directory(tmp_path: Path) -> None:
     with pytest.raises(CaptureDirError, match="not a capture directory"):
         CaptureDir.open(tmp_path)

@@ -285,8 +285,8 @@ def _hdr(cap: CaptureDir, capture_dir: Path, force: bool,
     """The merge proper, with the directory locked."""
     from rig.hdr import merge_view
 
-    plan = PlanConfig.model_validate(cap.metadata()["configs"]["plan"])
-    rig_cfg = RigConfig.model_validate(cap.metadata()["configs"]["rig"])
+    plan = cap.config("plan", PlanConfig)
+    rig_cfg = cap.config("rig", RigConfig)
     noise, source = _noise_model(capture_dir)
     brackets = cap.brackets()
 
