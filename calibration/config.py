@@ -92,6 +92,13 @@ class Acceptance(StrictModel):
     min_angle_deg: float = Field(0.005, ge=0, le=10, description="angle differences below this "
                                  "never drift, deg")
     max_rms_px: float = Field(0.5, gt=0, le=20, description="largest RMS reprojection error, px")
+    max_intrinsics_rel: float = Field(0.005, gt=0, le=1, description="an intrinsics tolerance "
+                                      "wider than this fraction of the focal length cannot show "
+                                      "a change that matters: not measurable")
+    max_position_m: float = Field(0.005, gt=0, le=1, description="a position tolerance wider "
+                                  "than this cannot show a move that matters: not measurable, m")
+    max_angle_deg: float = Field(0.1, gt=0, le=45, description="an angle tolerance wider than "
+                                 "this cannot show a change that matters: not measurable, deg")
 
 
 class CalibrationConfig(StrictModel):

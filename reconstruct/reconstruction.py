@@ -156,12 +156,13 @@ def _run(config: ReconstructConfig, capture_dir: Path, mesh_path: Path, out: Pat
         lumitexels = old
     else:
         from reconstruct.mesh_check import check_mesh
+        from reconstruct.provenance import recorded_paths
         from reconstruct.resample import resample
 
         mesh_check = check_mesh(mesh, Path(mesh_path), capture_dir, inputs.camera, inputs.views)
         t0 = time.perf_counter()
         lumitexels, heldout = resample(mesh, inputs, config.lumitexels, progress, chunks)
-        extra = {"stamp": stamp, "mesh": str(mesh_path), "capture": str(capture_dir),
+        extra = {"stamp": stamp, **recorded_paths(capture_dir, mesh_path),
                  "skipped_images": inputs.skipped, "mesh_check": mesh_check}
         if heldout is not None:
             _guard(out / HELDOUT, _old_lumitexels(out / HELDOUT) is not None)

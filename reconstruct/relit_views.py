@@ -13,6 +13,7 @@ import numpy as np
 from reconstruct.gbuffer import SampleRays
 from reconstruct.inputs import Inputs, load_inputs
 from reconstruct.picture import png_bytes, srgb8
+from reconstruct.provenance import check_inputs, recorded_capture, recorded_mesh
 from reconstruct.reconstruction import BASES, LUMITEXELS, PROJECTION, load_mesh
 from reconstruct.rendering import Reconstruction, render
 from reconstruct.resample import ObjectScene
@@ -55,15 +56,15 @@ class Relightable:
         with np.load(out / LUMITEXELS) as data:
             meta = json.loads(str(data["meta_json"]))
             positions = data["position"]
+        capture = recorded_capture(meta, out)
         if inputs is None:
-            capture = Path(meta["capture"])
-            if not capture.is_dir() and (out.parent / "capture.json").is_file():
-                capture = out.parent  # the capture moved, its reconstruction inside it
             inputs = load_inputs(capture, capture / meta["stamp"]["inputs"]["calibration"])
+        check_inputs(meta, inputs.digest, capture, out)
+        mesh = recorded_mesh(meta, capture, out)
         projection = np.load(out / PROJECTION)
         rec = Reconstruction(positions, projection["labels"], projection["weights"],
                              np.array(json.loads((out / BASES).read_text())["bases"]))
-        return cls(out, inputs, ObjectScene(load_mesh(Path(meta["mesh"])), inputs.occluders),
+        return cls(out, inputs, ObjectScene(load_mesh(mesh), inputs.occluders),
                    SampleRays.build(inputs.camera, 1), rec)
 
 

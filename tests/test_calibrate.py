@@ -292,8 +292,12 @@ def test_check_passes_a_second_capture_and_flags_a_camera_moved_by_1_mm(
     code = main(["calibrate", "check", str(same), "--against", str(stored),
                  "--config", _config(capture)])
     out = capsys.readouterr().out
-    assert code == 0, out
-    assert "DRIFT" not in out and out.count("PASS") >= 10
+    assert code == 3, out
+    assert "DRIFT" not in out and "intrinsics: not checked" in out
+    assert out.count("PASS") >= 4, "the camera pose and the reprojection RMS"
+    # Four angles pin each LED down to 14-30 mm only (a 20 mm move would pass): not
+    # measurable, and what the capture lacks is said; the axis (0.4 deg) likewise.
+    assert out.count("NOT MEASURABLE: LED on channel") == 3 and "turntable.count" in out
     moved = base.replace("elevation_deg = 45.0\n", "elevation_deg = 45.0\n"
                          "offset_m = [0.0, 0.0, 0.001]\n")
     assert moved != base

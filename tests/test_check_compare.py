@@ -50,3 +50,19 @@ def test_a_light_missing_from_the_fresh_calibration_drifts() -> None:
     fresh = copy.deepcopy(STORED)
     fresh["lights"] = []
     assert _verdicts(fresh)["LED on channel 1, 2, 3 (not calibrated now)"] == "DRIFT"
+
+
+def test_a_tolerance_too_wide_to_see_a_move_that_matters_is_not_measurable() -> None:
+    """A 4-angle check capture pinned one LED down to 74 mm: a 20 mm move then passed."""
+    stored = copy.deepcopy(STORED)
+    stored["lights"][0]["std_m"] = [0.013, 0.013, 0.013]
+    fresh = copy.deepcopy(stored)
+    fresh["lights"][0]["position_world_m"][0] += 0.02
+    items = {item.name: item for item in compare(stored, fresh, Acceptance())}
+    led = items["LED on channel 1, 2, 3"]
+    assert led.status == "NOT MEASURABLE" and led.passed and not led.measurable
+    assert led.tolerance == pytest.approx(4 * math.hypot(13, 13)) and led.limit == 5.0
+    assert "turntable.count" in led.need
+    assert {i.status for n, i in items.items() if n != led.name} == {"PASS"}
+    fresh["lights"][0]["position_world_m"][0] += 0.1
+    assert compare(stored, fresh, Acceptance())[-2].status == "DRIFT", "a drift still shows"

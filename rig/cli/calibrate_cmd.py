@@ -88,6 +88,9 @@ def sensor(
                   f" at ISO {fit.iso}")
 
 
+CHECK_UNMEASURED = 3
+
+
 @app.command("check")
 def check(
     capture_dir: Annotated[Path, typer.Argument(help="a fresh calibration capture (after hdr)")],
@@ -95,9 +98,11 @@ def check(
     config_file: Annotated[Path | None, typer.Option(
         "--config", help="calibration config (default configs/calibration/default.toml)")] = None,
 ) -> None:
-    """Calibrate CAPTURE_DIR and compare every quantity with the stored calibration: PASS or
-    DRIFT per item, exit 0 when all pass, 1 on drift, 2 on bad input. Without an intrinsics
-    part in the capture, the stored camera is used and only the rest is checked."""
+    """Calibrate CAPTURE_DIR and compare every quantity with the stored calibration: PASS,
+    DRIFT or NOT MEASURABLE (its tolerance too wide for a pass to mean anything) per item;
+    exit 0 when all pass, 1 on drift, 3 when nothing drifted but some item could not be
+    measured, 2 on bad input. Without an intrinsics part in the capture, the stored camera is
+    used and only the rest is checked."""
     from calibration.calibrate import run as calibrate
     from calibration.capture_views import exr_files
     from calibration.check import compare
@@ -118,16 +123,29 @@ def check(
     table = Table(title=f"{capture_dir} against {against}")
     for col in ("quantity", "difference", "tolerance", "result"):
         table.add_column(col)
+    styles = {"PASS": "green", "DRIFT": "bold red", "NOT MEASURABLE": "yellow"}
     for item in items:
-        style = "green" if item.passed else "bold red"
         table.add_row(item.name, f"{item.difference:.4g} {item.unit}",
-                      f"{item.tolerance:.4g} {item.unit}", f"[{style}]{item.status}[/]")
+                      f"{item.tolerance:.4g} {item.unit}",
+                      f"[{styles[item.status]}]{item.status}[/]")
     console.print(table)
-    drift = [i.name for i in items if not i.passed]
-    console.print(f"DRIFT: {', '.join(drift)}" if drift else "PASS: every quantity within its "
-                  "tolerance")
+    if reuse is not None:
+        console.print("camera intrinsics: not checked (this capture has no intrinsics part; "
+                      "the stored camera was used)")
+    drift = [i.name for i in items if i.status == "DRIFT"]
+    unmeasured = [i for i in items if i.status == "NOT MEASURABLE"]
+    for item in unmeasured:
+        console.print(f"NOT MEASURABLE: {item.name}: this capture pins it down to "
+                      f"{item.tolerance:.3g} {item.unit} only (a useful check needs "
+                      f"{item.limit:.3g} {item.unit} or less); it needs {item.need}")
     if drift:
+        console.print(f"DRIFT: {', '.join(drift)}")
         raise typer.Exit(1)
+    if unmeasured:
+        console.print(f"NOT MEASURABLE: {len(unmeasured)} of {len(items)} quantities; no drift "
+                      "among the rest")
+        raise typer.Exit(CHECK_UNMEASURED)
+    console.print("PASS: every quantity within its tolerance")
 
 
 def _summary(console: Console, outputs) -> None:

@@ -35,19 +35,25 @@ class Job:
 
 
 def recorded_mesh(capture: Path) -> Path | None:
-    """The mesh the capture's last reconstruction used (from its ``lumitexels.npz``), or
-    None when it has none or the file is gone."""
+    """The mesh the capture's last reconstruction used (from its ``lumitexels.npz``), found
+    as recorded and unchanged since; None when the capture has no reconstruction. A recorded
+    mesh that is gone or changed is a LumirigError saying so."""
     import numpy as np
 
-    path = capture / "reconstruction" / "lumitexels.npz"
+    from reconstruct.provenance import recorded_mesh as find
+
+    out = capture / "reconstruction"
+    path = out / "lumitexels.npz"
     if not path.is_file():
         return None
     try:
         with np.load(path) as data:
-            mesh = json.loads(str(data["meta_json"])).get("mesh")
+            meta = json.loads(str(data["meta_json"]))
     except (OSError, ValueError, KeyError):
         return None
-    return Path(mesh) if mesh and Path(mesh).is_file() else None
+    if not meta.get("mesh"):
+        return None
+    return find(meta, capture, out)
 
 
 def hdr(job: Job) -> dict[str, Any]:
