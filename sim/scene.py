@@ -213,7 +213,7 @@ def build_scene(config: SceneConfig, base: Path | None = None) -> Scene:
         path = Path(obj_cfg.mesh)
         if not path.is_absolute() and base is not None:
             path = base / path
-        obj = load_object(str(path), obj_cfg.height_m)
+        obj = load_object(str(path), obj_cfg.height_m, config.plate.diameter_m)
     plate, plate_vn, plate_labels = plate_mesh(config.plate.diameter_m, config.plate.thickness_m)
 
     meshes = [obj, plate]

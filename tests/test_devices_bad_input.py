@@ -149,6 +149,59 @@ def test_bad_input_is_one_line_and_exit_2(cli, tmp_path: Path, args, names) -> N
     assert not (tmp_path / "x.dng").exists()
 
 
+def _mesh_file(tmp: Path, kind: str) -> Path:
+    import numpy as np
+    import trimesh
+
+    path = tmp / "object.ply"
+    if kind == "missing":
+        return tmp / "nothing.ply"
+    if kind == "not a mesh":
+        path.write_text("just some text\n")
+        return path
+    box = trimesh.creation.box((0.05, 0.05, 0.1))
+    v = np.array(box.vertices)
+    if kind == "nan vertex":
+        v[0, 0] = np.nan
+    elif kind == "flat":
+        v[:, 2] = 0.0
+    elif kind == "lying down":
+        v = v[:, [2, 0, 1]] * [1.0, 1.0, 0.02]  # a long object with y up, scaled by its z
+    path.write_bytes(trimesh.Trimesh(v, box.faces, process=False).export(file_type="ply"))
+    return path
+
+
+@pytest.mark.parametrize("kind, says", [("missing", "no such file"),
+                                        ("not a mesh", "not a mesh file"),
+                                        ("nan vertex", "not finite"),
+                                        ("flat", "flat in z"),
+                                        ("lying down", "more than the plate")])
+def test_a_scene_mesh_the_simulator_cannot_use_is_refused_by_config_check_and_sim(
+        cli, tmp_path: Path, kind: str, says: str) -> None:
+    """`config check` passed these and `sim render` then crashed or rendered an empty scene."""
+    from tests.rigs import SMALL_SCENE, sim_rig_file
+
+    mesh = _mesh_file(tmp_path, kind)
+    scene = tmp_path / "scene.toml"
+    scene.write_text(SMALL_SCENE.replace("[object]\n", f'[object]\nmesh = "{mesh.name}"\n'))
+    rig = sim_rig_file(tmp_path, scene=scene)
+    code, _, err = cli("config", "check", str(rig))
+    assert code == 2 and says in err and mesh.name in err and "Traceback" not in err, err
+    code, _, err = cli("sim", "render", str(scene), "--out", str(tmp_path / "x.dng"))
+    assert code == 2 and says in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "x.dng").exists()
+
+
+@pytest.mark.parametrize("angles", ["0,,90", "nan", "0,inf", ""])
+def test_sim_truth_refuses_angles_it_cannot_use(cli, tmp_path: Path, angles: str) -> None:
+    from tests.rigs import small_scene_file
+
+    code, _, err = cli("sim", "truth", str(small_scene_file(tmp_path)), "--out",
+                       str(tmp_path / "truth"), "--angles", angles)
+    assert code == 2 and "--angles" in err and "Traceback" not in err, err
+    assert not (tmp_path / "truth").exists()
+
+
 def test_a_stop_inside_a_ctypes_call_is_still_an_interrupt() -> None:
     """A KeyboardInterrupt raised by the stop handler inside a ctypes argument conversion
     (PyOpenGL's EGL calls) comes out as ctypes.ArgumentError; it is an interrupt (exit 130),

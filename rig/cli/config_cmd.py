@@ -10,6 +10,7 @@ import typer
 from rich.console import Console
 
 from rig.cli.config_kinds import load_any
+from rig.cli.rig_factory import check_scene_mesh
 from rig.errors import ConfigError, LumirigError
 
 app = typer.Typer(help="Validate and inspect config files.", no_args_is_help=True)
@@ -26,7 +27,8 @@ def _referenced(kind: str, model, path: Path) -> list[str]:
     if not scene.is_file():
         return [f"{path}: simulation.scene: no such file {scene}"]
     try:
-        load_any(scene, expect="scene")
+        _, scene_config = load_any(scene, expect="scene")
+        check_scene_mesh(scene, scene_config)
     except LumirigError as exc:
         return [f"{path}: simulation.scene: {exc}"]
     return []

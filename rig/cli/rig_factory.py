@@ -53,6 +53,18 @@ def scene_snapshot(rig: RigConfig, config_path: Path) -> dict[str, Any] | None:
     return snapshot
 
 
+def check_scene_mesh(scene_file: Path, scene: Any) -> None:
+    """Load a scene's object mesh file as the simulator will (a ConfigError naming the file
+    and what is wrong with it); nothing for the procedural object."""
+    if scene.object.mesh == "procedural":
+        return
+    from sim.procedural_mesh import load_object
+
+    mesh = Path(scene.object.mesh)
+    load_object(str(mesh if mesh.is_absolute() else Path(scene_file).parent / mesh),
+                scene.object.height_m, scene.plate.diameter_m)
+
+
 @contextlib.contextmanager
 def camera_only(rig: RigConfig, config_path: Path) -> Iterator[Camera | None]:
     """The simulated camera of a simulated rig, without serving or opening any port (for

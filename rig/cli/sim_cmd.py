@@ -89,11 +89,12 @@ def truth(
     from sim.truth import write_truth
 
     try:
-        angle_list = [float(a) for a in angles.split(",") if a.strip()]
+        angle_list = [float(a) for a in angles.split(",")]
     except ValueError:
-        raise ConfigError(
-            f"--angles: expected numbers separated by commas, got {angles!r}"
-        ) from None
+        angle_list = []
+    if not angle_list or not all(math.isfinite(a) for a in angle_list):
+        raise ConfigError(f"--angles: expected finite numbers separated by commas (deg), got "
+                          f"{angles!r}")
     path = write_truth(_scene(scene_file), out, angle_list)
     data = json.loads(path.read_text())
     Console(soft_wrap=True).print(
