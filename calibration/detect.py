@@ -60,12 +60,21 @@ class BoardCorners:
 
 @dataclass(frozen=True)
 class Detection:
-    """Everything found in one image."""
+    """Everything found in one image: ``tags`` one per id (what locates the targets),
+    ``found`` every tag with ``kept`` (T,) marking those in ``tags``."""
 
     width: int
     height: int
     tags: Tags
     boards: dict[str, BoardCorners] = field(default_factory=dict)
+    found: Tags | None = None
+    kept: np.ndarray | None = None
+
+    @property
+    def every_tag(self) -> Tags:
+        """Every tag found, an id repeated as often as the image shows it; ``tags`` holds the
+        one per id that locates the targets (``kept`` marks them here)."""
+        return self.tags if self.found is None else self.found
 
 
 def detector_parameters(config: DetectionConfig):
@@ -91,8 +100,9 @@ def detector_parameters(config: DetectionConfig):
     return p
 
 
-def detect_tags(image: DetectionImage, config: DetectionConfig) -> Tags:
-    """Every 36h11 tag in ``image``, one per id (the larger if an id appears twice)."""
+def all_tags(image: DetectionImage, config: DetectionConfig) -> Tags:
+    """Every 36h11 tag in ``image``, ids repeated where the image shows one id more than once
+    (photos of several printed tags of one id)."""
     import cv2
 
     dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, config.dictionary))
@@ -103,12 +113,26 @@ def detect_tags(image: DetectionImage, config: DetectionConfig) -> Tags:
     corners = np.asarray(corners, dtype=np.float64).reshape(-1, 4, 2)
     if config.corner_refinement == "apriltag":
         corners -= 0.5  # its corners come in the pixel-corner convention
-    ids = ids.ravel().astype(np.int64)
-    d1, d2 = corners[:, 2] - corners[:, 0], corners[:, 3] - corners[:, 1]
+    return Tags(ids.ravel().astype(np.int64), corners)
+
+
+def kept_per_id(tags: Tags) -> np.ndarray:
+    """Indices of the tags calibration keeps: one per id, the largest where an id repeats
+    (a target's ids are unique, so a repeat is another print or a false detection)."""
+    if len(tags.ids) == 0:
+        return np.zeros(0, np.int64)
+    d1 = tags.corners[:, 2] - tags.corners[:, 0]
+    d2 = tags.corners[:, 3] - tags.corners[:, 1]
     area = np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]) / 2
-    order = np.lexsort((-area, ids))
-    keep = order[np.r_[True, ids[order][1:] != ids[order][:-1]]]
-    return Tags(ids[keep], corners[keep])
+    order = np.lexsort((-area, tags.ids))
+    return order[np.r_[True, tags.ids[order][1:] != tags.ids[order][:-1]]]
+
+
+def detect_tags(image: DetectionImage, config: DetectionConfig) -> Tags:
+    """The 36h11 tags of ``image`` that calibration uses: one per id (:func:`kept_per_id`)."""
+    tags = all_tags(image, config)
+    keep = kept_per_id(tags)
+    return Tags(tags.ids[keep], tags.corners[keep])
 
 
 def detect_board(image: DetectionImage, tags: Tags, target: Target,
@@ -140,10 +164,14 @@ def detect_board(image: DetectionImage, tags: Tags, target: Target,
 
 
 def detect(image: DetectionImage, targets: list[Target], config: DetectionConfig) -> Detection:
-    """Tags and the corners of every target in one image."""
-    tags = detect_tags(image, config)
+    """Every tag, and the corners of every target located by one tag per id."""
+    found = all_tags(image, config)
+    keep = kept_per_id(found)
+    tags = Tags(found.ids[keep], found.corners[keep])
     boards = {t.name: detect_board(image, tags, t, config) for t in targets}
-    return Detection(image.width, image.height, tags, boards)
+    kept = np.zeros(len(found.ids), bool)
+    kept[keep] = True
+    return Detection(image.width, image.height, tags, boards, found, kept)
 
 
 def _board_homography(tags: Tags, mine: np.ndarray, target: Target) -> np.ndarray | None:

@@ -16,6 +16,8 @@ from rig.errors import LumirigError
 
 RAW_SUFFIXES = {".dng", ".cr2", ".cr3", ".nef", ".arw", ".raf", ".orf", ".rw2", ".pef"}
 GAMMA = 1 / 2.2
+MIN_SIDE_PX = 16
+TAIL_BYTES = 4096
 
 
 @dataclass(frozen=True)
@@ -69,14 +71,41 @@ def load(path: Path) -> DetectionImage:
         return from_linear(_read_exr(path))
     if suffix in RAW_SUFFIXES:
         return from_linear(_read_raw(path))
-    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    _check_complete(path)
+    try:
+        image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    except cv2.error as exc:
+        text = str(exc)
+        why = ("its size exceeds what OpenCV reads (CV_IO_MAX_IMAGE_WIDTH, _HEIGHT, _PIXELS)"
+               if "CV_IO_MAX_IMAGE" in text else text.strip().splitlines()[-1] or "error")
+        raise LumirigError(f"{path}: OpenCV refuses to read it: {why}") from None
     if image is None or image.size == 0:
         raise LumirigError(f"{path}: not an image OpenCV can read (PNG, JPEG, TIFF expected)")
+    if min(image.shape[:2]) < MIN_SIDE_PX:
+        raise LumirigError(f"{path}: {image.shape[1]}x{image.shape[0]} px is no photo of a "
+                           f"target (each side needs {MIN_SIDE_PX} px or more)")
     if image.ndim == 3 and image.shape[2] == 4:
         image = image[..., :3]
     if np.issubdtype(image.dtype, np.floating):
         return from_linear(image)
     return from_display(image)
+
+
+def _check_complete(path: Path) -> None:
+    """Refuse a JPEG or PNG cut short (OpenCV reads those as grey to the end, with only a
+    warning): a JPEG ends in its EOI marker (trailing padding allowed), a PNG in IEND."""
+    with open(path, "rb") as fh:
+        head = fh.read(8)
+        fh.seek(0, 2)
+        size = fh.tell()
+        fh.seek(max(0, size - TAIL_BYTES))
+        tail = fh.read()
+    if head.startswith(b"\xff\xd8") and b"\xff\xd9" not in tail:
+        raise LumirigError(f"{path}: the JPEG is cut short (no end-of-image marker in its last "
+                           f"{TAIL_BYTES} bytes, {size} bytes in all): copy it again")
+    if head.startswith(b"\x89PNG") and b"IEND" not in tail[-12:]:
+        raise LumirigError(f"{path}: the PNG is cut short (it does not end in IEND, {size} "
+                           "bytes in all): copy it again")
 
 
 def _read_exr(path: Path) -> np.ndarray:

@@ -199,3 +199,53 @@ def test_detect_cli_refuses_a_file_that_is_not_an_image(cli, tmp_path: Path,
     code, _, err = cli("calibrate", "detect", str(bad))
     assert code == 2
     assert str(bad) in err and "Traceback" not in err
+
+
+def test_every_tag_is_reported_and_repeated_ids_are_flagged(cli, tmp_path: Path) -> None:
+    """Public AprilTag test photos show many prints of id 0: detect reported one of each id
+    and dropped the rest without a word (3 of 47)."""
+    dictionary = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11)
+    page = np.full((300, 520), 255, np.uint8)
+    for k, (x, tag, side) in enumerate(((20, 0, 80), (130, 0, 100), (260, 0, 70), (380, 5, 90))):
+        y = 40 + 30 * k
+        page[y:y + side, x:x + side] = cv2.aruco.generateImageMarker(dictionary, tag, side, 1)
+    path = tmp_path / "repeats.png"
+    cv2.imwrite(str(path), cv2.GaussianBlur(page, (0, 0), 0.8))
+    code, out, _ = cli("calibrate", "detect", str(path), "--json")
+    assert code == 0
+    tags = json.loads(out)["images"][0]["tags"]
+    assert sorted(t["id"] for t in tags) == [0, 0, 0, 5]
+    zeros = [t for t in tags if t["id"] == 0]
+    assert all(t["duplicate_id"] for t in zeros) and sum(t["used"] for t in zeros) == 1
+    used = next(t for t in zeros if t["used"])
+    assert np.ptp(np.array(used["corners"])[:, 0]) == pytest.approx(100, abs=2), "the largest"
+    (five,) = [t for t in tags if t["id"] == 5]
+    assert not five["duplicate_id"] and five["used"]
+    code, out, _ = cli("calibrate", "detect", str(path))
+    assert code == 0 and "4 (3 share 1 ids)" in out and "one per id" in out
+
+
+@pytest.mark.parametrize("kind, says", [("cut jpeg", "JPEG is cut short"),
+                                        ("cut png", "PNG is cut short"),
+                                        ("one row", "no photo of a target"),
+                                        ("too wide", "exceeds what OpenCV reads")])
+def test_detect_cli_refuses_truncated_and_degenerate_images(cli, tmp_path: Path, kind: str,
+                                                            says: str) -> None:
+    image = np.full((120, 160), 128, np.uint8)
+    if kind == "cut jpeg":
+        path = tmp_path / "cut.jpg"
+        cv2.imwrite(str(path), image)
+        path.write_bytes(path.read_bytes()[:-300])
+    elif kind == "cut png":
+        path = tmp_path / "cut.png"
+        cv2.imwrite(str(path), np.random.default_rng(0).integers(0, 255, (120, 160), np.uint8))
+        path.write_bytes(path.read_bytes()[:-40])
+    elif kind == "one row":
+        path = tmp_path / "row.png"
+        cv2.imwrite(str(path), np.zeros((1, 500), np.uint8))
+    else:
+        path = tmp_path / "wide.tif"
+        tifffile.imwrite(path, np.zeros((1, 3_000_000), np.uint8))
+    code, _, err = cli("calibrate", "detect", str(path))
+    assert code == 2 and says in err and str(path) in err, err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1

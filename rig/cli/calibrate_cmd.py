@@ -193,8 +193,10 @@ def detect(
     as_json: Annotated[bool, typer.Option("--json", help="print JSON (docs/formats.md)")] = False,
 ) -> None:
     """Print every AprilTag 36h11 tag with its 4 corners and every board corner with its id."""
+    import numpy as np
+
     from calibration.config import Detection
-    from calibration.detect_report import detect_files, detection_json
+    from calibration.detect_report import detect_files, detection_json, duplicated_ids
 
     targets = []
     if rig_file is not None:
@@ -212,10 +214,22 @@ def detect(
     table = Table(title="targets found")
     for col in ("image", "size", "tags", "board corners"):
         table.add_column(col)
+    notes = []
     for path, det in found:
         boards = ", ".join(f"{name}: {len(b.ids)}" for name, b in det.boards.items()) or "-"
-        table.add_row(str(path), f"{det.width}x{det.height}", str(len(det.tags.ids)), boards)
+        every = det.every_tag.ids
+        repeated = duplicated_ids(every)
+        count = str(len(every))
+        if len(repeated):
+            count += f" ({int(np.isin(every, repeated).sum())} share {len(repeated)} ids)"
+            notes.append(f"{path}: ids {', '.join(map(str, repeated[:10]))} appear more than "
+                         f"once; all {len(every)} tags are listed (--json), and calibration "
+                         f"locates its targets with one per id ({len(det.tags.ids)}), the "
+                         "largest")
+        table.add_row(str(path), f"{det.width}x{det.height}", count, boards)
     console.print(table)
+    for note in notes:
+        console.print(note)
 
 
 def _targets(rig):
