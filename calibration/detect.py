@@ -24,6 +24,7 @@ from calibration.targets import Target
 
 APRILTAG_ORDER = [1, 0, 3, 2]  # OpenCV corner k of AprilTag corner i: apriltag[i] = cv[ORDER[i]]
 SUBPIX_CRITERIA = (3, 100, 1e-4)  # cv2.TERM_CRITERIA_EPS | COUNT, iterations, epsilon (px)
+EDGE_MATCH_PX = 3.0  # an edge-refined tag is the same tag when its centre lies this close
 
 
 @dataclass(frozen=True)
@@ -163,9 +164,28 @@ def detect_board(image: DetectionImage, tags: Tags, target: Target,
     return BoardCorners(target.name, ids[ok], uv[ok])
 
 
+def edge_refined(image: DetectionImage, tags: Tags, config: DetectionConfig) -> Tags:
+    """``tags`` with their corners moved onto the tag's edges where the AprilTag refinement
+    (a line fit to each edge) finds the same tag: OpenCV's contour corners sit about 0.6 px
+    inside the edges, the AprilTag ones 0.03 px (``tests/test_detect.py``)."""
+    if config.corner_refinement == "apriltag" or len(tags.ids) == 0:
+        return tags
+    edges = all_tags(image, config.model_copy(update={"corner_refinement": "apriltag"}))
+    corners = tags.corners.copy()
+    if len(edges.ids):
+        centres, theirs = tags.corners.mean(axis=1), edges.corners.mean(axis=1)
+        dist = np.linalg.norm(centres[:, None] - theirs[None], axis=2)
+        dist[tags.ids[:, None] != edges.ids[None]] = np.inf
+        best = dist.argmin(axis=1)
+        close = dist[np.arange(len(best)), best] < EDGE_MATCH_PX
+        corners[close] = edges.corners[best[close]]
+    return Tags(tags.ids, corners)
+
+
 def detect(image: DetectionImage, targets: list[Target], config: DetectionConfig) -> Detection:
-    """Every tag, and the corners of every target located by one tag per id."""
-    found = all_tags(image, config)
+    """Every tag (corners on its edges), and the corners of every target located by one tag
+    per id."""
+    found = edge_refined(image, all_tags(image, config), config)
     keep = kept_per_id(found)
     tags = Tags(found.ids[keep], found.corners[keep])
     boards = {t.name: detect_board(image, tags, t, config) for t in targets}

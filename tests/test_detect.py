@@ -249,3 +249,21 @@ def test_detect_cli_refuses_truncated_and_degenerate_images(cli, tmp_path: Path,
     code, _, err = cli("calibrate", "detect", str(path))
     assert code == 2 and says in err and str(path) in err, err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_detect_puts_tag_corners_on_the_tags_edges() -> None:
+    """OpenCV's contour refinement (calibration's default) leaves the corners 0.6 px inside
+    the tag; what detect reports sits on the edges (within 0.2 px, 0.03 inward measured)."""
+    dictionary = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11)
+    page = np.full((300, 300), 255, np.uint8)
+    page[110:190, 110:190] = cv2.aruco.generateImageMarker(dictionary, 7, 80, 1)
+    outer = np.array([[109.5, 109.5], [189.5, 109.5], [189.5, 189.5], [109.5, 189.5]])
+    move = cv2.getRotationMatrix2D((150, 150), 23, 1.0)
+    move[:, 2] += (0.3, -0.4)
+    image = from_display(cv2.GaussianBlur(cv2.warpAffine(
+        page, move, (300, 300), flags=cv2.INTER_LINEAR, borderValue=255), (0, 0), 1.5))
+    truth = outer @ move[:, :2].T + move[:, 2]
+    contour = detect_tags(image, Detection()).corners[0]
+    reported = detect(image, [], Detection()).every_tag.corners[0]
+    assert np.abs(contour - truth).max() > 0.5
+    assert np.abs(reported - truth).max() < 0.2
