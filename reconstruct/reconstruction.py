@@ -244,6 +244,7 @@ def _run(config: ReconstructConfig, capture_dir: Path, mesh_path: Path, out: Pat
 def _project(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
              as_path: Path, pj_path: Path, bs_path: Path, stamp: dict[str, Any],
              progress, chunks: ChunkMap | None) -> dict[str, Any]:
+    from reconstruct.fit_check import fit_by_light, misfit_line
     from reconstruct.pfa import pfa, projection_error
     from reconstruct.projection import cluster_adjacency, cluster_bases, project
     from reconstruct.threads import thread_map
@@ -303,9 +304,12 @@ def _project(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
         final = first
     else:
         final = first
+    fit = fit_by_light(lumitexels, labels, final.weights, bases)
+    if (line := misfit_line(fit)) is not None:
+        log.warning("reconstruct: %s", line)
     summary = {"B": pc.basis_size, "p_rms": first.rms, "p_rms_rel": first.rms_rel,
                "f_rms": final.rms, "f_rms_rel": final.rms_rel,
-               "fallback": int(final.fallback.sum())}
+               "fallback": int(final.fallback.sum()), "fit_by_light": fit}
     save_npz(pj_path, {"labels": labels, "weights": final.weights.astype(np.float32),
                        "weights_before_pfa": first.weights.astype(np.float32),
                        "fallback": final.fallback})

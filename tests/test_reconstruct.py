@@ -391,6 +391,28 @@ def test_rendering_at_any_plate_angle_follows_the_calibrated_turntable(
     assert code == 2 and "--angle" in err
 
 
+def test_a_light_the_reconstruction_does_not_fit_is_named_with_its_worst_view(
+        reconstruction) -> None:
+    """One LED 1 m off in calibration.json went through with full textures; its samples
+    sat 0.63-1.0 (relative RMS) off the fit against 0.03-0.04 under the others. The same
+    misfit is made here by scaling the samples of one light."""
+    from reconstruct.fit_check import fit_by_light, misfit_line
+
+    good = reconstruction.summary["fit_by_light"]
+    assert not good["misfit"] and misfit_line(good) is None
+    assert max(p["rms_rel"] for p in good["per_light"].values()) < 0.15
+    lt = Lumitexels.load(reconstruction.lumitexels)
+    projection = np.load(reconstruction.projection)
+    bases = np.array(json.loads(reconstruction.bases.read_text())["bases"])
+    lights = np.array([int(n.split("_l")[1][:2]) for n in lt.meta["hdr_views"]])[lt.view]
+    lt.value[lights == 1] *= 2.5
+    bad = fit_by_light(lt, projection["labels"], projection["weights"], bases)
+    assert bad["misfit"] and bad["worst"]["light"] == 1
+    assert bad["worst"]["view"].endswith("_l01.exr")
+    line = misfit_line(bad)
+    assert "light 1" in line and "\n" not in line
+
+
 def test_the_report_has_the_seeds_table_and_the_pictures(reconstruction) -> None:
     out = reconstruction.lumitexels.parent
     report = json.loads((out / "report.json").read_text())

@@ -72,6 +72,11 @@ def reconstruct(
     console.print(table)
     done = ", ".join(outputs.redone) if outputs.redone else "nothing (all up to date)"
     console.print(f"redone: {done}; outputs in {outputs.clusters.parent}")
+    from reconstruct.fit_check import misfit_line
+
+    line = misfit_line(outputs.summary.get("fit_by_light") or {})
+    if line is not None and "projection" not in outputs.redone:
+        console.print(f"warning: {line}")  # logged already when the projection ran
 
 
 def render(
