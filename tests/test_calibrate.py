@@ -96,7 +96,9 @@ def test_turntable_adjustment_recovers_synthetic_rig_within_its_uncertainty() ->
         z.append(np.array([A[2, 1], A[0, 2], A[1, 0]]) / rot_std)
         z.append(((-est[:3, :3].T @ est[:3, 3]) - (-T[:3, :3].T @ T[:3, 3])) / c_std)
     z = np.abs(np.concatenate(z))
-    assert (z < 3).mean() >= 0.95 and np.sqrt(np.mean(z**2)) < 1.5
+    # Two-sided: a covariance left unscaled or doubled moves these out of their ranges.
+    assert (z < 3).mean() >= 0.95 and 0.75 < np.sqrt(np.mean(z**2)) < 1.5
+    assert 0.45 < (z < 1).mean() < 0.85, "near 68% within one sigma"
 
 
 def test_the_journaled_angle_weighs_as_much_as_its_configured_sigma() -> None:

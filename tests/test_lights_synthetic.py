@@ -72,3 +72,5 @@ def test_leds_are_found_where_they_are_with_standard_deviations_matching_their_s
     spread = err.std(axis=0, ddof=1)  # 10 solves: the ratio within about 0.6..1.5 of 1
     ratio = stds.mean(axis=0) / spread
     assert 0.5 < np.median(ratio) < 2.0, ratio
+    # Two-sided (measured 0.82): a covariance left unscaled (28x) or doubled (0.58) fails.
+    assert 0.65 < np.sqrt((z**2).mean()) < 1.5

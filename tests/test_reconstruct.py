@@ -413,6 +413,27 @@ def test_a_light_the_reconstruction_does_not_fit_is_named_with_its_worst_view(
     assert "light 1" in line and "\n" not in line
 
 
+def test_hdr_and_reconstruct_run_with_sim_blocked(capture: Path, reconstruction,
+                                                  tmp_path: Path) -> None:
+    """The offline commands on a capture, in a process where the simulator cannot be
+    imported: both find everything up to date."""
+    import subprocess
+    import sys
+
+    from tests.test_without_sim import BLOCKED
+
+    config = tmp_path / "reconstruct.toml"
+    config.write_text('kind = "reconstruct"\nname = "test"\n[clustering]\nmaterials = 3\n'
+                      "[lumitexels]\nheldout_every = 8\n")
+    for args in (["hdr", str(capture)],
+                 ["reconstruct", str(capture), "--mesh", str(capture / "truth" / "object.ply"),
+                  "--config", str(config)]):
+        run = subprocess.run([sys.executable, "-c", BLOCKED, *args], capture_output=True,
+                             text=True, timeout=300, cwd=Path(__file__).resolve().parents[1])
+        assert run.returncode == 0, run.stdout[-1500:] + run.stderr[-1500:]
+    assert "redone: nothing" in run.stdout
+
+
 def test_the_report_has_the_seeds_table_and_the_pictures(reconstruction) -> None:
     out = reconstruction.lumitexels.parent
     report = json.loads((out / "report.json").read_text())

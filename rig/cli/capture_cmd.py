@@ -19,7 +19,7 @@ from rich.table import Table
 from rig.atomic import is_disk_full
 from rig.capture_dir import CaptureDir
 from rig.cli.config_kinds import load_any
-from rig.cli.rig_factory import build_devices, camera_only, scene_snapshot
+from rig.cli.rig_factory import build_devices, camera_only, record_truth, scene_snapshot
 from rig.engine import Engine
 from rig.errors import CaptureDirError, ConfigError, DiskFullError
 from rig.estimate import estimate
@@ -142,11 +142,7 @@ def _capture(console, rig, rig_file, plan, plan_file, shots, out, configs) -> No
     handler = _session_log(out)
     try:
         with build_devices(rig, rig_file) as dev:
-            if dev.virtual is not None:
-                from sim.truth import write_truth
-
-                write_truth(dev.virtual.scene, out / "truth", plan.turntable.resolved_deg())
-                dev.virtual.camera.truth_log = out / "truth" / "shots.jsonl"
+            record_truth(dev, out / "truth", plan.turntable.resolved_deg())
             dev.camera.connect()
             _check_exposures(dev.camera, plan, plan_file)
             dev.turntable.connect()

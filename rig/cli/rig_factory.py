@@ -53,6 +53,17 @@ def scene_snapshot(rig: RigConfig, config_path: Path) -> dict[str, Any] | None:
     return snapshot
 
 
+def record_truth(devices: Devices, folder: Path, angles_deg: list[float]) -> None:
+    """For a simulated rig, write the scene's ground truth into ``folder`` and have the
+    simulated camera log each shot's truth there; nothing for real devices."""
+    if devices.virtual is None:
+        return
+    from sim.truth import write_truth
+
+    write_truth(devices.virtual.scene, folder, angles_deg)
+    devices.virtual.camera.truth_log = folder / "shots.jsonl"
+
+
 def check_scene_mesh(scene_file: Path, scene: Any) -> None:
     """Load a scene's object mesh file as the simulator will (a ConfigError naming the file
     and what is wrong with it); nothing for the procedural object."""
