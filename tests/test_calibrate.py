@@ -96,9 +96,10 @@ def test_turntable_adjustment_recovers_synthetic_rig_within_its_uncertainty() ->
         z.append(np.array([A[2, 1], A[0, 2], A[1, 0]]) / rot_std)
         z.append(((-est[:3, :3].T @ est[:3, 3]) - (-T[:3, :3].T @ T[:3, 3])) / c_std)
     z = np.abs(np.concatenate(z))
-    # Two-sided: a covariance left unscaled or doubled moves these out of their ranges.
-    assert (z < 3).mean() >= 0.95 and 0.75 < np.sqrt(np.mean(z**2)) < 1.5
-    assert 0.45 < (z < 1).mean() < 0.85, "near 68% within one sigma"
+    # Two-sided (measured: RMS 1.17, 58% within one sigma): a covariance doubled gives 0.82
+    # and 77%, one left unscaled or halved as far off the other way.
+    assert (z < 3).mean() >= 0.95 and 0.9 < np.sqrt(np.mean(z**2)) < 1.5
+    assert 0.45 < (z < 1).mean() < 0.72, "near 68% within one sigma"
 
 
 def test_the_journaled_angle_weighs_as_much_as_its_configured_sigma() -> None:
