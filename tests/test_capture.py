@@ -533,10 +533,12 @@ def test_a_capture_and_a_dry_run_leave_no_temporary_folder(cli, tmp_path: Path) 
     """The simulated camera holds shots in a temporary folder until their download; it is
     made when the camera connects and removed when it closes, and a folder whose process was
     killed is removed by the next camera, so nothing is left behind."""
+    import os
     import tempfile
 
-    def spools() -> set[str]:
-        return {p.name for p in Path(tempfile.gettempdir()).glob("lumirig-simcam-*")}
+    def spools() -> set[str]:  # this process's: other workers' cameras come and go meanwhile
+        mine = f"lumirig-simcam-{os.getpid()}-*"
+        return {p.name for p in Path(tempfile.gettempdir()).glob(mine)}
 
     done = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
                           capture_output=True, text=True, check=True)
@@ -544,7 +546,7 @@ def test_a_capture_and_a_dry_run_leave_no_temporary_folder(cli, tmp_path: Path) 
     alive = Path(tempfile.gettempdir()) / "lumirig-simcam-1-alive"
     dead.mkdir(exist_ok=True)
     alive.mkdir(exist_ok=True)
-    before = spools() - {dead.name}
+    before = spools()
     rig = sim_rig_file(tmp_path, time_scale=200.0, scene=small_scene_file(tmp_path))
     plan = plan_file(tmp_path, angles=1, channels=(1,), exposures=(0.004,))
     out = tmp_path / "capture"

@@ -137,7 +137,7 @@ class LateFirstReport:
         for byte in data:
             if byte == ord("?"):
                 self.queries += 1
-                late = 0.45 if self.queries == 1 else 0.2
+                late = 1.5 if self.queries == 1 else 0.3
                 self.due.append((now + late, status("Idle", float(self.queries))))
 
     def tick(self, now: float) -> None:
@@ -152,7 +152,9 @@ def test_grbl_a_late_status_report_does_not_answer_the_next_query(tmp_path: Path
     from sim.pty_port import PtyPort
 
     port = PtyPort(tmp_path / "tt", LateFirstReport()).start()
-    tt = turntable(tmp_path / "tt")
+    # A 1 s reply timeout: the first report comes in the middle of the drain (1 to 2 s), the
+    # second well inside its query's wait, with half a second of margin for a loaded machine.
+    tt = GrblTurntable(Turntable(port=str(tmp_path / "tt"), timeout_s=1.0, settle_s=0.0))
     try:
         tt.link.open()
         assert tt.status().mpos[0] == 2.0

@@ -87,12 +87,13 @@ def test_a_dry_run_serves_opens_and_removes_no_port(cli, tmp_path: Path) -> None
 
     rig = sim_rig_file(tmp_path, scene=small_scene_file(tmp_path))
     plan = plan_file(tmp_path)
-    spools = set(Path(tempfile.gettempdir()).glob("lumirig-simcam-*"))
+    mine = f"lumirig-simcam-{os.getpid()}-*"  # other workers' cameras come and go meanwhile
+    spools = set(Path(tempfile.gettempdir()).glob(mine))
     code, _, err = cli("capture", str(rig), str(plan), "--out", str(tmp_path / "out"),
                        "--dry-run")
     assert code == 0, err
     assert not os.path.lexists(tmp_path / "turntable") and not (tmp_path / "out").exists()
-    assert set(Path(tempfile.gettempdir()).glob("lumirig-simcam-*")) == spools
+    assert set(Path(tempfile.gettempdir()).glob(mine)) == spools
     with VirtualRig(sim_rig(tmp_path, scene=small_scene_file(tmp_path))) as served:
         code, _, err = cli("capture", str(rig), str(plan), "--out", str(tmp_path / "out"),
                            "--dry-run")
