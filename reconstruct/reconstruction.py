@@ -132,10 +132,16 @@ def run(config: ReconstructConfig, capture_dir: Path, mesh_path: Path, out: Path
     out = Path(out) if out is not None else capture_dir / "reconstruction"
     if out.exists() and not out.is_dir():
         raise LumirigError(f"{out}: --out must be a directory, found a file")
+    made = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
-    with directory_lock(out, "reconstruct"):
-        return _run(config, capture_dir, mesh_path, out, calibration_path, progress, force,
-                    chunks)
+    try:
+        with directory_lock(out, "reconstruct"):
+            return _run(config, capture_dir, mesh_path, out, calibration_path, progress,
+                        force, chunks)
+    except LumirigError:
+        if made and not any(out.iterdir()):
+            out.rmdir()  # refused before writing anything: leave no empty folder behind
+        raise
 
 
 def _run(config: ReconstructConfig, capture_dir: Path, mesh_path: Path, out: Path,

@@ -53,6 +53,10 @@ class Relightable:
         reconstruction already loaded; else read again from the capture and calibration
         recorded in the lumitexels)."""
         out = Path(out)
+        missing = [n for n in (LUMITEXELS, PROJECTION, BASES) if not (out / n).is_file()]
+        if missing:
+            raise LumirigError(f"{out}: not a finished reconstruction (no {', '.join(missing)}); "
+                               "give the folder `lumirig reconstruct` wrote (DIR/reconstruction)")
         with np.load(out / LUMITEXELS) as data:
             meta = json.loads(str(data["meta_json"]))
             positions = data["position"]

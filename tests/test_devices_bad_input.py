@@ -134,19 +134,31 @@ def test_sim_serve_ports_are_used_by_devices_check(tmp_path: Path) -> None:
     (["sim", "render", "{scene}", "--out", "{tmp}/x.dng", "--exposure", "inf"], ["--exposure"]),
     (["sim", "render", "{scene}", "--out", "{tmp}/x.dng", "--exposure", "1e6"], ["--exposure"]),
     (["sim", "render", "{scene}", "--out", "{tmp}/x.dng", "--seed", "-1"], ["--seed"]),
+    (["sim", "truth", "{scene}", "--out", "{file}"], ["notes.txt", "a file in the way"]),
+    (["sim", "truth", "{scene}", "--out", "{file}/sub"], ["notes.txt/sub", "a file in the way"]),
+    (["demo", "--out", "{file}"], ["notes.txt", "a file in the way"]),
+    (["render", "{tmp}", "--light", "1", "--angle", "0"], ["not a finished reconstruction"]),
 ])
 def test_bad_input_is_one_line_and_exit_2(cli, tmp_path: Path, args, names) -> None:
-    """Each of these gave a traceback (UnicodeDecodeError, IndexError, ValueError x3)."""
+    """Each of these gave a traceback (UnicodeDecodeError, IndexError, ValueError x3,
+    FileExistsError, NotADirectoryError x2, FileNotFoundError); a user's file in the way is
+    left as it was."""
     from tests.rigs import small_scene_file
 
     binary = tmp_path / "binary.toml"
     binary.write_bytes(b"\xff\xfe\x00binary")
-    fill = {"binary": str(binary), "scene": str(small_scene_file(tmp_path)), "tmp": str(tmp_path)}
+    notes = tmp_path / "notes.txt"
+    notes.write_text("a user's notes\n")
+    fill = {"binary": str(binary), "scene": str(small_scene_file(tmp_path)), "tmp": str(tmp_path),
+            "file": str(notes)}
+    before = sorted(p.name for p in tmp_path.iterdir())
     code, _, err = cli(*[a.format(**fill) for a in args])
     assert code == 2, err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert all(n in err for n in names)
     assert not (tmp_path / "x.dng").exists()
+    assert notes.read_text() == "a user's notes\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
 
 
 def _mesh_file(tmp: Path, kind: str) -> Path:

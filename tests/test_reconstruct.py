@@ -498,6 +498,31 @@ def test_bad_inputs_are_one_line_and_exit_2(cli, capture: Path, reconstruction,
     assert {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()} == written
 
 
+@pytest.mark.parametrize("edit, key", [
+    (lambda c: c["camera"].update(K="abc"), "camera.K"),
+    (lambda c: c["camera"]["K"][0].__setitem__(0, float("nan")), "camera.K[0][0]"),
+    (lambda c: c["views"][1]["cam_from_object"][2].__setitem__(3, float("nan")),
+     "views[1].cam_from_object[2][3]"),
+    (lambda c: c["lights"][0].update(position_world_m=[0.1, 0.2]), "lights[0].position_world_m"),
+    (lambda c: c["camera"].update(width=-640), "camera.width"),
+    (lambda c: c["radiometry"]["lights"][0].update(k_dn_per_s="bright"),
+     "radiometry.lights[0].k_dn_per_s"),
+])
+def test_a_hand_edited_calibration_is_one_line_naming_the_key(cli, capture: Path, tmp_path: Path,
+                                                              edit, key: str) -> None:
+    """Wrong types and NaN in calibration.json gave 5 tracebacks, a NaN pose blamed on the
+    mesh."""
+    calibration = json.loads((capture / "calibration" / "calibration.json").read_text())
+    edit(calibration)
+    bad = tmp_path / "cal.json"
+    bad.write_text(json.dumps(calibration))
+    code, _, err = cli("reconstruct", str(capture), "--mesh", str(capture / "truth" / "object.ply"),
+                       "--calibration", str(bad), "--out", str(tmp_path / "o"))
+    assert code == 2 and "Traceback" not in err, err
+    assert len(err.strip().splitlines()) == 1 and f"cal.json: {key}" in err
+    assert not (tmp_path / "o").exists()
+
+
 def test_a_terminated_run_stops_cleanly_and_leaves_no_partial_file(capture: Path,
                                                                   tmp_path: Path) -> None:
     import signal

@@ -66,6 +66,7 @@ def root(
 
 
 UNWRITABLE = (errno.EROFS, errno.EACCES, errno.EPERM, errno.ENOSPC, errno.EDQUOT)
+NOT_A_FOLDER = (errno.EEXIST, errno.ENOTDIR)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -93,6 +94,11 @@ def _run(argv: list[str] | None) -> int:
         err.print(Text("error: ", style="bold red") + Text(str(exc)))
         return EXIT_BAD_INPUT
     except OSError as exc:
+        if exc.errno in NOT_A_FOLDER and "--debug" not in args:
+            err.print(Text("error: ", style="bold red") + Text(
+                f"{exc.filename}: {exc.strerror}: lumirig needs a folder of its own there and "
+                "found a file in the way; nothing was changed. Choose another --out"))
+            return EXIT_BAD_INPUT
         if exc.errno not in UNWRITABLE or "--debug" in args:
             raise
         where = exc.filename or "lumirig"
