@@ -267,3 +267,21 @@ def test_detect_puts_tag_corners_on_the_tags_edges() -> None:
     reported = detect(image, [], Detection()).every_tag.corners[0]
     assert np.abs(contour - truth).max() > 0.5
     assert np.abs(reported - truth).max() < 0.2
+
+
+def test_a_refined_corner_that_runs_off_beyond_its_window_is_dropped() -> None:
+    """cornerSubPix started 5 px from a saddle with a 4 px half-window walks onto it: a corner
+    predicted that far off is another feature's, and is dropped (NaN); one started 2 px off
+    converges and is kept."""
+    from types import SimpleNamespace
+
+    from calibration.detect import _refine
+
+    yy, xx = np.mgrid[0:100, 0:100]
+    saddle = cv2.GaussianBlur(((xx > 60) ^ (yy > 50)).astype(np.float32), (0, 0), 1.0)
+    image = from_linear(np.dstack([saddle] * 3))
+    target = SimpleNamespace(corner_margin_m=lambda: 10.0)  # identity homography: 4 px half-window
+    start = np.array([[59.0, 49.0], [57.0, 47.0]])
+    refined = _refine(image, start, start.copy(), np.eye(3), target)
+    np.testing.assert_allclose(refined[0], [60.5, 50.5], atol=0.05)
+    assert np.isnan(refined[1]).all()
