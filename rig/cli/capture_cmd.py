@@ -211,7 +211,7 @@ def _noise_model(capture_dir: Path):
 def hdr(
     capture_dir: Annotated[Path, typer.Argument(help="capture directory")],
     force: Annotated[bool, typer.Option(help="merge even views that are up to date")] = False,
-) -> None:
+) -> Merged:
     """Merge every complete bracket of CAPTURE_DIR into hdr/<part>/a<AAA>_l<LL>.exr."""
     console = Console(soft_wrap=True)
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
@@ -226,6 +226,7 @@ def hdr(
                   f"{merged.noise.read_noise_dn:.3f} DN ({merged.noise_source})\n"
                   f"{capture_dir}: {merged.describe()}")
     merged.raise_failures()
+    return merged
 
 
 @dataclass(frozen=True)

@@ -56,10 +56,11 @@ def _geometry(folder: Path | None) -> str:
 
 
 def write_demo_report(out: Path, metrics: dict[str, Any], stages: list[tuple[str, str, str]],
-                      calibration: Path, reconstruction: Path,
+                      timings: list[list[str]], calibration: Path, reconstruction: Path,
                       geometry: Path | None = None) -> Path:
     """Write ``out/report.html`` from the demo's ``metrics`` (as in ``metrics.json``), its
-    ``stages`` rows (stage, result, against truth), the ``calibration.json`` it calibrated,
+    ``stages`` rows (stage, result, against truth), the ``timings`` rows
+    (:meth:`rig.cli.stage_times.StageTimes.rows`), the ``calibration.json`` it calibrated,
     the reconstruction folder (its ``report.json`` and pictures) and the geometry folder (its
     overlay pictures: mask border green, registered scan's silhouette magenta)."""
     cal = json.loads(Path(calibration).read_text())
@@ -68,7 +69,7 @@ def write_demo_report(out: Path, metrics: dict[str, Any], stages: list[tuple[str
     figures = metrics["calibration"]
     cal_rows = [[label, fmt.format(figures[key])] for key, label, fmt in CALIBRATION_ROWS
                 if figures.get(key) is not None]
-    timings = [[k, f"{v:.1f}"] for k, v in metrics["timings_s"].items()]
+
     doc = json.loads((Path(reconstruction) / "report.json").read_text())
     page = f"""<!doctype html>
 <html lang="en"><head><meta charset="utf-8"><title>lumirig demo</title>
@@ -81,7 +82,9 @@ calibration and reconstruction; the simulator's truth is read by the evaluation 
 <h2>Stages against the truth</h2>
 {_table(["stage", "result", "against truth"], [list(r) for r in stages], "stages")}
 <h2>Time per stage, s</h2>
-{_table(["stage", "seconds"], timings, "timings")}
+<p>Each stage's time when it last did its work; a stage found up to date by this run says so,
+with the seconds this run spent checking it.</p>
+{_table(["stage", "seconds", "when", "this run"], timings, "timings")}
 <h2>Calibration</h2>
 {_table(["quantity", "value"], cal_rows, "calibration")}
 {''.join(plots)}

@@ -26,6 +26,7 @@ from rig.cli import capture_cmd
 from rig.cli.config_kinds import load_any
 from rig.cli.demo_cmd import Scale
 from rig.cli.demo_report import write_demo_report
+from rig.cli.stage_times import StageTimes
 from rig.errors import ConfigError
 from rig.exr import read_exr
 from sim.calibration_errors import calibration_errors
@@ -112,6 +113,13 @@ def _scan(scene, path: Path, truth_path: Path, seed: int) -> dict:
     return json.loads(truth_path.read_text())
 
 
+def _shots(capture_dir: Path) -> int:
+    """Shots journaled in ``capture_dir`` so far (0 before it exists)."""
+    if not (capture_dir / "capture.json").is_file():
+        return 0
+    return len(CaptureDir.open(capture_dir).shots())
+
+
 def run_demo(out: Path, scale: Scale, seed: int, configs: Path) -> None:
     """The whole simulated session into ``out`` (see :func:`rig.cli.demo_cmd.demo`)."""
     console = Console(soft_wrap=True)
@@ -121,31 +129,32 @@ def run_demo(out: Path, scale: Scale, seed: int, configs: Path) -> None:
     console.print(f"[green]ok[/] {len(files)} configs valid")
     rig_file, plan_file = demo_configs(configs, out / "configs", scale, seed)
     capture_dir = out / "capture"
-    timings = {}
+    times = StageTimes.load(out)
     start = time.monotonic()
+    shots_before = _shots(capture_dir)
     capture_cmd.capture(rig_file, plan_file, capture_dir, dry_run=True)
     capture_cmd.capture(rig_file, plan_file, capture_dir, dry_run=False)
-    timings["capture"] = time.monotonic() - start
+    times.record("capture", time.monotonic() - start, _shots(capture_dir) > shots_before)
     start = time.monotonic()
-    capture_cmd.hdr(capture_dir, force=False)
-    timings["hdr"] = time.monotonic() - start
+    merged = capture_cmd.hdr(capture_dir, force=False)
+    times.record("hdr", time.monotonic() - start, merged.merged > 0)
     start = time.monotonic()
     _, calib_config = load_any(configs / "calibration" / "default.toml", expect="calibration")
     with console.status("calibrating"):
         calibrated = calibrate.run(calib_config, capture_dir)
-    timings["calibrate"] = time.monotonic() - start
-    start = time.monotonic()
+    times.record("calibrate", time.monotonic() - start, not calibrated.up_to_date)
     scene = load_scene(load_any(rig_file, expect="rig")[1], rig_file)
     scan = _scan(scene, out / "scan" / "scan.ply", capture_dir / "truth" / "scan.json", seed)
     start = time.monotonic()
     with console.status("masks, visual hull, registering the scan by its silhouettes"):
         geo = geometry.run(capture_dir, out / "scan" / "scan.ply", "mm")
-    timings["register"] = time.monotonic() - start
+    times.record("register", time.monotonic() - start, not geo.up_to_date)
     start = time.monotonic()
     _, rec_config = load_any(configs / "reconstruct" / "default.toml", expect="reconstruct")
     with console.status("reconstructing (resampling, fitting, clustering, projection)"):
         rec = reconstruction.run(rec_config, capture_dir, geo.mesh)
-    timings["reconstruct"] = time.monotonic() - start
+    times.record("reconstruct", time.monotonic() - start, bool(rec.redone))
+    times.save()
 
     cap = CaptureDir.open(capture_dir)
     truth = json.loads((capture_dir / "truth" / "truth.json").read_text())
@@ -245,7 +254,7 @@ def run_demo(out: Path, scale: Scale, seed: int, configs: Path) -> None:
     metrics = {
         "format_version": 1, "scale": scale.value, "seed": seed,
         "software": {"lumirig": __version__},
-        "timings_s": {**timings, "total": sum(timings.values())},
+        **times.metrics(),
         "calibration": {
             "reprojection_rms_px": errors["reprojection_rms_px"],
             "focal_rel_err": errors["focal_rel_err"],
@@ -270,6 +279,6 @@ def run_demo(out: Path, scale: Scale, seed: int, configs: Path) -> None:
         },
     }
     write_atomic(out / "metrics.json", json.dumps(metrics, indent=1).encode() + b"\n")
-    report = write_demo_report(out, metrics, table.rows, calibrated.calibration, rec.bases.parent,
-                               geo.out)
+    report = write_demo_report(out, metrics, table.rows, times.rows(), calibrated.calibration,
+                               rec.bases.parent, geo.out)
     console.print(f"metrics: {out / 'metrics.json'}; report: {report}")

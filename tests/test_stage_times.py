@@ -1,0 +1,39 @@
+"""Stage times of a rerun: a skipped stage keeps the time of the run that did its work."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from rig.cli.stage_times import FILE, StageTimes
+
+
+def test_a_rerun_keeps_the_time_of_the_run_that_did_the_work(tmp_path: Path) -> None:
+    """The report's table showed a rerun's seconds: capture 13.2 s, total 15 s for a session
+    that took 15 minutes."""
+    first = StageTimes.load(tmp_path)
+    first.record("capture", 840.0, did_work=True)
+    first.record("reconstruct", 60.0, did_work=True)
+    first.save()
+    again = StageTimes.load(tmp_path)
+    again.record("capture", 13.2, did_work=False)
+    again.record("reconstruct", 1.8, did_work=False)
+    metrics = again.metrics()
+    assert metrics["timings_s"] == {"capture": 840.0, "reconstruct": 60.0, "total": 900.0}
+    assert metrics["timings_this_run_s"]["total"] == 15.0
+    assert metrics["stages_up_to_date"] == ["capture", "reconstruct"]
+    rows = again.rows()
+    assert rows[0][:2] == ["capture", "840.0"] and rows[0][2].startswith("up to date (ran ")
+    assert rows[-1] == ["total", "900.0", "", "15.0"]
+    redone = StageTimes.load(tmp_path)
+    redone.record("capture", 500.0, did_work=True)
+    assert redone.metrics()["timings_s"]["capture"] == 500.0 and redone.rows()[0][2] == "this run"
+
+
+def test_an_unreadable_record_starts_afresh(tmp_path: Path) -> None:
+    (tmp_path / FILE).write_text("{not json")
+    times = StageTimes.load(tmp_path)
+    times.record("hdr", 2.0, did_work=False)
+    assert times.metrics()["timings_s"]["hdr"] == 2.0
+    times.save()
+    assert json.loads((tmp_path / FILE).read_text())["stages"]["hdr"]["seconds"] == 2.0
