@@ -434,6 +434,35 @@ def test_hdr_and_reconstruct_run_with_sim_blocked(capture: Path, reconstruction,
     assert "redone: nothing" in run.stdout
 
 
+def test_a_refined_basis_worse_on_the_judging_half_is_not_kept(
+        capture: Path, reconstruction, tmp_path: Path, monkeypatch) -> None:
+    """PFA refines each basis on half of its cluster's lumitexels and is judged on the other
+    half; a refinement that is worse there must leave the initial basis in place. Here PFA
+    is made to return a degenerate basis (every BRDF the first one: the span of one)."""
+    import dataclasses
+
+    import reconstruct.pfa
+
+    real = reconstruct.pfa.pfa
+
+    def degenerate(basis, *args, **kwargs):
+        refined = real(basis, *args, **kwargs)
+        return dataclasses.replace(refined, basis=np.repeat(refined.basis[:1], len(basis), 0))
+
+    monkeypatch.setattr(reconstruct.pfa, "pfa", degenerate)
+    out = tmp_path / "rec"
+    out.mkdir()
+    for name in ("lumitexels.npz", "heldout.npz", "clusters.json", "assignment.npz"):
+        shutil.copy2(reconstruction.lumitexels.parent / name, out / name)
+    rerun = run(CONFIG, capture, capture / "truth" / "object.ply", out=out)
+    assert rerun.redone[0] == "projection", rerun.redone
+    doc = json.loads((out / "bases.json").read_text())
+    assert doc["pfa"] and not any(p["kept"] for p in doc["pfa"])
+    for p in doc["pfa"]:
+        assert p["heldout_error_after"] > p["heldout_error_before"]
+        assert doc["bases"][p["cluster"]] == doc["bases_initial"][p["cluster"]]
+
+
 def test_the_report_has_the_seeds_table_and_the_pictures(reconstruction) -> None:
     out = reconstruction.lumitexels.parent
     report = json.loads((out / "report.json").read_text())
