@@ -243,14 +243,18 @@ class GrblTurntable:
         self._known = (status.mpos[self.axis_index], status.state == "Idle")
         self.command("G90", attempts=3)
 
-    def _wait_message(self, text: str, timeout_s: float) -> bool:
-        """Read until the push message ``text`` (True) or the timeout (False)."""
+    def _lines_until(self, timeout_s: float) -> Iterator[str]:
+        """The lines that arrive within ``timeout_s``; stops early when the caller does."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             try:
-                line = self.link.read_line(max(0.01, deadline - time.monotonic()))
+                yield self.link.read_line(max(0.01, deadline - time.monotonic()))
             except LinkTimeout:
-                return False
+                return
+
+    def _wait_message(self, text: str, timeout_s: float) -> bool:
+        """Read until the push message ``text`` (True) or the timeout (False)."""
+        for line in self._lines_until(timeout_s):
             if line:
                 self.messages.append(line)
             if line == text:
@@ -266,12 +270,7 @@ class GrblTurntable:
     def _wait_banner(self, timeout_s: float) -> bool:
         """Read until the GRBL banner; lines before it (a settings dump after error:7, an
         ``ALARM:3`` before the banner of a reset in motion) are kept in :attr:`messages`."""
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            try:
-                line = self.link.read_line(max(0.01, deadline - time.monotonic()))
-            except LinkTimeout:
-                return False
+        for line in self._lines_until(timeout_s):
             m = BANNER.match(line)
             if m:
                 self.version = m.group(1)
