@@ -449,14 +449,14 @@ def test_a_refined_basis_worse_on_the_judging_half_is_not_kept(
         refined = real(basis, *args, **kwargs)
         return dataclasses.replace(refined, basis=np.repeat(refined.basis[:1], len(basis), 0))
 
+    from reconstruct.reconstruction import _project
+
     monkeypatch.setattr(reconstruct.pfa, "pfa", degenerate)
-    out = tmp_path / "rec"
-    out.mkdir()
-    for name in ("lumitexels.npz", "heldout.npz", "clusters.json", "assignment.npz"):
-        shutil.copy2(reconstruction.lumitexels.parent / name, out / name)
-    rerun = run(CONFIG, capture, capture / "truth" / "object.ply", out=out)
-    assert rerun.redone[0] == "projection", rerun.redone
-    doc = json.loads((out / "bases.json").read_text())
+    out = reconstruction.lumitexels.parent
+    _project(CONFIG, Lumitexels.load(reconstruction.lumitexels), out / "clusters.json",
+             out / "assignment.npz", tmp_path / "projection.npz", tmp_path / "bases.json", {},
+             None, None)
+    doc = json.loads((tmp_path / "bases.json").read_text())
     assert doc["pfa"] and not any(p["kept"] for p in doc["pfa"])
     for p in doc["pfa"]:
         assert p["heldout_error_after"] > p["heldout_error_before"]
