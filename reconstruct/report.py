@@ -165,7 +165,24 @@ saw.</p>
 </table><p>RMS of f_r cos(theta_i) in 1/sr here; the seed's rows in its own units. P-RMS /
 C-RMS: {_fmt(doc['ratios']['p_over_c'])} (seed's bird: 0.62).</p>
 <h2>Held-out relighting</h2><p>{html.escape(heldout_line)}</p>
+{_fit_by_light(summary.get("fit_by_light"))}
 <h2>Pictures</h2>{''.join(pictures)}"""
+
+
+def _fit_by_light(check: dict[str, Any] | None) -> str:
+    """The fit per light: a light far worse than the others points at its calibration."""
+    if not check or not check.get("per_light"):
+        return ""
+    from reconstruct.fit_check import misfit_line
+
+    rows = "".join(f"<tr><td>{html.escape(k)}</td><td>{v['samples']}</td>"
+                   f"<td>{_fmt(v['rms_rel'])}</td><td>{_fmt(v['rms_sigma'])}</td></tr>"
+                   for k, v in check["per_light"].items())
+    line = misfit_line(check)
+    verdict = (f"<p><strong>{html.escape(line)}</strong></p>" if line else
+               "<p>Every light is fitted alike (none above 0.15 and 4 times the median).</p>")
+    return (f"<h2>Fit per light</h2><table id=\"lights\"><tr><th>light</th><th>samples</th>"
+            f"<th>RMS (rel)</th><th>RMS (noise sigmas)</th></tr>{rows}</table>{verdict}")
 
 
 def _ratio(a: float | None, b: float | None) -> float | None:

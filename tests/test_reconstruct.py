@@ -472,6 +472,7 @@ def test_the_report_has_the_seeds_table_and_the_pictures(reconstruction) -> None
     assert len(report["renders"]) == 4  # the held-out images, captured against rendered
     page = (out / "report.html").read_text()
     assert '<table id="errors">' in page and "0.0387" in page
+    assert '<table id="lights">' in page and "Every light is fitted alike" in page
     assert page.count("<img ") == 3 + len(report["renders"])
     assert page.count('src="data:image/png;base64,') == page.count("<img ")
 
