@@ -102,6 +102,23 @@ def run_child(path: Path, start: int, stop: int, *mode: str) -> subprocess.Popen
     )
 
 
+def _size(path: Path) -> int:
+    return path.stat().st_size if path.exists() else 0
+
+
+def kill_while_writing(child: subprocess.Popen[str], path: Path, size: int,
+                       delay_s: float) -> None:
+    """SIGKILL ``child`` ``delay_s`` after it first grew ``path`` beyond ``size`` bytes: its
+    start-up takes longer on a loaded machine, so the kill waits on its progress, not on a
+    fixed sleep."""
+    deadline = time.monotonic() + 60
+    while _size(path) <= size and child.poll() is None:
+        assert time.monotonic() < deadline, "the child wrote nothing in 60 s"
+        time.sleep(0.002)
+    time.sleep(delay_s)
+    child.send_signal(signal.SIGKILL)
+
+
 def test_sigkill_in_the_middle_of_a_line_tears_it_and_the_resume_cuts_it(
         tmp_path: Path) -> None:
     """Lines written in two parts, kills at random moments: some kills land between the
@@ -113,9 +130,9 @@ def test_sigkill_in_the_middle_of_a_line_tears_it_and_the_resume_cuts_it(
     acknowledged: set[int] = set()
     for kill in range(40):
         start = len(scan(path, key).entries)
+        size = _size(path)
         child = run_child(path, start, 10**9, "torn")
-        time.sleep(rng.uniform(0.25, 0.6))
-        child.send_signal(signal.SIGKILL)
+        kill_while_writing(child, path, size, rng.uniform(0.0, 0.35))
         out, _ = child.communicate(timeout=60)
         acknowledged |= {int(x) for x in out.split()}
         found = scan(path, key)
@@ -146,9 +163,9 @@ def test_sigkill_while_appending_never_loses_or_tears_an_entry(tmp_path: Path) -
     acknowledged: set[int] = set()
     for _ in range(20):
         start = len(scan(path, key).entries)
+        size = _size(path)
         child = run_child(path, start, 10**9)
-        time.sleep(rng.uniform(0.08, 0.3))
-        child.send_signal(signal.SIGKILL)
+        kill_while_writing(child, path, size, rng.uniform(0.0, 0.2))
         out, _ = child.communicate(timeout=60)
         assert child.returncode == -signal.SIGKILL
         acknowledged |= {int(x) for x in out.split()}
