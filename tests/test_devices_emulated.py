@@ -39,21 +39,28 @@ def test_moves_reach_their_targets_in_the_world(rig) -> None:
     assert all(m.end_deg >= m.start_deg for m in moves), "every target approached forwards"
 
 
+def _until(tt, done, timeout_s: float = 10.0):
+    """Poll the turntable's status until ``done(status)``; that status."""
+    deadline = time.monotonic() + timeout_s
+    while not done(status := tt.status()):
+        assert time.monotonic() < deadline, f"still {status}"
+        time.sleep(0.005)
+    return status
+
+
 def test_feed_hold_resume_and_soft_reset(rig) -> None:
     _, virtual, tt = rig
     tt.command("G1 X300 F600")  # 10 deg/s, 500 deg/s at the test's time scale: 0.6 s long
-    time.sleep(0.05)
+    _until(tt, lambda s: s.state == "Run" and s.mpos[0] > 1.0)  # from the homed -6 deg
     tt.feed_hold()
-    time.sleep(0.1)
-    held = tt.status()
-    assert held.state == "Hold" and held.substate == 0
+    held = _until(tt, lambda s: s.state == "Hold" and s.substate == 0)
     assert 0 < held.mpos[0] < 300
     time.sleep(0.05)
     assert tt.status().mpos == held.mpos, "a held axis stands still"
     tt.resume()
     assert tt.wait_idle(5.0).mpos[0] == pytest.approx(300.0)
     tt.command("G1 X20 F600")  # 28 s simulated, 0.56 s here: a reset lands mid-move
-    time.sleep(0.05)
+    _until(tt, lambda s: s.state == "Run")
     tt.soft_reset()  # reset while moving: ALARM:3, re-homed by the driver
     assert tt.status().state == "Idle"
     record = virtual.grbl.record
@@ -93,7 +100,7 @@ def test_a_shot_during_a_move_sees_the_angle_of_that_moment(rig) -> None:
     cam = virtual.camera
     cam.connect()
     tt.command("G1 X180 F600")  # 10 deg/s, 500 deg/s at the test's time scale
-    time.sleep(0.1)
+    _until(tt, lambda s: s.state == "Run" and s.mpos[0] > 1.0)
     cam.capture(0.001, Path(virtual.ports[0].path).parent / "moving.dng", label="moving")
     truth = cam.truth["moving"]
     assert truth["plate_moving"] and 0 < truth["plate_angle_deg"] < 180
