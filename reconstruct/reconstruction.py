@@ -9,7 +9,6 @@ write is never replaced.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 import threading
@@ -36,7 +35,7 @@ from reconstruct.inputs import load_inputs
 from reconstruct.lafortune import Lafortune
 from reconstruct.lumitexels import Lumitexels, save_npz
 from rig import __version__
-from rig.atomic import write_atomic
+from rig.atomic import sha256_file, write_atomic
 from rig.errors import LumirigError
 from rig.lock_file import directory_lock
 
@@ -82,14 +81,6 @@ def load_mesh(path: Path):
     if not np.all(np.isfinite(mesh.vertices)):
         raise LumirigError(f"{path}: vertices: expected finite coordinates, found NaN or inf")
     return mesh
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _guard(path: Path, ours: bool) -> None:
@@ -152,7 +143,7 @@ def _run(config: ReconstructConfig, capture_dir: Path, mesh_path: Path, out: Pat
     mesh = load_mesh(mesh_path)
     redone: list[str] = []
     timings: dict[str, float] = {}
-    stamp = {"inputs": inputs.digest, "mesh_sha256": _sha256(Path(mesh_path)),
+    stamp = {"inputs": inputs.digest, "mesh_sha256": sha256_file(Path(mesh_path)),
              "config": config.lumitexels.model_dump(mode="json"),
              "software": {"lumirig": __version__}}
     lt_path = out / LUMITEXELS
@@ -190,7 +181,7 @@ def _run(config: ReconstructConfig, capture_dir: Path, mesh_path: Path, out: Pat
     _guard(cl_path, old_clusters is not None)
     _guard(as_path, old_clusters is not None or not as_path.exists())
     cl_stamp = {"lumitexels": lumitexels.meta["stamp"],
-                "lumitexels_sha256": _sha256(lt_path),
+                "lumitexels_sha256": sha256_file(lt_path),
                 "config": config.model_dump(mode="json", include={"seed", "fitting",
                                                                   "clustering", "lumitexels"}),
                 "software": {"lumirig": __version__}}
@@ -206,7 +197,7 @@ def _run(config: ReconstructConfig, capture_dir: Path, mesh_path: Path, out: Pat
     old_bases = _old_json(bs_path)
     _guard(bs_path, old_bases is not None)
     _guard(pj_path, old_bases is not None or not pj_path.exists())
-    pj_stamp = {"clusters_sha256": _sha256(cl_path), "assignment_sha256": _sha256(as_path),
+    pj_stamp = {"clusters_sha256": sha256_file(cl_path), "assignment_sha256": sha256_file(as_path),
                 "config": config.projection.model_dump(mode="json"),
                 "software": {"lumirig": __version__}}
     if old_bases is not None and old_bases.get("stamp") == pj_stamp and pj_path.exists() \
@@ -218,7 +209,7 @@ def _run(config: ReconstructConfig, capture_dir: Path, mesh_path: Path, out: Pat
                              pj_stamp, progress, chunks)
         timings["projection"] = time.perf_counter() - t0
         redone.append("projection")
-    tx_stamp = {"projection_sha256": _sha256(pj_path), "bases_sha256": _sha256(bs_path),
+    tx_stamp = {"projection_sha256": sha256_file(pj_path), "bases_sha256": sha256_file(bs_path),
                 "mesh_sha256": stamp["mesh_sha256"], "texture_size": config.texture_size,
                 "software": {"lumirig": __version__}}
     tx_path = out / TEXTURES
