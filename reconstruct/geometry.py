@@ -156,9 +156,9 @@ def run(capture_dir: Path, scan_path: Path | None = None, units: str = "auto",
         smooth_rounds: int = SMOOTH_ROUNDS, force: bool = False) -> GeometryOutputs:
     """Masks, visual hull and (with ``scan_path``) the registered scan of a capture.
     ``units``: the scan's length unit (a key of ``UNITS``) or ``"auto"`` to estimate its
-    scale from the silhouettes; ``smooth_rounds``: rounds of jet fitting of the hull and the
-    registered scan (:mod:`reconstruct.jet_fit`; 0: as carved and scanned, normals from the
-    faces). Outputs whose inputs and settings have not changed since they were written are
+    scale from the silhouettes; ``smooth_rounds``: rounds of jet fitting of the hull and of
+    the scan before it is registered (:mod:`reconstruct.jet_fit`; 0: as carved and scanned,
+    normals from the faces). Outputs whose inputs and settings have not changed since they were written are
     kept (``force`` redoes them); OUT is locked while the stage runs."""
     capture_dir = Path(capture_dir)
     if units != "auto" and units not in UNITS:
@@ -203,23 +203,25 @@ def _run(capture_dir: Path, cal_path: Path, cal: dict[str, Any], camera: Camera,
     shown = hull
     if scan is not None:
         cleaned, strays = clean_scan(scan)
+        smoothed = jet_smoothed(cleaned, smooth_rounds)
         scale = None if units == "auto" else UNITS[units]
-        registration = register(cleaned, hull, views, [m.mask for m in masks], camera, scale)
+        registration = register(smoothed, hull, views, [m.mask for m in masks], camera, scale)
         worst = min(registration.views, key=lambda a: a.iou)
         if worst.iou < MIN_IOU:
             raise LumirigError(f"{scan_path}: the scan does not match the images: its best "
                                f"pose leaves {worst.name} at IoU {worst.iou:.3f} with its mask "
                                f"(mean contour distance {worst.contour_mean_px:.1f} px); is it "
                                "a scan of this object?")
-        registered = jet_smoothed(trimesh.Trimesh(
-            registration.pose.apply(np.asarray(cleaned.vertices)), np.asarray(cleaned.faces),
-            process=False), smooth_rounds)
+        registered = trimesh.Trimesh(
+            registration.pose.apply(np.asarray(smoothed.vertices)), np.asarray(smoothed.faces),
+            vertex_normals=np.asarray(smoothed.vertex_normals) @ registration.pose.R.T,
+            process=False)
         mesh_path = out / "registered.ply"
         write_atomic(mesh_path, registered.export(file_type="ply"))
         doc = _registration_doc(registration, scan_path, units, strays, len(scan.faces))
         write_atomic(out / "registration.json", json.dumps(
             {**doc, "stamp": stamp}, indent=1).encode() + b"\n")
-        shown = cleaned
+        shown = smoothed
     _overlays(out, capture_dir, camera, views, masks, shown,
               registration.pose.matrix() if registration is not None else np.eye(4))
     write_atomic(out / "masks.json", json.dumps({**meta, "stamp": stamp},

@@ -2,12 +2,7 @@
 
 The silhouette of a mesh is drawn as the camera forms it (lens distortion included: each
 pixel's ray is OpenCV's undistortion of its centre, looked up in an undistorted id image).
-Its outline, for registration, is the mesh's contour generator: where the smoothed vertex
-normals turn from facing the camera to facing away, one point on each edge that it crosses
-(face normals would make a noisy scan's contour a zig-zag whose inner corners pull a fit
-inwards), kept where it falls on the border of the drawn silhouette, between pixels inside
-and outside it (a fold inside it, or a contour hidden behind the mesh, is not part of the
-outline).
+Its outline, for registration, is the polyhedron's own (:mod:`reconstruct.outline`).
 """
 
 from __future__ import annotations
@@ -20,6 +15,7 @@ from scipy import ndimage
 
 from reconstruct.camera import Camera, transform
 from reconstruct.gbuffer import SampleRays
+from reconstruct.outline import MeshOutline
 from reconstruct.rasterize import Part, Rasterizer
 
 
@@ -63,8 +59,7 @@ class MeshSilhouettes:
         self.vertices = np.asarray(mesh.vertices, dtype=np.float64)
         self.faces = np.asarray(mesh.faces, dtype=np.int64)
         self.rasterizer = Rasterizer([Part(self.vertices, self.faces)])
-        self.edges = np.asarray(mesh.edges_unique, dtype=np.int64)
-        self.normals = _smoothed_normals(mesh, self.edges)
+        self.outline = MeshOutline(mesh)
         self.face_normals = np.asarray(mesh.face_normals, dtype=np.float64)
         self.face_centres = np.asarray(mesh.triangles_center, dtype=np.float64)
 
@@ -93,42 +88,14 @@ class MeshSilhouettes:
 
     def contour_points(self, cam_from_object: np.ndarray,
                        object_from_mesh: np.ndarray) -> np.ndarray:
-        """Points (N, 3) of the mesh frame on its visible outline in the view (placed as in
-        :meth:`mask`), one per mesh edge the contour crosses."""
+        """Points (N, 3) of the mesh frame on its outline in the view (placed as in
+        :meth:`mask`; :mod:`reconstruct.outline`) whose image lies inside the frame and the
+        lens's field of view."""
         cam_from_mesh = cam_from_object @ object_from_mesh
-        eye = np.linalg.inv(cam_from_mesh)[:3, 3]
-        g = np.einsum("vj,vj->v", self.normals, eye - self.vertices)
-        a, b = self.edges[:, 0], self.edges[:, 1]
-        cross = np.nonzero(g[a] * g[b] < 0)[0]
-        if len(cross) == 0:
-            return np.zeros((0, 3))
-        t = g[a[cross]] / (g[a[cross]] - g[b[cross]])
-        points = self.vertices[a[cross]] + t[:, None] * (
-            self.vertices[b[cross]] - self.vertices[a[cross]])
-        drawn = self.mask(cam_from_object, object_from_mesh)
+        points = self.outline.points(cam_from_mesh)
         pc = transform(cam_from_mesh, points)
         uv = self.camera.project(pc)
-        h, w = drawn.shape
-        ok = self.camera.in_domain(pc) & (uv[:, 0] >= 0) & (uv[:, 0] < w - 1) & (uv[:, 1] >= 0) & (
-            uv[:, 1] < h - 1)
-        x0 = np.floor(uv[ok, 0]).astype(np.int64)
-        y0 = np.floor(uv[ok, 1]).astype(np.int64)
-        corners = (drawn[y0, x0].astype(np.int8) + drawn[y0, x0 + 1] + drawn[y0 + 1, x0]
-                   + drawn[y0 + 1, x0 + 1])
-        keep = np.zeros(len(points), bool)
-        keep[np.nonzero(ok)[0]] = (corners > 0) & (corners < 4)
+        w, h = self.camera.width, self.camera.height
+        keep = self.camera.in_domain(pc) & (uv[:, 0] >= 0) & (uv[:, 0] < w - 1) & (
+            uv[:, 1] >= 0) & (uv[:, 1] < h - 1)
         return points[keep]
-
-def _smoothed_normals(mesh: trimesh.Trimesh, edges: np.ndarray, rounds: int = 2) -> np.ndarray:
-    """Vertex normals (V, 3) averaged with their edge neighbours ``rounds`` times."""
-    from scipy.sparse import coo_matrix
-
-    n = len(mesh.vertices)
-    adj = coo_matrix((np.ones(2 * len(edges)), (np.r_[edges[:, 0], edges[:, 1]],
-                                                 np.r_[edges[:, 1], edges[:, 0]])),
-                     shape=(n, n)).tocsr()
-    normals = np.asarray(mesh.vertex_normals, dtype=np.float64)
-    for _ in range(rounds):
-        normals = normals + adj @ normals
-        normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
-    return normals
