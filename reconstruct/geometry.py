@@ -26,6 +26,7 @@ from reconstruct.masks import ViewMask, hdr_pairs, view_mask
 from reconstruct.mesh_check import MIN_IOU
 from reconstruct.reconstruction import load_mesh
 from reconstruct.registration import (
+    SCAN_ACCURACY_M,
     UNITS,
     Pose,
     Registration,
@@ -107,7 +108,7 @@ def object_views(capture_dir: Path, cal: dict[str, Any]) -> tuple[list[Silhouett
 
 
 def _stamp(capture_dir: Path, cal_path: Path, scan_path: Path | None, units: str,
-           voxel_m: float, smooth_rounds: int) -> dict[str, Any]:
+           voxel_m: float, smooth_rounds: int, scan_accuracy_m: float) -> dict[str, Any]:
     """Everything the stage's outputs depend on: the object and empty HDR views (name, size,
     modification time), the calibration's and the scan's content, the settings, the
     software version. Not calibration's ``inputs_digest``: that needs the capture's journal,
@@ -119,6 +120,7 @@ def _stamp(capture_dir: Path, cal_path: Path, scan_path: Path | None, units: str
             "scan_sha256": None if scan_path is None else sha256_file(Path(scan_path)),
             "units": units if scan_path is not None else None, "voxel_m": voxel_m,
             "smooth_rounds": smooth_rounds,
+            "scan_accuracy_m": scan_accuracy_m if scan_path is not None else None,
             "software": {"lumirig": __version__}}
 
 
@@ -147,22 +149,29 @@ def registration_of(doc: dict[str, Any]) -> Registration:
         np.asarray(std["translation_mm"]), std["scale_rel"],
         [ViewAgreement(v["name"], v["iou"], v["contour_mean_px"], v["contour_max_px"],
                        v["inside_share"]) for v in doc["views"]],
-        float(doc["residual_rms_px"]), int(doc["outline_points"]))
+        float(doc["residual_rms_px"]), int(doc["outline_points"]),
+        float(doc["scan_accuracy_mm"]))
 
 
 def run(capture_dir: Path, scan_path: Path | None = None, units: str = "auto",
         out: Path | None = None, voxel_m: float = 0.001,
         calibration_path: Path | None = None,
-        smooth_rounds: int = SMOOTH_ROUNDS, force: bool = False) -> GeometryOutputs:
+        smooth_rounds: int = SMOOTH_ROUNDS, force: bool = False,
+        scan_accuracy_m: float = SCAN_ACCURACY_M) -> GeometryOutputs:
     """Masks, visual hull and (with ``scan_path``) the registered scan of a capture.
     ``units``: the scan's length unit (a key of ``UNITS``) or ``"auto"`` to estimate its
     scale from the silhouettes; ``smooth_rounds``: rounds of jet fitting of the hull and of
     the scan before it is registered (:mod:`reconstruct.jet_fit`; 0: as carved and scanned,
-    normals from the faces). Outputs whose inputs and settings have not changed since they were written are
-    kept (``force`` redoes them); OUT is locked while the stage runs."""
+    normals from the faces); ``scan_accuracy_m``: the scanner's accuracy (metres), part of
+    the registration's standard deviations. Outputs whose inputs and settings have not
+    changed since they were written are kept (``force`` redoes them); OUT is locked while
+    the stage runs."""
     capture_dir = Path(capture_dir)
     if units != "auto" and units not in UNITS:
         raise LumirigError(f"--units: expected auto or one of {sorted(UNITS)}, found {units!r}")
+    if not 0 <= scan_accuracy_m <= 0.01:
+        raise LumirigError(f"--scan-accuracy-mm: expected 0 to 10 mm, found "
+                           f"{scan_accuracy_m * 1000:g}")
     out = Path(out or capture_dir / "geometry")
     if out.exists() and not out.is_dir():
         raise LumirigError(f"{out}: exists and is not a folder")
@@ -173,18 +182,20 @@ def run(capture_dir: Path, scan_path: Path | None = None, units: str = "auto",
     if scan is not None:
         scan.merge_vertices()  # an STL repeats every vertex: pieces are found on shared ones
     _guard(out)
-    stamp = _stamp(capture_dir, cal_path, scan_path, units, voxel_m, smooth_rounds)
+    stamp = _stamp(capture_dir, cal_path, scan_path, units, voxel_m, smooth_rounds,
+                   scan_accuracy_m)
     if not force and (kept := _up_to_date(out, stamp, scan is not None)) is not None:
         return kept
     out.mkdir(parents=True, exist_ok=True)
     with directory_lock(out, "register"):
         return _run(capture_dir, cal_path, cal, camera, scan, scan_path, units, out, voxel_m,
-                    smooth_rounds, stamp)
+                    smooth_rounds, scan_accuracy_m, stamp)
 
 
 def _run(capture_dir: Path, cal_path: Path, cal: dict[str, Any], camera: Camera,
          scan: trimesh.Trimesh | None, scan_path: Path | None, units: str, out: Path,
-         voxel_m: float, smooth_rounds: int, stamp: dict[str, Any]) -> GeometryOutputs:
+         voxel_m: float, smooth_rounds: int, scan_accuracy_m: float,
+         stamp: dict[str, Any]) -> GeometryOutputs:
     """The stage proper, OUT locked. ``masks.json`` gets the stamp once everything else is
     written: an interrupted or refused run is redone."""
     views, masks = object_views(capture_dir, cal)
@@ -205,7 +216,8 @@ def _run(capture_dir: Path, cal_path: Path, cal: dict[str, Any], camera: Camera,
         cleaned, strays = clean_scan(scan)
         smoothed = jet_smoothed(cleaned, smooth_rounds)
         scale = None if units == "auto" else UNITS[units]
-        registration = register(smoothed, hull, views, [m.mask for m in masks], camera, scale)
+        registration = register(smoothed, hull, views, [m.mask for m in masks], camera, scale,
+                                scan_accuracy_m)
         worst = min(registration.views, key=lambda a: a.iou)
         if worst.iou < MIN_IOU:
             raise LumirigError(f"{scan_path}: the scan does not match the images: its best "
@@ -257,6 +269,7 @@ def _registration_doc(reg: Registration, scan_path: Path, units: str, strays: in
         "std": {"rotation_deg": reg.rotation_std_deg.tolist(),
                 "translation_mm": reg.translation_std_mm.tolist(),
                 "scale_rel": reg.scale_std_rel},
+        "scan_accuracy_mm": reg.scan_accuracy_mm,
         "residual_rms_px": reg.rms_px, "outline_points": reg.points,
         "scan_faces": faces, "stray_faces_removed": strays,
         "views": [{"name": a.name, "iou": a.iou, "contour_mean_px": a.contour_mean_px,

@@ -29,6 +29,7 @@ class MeshOutline:
 
     def __init__(self, mesh: trimesh.Trimesh) -> None:
         self.vertices = np.asarray(mesh.vertices, dtype=np.float64)
+        self.normals = np.asarray(mesh.vertex_normals, dtype=np.float64)
         self.faces = np.asarray(mesh.faces, dtype=np.int64)
         pairs = np.asarray(mesh.face_adjacency, dtype=np.int64).reshape(-1, 2)
         shared = np.asarray(mesh.face_adjacency_edges, dtype=np.int64).reshape(-1, 2)
@@ -38,9 +39,10 @@ class MeshOutline:
         self.beside = np.r_[pairs, np.c_[np.asarray(mesh.edges_face)[rim],
                                          np.full(len(rim), -1)]].reshape(-1, 2)
 
-    def points(self, cam_from_mesh: np.ndarray) -> np.ndarray:
+    def points(self, cam_from_mesh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Points (N, 3) of the mesh frame on the outline of the mesh placed in the camera
-        frame by ``cam_from_mesh`` (4, 4), ``len(SAMPLES)`` on each edge's outline part."""
+        frame by ``cam_from_mesh`` (4, 4), ``len(SAMPLES)`` on each edge's outline part, and
+        the mesh's unit normals there (N, 3; the vertex normals interpolated)."""
         pc = self.vertices @ cam_from_mesh[:3, :3].T + cam_from_mesh[:3, 3]
         ahead = pc[:, 2] > 0
         xy = pc[:, :2] / np.where(ahead, pc[:, 2], 1.0)[:, None]
@@ -53,7 +55,7 @@ class MeshOutline:
         a, b = self.ends[:, 0], self.ends[:, 1]
         edge = np.nonzero((turn_one != turn_two) & ahead[a] & ahead[b])[0]
         if len(edge) == 0:
-            return np.zeros((0, 3))
+            return np.zeros((0, 3)), np.zeros((0, 3))
         a, b, one, two = a[edge], b[edge], one[edge], two[edge]
         third = self.faces[one].sum(axis=1) - a - b
         d = xy[b] - xy[a]
@@ -65,8 +67,10 @@ class MeshOutline:
         t = np.tile(SAMPLES, len(edge))
         probe = xy[a[of]] + t[:, None] * d[of] + NUDGE * out[of]
         free = ~_covered(probe, tri, area, one[of], two[of])
-        e = of[free]
-        return self.vertices[a[e]] + t[free, None] * (self.vertices[b[e]] - self.vertices[a[e]])
+        e, t = of[free], t[free, None]
+        normals = (1 - t) * self.normals[a[e]] + t * self.normals[b[e]]
+        normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
+        return (1 - t) * self.vertices[a[e]] + t * self.vertices[b[e]], normals
 
 
 def _covered(probe: np.ndarray, tri: np.ndarray, area: np.ndarray, own_one: np.ndarray,

@@ -40,6 +40,8 @@ COARSE = 4  # the start's scoring runs at a quarter of the resolution
 STRAY_FRACTION = 0.01  # a connected piece with fewer faces than this share of the largest
 ARCS = 12  # stretches of each view's outline whose mask errors are taken as one
 HOLE_SHARE = 0.002  # a scan missing this share of its area has a hole that must face away
+SCAN_ACCURACY_M = 5e-5  # a structured-light scanner's stated accuracy (the simulated one's noise)
+SHAPE_LENGTH_M = 0.01  # how far a scan's shape error stays alike (decisions/0017)
 
 
 @dataclass(frozen=True)
@@ -80,7 +82,8 @@ class ViewAgreement:
 class Registration:
     """The registered pose, the standard deviations of its parameters (rotation about the
     object frame's axes in degrees (3,), translation in mm (3,), relative scale or None when
-    fixed), the per-view agreement and the residual RMS (px) of the outline points."""
+    fixed; the scan's stated accuracy in mm included), the per-view agreement and the
+    residual RMS (px) of the outline points."""
 
     pose: Pose
     rotation_std_deg: np.ndarray
@@ -89,6 +92,7 @@ class Registration:
     views: list[ViewAgreement]
     rms_px: float
     points: int
+    scan_accuracy_mm: float = SCAN_ACCURACY_M * 1000.0
 
 
 def clean_scan(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, int]:
@@ -194,20 +198,23 @@ class OutlineCost(pyceres.CostFunction):
 
 
 def _outline(silhouettes: MeshSilhouettes, views: list[SilhouetteView],
-             pose: Pose) -> tuple[np.ndarray, np.ndarray]:
-    """Outline points (N, 3, scan frame) of every view at ``pose`` and their view (N,)."""
-    points, owner = [], []
+             pose: Pose) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Outline points (N, 3, scan frame) of every view at ``pose``, the scan's normals there
+    (N, 3) and their view (N,)."""
+    points, normals, owner = [], [], []
     for k, view in enumerate(views):
-        p = silhouettes.contour_points(view.cam_from_object, pose.matrix())
+        p, n = silhouettes.contour_points(view.cam_from_object, pose.matrix())
         points.append(p)
+        normals.append(n)
         owner.append(np.full(len(p), k))
-    return np.concatenate(points), np.concatenate(owner)
+    return np.concatenate(points), np.concatenate(normals), np.concatenate(owner)
 
 
 def _round_cost(silhouettes: MeshSilhouettes, views: list[SilhouetteView], camera: Camera,
-                pose: Pose) -> OutlineCost:
-    """The cost of one round: the outline at ``pose``, Huber weights from its residuals."""
-    pts, owner = _outline(silhouettes, views, pose)
+                pose: Pose) -> tuple[OutlineCost, np.ndarray]:
+    """The cost of one round: the outline at ``pose``, Huber weights from its residuals; and
+    the scan's normals at the outline points (N, 3, turned by the pose's rotation)."""
+    pts, normals, owner = _outline(silhouettes, views, pose)
     if len(pts) < 10:
         raise LumirigError("registration: the scan's outline left every view")
     y = pts @ pose.R.T
@@ -215,16 +222,20 @@ def _round_cost(silhouettes: MeshSilhouettes, views: list[SilhouetteView], camer
         np.zeros(3), pose.t, np.log(pose.s))
     a = np.abs(r0)
     weights = np.where(a <= HUBER_PX, 1.0, np.sqrt(HUBER_PX / np.maximum(a, 1e-12)))
-    return OutlineCost(y, owner, views, camera, weights)
+    return OutlineCost(y, owner, views, camera, weights), normals @ pose.R.T
 
 
 def refine(silhouettes: MeshSilhouettes, views: list[SilhouetteView], camera: Camera,
-           pose: Pose, scale_free: bool) -> tuple[Pose, np.ndarray, float, int]:
+           pose: Pose, scale_free: bool, accuracy_m: float = SCAN_ACCURACY_M
+           ) -> tuple[Pose, np.ndarray, float, int]:
     """Silhouette alignment from ``pose``: the refined pose, the covariance (7, 7) of
-    (rotation vector, translation, log scale) scaled by the residual variance, the RMS (px)
-    of the outline residuals and how many there are."""
+    (rotation vector, translation, log scale), the RMS (px) of the outline residuals and how
+    many there are. The covariance is the fit's (:func:`_covariance`) plus that of the
+    scan's shape error of ``accuracy_m`` (metres; :func:`_shape_covariance`), which its own
+    silhouettes cannot show: a scanner's grid cuts an object's ridges, and the outline
+    runs along them."""
     for _ in range(ROUNDS):
-        cost = _round_cost(silhouettes, views, camera, pose)
+        cost, _ = _round_cost(silhouettes, views, camera, pose)
         w, t, log_s = np.zeros(3), pose.t.copy(), np.array([np.log(pose.s)])
         problem = pyceres.Problem()
         problem.add_residual_block(cost, None, [w, t, log_s])
@@ -239,12 +250,37 @@ def refine(silhouettes: MeshSilhouettes, views: list[SilhouetteView], camera: Ca
         pose = Pose(float(np.exp(log_s[0])), Rotation.from_rotvec(w).as_matrix() @ pose.R, t)
         if step < 1e-5:
             break
-    cost = _round_cost(silhouettes, views, camera, pose)
-    res, jac = cost.evaluate(np.zeros(3), pose.t, np.log(pose.s), jacobian=True)
+    cost, normals = _round_cost(silhouettes, views, camera, pose)
+    at = (np.zeros(3), pose.t, np.log(pose.s))
+    res, jac = cost.evaluate(*at, jacobian=True)
     J = np.concatenate(jac, axis=1)[:, : 7 if scale_free else 6]
+    grown = OutlineCost(cost.points + accuracy_m / pose.s * normals, cost.view_of, cost.views,
+                        camera, cost.weights).evaluate(*at)[0]
+    shape = _shape_covariance(np.linalg.pinv(J), grown - res, pose.s * cost.points + pose.t)
     cov = np.zeros((7, 7))
-    cov[: J.shape[1], : J.shape[1]] = _covariance(J, res, _arcs(cost, camera, pose))
+    cov[: J.shape[1], : J.shape[1]] = _covariance(J, res, _arcs(cost, camera, pose)) + shape
     return pose, cov, float(np.sqrt(np.mean(res**2))), len(res)
+
+
+def _shape_covariance(solve: np.ndarray, change: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """The pose's covariance (P, P) from the scan's shape error: ``change`` (N,) is how each
+    outline residual moves when the surface moves out by the scan's accuracy at its point
+    (N, 3, object frame, metres), ``solve`` (P, N) the fit's least-squares solution. The
+    error is an offset of the whole surface plus one that varies over it, correlated over
+    ``SHAPE_LENGTH_M`` (Gaussian), each of the accuracy's size; the outline points are
+    pooled in cells of a quarter of that length."""
+    pull = solve * change[None, :]
+    cell, of = np.unique(np.floor(points / (SHAPE_LENGTH_M / 4)).astype(np.int64), axis=0,
+                         return_inverse=True)
+    of = of.ravel()
+    pooled = np.zeros((len(cell), solve.shape[0]))
+    np.add.at(pooled, of, pull.T)
+    centre = np.zeros((len(cell), 3))
+    np.add.at(centre, of, points)
+    centre /= np.bincount(of, minlength=len(cell))[:, None]
+    d2 = ((centre[:, None, :] - centre[None, :, :]) ** 2).sum(axis=2)
+    whole = pooled.sum(axis=0)
+    return np.outer(whole, whole) + pooled.T @ np.exp(-d2 / (2 * SHAPE_LENGTH_M**2)) @ pooled
 
 
 def _arcs(cost: OutlineCost, camera: Camera, pose: Pose) -> np.ndarray:
@@ -376,7 +412,7 @@ def agreement(silhouettes: MeshSilhouettes, views: list[SilhouetteView], pose: P
         faces = silhouettes.first_faces(view.cam_from_object, pose.matrix())
         drawn = faces >= 0
         iou = float((drawn & mask).sum() / max((drawn | mask).sum(), 1))
-        pts = silhouettes.contour_points(view.cam_from_object, pose.matrix())
+        pts, _ = silhouettes.contour_points(view.cam_from_object, pose.matrix())
         cam_from_scan = view.cam_from_object @ pose.matrix()
         pc = transform(cam_from_scan, pts)
         d, _, ok = view.field.sample(silhouettes.camera.project(pc))
@@ -389,13 +425,16 @@ def agreement(silhouettes: MeshSilhouettes, views: list[SilhouetteView], pose: P
 
 
 def register(scan: trimesh.Trimesh, hull: trimesh.Trimesh, views: list[SilhouetteView],
-             masks: list[np.ndarray], camera: Camera, scale: float | None) -> Registration:
+             masks: list[np.ndarray], camera: Camera, scale: float | None,
+             accuracy_m: float = SCAN_ACCURACY_M) -> Registration:
     """Register ``scan`` (cleaned) to the views; ``scale`` fixed (metres per scan unit) or
-    None to estimate it."""
+    None to estimate it; ``accuracy_m`` the scan's accuracy (metres), which the standard
+    deviations include."""
     silhouettes = MeshSilhouettes(camera, scan)
     best = None
     for start in candidates(scan, hull, views, camera, scale)[:REFINED_CANDIDATES]:
-        pose, cov, rms, n = refine(silhouettes, views, camera, start, scale is None)
+        pose, cov, rms, n = refine(silhouettes, views, camera, start, scale is None,
+                                   accuracy_m)
         agree = agreement(silhouettes, views, pose, masks)
         score = float(np.mean([a.iou - a.inside_share for a in agree]))
         if best is None or score > best[0]:
@@ -406,4 +445,5 @@ def register(scan: trimesh.Trimesh, hull: trimesh.Trimesh, views: list[Silhouett
     _, pose, cov, rms, n, agree = best
     std = np.sqrt(np.maximum(np.diag(cov), 0.0))
     return Registration(pose, np.degrees(std[:3]), std[3:6] * 1000.0,
-                        float(std[6]) if scale is None else None, agree, rms, n)
+                        float(std[6]) if scale is None else None, agree, rms, n,
+                        accuracy_m * 1000.0)

@@ -87,15 +87,15 @@ class MeshSilhouettes:
         return int(np.count_nonzero(facing < 0))
 
     def contour_points(self, cam_from_object: np.ndarray,
-                       object_from_mesh: np.ndarray) -> np.ndarray:
+                       object_from_mesh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Points (N, 3) of the mesh frame on its outline in the view (placed as in
         :meth:`mask`; :mod:`reconstruct.outline`) whose image lies inside the frame and the
-        lens's field of view."""
+        lens's field of view, and the mesh's unit normals there (N, 3, mesh frame)."""
         cam_from_mesh = cam_from_object @ object_from_mesh
-        points = self.outline.points(cam_from_mesh)
+        points, normals = self.outline.points(cam_from_mesh)
         pc = transform(cam_from_mesh, points)
         uv = self.camera.project(pc)
         w, h = self.camera.width, self.camera.height
         keep = self.camera.in_domain(pc) & (uv[:, 0] >= 0) & (uv[:, 0] < w - 1) & (
             uv[:, 1] >= 0) & (uv[:, 1] < h - 1)
-        return points[keep]
+        return points[keep], normals[keep]

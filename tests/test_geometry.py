@@ -138,9 +138,10 @@ def test_a_scan_in_any_pose_is_registered_by_its_silhouettes(capture: Path, true
     """From a random scanner pose, with no hint: every view's IoU >= 0.98; with the units
     given the registered scan lies within 0.1 mm RMS of the true surface and the pose is within
     0.1 deg and 0.1 mm (at this scene's 0.5 mm per pixel, 0.1 deg moves the top by 0.2 px;
-    0.053 deg and 0.039 mm measured), each rotation component within 3 of its reported
-    standard deviations, which stay below 0.1 deg; with the units estimated within 0.15 mm
-    and the scale within 0.5%. The registered scan's jets put it within 0.05 mm of the
+    0.068 deg and 0.036 mm measured); each rotation component and the translation within 3
+    of their reported standard deviations, which stay below 0.1 deg (0.03-0.04 deg, the
+    scan's 0.05 mm accuracy included); with the units estimated within 0.15 mm and the scale
+    within 0.3% and 3 sigma (+0.11%, sigma 0.12%). The registered scan's jets put it within 0.05 mm of the
     true surface (0.031 mm measured) and its normals within 0.5 deg at the median (0.33 deg;
     the scanned facets' 1.8 deg, 26 deg at the 99th percentile). An STL scan (every
     triangle with vertices of its own) registers as a PLY does."""
@@ -169,13 +170,14 @@ def test_a_scan_in_any_pose_is_registered_by_its_silhouettes(capture: Path, true
     rim = cleaned.vertices[np.unique(cleaned.edges[trimesh.grouping.group_rows(
         cleaned.edges_sorted, require_count=1)])]
     assert np.percentile(rim[:, 2], 99) < 0.1 * np.ptp(cleaned.vertices[:, 2])  # on the plate
+    z = np.abs(err["rotation_err_vec_deg"]) / registered.rotation_std_deg
+    assert z.max() < 3.0 and registered.rotation_std_deg.max() < 0.1, (z, err)
+    assert err["translation_err_mm"] < 3 * np.linalg.norm(registered.translation_std_mm)
     if units == "mm":
         assert err["rotation_err_deg"] < 0.1 and err["translation_err_mm"] < 0.1, err
         assert registered.scale_std_rel is None
-        z = np.abs(err["rotation_err_vec_deg"]) / registered.rotation_std_deg
-        assert z.max() < 3.0 and registered.rotation_std_deg.max() < 0.1, (z, err)
     else:
-        assert abs(err["scale_err_rel"]) < 0.005, err
+        assert abs(err["scale_err_rel"]) < min(0.003, 3 * registered.scale_std_rel), err
         assert doc["units_nearest"] == "mm"
 
 

@@ -28,6 +28,9 @@ def register(
     smooth: Annotated[int, typer.Option(
         min=0, max=100, help="rounds of local surface fits (jets) of the hull and the "
         "registered scan, against noise and facets (0: as carved and scanned)")] = 3,
+    scan_accuracy_mm: Annotated[float, typer.Option(
+        min=0.0, max=10.0, help="the scanner's stated accuracy, mm: a scan's shape error that "
+        "its silhouettes cannot show, included in the pose's standard deviations")] = 0.05,
     force: Annotated[bool, typer.Option(
         "--force", help="redo outputs that are up to date")] = False,
 ) -> None:
@@ -38,7 +41,7 @@ def register(
     console = Console(soft_wrap=True)
     with console.status("masks, visual hull" + (", registration" if scan else "")):
         outputs = run(capture_dir, scan, units, out, voxel_mm / 1000.0, calibration,
-                      smooth, force)
+                      smooth, force, scan_accuracy_mm / 1000.0)
     if outputs.up_to_date:
         console.print(f"{outputs.out}: up to date (same images, calibration, scan and "
                       "settings; --force redoes it)")
@@ -54,7 +57,10 @@ def register(
         console.print(f"scale {reg.pose.s:.6g} m per scan unit; residual RMS {reg.rms_px:.3f} "
                       f"px over {reg.points} outline points; rotation sigma "
                       f"{max(reg.rotation_std_deg):.3f} deg, translation sigma "
-                      f"{max(reg.translation_std_mm):.3f} mm")
+                      f"{max(reg.translation_std_mm):.3f} mm"
+                      + ("" if reg.scale_std_rel is None
+                         else f", scale sigma {100 * reg.scale_std_rel:.3f}%")
+                      + f" (scan accuracy {reg.scan_accuracy_mm:g} mm included)")
     console.print(f"{len(outputs.masks)} masks; mesh for reconstruction: {outputs.mesh}")
     if reg is None:
         console.print("[yellow]no scan[/]: the visual hull fills every concavity that no view's "
