@@ -141,10 +141,10 @@ def test_a_scan_in_any_pose_is_registered_by_its_silhouettes(capture: Path, true
     0.068 deg and 0.036 mm measured); each rotation component and the translation within 3
     of their reported standard deviations, which stay below 0.1 deg (0.03-0.04 deg, the
     scan's 0.05 mm accuracy included); with the units estimated within 0.15 mm and the scale
-    within 0.3% and 3 sigma (+0.11%, sigma 0.12%). The registered scan's jets put it within 0.05 mm of the
-    true surface (0.031 mm measured) and its normals within 0.5 deg at the median (0.33 deg;
-    the scanned facets' 1.8 deg, 26 deg at the 99th percentile). An STL scan (every
-    triangle with vertices of its own) registers as a PLY does."""
+    within 0.3% and 3 sigma (+0.11%, sigma 0.12%). The registered scan's jets put it within
+    0.05 mm of the true surface (0.030 mm measured) and its normals within 0.5 deg at the
+    median (0.32 deg; the scanned facets' 1.8 deg, 26 deg at the 99th percentile). An STL
+    scan (every triangle with vertices of its own) registers as a PLY does."""
     scan = scan_object(true_mesh, ScannerSettings(), seed)
     path = tmp_path / f"scan{suffix}"
     scan.mesh.export(path)
@@ -179,6 +179,42 @@ def test_a_scan_in_any_pose_is_registered_by_its_silhouettes(capture: Path, true
     else:
         assert abs(err["scale_err_rel"]) < min(0.003, 3 * registered.scale_std_rel), err
         assert doc["units_nearest"] == "mm"
+
+
+@pytest.mark.slow
+def test_registration_sigmas_cover_the_errors_of_repeated_scans(capture: Path,
+                                                                true_mesh) -> None:
+    """Over five scans (noise, grid and pose drawn anew; units given) and two with the units
+    estimated, every rotation component, the translation and the scale lie within 3 of their
+    reported standard deviations, and the sigmas are not inflated beyond use: the RMS of the
+    rotation components' z-scores is at least 0.2 (0.45 measured; the scan's shape error,
+    mostly the same in every draw since it comes from the object's facets, is most of the
+    sigma). The scale with units estimated: +0.11% at sigma 0.12%."""
+    from calibration import result
+    from reconstruct.geometry import _camera, object_views
+    from reconstruct.jet_fit import jet_smoothed
+    from reconstruct.registration import register
+    from reconstruct.visual_hull import carve
+
+    cal = result.load(capture / "calibration" / "calibration.json")
+    camera = _camera(cal)
+    views, masks = object_views(capture, cal)
+    hull = carve(views, camera, 0.001)
+    z_rot, z_other = [], []
+    for seed, units in ((1, "mm"), (2, "mm"), (3, "mm"), (4, "mm"), (6, "mm"), (7, None),
+                        (8, None)):
+        scan = scan_object(true_mesh, ScannerSettings(), seed)
+        smoothed = jet_smoothed(clean_scan(scan.mesh)[0], 3)
+        reg = register(smoothed, hull, views, [m.mask for m in masks], camera,
+                       0.001 if units else None)
+        err = registration_errors(reg.pose.matrix(), scan.truth(),
+                                  reg.pose.apply(np.asarray(smoothed.vertices)), true_mesh)
+        z_rot.extend(np.abs(err["rotation_err_vec_deg"]) / reg.rotation_std_deg)
+        z_other.append(err["translation_err_mm"] / np.linalg.norm(reg.translation_std_mm))
+        if units is None:
+            z_other.append(abs(err["scale_err_rel"]) / reg.scale_std_rel)
+    assert max(z_rot) < 3.0 and max(z_other) < 3.0, (z_rot, z_other)
+    assert np.sqrt(np.mean(np.square(z_rot))) > 0.2, z_rot
 
 
 def test_a_scan_of_another_object_is_refused(cli, capture: Path, tmp_path: Path) -> None:
