@@ -4,7 +4,7 @@ A polyhedron's outline in a view runs along its silhouette edges (edges between 
 faces the camera and one that faces away, and the open rims of a scan), but only along the
 parts of them that no other face covers: a fold or a far contour behind the mesh projects
 inside the silhouette. Each candidate edge is sampled at a few points; a point belongs to the
-outline when the point beside it, a hair further out, lies in no projected face. The test
+outline when no projected face but the edge's own two covers it. The test
 runs in the undistorted image plane (``x/z``, ``y/z``), where the mesh's edges stay
 straight, over a grid of cells that lists the faces whose box overlaps each.
 
@@ -20,7 +20,6 @@ import trimesh
 from trimesh.grouping import group_rows
 
 SAMPLES = np.array([1 / 6, 1 / 2, 5 / 6])  # where along a candidate edge its points lie
-NUDGE = 1e-6  # how far out (normalized image units, about 1e-3 px) the coverage test looks
 CELLS = 64  # the coverage grid's cells per side over the candidates' box
 
 
@@ -57,15 +56,9 @@ class MeshOutline:
         if len(edge) == 0:
             return np.zeros((0, 3)), np.zeros((0, 3))
         a, b, one, two = a[edge], b[edge], one[edge], two[edge]
-        third = self.faces[one].sum(axis=1) - a - b
-        d = xy[b] - xy[a]
-        out = np.c_[d[:, 1], -d[:, 0]]
-        side = np.einsum("ij,ij->i", out, xy[third] - xy[a])
-        out *= -np.sign(side)[:, None] / np.maximum(
-            np.linalg.norm(out, axis=1, keepdims=True), 1e-300)
         of = np.repeat(np.arange(len(edge)), len(SAMPLES))
         t = np.tile(SAMPLES, len(edge))
-        probe = xy[a[of]] + t[:, None] * d[of] + NUDGE * out[of]
+        probe = (1 - t[:, None]) * xy[a[of]] + t[:, None] * xy[b[of]]
         free = ~_covered(probe, tri, area, one[of], two[of])
         e, t = of[free], t[free, None]
         normals = (1 - t) * self.normals[a[e]] + t * self.normals[b[e]]
