@@ -344,3 +344,77 @@ def test_feature_cross_check_flags_the_one_pose_that_is_off(tmp_path: Path) -> N
     wide = cross_check(["a", "b"], [0.0, 90.0], images[:2], poses[:2], sc.camera.K,
                        sc.camera.dist, 0.15, 0.2)
     assert wide is None
+
+
+def _perturbed(doc: dict, sigmas: dict, rng: np.random.Generator) -> dict:
+    """The calibration ``doc`` with every LED position, LED scale and view pose moved by a
+    draw of the standard deviations that the calibration ``sigmas`` reports for it."""
+    from scipy.spatial.transform import Rotation
+
+    out = json.loads(json.dumps(doc))
+    std_light = {e["index"]: np.asarray(e["std_m"]) for e in sigmas["lights"]}
+    for e in out["lights"]:
+        e["position_world_m"] = (np.asarray(e["position_world_m"])
+                                 + rng.normal(0, std_light[e["index"]])).tolist()
+    std_k = {e["index"]: np.asarray(e["k_std"]) for e in sigmas["radiometry"]["lights"]}
+    for e in out["radiometry"]["lights"]:
+        e["k_dn_per_s"] = (np.asarray(e["k_dn_per_s"])
+                           + rng.normal(0, std_k[e["index"]])).tolist()
+    std_view = {v["name"]: v for v in sigmas["views"]}
+    for v in out["views"]:
+        s = std_view[v["name"]]
+        m = np.asarray(v["cam_from_object"])
+        centre = -m[:3, :3].T @ m[:3, 3] + rng.normal(0, s["centre_std_m"])
+        turn = Rotation.from_rotvec(np.radians(rng.normal(0, s["rotation_std_deg"])))
+        m[:3, :3] = turn.as_matrix() @ m[:3, :3]
+        m[:3, 3] = -m[:3, :3] @ centre
+        v["cam_from_object"] = m.tolist()
+    return out
+
+
+@pytest.mark.slow
+def test_reconstruction_on_the_estimated_calibration_is_as_good_as_its_sigmas_say(
+        capture: Path, tmp_path: Path) -> None:
+    """Reconstruction (on the true mesh) with the calibration lumirig estimated from this
+    capture, against the same reconstruction with the truth's calibration moved by draws of
+    the standard deviations the estimated one reports (LED positions and scales, view poses,
+    each drawn alone: the file keeps no correlations): the material's BRDF error and the
+    C-RMS are no worse than the draws' mean (what the reported sigmas say the calibration's
+    errors may do), and the draws do worse than the truth's calibration. Measured: BRDF
+    error truth 1.6%, draws 4.6-11%, estimated 1.6%; C-RMS 0.0027, 0.0071-0.0107, 0.0027
+    (the estimated errors are correlated, an LED's scale with its distance, and cancel)."""
+    from calibration.result import write
+    from reconstruct.config import ReconstructConfig
+    from reconstruct.reconstruction import run
+    from sim.reconstruction_errors import cluster_errors
+    from sim.truth import material_field
+    from sim.truth_calibration import truth_calibration
+
+    assert main(["calibrate", str(capture), "--config", _config(capture)]) == 0
+    estimated = json.loads((capture / "calibration" / "calibration.json").read_text())
+    truth = json.loads((capture / "truth" / "truth.json").read_text())
+    exact = truth_calibration(truth, capture)
+    config = ReconstructConfig(name="test", clustering={"materials": 1},
+                               projection={"basis_size": 2})
+    field = material_field(truth)
+
+    def figures(name: str, doc: dict) -> tuple[float, float]:
+        path = tmp_path / f"{name}.json"
+        write(path, doc)
+        rec = run(config, capture, capture / "truth" / "object.ply", out=tmp_path / name,
+                  calibration_path=path)
+        params = np.array([c["params"] for c in
+                           json.loads(rec.clusters.read_text())["clusters"]])
+        positions = np.load(rec.lumitexels)["position"]
+        labels = np.load(rec.assignment)["labels"]
+        err = cluster_errors(params, labels, positions, field)["brdf_err_rel"][0]
+        return err, rec.summary["c_rms"]
+
+    rng = np.random.default_rng(7)
+    draws = [figures(f"draw{k}", _perturbed(exact, estimated, rng)) for k in range(3)]
+    own = figures("estimated", estimated)
+    best = figures("exact", exact)
+    for k in range(2):
+        spread = [d[k] for d in draws]
+        assert own[k] <= np.mean(spread), (k, own, draws)
+        assert best[k] < min(spread), (k, best, draws)
