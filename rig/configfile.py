@@ -75,7 +75,9 @@ def describe_error(err: dict[str, Any]) -> str:
     if kind in ("too_short", "too_long"):
         return f"{err['msg'].lower()}, got {found!r}"
     message = err["msg"].removeprefix("Value error, ")
-    return f"{message}, got {found!r}" if found is not None else message
+    if found is None or isinstance(found, dict):  # a table's own check names what it found
+        return message
+    return f"{message}, got {found!r}"
 
 
 def format_validation_error(path: Path | str, error: ValidationError) -> str:
