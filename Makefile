@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed
 SYS_PKGS := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libopengl0 chromium
 export PYOPENGL_PLATFORM := egl
 
-.PHONY: test test-slow demo lint venv system-deps bench wheel-check clean
+.PHONY: test test-slow demo lint venv system-deps bench wheel-check clean mutate
 
 system-deps:
 	@missing=$$(for p in $(SYS_PKGS); do dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q 'install ok installed' || echo $$p; done); \
@@ -40,6 +40,12 @@ test: lint
 
 test-slow: venv
 	$(BIN)/pytest -n $(WORKERS) --dist loadfile -m slow
+
+# Mutation testing of one module against chosen tests (docs/mutation.md), e.g.
+# make mutate MODULE=calibration/check.py TESTS=tests/test_check_compare.py
+mutate: venv
+	@[ -x $(BIN)/cosmic-ray ] || $(BIN)/pip install -q -e '.[mutation]'
+	.ci/mutate $(MODULE) $(TESTS)
 
 demo: venv
 	$(BIN)/lumirig demo

@@ -68,14 +68,22 @@ NEED_LIGHTS = ("more turntable angles in the lights part (turntable.count) so th
 
 
 def _cylinder(centre, std) -> tuple[np.ndarray, np.ndarray]:
-    """(radius, height, arc length of the azimuth) of a camera centre in the turntable frame,
-    m, and their standard deviations from the centre's per-axis ones."""
+    """(radius m, height m, azimuth rad) of a camera centre in the turntable frame, and the
+    standard deviations (m) of its radius, height and position along its circle from the
+    centre's per-axis ones."""
     x, y, z = centre
     sx, sy, sz = std
     r = float(np.hypot(x, y))
     radial = np.hypot(x / r * sx, y / r * sy)
     tangential = np.hypot(y / r * sx, x / r * sy)
-    return np.array([r, z, r * np.arctan2(y, x)]), np.array([radial, sz, tangential])
+    return np.array([r, z, np.arctan2(y, x)]), np.array([radial, sz, tangential])
+
+
+def _cylinder_change(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """From cylinder coordinates ``a`` to ``b`` (3,): the change of radius and height, and
+    the arc (m) along the mean circle of the change of azimuth, the shorter way round."""
+    turn = (b[2] - a[2] + np.pi) % (2 * np.pi) - np.pi
+    return np.array([b[0] - a[0], b[1] - a[1], 0.5 * (a[0] + b[0]) * turn])
 
 
 def compare(stored: dict[str, Any], fresh: dict[str, Any],
@@ -99,9 +107,10 @@ def compare(stored: dict[str, Any], fresh: dict[str, Any],
     key = "camera_centre_std_fixed_camera_m" if same_camera else "camera_centre_std_m"
     ca, cb = _cylinder(ta["camera_centre_world_m"], ta[key]), _cylinder(
         tb["camera_centre_world_m"], tb[key])
+    change = _cylinder_change(ca[0], cb[0])
     for n, name in enumerate(("camera distance from the axis", "camera height",
                               "camera azimuth about the axis (or the turntable's zero)")):
-        items.append(_item(name, cb[0][n] - ca[0][n], ca[1][n], cb[1][n], k,
+        items.append(_item(name, change[n], ca[1][n], cb[1][n], k,
                            acceptance.min_position_m, "mm", 1000.0,
                            limit=acceptance.max_position_m, need=NEED_PLATE))
     angle = np.degrees(np.arccos(np.clip(np.dot(ta["axis_direction_cam"],

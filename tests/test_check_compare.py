@@ -66,3 +66,63 @@ def test_a_tolerance_too_wide_to_see_a_move_that_matters_is_not_measurable() -> 
     assert {i.status for n, i in items.items() if n != led.name} == {"PASS"}
     fresh["lights"][0]["position_world_m"][0] += 0.1
     assert compare(stored, fresh, Acceptance())[-2].status == "DRIFT", "a drift still shows"
+
+
+def test_each_item_reports_its_difference_and_tolerance_in_its_own_units() -> None:
+    """Known changes, read back as the check reports them: a focal length 2 px longer, the
+    camera 1 mm further from the axis, 2 mm higher and 3 mm along its circle, an LED moved by
+    (3, 4, 0) mm; the tolerances are k combined sigmas of the right component (the camera's
+    per-axis sigmas turned into the axis' radial, height and tangential ones, at an azimuth
+    where x and y both count), and each limit is the acceptance's in the item's units."""
+    stored = copy.deepcopy(STORED)
+    x, y, z = 0.3, -0.4, 0.3
+    stored["turntable"]["camera_centre_world_m"] = [x, y, z]
+    stored["turntable"]["camera_centre_std_m"] = [1e-4, 3e-4, 2e-4]
+    stored["lights"][0]["std_m"] = [2e-3, 5e-4, 5e-4]
+    fresh = copy.deepcopy(stored)
+    fresh["camera"]["K"][0][0] += 2.0
+    r, azimuth = math.hypot(x, y), math.atan2(y, x)
+    r2, azimuth2 = r + 0.001, azimuth + 0.003 / (r + 0.0005)
+    fresh["turntable"]["camera_centre_world_m"] = [r2 * math.cos(azimuth2),
+                                                   r2 * math.sin(azimuth2), z + 0.002]
+    fresh["lights"][0]["position_world_m"] = [0.303, 0.104, 0.4]
+    items = {item.name: item for item in compare(stored, fresh, Acceptance())}
+    k = Acceptance().k_sigma
+    fx = items["camera fx"]
+    assert fx.difference == pytest.approx(2.0) and fx.unit == "px"
+    assert fx.tolerance == pytest.approx(k * math.hypot(0.5, 0.5))
+    assert fx.limit == pytest.approx(Acceptance().max_intrinsics_rel * 2200.0)
+    sx, sy, sz = 1e-4, 3e-4, 2e-4
+
+    def sigmas(turn: float) -> tuple[float, float, float]:  # radial, height, tangential
+        c, s = math.cos(turn), math.sin(turn)
+        return math.hypot(c * sx, s * sy), sz, math.hypot(s * sx, c * sy)
+
+    for n, (name, move) in enumerate((("camera distance from the axis", 1.0),
+                                      ("camera height", 2.0),
+                                      ("camera azimuth about the axis (or the turntable's "
+                                       "zero)", 3.0))):
+        item = items[name]
+        sigma = math.hypot(sigmas(azimuth)[n], sigmas(azimuth2)[n])
+        assert item.difference == pytest.approx(move, rel=2e-3), name
+        assert item.tolerance == pytest.approx(
+            max(k * sigma * 1000, Acceptance().min_position_m * 1000)), name
+        assert item.unit == "mm" and item.limit == pytest.approx(
+            Acceptance().max_position_m * 1000), name
+        assert item.status == ("DRIFT" if move > item.tolerance else "PASS"), name
+    led = items["LED on channel 1, 2, 3"]
+    assert led.difference == pytest.approx(5.0)
+    assert led.tolerance == pytest.approx(k * math.hypot(0.5, 0.5))  # y: 4 mm of 2.8
+    assert led.status == "DRIFT"
+
+
+def test_a_camera_behind_the_axis_compares_its_azimuth_the_short_way_round() -> None:
+    """At an azimuth of 180 deg a move of 0.2 mm along the circle crosses where the angle
+    jumps from +pi to -pi: it is 0.2 mm, not the circle's length, and passes."""
+    stored = copy.deepcopy(STORED)
+    stored["turntable"]["camera_centre_world_m"] = [-0.52, 1e-4, 0.3]
+    fresh = copy.deepcopy(stored)
+    fresh["turntable"]["camera_centre_world_m"] = [-0.52, -1e-4, 0.3]
+    item = {i.name: i for i in compare(stored, fresh, Acceptance())}[
+        "camera azimuth about the axis (or the turntable's zero)"]
+    assert item.difference == pytest.approx(0.2, rel=1e-3) and item.status == "PASS"
