@@ -79,19 +79,24 @@ def test_each_item_reports_its_difference_and_tolerance_in_its_own_units() -> No
     stored["turntable"]["camera_centre_world_m"] = [x, y, z]
     stored["turntable"]["camera_centre_std_m"] = [1e-4, 3e-4, 2e-4]
     stored["lights"][0]["std_m"] = [2e-3, 5e-4, 5e-4]
+    stored["camera"]["std"] = {"fx": 0.5, "fy": 0.6, "cx": 0.3, "cy": 0.4}
     fresh = copy.deepcopy(stored)
-    fresh["camera"]["K"][0][0] += 2.0
+    fresh["camera"]["std"] = {"fx": 0.5, "fy": 0.8, "cx": 0.4, "cy": 0.3}
+    for (i, j), move in {(0, 0): 2.0, (1, 1): -3.0, (0, 2): -1.0, (1, 2): 0.5}.items():
+        fresh["camera"]["K"][i][j] += move
     r, azimuth = math.hypot(x, y), math.atan2(y, x)
-    r2, azimuth2 = r + 0.001, azimuth + 0.003 / (r + 0.0005)
+    r2, azimuth2 = r - 0.001, azimuth + 0.003 / (r - 0.0005)
     fresh["turntable"]["camera_centre_world_m"] = [r2 * math.cos(azimuth2),
-                                                   r2 * math.sin(azimuth2), z + 0.002]
+                                                   r2 * math.sin(azimuth2), z - 0.002]
     fresh["lights"][0]["position_world_m"] = [0.303, 0.104, 0.4]
     items = {item.name: item for item in compare(stored, fresh, Acceptance())}
     k = Acceptance().k_sigma
-    fx = items["camera fx"]
-    assert fx.difference == pytest.approx(2.0) and fx.unit == "px"
-    assert fx.tolerance == pytest.approx(k * math.hypot(0.5, 0.5))
-    assert fx.limit == pytest.approx(Acceptance().max_intrinsics_rel * 2200.0)
+    for name, move, sa, sb in (("fx", 2.0, 0.5, 0.5), ("fy", 3.0, 0.6, 0.8),
+                               ("cx", 1.0, 0.3, 0.4), ("cy", 0.5, 0.4, 0.3)):
+        item = items[f"camera {name}"]
+        assert item.difference == pytest.approx(move) and item.unit == "px", name
+        assert item.tolerance == pytest.approx(k * math.hypot(sa, sb)), name
+        assert item.limit == pytest.approx(Acceptance().max_intrinsics_rel * 2200.0)
     sx, sy, sz = 1e-4, 3e-4, 2e-4
 
     def sigmas(turn: float) -> tuple[float, float, float]:  # radial, height, tangential
@@ -114,6 +119,9 @@ def test_each_item_reports_its_difference_and_tolerance_in_its_own_units() -> No
     assert led.difference == pytest.approx(5.0)
     assert led.tolerance == pytest.approx(k * math.hypot(0.5, 0.5))  # y: 4 mm of 2.8
     assert led.status == "DRIFT"
+    fresh["lights"][0]["position_world_m"][0] = 0.33  # x: 30 mm of 11.3, the worst by ratio
+    led = {item.name: item for item in compare(stored, fresh, Acceptance())}[led.name]
+    assert led.tolerance == pytest.approx(k * math.hypot(2.0, 2.0))
 
 
 def test_a_camera_behind_the_axis_compares_its_azimuth_the_short_way_round() -> None:
@@ -126,3 +134,19 @@ def test_a_camera_behind_the_axis_compares_its_azimuth_the_short_way_round() -> 
     item = {i.name: i for i in compare(stored, fresh, Acceptance())}[
         "camera azimuth about the axis (or the turntable's zero)"]
     assert item.difference == pytest.approx(0.2, rel=1e-3) and item.status == "PASS"
+    back = {i.name: i for i in compare(fresh, stored, Acceptance())}[item.name]
+    assert back.difference == pytest.approx(0.2, rel=1e-3) and back.status == "PASS"
+
+
+def test_each_stored_led_is_compared_though_one_is_missing_now() -> None:
+    stored = copy.deepcopy(STORED)
+    stored["lights"].insert(0, {"scpi_channels": ["4"], "position_world_m": [0.1, 0.2, 0.3],
+                                "std_m": [5e-4, 5e-4, 5e-4]})
+    fresh = copy.deepcopy(STORED)
+    verdicts = _verdicts_of(stored, fresh)
+    assert verdicts["LED on channel 4 (not calibrated now)"] == "DRIFT"
+    assert verdicts["LED on channel 1, 2, 3"] == "PASS"
+
+
+def _verdicts_of(stored: dict, fresh: dict) -> dict[str, str]:
+    return {item.name: item.status for item in compare(stored, fresh, Acceptance())}
