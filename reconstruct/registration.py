@@ -267,10 +267,12 @@ def _shape_covariance(solve: np.ndarray, change: np.ndarray, points: np.ndarray)
     outline residual moves when the surface moves out by the scan's accuracy at its point
     (N, 3, object frame, metres), ``solve`` (P, N) the fit's least-squares solution. The
     error is an offset of the whole surface plus one that varies over it, correlated over
-    ``SHAPE_LENGTH_M`` (Gaussian), each of the accuracy's size; the outline points are
-    pooled in cells of a quarter of that length."""
+    ``SHAPE_LENGTH_M`` (Gaussian, cut at three lengths), each of the accuracy's size; the
+    outline points are pooled in cells of half that length."""
+    from scipy.spatial import cKDTree
+
     pull = solve * change[None, :]
-    cell, of = np.unique(np.floor(points / (SHAPE_LENGTH_M / 4)).astype(np.int64), axis=0,
+    cell, of = np.unique(np.floor(points / (SHAPE_LENGTH_M / 2)).astype(np.int64), axis=0,
                          return_inverse=True)
     of = of.ravel()
     pooled = np.zeros((len(cell), solve.shape[0]))
@@ -278,9 +280,11 @@ def _shape_covariance(solve: np.ndarray, change: np.ndarray, points: np.ndarray)
     centre = np.zeros((len(cell), 3))
     np.add.at(centre, of, points)
     centre /= np.bincount(of, minlength=len(cell))[:, None]
-    d2 = ((centre[:, None, :] - centre[None, :, :]) ** 2).sum(axis=2)
+    i, j = cKDTree(centre).query_pairs(3 * SHAPE_LENGTH_M, output_type="ndarray").T
+    near = np.exp(-((centre[i] - centre[j]) ** 2).sum(axis=1) / (2 * SHAPE_LENGTH_M**2))
+    between = (pooled[i] * near[:, None]).T @ pooled[j]
     whole = pooled.sum(axis=0)
-    return np.outer(whole, whole) + pooled.T @ np.exp(-d2 / (2 * SHAPE_LENGTH_M**2)) @ pooled
+    return np.outer(whole, whole) + pooled.T @ pooled + between + between.T
 
 
 def _arcs(cost: OutlineCost, camera: Camera, pose: Pose) -> np.ndarray:
