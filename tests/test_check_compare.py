@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import json
 import math
 
 import pytest
@@ -122,6 +123,31 @@ def test_each_item_reports_its_difference_and_tolerance_in_its_own_units() -> No
     fresh["lights"][0]["position_world_m"][0] = 0.33  # x: 30 mm of 11.3, the worst by ratio
     led = {item.name: item for item in compare(stored, fresh, Acceptance())}[led.name]
     assert led.tolerance == pytest.approx(k * math.hypot(2.0, 2.0))
+    fresh["lights"][0]["position_world_m"][:2] = [0.315, 0.1045]  # x 15 of 11.3, y 4.5 of 2.8
+    led = {item.name: item for item in compare(stored, fresh, Acceptance())}[led.name]
+    assert led.tolerance == pytest.approx(k * math.hypot(0.5, 0.5))  # y: the worse ratio
+
+
+def test_a_reprojection_rms_above_the_limit_drifts() -> None:
+    fresh = copy.deepcopy(STORED)
+    fresh["turntable"]["reprojection_rms_px"] = 2 * Acceptance().max_rms_px
+    assert _verdicts(fresh)["turntable reprojection RMS"] == "DRIFT"
+
+
+def test_against_the_stored_camera_the_intrinsics_are_not_compared() -> None:
+    """A check capture without board poses reuses the stored camera (``source``): no
+    intrinsics items, and the camera centre is judged by its sigma with the camera fixed."""
+    stored = copy.deepcopy(STORED)
+    stored["turntable"]["camera_centre_std_fixed_camera_m"] = [1e-5, 1e-5, 1e-5]
+    fresh = json.loads(json.dumps(stored))  # strings as a file gives them, not interned
+    fresh["camera"]["source"] = "stored calibration"
+    fresh["turntable"]["camera_centre_world_m"][2] += 0.0002
+    items = {item.name: item for item in compare(stored, fresh, Acceptance())}
+    assert not any(name.startswith("camera f") or name.startswith("camera c")
+                   for name in items)
+    height = items["camera height"]
+    assert height.tolerance == pytest.approx(
+        max(Acceptance().k_sigma * math.hypot(1e-5, 1e-5), Acceptance().min_position_m) * 1000)
 
 
 def test_a_camera_behind_the_axis_compares_its_azimuth_the_short_way_round() -> None:
