@@ -176,3 +176,12 @@ def test_each_stored_led_is_compared_though_one_is_missing_now() -> None:
 
 def _verdicts_of(stored: dict, fresh: dict) -> dict[str, str]:
     return {item.name: item.status for item in compare(stored, fresh, Acceptance())}
+
+
+def test_an_unchanged_axis_whose_dot_product_rounds_above_one_passes() -> None:
+    """Unit axes equal to the last bit can have a dot product of 1 + 2e-16: the angle between
+    them is 0, not NaN (a DRIFT)."""
+    stored = copy.deepcopy(STORED)
+    stored["turntable"]["axis_direction_cam"] = [0.7696741376445092, 0.0800898974604638,
+                                                 -0.6333935034131261]
+    assert set(_verdicts_of(stored, copy.deepcopy(stored)).values()) == {"PASS"}
