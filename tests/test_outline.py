@@ -106,6 +106,11 @@ def test_the_outline_leaves_out_what_lies_behind_and_inside() -> None:
     centre = _image(np.array([[0.03, 0.0, 0.52]]))[0]
     assert (np.linalg.norm(_image(points[~small]) - centre, axis=1) > 0.0101 / 0.52 * 0.99).all()
     assert np.allclose(np.linalg.norm(normals, axis=1), 1.0)
+    centres = np.where(small[:, None], [0.03, 0.0, 0.52], [0.0, 0.0, 0.5])
+    radial = points - centres
+    radial /= np.linalg.norm(radial, axis=1, keepdims=True)
+    cos = np.einsum("ij,ij->i", normals, radial)
+    assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 3.0  # the vertex normals'
 
 
 def test_an_open_rim_is_outline_where_nothing_covers_it() -> None:
