@@ -2,10 +2,13 @@
 calibration that does not fit them.
 
 A wrong LED position (or radiometric scale) leaves every sample lit by that LED off the
-reconstructed BRDFs, while the other LEDs fit within the noise: with one LED 1 m off, the
-samples' relative RMS under it was 0.63-1.0 against 0.03-0.04 under the others. The fit's
+reconstructed BRDFs: with one LED 1 m off, the samples' relative RMS under it was 0.63-1.0
+against 0.03-0.04 under the others when the others fitted; reconstructed end to end on such a
+calibration (`tests/test_reconstruct.py`, slow), the clusters bend towards the wrong light and
+every light fits badly: 0.84 under it, 0.17-0.37 under the others (median 0.29). The fit's
 residuals are grouped by light and, within the worst light, by view; a light whose relative
-RMS is both above ``MIN_REL`` and ``FACTOR`` times the median of the lights is reported.
+RMS is both above ``MIN_REL`` (a good fit stays below a tenth under every light) and
+``FACTOR`` times the median of the lights is reported.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ import numpy as np
 from reconstruct.lumitexels import Lumitexels
 from reconstruct.relight import predict
 
-FACTOR = 4.0
+FACTOR = 2.0
 MIN_REL = 0.15
 LIGHT = re.compile(r"_l(\d+)")
 

@@ -603,3 +603,28 @@ def test_the_report_pages_load_in_headless_chromium(reconstruction, capture: Pat
         assert got.dom.count("<tr>") >= 5
         assert got.dom.count("<img ") == page.read_text().count("<img ")
         assert colourful(got.screenshot) > 0.01, "the pictures are drawn"
+
+
+@pytest.mark.slow
+def test_a_calibration_with_one_led_1_m_off_reconstructs_with_a_warning_naming_it(
+        cli, capture: Path, tmp_path: Path, caplog) -> None:
+    """End to end: the capture's calibration with LED 1 moved 1 m. `reconstruct` completes
+    (exit 0) and warns in one line that light 1 does not fit, naming its worst view;
+    `bases.json` carries the same finding."""
+    cal = json.loads((capture / "calibration" / "calibration.json").read_text())
+    light = next(e for e in cal["lights"] if e["index"] == 1)
+    light["position_world_m"][0] += 1.0
+    path = tmp_path / "calibration.json"
+    path.write_text(json.dumps(cal))
+    config = tmp_path / "reconstruct.toml"
+    config.write_text('kind = "reconstruct"\nname = "test"\n[clustering]\nmaterials = 3\n')
+    with caplog.at_level("WARNING", logger="lumirig.reconstruct"):
+        code, out, err = cli("reconstruct", str(capture), "--mesh",
+                             str(capture / "truth" / "object.ply"), "--calibration",
+                             str(path), "--config", str(config), "--out", str(tmp_path / "rec"))
+    assert code == 0, err
+    said = out + err + caplog.text
+    lines = [line for line in said.splitlines() if "light 1" in line]
+    assert lines and "_l01" in lines[0], said
+    fit = json.loads((tmp_path / "rec" / "bases.json").read_text())["summary"]["fit_by_light"]
+    assert fit["misfit"] and fit["worst"]["light"] == 1
