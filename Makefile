@@ -50,8 +50,16 @@ mutate: venv
 demo: venv
 	$(BIN)/lumirig demo
 
+# Benchmarks that judge a demo's output (their usage names DEMO_OUT) run with DEMO=DIR.
 bench: venv
-	@for b in bench/*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+	@for b in bench/*.py; do \
+	  args=""; \
+	  if grep -q DEMO_OUT $$b; then \
+	    if [ -z "$(DEMO)" ]; then echo "== $$b: skipped (give DEMO=a lumirig demo's --out)"; continue; fi; \
+	    args="$(DEMO)"; \
+	  fi; \
+	  echo "== $$b $$args"; $(BIN)/python $$b $$args || exit 1; \
+	done
 
 wheel-check: venv
 	$(BIN)/python -m build --wheel --outdir /tmp/lumirig-wheel . >/dev/null
