@@ -92,7 +92,7 @@ class Registration:
     views: list[ViewAgreement]
     rms_px: float
     points: int
-    scan_accuracy_mm: float = SCAN_ACCURACY_M * 1000.0
+    scan_accuracy_mm: float
 
 
 def clean_scan(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, int]:

@@ -24,8 +24,8 @@ STORED = {
 }
 
 
-def _verdicts(fresh: dict) -> dict[str, str]:
-    return {item.name: item.status for item in compare(STORED, fresh, Acceptance())}
+def _verdicts(fresh: dict, stored: dict = STORED) -> dict[str, str]:
+    return {item.name: item.status for item in compare(stored, fresh, Acceptance())}
 
 
 def test_an_unchanged_calibration_passes_everything() -> None:
@@ -169,13 +169,9 @@ def test_each_stored_led_is_compared_though_one_is_missing_now() -> None:
     stored["lights"].insert(0, {"scpi_channels": ["4"], "position_world_m": [0.1, 0.2, 0.3],
                                 "std_m": [5e-4, 5e-4, 5e-4]})
     fresh = copy.deepcopy(STORED)
-    verdicts = _verdicts_of(stored, fresh)
+    verdicts = _verdicts(fresh, stored)
     assert verdicts["LED on channel 4 (not calibrated now)"] == "DRIFT"
     assert verdicts["LED on channel 1, 2, 3"] == "PASS"
-
-
-def _verdicts_of(stored: dict, fresh: dict) -> dict[str, str]:
-    return {item.name: item.status for item in compare(stored, fresh, Acceptance())}
 
 
 def test_an_unchanged_axis_whose_dot_product_rounds_above_one_passes() -> None:
@@ -184,4 +180,4 @@ def test_an_unchanged_axis_whose_dot_product_rounds_above_one_passes() -> None:
     stored = copy.deepcopy(STORED)
     stored["turntable"]["axis_direction_cam"] = [0.7696741376445092, 0.0800898974604638,
                                                  -0.6333935034131261]
-    assert set(_verdicts_of(stored, copy.deepcopy(stored)).values()) == {"PASS"}
+    assert set(_verdicts(copy.deepcopy(stored), stored).values()) == {"PASS"}
