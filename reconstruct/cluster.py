@@ -208,40 +208,63 @@ def split_cluster(samples: Samples, n: int, members: np.ndarray, fit: Fit,
     return groups, fits, info
 
 
-def cluster(lumitexels: Lumitexels, subset: np.ndarray, metric: ErrorMetric,
-            settings: ClusterSettings, progress=None) -> ClusterState:
-    """Split clustering of the lumitexels ``subset`` (n,) up to ``settings.clusters``."""
-    tick = progress or (lambda *a: None)
+def start(lumitexels: Lumitexels, subset: np.ndarray, metric: ErrorMetric,
+          settings: ClusterSettings) -> tuple[ClusterState, Samples]:
+    """One cluster of the lumitexels ``subset`` (n,), and their samples."""
     samples = lumitexels.samples(subset)
     n = len(subset)
     first = _fit(samples, n, np.arange(n), metric, settings, None)
     if first is None:
         raise ValueError(f"{len(samples)} samples of {n} lumitexels are too few to fit a BRDF")
-    state = ClusterState([first], np.zeros(n, dtype=np.int32), first)
+    return ClusterState([first], np.zeros(n, dtype=np.int32), first), samples
+
+
+def split_largest(state: ClusterState, samples: Samples, metric: ErrorMetric,
+                  settings: ClusterSettings) -> bool:
+    """Split the cluster with the largest summed error that can be split (trying the next
+    largest when one cannot), then move every lumitexel to its best cluster; False (the
+    state unchanged but for its history) when none can."""
+    n = len(state.labels)
     unsplittable: set[int] = set()
-    tick("clustering", 1, settings.clusters)
-    while len(state.fits) < settings.clusters:
+    while True:
         e = error_matrix(state.params, samples, n, metric)
         own = e[np.arange(n), state.labels]
         totals = np.bincount(state.labels, weights=own, minlength=len(state.fits))
         order = [c for c in np.argsort(-totals) if c not in unsplittable]
         if not order:
-            log.warning("reconstruct: no cluster can be split further; %d clusters",
-                        len(state.fits))
-            break
+            return False
         c = int(order[0])
         members = np.nonzero(state.labels == c)[0]
         groups, fits, info = split_cluster(samples, n, members, state.fits[c], metric, settings)
         info.update({"cluster": c, "error": float(totals[c])})
         state.history.append(info)
-        if not groups:
-            unsplittable.add(c)
-            continue
-        state.fits[c] = fits[0]
-        state.fits.append(fits[1])
-        state.labels[groups[1]] = len(state.fits) - 1
-        unsplittable.clear()
-        _reassign(state, samples, n, metric, settings)
+        if groups:
+            break
+        unsplittable.add(c)
+    state.fits[c] = fits[0]
+    state.fits.append(fits[1])
+    state.labels[groups[1]] = len(state.fits) - 1
+    _reassign(state, samples, n, metric, settings)
+    return True
+
+
+def snapshot(state: ClusterState) -> ClusterState:
+    """A copy of ``state`` that later splits leave as it is."""
+    return dataclasses.replace(state, fits=list(state.fits), labels=state.labels.copy(),
+                               history=list(state.history))
+
+
+def cluster(lumitexels: Lumitexels, subset: np.ndarray, metric: ErrorMetric,
+            settings: ClusterSettings, progress=None) -> ClusterState:
+    """Split clustering of the lumitexels ``subset`` (n,) up to ``settings.clusters``."""
+    tick = progress or (lambda *a: None)
+    state, samples = start(lumitexels, subset, metric, settings)
+    tick("clustering", 1, settings.clusters)
+    while len(state.fits) < settings.clusters:
+        if not split_largest(state, samples, metric, settings):
+            log.warning("reconstruct: no cluster can be split further; %d clusters",
+                        len(state.fits))
+            break
         tick("clustering", len(state.fits), settings.clusters)
     return state
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import Field, field_validator
 
 from rig.configfile import StrictModel
@@ -51,7 +53,20 @@ class Fitting(StrictModel):
 class Clustering(StrictModel):
     """Split clustering after Lensch et al."""
 
-    materials: int = Field(2, ge=1, le=64, description="number of materials M; 2M-1 clusters")
+    materials: int | Literal["auto"] = Field(
+        "auto", description="number of materials M (2M-1 clusters), or auto: from the data, "
+                            "split by split (docs/decisions/0018-material-count.md)")
+    material_gain: float = Field(
+        25.0, gt=0, le=1e6,
+        description="noise variances per sample channel by which a lumitexel's projected "
+                    "residual must fall for a split to explain it better")
+    material_share: float = Field(
+        0.03, gt=0, le=1,
+        description="share of the clustering subset's lumitexels, net, that a split must "
+                    "explain better to count as a new material")
+    material_lookahead: int = Field(
+        2, ge=1, le=16,
+        description="splits in a row that find no new material before auto stops")
     subset_fraction: float = Field(
         0.1, gt=0, le=1, description="fraction of lumitexels used for clustering")
     subset_max: int = Field(
@@ -70,6 +85,14 @@ class Clustering(StrictModel):
         20000, ge=100, le=10_000_000,
         description="before the final assignment, each cluster's BRDF is refitted to the "
                     "lumitexels it wins among a random sample of this many per cluster")
+
+    @field_validator("materials", mode="before")
+    @classmethod
+    def _count_or_auto(cls, value: object) -> int | str:
+        if value == "auto" or (isinstance(value, int) and not isinstance(value, bool)
+                               and 1 <= value <= 64):
+            return value  # type: ignore[return-value]
+        raise ValueError(f"expected \"auto\" or a whole number 1 to 64, got {value!r}")
 
 
 class Projection(StrictModel):

@@ -25,7 +25,6 @@ from reconstruct.cluster import (
     ClusterSettings,
     assign_all,
     choose_subset,
-    cluster,
     refit_on_sample,
     rms_under,
 )
@@ -430,13 +429,22 @@ def _cluster(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
     if len(subset) == 0:
         raise LumirigError(f"no lumitexel has {config.lumitexels.min_samples} samples "
                            "(lumitexels.min_samples): capture more angles or LEDs, or lower it")
-    settings = ClusterSettings(clusters=2 * config.clustering.materials - 1,
-                               lobes=config.fitting.lobes, tau=config.clustering.split_tau,
-                               max_rounds=config.clustering.max_split_iterations,
-                               settled=config.clustering.settled_fraction,
+    from reconstruct.material_count import CountRule, count_and_cluster
+
+    cc = config.clustering
+    given = None if cc.materials == "auto" else cc.materials
+    settings = ClusterSettings(clusters=2 * (given or 1) - 1,
+                               lobes=config.fitting.lobes, tau=cc.split_tau,
+                               max_rounds=cc.max_split_iterations,
+                               settled=cc.settled_fraction,
                                max_iterations=config.fitting.max_iterations,
                                max_samples=config.fitting.max_samples)
-    state = cluster(lumitexels, subset, metric, settings, progress)
+    rule = CountRule(cc.material_gain, cc.material_share, cc.material_lookahead,
+                     config.projection.basis_size, config.projection.weight_prior)
+    state, count = count_and_cluster(lumitexels, subset, metric, settings, given, rule,
+                                     progress)
+    if (remark := count.remark()) is not None:
+        log.warning("reconstruct: %s", remark)
     fits = refit_on_sample(state.fits, lumitexels, metric, settings, rng,
                            config.clustering.refit_lumitexels)
     params = np.stack([f.params for f in fits])
@@ -451,6 +459,8 @@ def _cluster(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
         "L": len(lumitexels),
         "R": float(counts.mean()) if len(counts) else 0.0,
         "C": len(params),
+        "M": count.chosen, "materials_found": count.found,
+        "materials_given": given, "materials_remark": count.remark(),
         "one_rms": one_rms[0], "one_rms_rel": one_rms[1],
         "c_rms": c_rms[0], "c_rms_rel": c_rms[1],
         "subset": len(subset),
@@ -479,7 +489,8 @@ def _cluster(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
         "error": {"intensity_weight": metric.intensity_weight,
                   "sigma_floor_rel": metric.sigma_floor_rel,
                   "definition": "see reconstruct.brdf_error and docs/formats.md"},
-        "clusters": clusters, "history": state.history, "summary": summary,
+        "clusters": clusters, "history": state.history,
+        "material_count": count.to_json(), "summary": summary,
     }
     save_npz(as_path, {"labels": labels, "errors": errors.astype(np.float32),
                        "subset": subset, "subset_labels": state.labels})

@@ -25,9 +25,9 @@ def reconstruct(
                                                      "calibrate)")],
     mesh: Annotated[Path, typer.Option(help="the object's mesh in the calibration's object "
                                             "frame, metres (PLY, OBJ, STL, glTF)")],
-    materials: Annotated[int | None, typer.Option(
-        min=1, max=64, help="number of materials M (2M-1 clusters; default from the config)")]
-        = None,
+    materials: Annotated[str | None, typer.Option(
+        help="number of materials M (2M-1 clusters), 1 to 64, or auto: from the data "
+             "(default from the config)")] = None,
     out: Annotated[Path | None, typer.Option(
         help="output directory (default DIR/reconstruction)")] = None,
     calibration: Annotated[Path | None, typer.Option(
@@ -48,7 +48,7 @@ def reconstruct(
     assert isinstance(config, ReconstructConfig)
     if materials is not None:
         config = config.model_copy(update={"clustering": config.clustering.model_copy(
-            update={"materials": materials})})
+            update={"materials": _materials(materials)})})
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                   console=console, transient=True) as bar:
         tasks: dict[str, int] = {}
@@ -70,6 +70,12 @@ def reconstruct(
                   str(s["B"]), *(f"{s[k + '_rms']:.4f} ({s[k + '_rms_rel']:.3f})"
                                  for k in ("one", "c", "p", "f")))
     console.print(table)
+    if "M" in s:
+        source = "from the data" if s["materials_given"] is None else \
+            f"given; the data show {s['materials_found']}"
+        console.print(f"materials: M = {s['M']} ({source}), {s['C']} clusters")
+    if s.get("materials_remark") and "clustering" not in outputs.redone:
+        console.print(f"warning: {s['materials_remark']}")  # logged when clustering ran
     done = ", ".join(outputs.redone) if outputs.redone else "nothing (all up to date)"
     console.print(f"redone: {done}; outputs in {outputs.clusters.parent}")
     from reconstruct.fit_check import misfit_line
@@ -77,6 +83,20 @@ def reconstruct(
     line = misfit_line(outputs.summary.get("fit_by_light") or {})
     if line is not None and "projection" not in outputs.redone:
         console.print(f"warning: {line}")  # logged already when the projection ran
+
+
+def _materials(text: str) -> int | str:
+    """``--materials``: "auto" or a whole number 1 to 64."""
+    if text.strip().lower() == "auto":
+        return "auto"
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if not 1 <= value <= 64:
+        raise ConfigError(f"--materials: expected auto or a whole number 1 to 64, found "
+                          f"{text!r}")
+    return value
 
 
 def render(
