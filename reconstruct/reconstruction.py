@@ -15,7 +15,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -37,6 +37,9 @@ from rig import __version__
 from rig.atomic import sha256_file, write_atomic
 from rig.errors import LumirigError
 from rig.lock_file import directory_lock
+
+if TYPE_CHECKING:
+    from reconstruct.material_count import CountRule
 
 log = logging.getLogger("lumirig.reconstruct")
 FORMAT_VERSION = 1
@@ -418,18 +421,9 @@ def _metric(config: ReconstructConfig) -> ErrorMetric:
     return ErrorMetric(config.fitting.intensity_weight, config.fitting.sigma_floor_rel)
 
 
-def _cluster(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
-             as_path: Path, stamp: dict[str, Any], progress,
-             chunks: ChunkMap | None) -> dict[str, Any]:
-    metric = _metric(config)
-    rng = np.random.default_rng(config.seed)
-    subset = choose_subset(lumitexels, config.clustering.subset_fraction,
-                           config.lumitexels.min_samples, rng,
-                           maximum=config.clustering.subset_max)
-    if len(subset) == 0:
-        raise LumirigError(f"no lumitexel has {config.lumitexels.min_samples} samples "
-                           "(lumitexels.min_samples): capture more angles or LEDs, or lower it")
-    from reconstruct.material_count import CountRule, count_and_cluster
+def clustering_settings(config: ReconstructConfig) -> tuple[ClusterSettings, CountRule]:
+    """The clustering's settings and the rule that judges its splits, from ``config``."""
+    from reconstruct.material_count import CountRule
 
     cc = config.clustering
     given = None if cc.materials == "auto" else cc.materials
@@ -441,6 +435,24 @@ def _cluster(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
                                max_samples=config.fitting.max_samples)
     rule = CountRule(cc.material_gain, cc.material_share, cc.material_lookahead,
                      config.projection.basis_size, config.projection.weight_prior)
+    return settings, rule
+
+
+def _cluster(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
+             as_path: Path, stamp: dict[str, Any], progress,
+             chunks: ChunkMap | None) -> dict[str, Any]:
+    metric = _metric(config)
+    rng = np.random.default_rng(config.seed)
+    subset = choose_subset(lumitexels, config.clustering.subset_fraction,
+                           config.lumitexels.min_samples, rng,
+                           maximum=config.clustering.subset_max)
+    if len(subset) == 0:
+        raise LumirigError(f"no lumitexel has {config.lumitexels.min_samples} samples "
+                           "(lumitexels.min_samples): capture more angles or LEDs, or lower it")
+    from reconstruct.material_count import count_and_cluster
+
+    given = None if config.clustering.materials == "auto" else config.clustering.materials
+    settings, rule = clustering_settings(config)
     state, count = count_and_cluster(lumitexels, subset, metric, settings, given, rule,
                                      progress)
     if (remark := count.remark()) is not None:
@@ -461,6 +473,7 @@ def _cluster(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
         "C": len(params),
         "M": count.chosen, "materials_found": count.found,
         "materials_given": given, "materials_remark": count.remark(),
+        "material_count": count.to_json(),
         "one_rms": one_rms[0], "one_rms_rel": one_rms[1],
         "c_rms": c_rms[0], "c_rms_rel": c_rms[1],
         "subset": len(subset),
@@ -489,8 +502,7 @@ def _cluster(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
         "error": {"intensity_weight": metric.intensity_weight,
                   "sigma_floor_rel": metric.sigma_floor_rel,
                   "definition": "see reconstruct.brdf_error and docs/formats.md"},
-        "clusters": clusters, "history": state.history,
-        "material_count": count.to_json(), "summary": summary,
+        "clusters": clusters, "history": state.history, "summary": summary,
     }
     save_npz(as_path, {"labels": labels, "errors": errors.astype(np.float32),
                        "subset": subset, "subset_labels": state.labels})

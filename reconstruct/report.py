@@ -165,8 +165,32 @@ saw.</p>
 </table><p>RMS of f_r cos(theta_i) in 1/sr here; the seed's rows in its own units. P-RMS /
 C-RMS: {_fmt(doc['ratios']['p_over_c'])} (seed's bird: 0.62).</p>
 <h2>Held-out relighting</h2><p>{html.escape(heldout_line)}</p>
+{_material_count(summary.get("material_count"))}
 {_fit_by_light(summary.get("fit_by_light"))}
 <h2>Pictures</h2>{''.join(pictures)}"""
+
+
+def _material_count(count: dict[str, Any] | None) -> str:
+    """Each split's projected residual and the share it explained better: where the
+    material count came from."""
+    if not count:
+        return ""
+    rule = count["rule"]
+    rows = "".join(
+        f"<tr><td>{r['clusters']}</td><td>{_fmt(r['misfit_mean'])}</td>"
+        f"<td>{_fmt(r['misfit_median'])}</td><td>{r['p_rms_rel']:.4f}</td>"
+        f"<td>{_share(r['better_share'])}</td>"
+        f"<td>{'yes' if r['new_material'] else ''}</td></tr>" for r in count["splits"])
+    given = count["given"]
+    source = (f"M = {count['chosen']} from the data" if given is None else
+              f"M = {given} given; the data show {'at least ' if count['at_least'] else ''}"
+              f"{count['found']}")
+    return (f"<h2>Material count</h2><p>{source}: a split is a new material when, projected "
+            f"onto their clusters' bases, a net {rule['share']:.0%} of the clustering "
+            f"subset's lumitexels fall by more than {rule['gain']:g} noise variances per "
+            f"sample channel.</p><table id=\"materials\"><tr><th>clusters</th>"
+            f"<th>residual (noise variances, mean)</th><th>median</th><th>P-RMS (rel)</th>"
+            f"<th>explained better</th><th>new material</th></tr>{rows}</table>")
 
 
 def _fit_by_light(check: dict[str, Any] | None) -> str:
@@ -183,6 +207,10 @@ def _fit_by_light(check: dict[str, Any] | None) -> str:
                "<p>Every light is fitted alike (none above 0.15 and 4 times the median).</p>")
     return (f"<h2>Fit per light</h2><table id=\"lights\"><tr><th>light</th><th>samples</th>"
             f"<th>RMS (rel)</th><th>RMS (noise sigmas)</th></tr>{rows}</table>{verdict}")
+
+
+def _share(x: float | None) -> str:
+    return "-" if x is None else f"{x:.1%}"
 
 
 def _ratio(a: float | None, b: float | None) -> float | None:

@@ -195,6 +195,10 @@ CASES: list[tuple[str, Callable[[Path], list[str]], str]] = [
                 str(_foreign(t / "rec.toml", 'kind = "reconstruct"\nname = "bad"\n'
                              "[clustering]\nmaterials = 0\n")), "--out", str(t / "rec")],
      "rec.toml"),
+    ("reconstruct --materials that is no count",
+     lambda t: ["reconstruct", str(t / "capture"), "--mesh",
+                str(t / "capture" / "truth" / "object.ply"), "--materials", "many", "--out",
+                str(t / "rec")], "--materials"),
     ("config check of a file that is not TOML",
      lambda t: ["config", "check", str(_foreign(t / "notes.toml", "= = ="))], "notes.toml"),
 ]

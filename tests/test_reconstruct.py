@@ -17,10 +17,12 @@ import numpy as np
 import pytest
 import trimesh
 
+from reconstruct.brdf_error import ErrorMetric
 from reconstruct.camera import Camera, transform
 from reconstruct.config import ReconstructConfig
 from reconstruct.lumitexels import Lumitexels
-from reconstruct.reconstruction import run
+from reconstruct.material_count import count_and_cluster
+from reconstruct.reconstruction import clustering_settings, run
 from reconstruct.relight import predict
 from reconstruct.textures import Atlas, texels
 from rig.exr import read_exr
@@ -208,9 +210,22 @@ def test_clusters_match_the_materials(capture: Path, reconstruction) -> None:
     assert errors["ari"] >= 0.95, errors
     assert max(errors["brdf_err_rel"]) <= 0.05, errors
     s = reconstruction.summary
+    assert s["materials_found"] == 3 and s["materials_remark"] is None
     assert s["c_rms"] < 0.25 * s["one_rms"]
     assert s["unassigned"] == (lt.counts == 0).sum() < 0.01 * len(lt)
     np.testing.assert_array_equal(labels < 0, lt.counts == 0)
+
+
+def test_auto_finds_the_three_materials_and_the_clustering_given_three(reconstruction) -> None:
+    lt = Lumitexels.load(reconstruction.lumitexels)
+    saved = np.load(reconstruction.assignment)
+    auto = CONFIG.model_copy(update={"clustering": CONFIG.clustering.model_copy(
+        update={"materials": "auto"})})
+    settings, rule = clustering_settings(auto)
+    state, count = count_and_cluster(lt, saved["subset"], ErrorMetric(), settings, None, rule)
+    assert count.found == count.chosen == 3 and len(state.fits) == 5
+    np.testing.assert_array_equal(state.labels, saved["subset_labels"])
+    assert [r["new_material"] for r in count.splits] == [False, True, True, False, False]
 
 
 def test_projection_and_pfa_lower_the_error_in_the_seeds_order(reconstruction) -> None:
@@ -473,6 +488,7 @@ def test_the_report_has_the_seeds_table_and_the_pictures(reconstruction) -> None
     page = (out / "report.html").read_text()
     assert '<table id="errors">' in page and "0.0387" in page
     assert '<table id="lights">' in page and "Every light is fitted alike" in page
+    assert '<table id="materials">' in page and "M = 3 given; the data show 3" in page
     assert page.count("<img ") == 3 + len(report["renders"])
     assert page.count('src="data:image/png;base64,') == page.count("<img ")
 
@@ -491,6 +507,10 @@ def test_a_second_run_redoes_nothing_and_a_config_change_redoes_clustering(
     other = run(two, capture, capture / "truth" / "object.ply", out=tmp_path / "two")
     assert other.redone == ["clustering", "projection", "textures", "report"]
     assert other.summary["C"] == 3
+    # Two materials given for three: it completes, and says so in one line.
+    assert other.summary["materials_found"] == 3 and other.summary["M"] == 2
+    assert other.summary["materials_remark"].startswith(
+        "the data show at least 3 materials, not the 2 given")
 
 
 def test_bad_inputs_are_one_line_and_exit_2(cli, capture: Path, reconstruction,

@@ -221,6 +221,11 @@ def run_demo(out: Path, scale: Scale, seed: int, configs: Path) -> None:
                   f"T {summary['T']}, V {summary['V']}, L {summary['L']}, R {summary['R']:.1f}",
                   f"{summary['unassigned']} without samples")
     brdf_max = max(e for e in rec_err["brdf_err_rel"] if e is not None)
+    true_m = len(truth["materials"]["materials"])
+    source = "from the data" if summary["materials_given"] is None else "given"
+    table.add_row("reconstruction: material count",
+                  f"M {summary['M']} ({source}), {summary['C']} clusters",
+                  f"the scene has {true_m}")
     table.add_row("reconstruction: clusters",
                   f"C {summary['C']}: 1-RMS {summary['one_rms']:.4f}, C-RMS "
                   f"{summary['c_rms']:.4f} (1/sr)",
@@ -268,7 +273,8 @@ def run_demo(out: Path, scale: Scale, seed: int, configs: Path) -> None:
             "rotation_err_deg", "translation_err_mm", "scale_err_rel", "surface_rms_mm",
             "iou_min")}, "units": "mm (given)", "symmetries": reg_err["symmetries"]},
         "reconstruction": {
-            **{k: summary[k] for k in ("T", "V", "L", "R", "C", "B")},
+            **{k: summary[k] for k in ("T", "V", "L", "R", "C", "B", "M", "materials_found")},
+            "materials_true": true_m,
             **{k: summary[k] for k in ("one_rms", "c_rms", "p_rms", "f_rms")},
             "heldout_rms": None if relit is None else relit["heldout_vs_noise_free_rms"],
             "heldout_rms_vs_captured": summary.get("heldout_rms"),
