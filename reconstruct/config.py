@@ -55,7 +55,7 @@ class Clustering(StrictModel):
 
     materials: int | Literal["auto"] = Field(
         "auto", description="number of materials M (2M-1 clusters), or auto: from the data, "
-                            "split by split (docs/decisions/0018-material-count.md)")
+                            "split by split (docs/decisions/0020-material-count.md)")
     material_gain: float = Field(
         25.0, gt=0, le=1e6,
         description="noise variances per sample channel by which a lumitexel's projected "

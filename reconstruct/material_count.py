@@ -1,4 +1,5 @@
-"""The number of materials M, judged split by split from the data (docs/decisions/0018).
+"""The number of materials M, judged split by split from the data
+(docs/decisions/0020-material-count.md).
 
 The seed asks the user for M and forms 2M - 1 clusters. A split of the clustering finds a new
 material when the clustering subset's lumitexels, each projected onto its cluster's basis

@@ -13,6 +13,31 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"
 
 
+def contention() -> float:
+    """How many times longer than on an idle machine a CPU-bound test takes now: the runnable
+    processes per core (one-minute load average over the cores), at least 1."""
+    try:
+        load = os.getloadavg()[0]
+    except OSError:  # no load average on this platform
+        return 1.0
+    return max(1.0, load / (os.cpu_count() or 1))
+
+
+@pytest.hookimpl(hookwrapper=True, tryfirst=True)
+def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None):
+    """Each test's timeout (its own mark, else --timeout, else the ini's) is a budget of work:
+    on a machine shared with other heavy work it is stretched by the contention, so that a
+    test fails for hanging, not for sharing its cores."""
+    marker = item.get_closest_marker("timeout")
+    budget = (marker.args[0] if marker is not None and marker.args else
+              marker.kwargs.get("timeout") if marker is not None else None)
+    if budget is None:
+        budget = item.config.getoption("timeout", None) or item.config.getini("timeout")
+    if budget and float(budget) > 0:
+        item.add_marker(pytest.mark.timeout(float(budget) * contention()), append=False)
+    yield
+
+
 @pytest.fixture
 def cli(capsys: pytest.CaptureFixture[str]):
     """Run the lumirig CLI in-process; returns (exit code, stdout, stderr)."""
