@@ -135,7 +135,7 @@ def count_and_cluster(lumitexels: Lumitexels, subset: np.ndarray, metric: ErrorM
     count = Count(given, rule)
     states = {1: snapshot(state)}
     before, rel = projected_misfit(state, samples, positions, metric, rule)
-    count.splits.append(_row(1, before, rel, None, rule))
+    count.splits.append(split_row(1, before, rel, None, rule))
     limit = 2 * 64 - 1 if given is None else max(2 * given - 1, given + 1)
     idle = 0
 
@@ -152,7 +152,7 @@ def count_and_cluster(lumitexels: Lumitexels, subset: np.ndarray, metric: ErrorM
         if not split_largest(state, samples, metric, settings):
             break
         after, rel = projected_misfit(state, samples, positions, metric, rule)
-        row = _row(len(state.fits), after, rel, before, rule)
+        row = split_row(len(state.fits), after, rel, before, rule)
         count.splits.append(row)
         idle = 0 if row["new_material"] else idle + 1
         before = after
@@ -165,8 +165,11 @@ def count_and_cluster(lumitexels: Lumitexels, subset: np.ndarray, metric: ErrorM
     return states[reached], count
 
 
-def _row(clusters: int, misfit: np.ndarray, rel: float, before: np.ndarray | None,
-         rule: CountRule) -> dict[str, Any]:
+def split_row(clusters: int, misfit: np.ndarray, rel: float, before: np.ndarray | None,
+              rule: CountRule) -> dict[str, Any]:
+    """The row of ``Count.splits`` for ``clusters`` clusters: the subset's projected
+    ``misfit`` (n,) now and ``before`` (n,) the split (None for one cluster), ``rel`` the
+    relative RMS; the net share explained better, and whether that makes a new material."""
     row: dict[str, Any] = {"clusters": clusters, "misfit_mean": float(misfit.mean()),
                            "misfit_median": float(np.median(misfit)), "p_rms_rel": rel,
                            "better_share": None, "new_material": False}

@@ -9,7 +9,7 @@ from reconstruct.brdf_error import ErrorMetric
 from reconstruct.cluster import ClusterSettings
 from reconstruct.lafortune import reflectance
 from reconstruct.lumitexels import Lumitexels
-from reconstruct.material_count import CountRule, count_and_cluster
+from reconstruct.material_count import CountRule, count_and_cluster, split_row
 from tests.test_fit import TRUE, directions
 
 # A glossy orange, a blue of sharper gloss, a near-matte grey: as unlike as painted parts.
@@ -104,6 +104,21 @@ def test_a_split_counts_at_the_rules_share_and_not_below() -> None:
     assert blind.found == 1
 
 
+def test_the_share_is_net_of_the_lumitexels_a_split_explains_worse() -> None:
+    rule = CountRule()
+    before = np.r_[np.full(50, 40.0), np.full(30, 1.0), np.full(20, 2.0)]
+    swapped = np.r_[np.full(50, 1.0), np.full(30, 40.0), np.full(20, 2.0)]
+    row = split_row(3, swapped, 0.05, before, rule)
+    assert row["better_share"] == pytest.approx(0.5 - 0.3) and row["new_material"]
+    even = split_row(3, np.r_[swapped[:30], np.full(20, 40.0), swapped[50:]], 0.05, before,
+                     rule)
+    assert even["better_share"] == pytest.approx(0.3 - 0.3) and not even["new_material"]
+    small = split_row(3, before - rule.gain * 0.99, 0.05, before, rule)  # noise-sized changes
+    assert small["better_share"] == 0.0
+    first = split_row(1, before, 0.05, None, rule)
+    assert first["better_share"] is None and not first["new_material"]
+
+
 def test_an_island_of_a_third_material_is_found_past_a_split_that_finds_none() -> None:
     lt, material = _strip([(0, 0.45), (2, 0.06), (0, 0.09), (1, 0.4)], variation=0.2)
     state, count = _count(lt)
@@ -124,6 +139,7 @@ def test_a_given_count_the_data_contradict_is_said_in_one_line() -> None:
     line = high.remark()
     assert "2 materials, not the 3 given" in line and "\n" not in line
     assert "no split past 2 clusters" in line
+    assert f"more than {max(0.0, *(r['better_share'] for r in high.splits[2:])):.1%}" in line
     _, right = _count(lt, given=2)
     assert right.remark() is None
 
