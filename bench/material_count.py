@@ -31,44 +31,11 @@ from reconstruct.reconstruction import clustering_settings, run
 from tests.materials_scene import (
     GGX_MATERIALS,
     THREE_MATERIALS,
+    TWO_GGX,
+    TWO_LAFORTUNE,
     capture_three_materials,
+    with_materials,
 )
-
-TWO_LAFORTUNE = """
-[[object.materials]]
-family = "lafortune"
-diffuse = [0.55, 0.25, 0.12]
-variation = 0.1
-lobes = [{ cxy = [-0.9, -0.9, -0.9], cz = [0.9, 0.9, 0.9], n = 25.0 }]
-
-[[object.materials]]
-family = "lafortune"
-diffuse = [0.1, 0.3, 0.55]
-variation = 0.1
-lobes = [{ cxy = [-1.0, -1.0, -1.0], cz = [1.0, 1.0, 1.0], n = 60.0 }]
-"""
-# configs/scene/mismatch.toml's two GGX materials
-TWO_GGX = """
-[[object.materials]]
-family = "ggx"
-diffuse = [0.5, 0.3, 0.2]
-specular = [0.05, 0.05, 0.05]
-roughness = 0.25
-
-[[object.materials]]
-family = "ggx"
-diffuse = [0.15, 0.2, 0.45]
-specular = [0.04, 0.04, 0.04]
-roughness = 0.12
-"""
-
-
-def with_materials(text: str) -> str:
-    """The three-material scene with its materials replaced by ``text``."""
-    start = THREE_MATERIALS.index("[[object.materials]]")
-    end = THREE_MATERIALS.index("[render]")
-    return THREE_MATERIALS[:start] + text + "\n" + THREE_MATERIALS[end:]
-
 
 SCENES = {"2 Lafortune (the default scene's)": (with_materials(TWO_LAFORTUNE), 2),
           "2 GGX (the mismatch scene's)": (with_materials(TWO_GGX), 2),

@@ -7,9 +7,12 @@ import pytest
 
 from reconstruct.brdf_error import ErrorMetric
 from reconstruct.cluster import ClusterSettings
+from reconstruct.config import ReconstructConfig
 from reconstruct.lafortune import reflectance
 from reconstruct.lumitexels import Lumitexels
 from reconstruct.material_count import CountRule, count_and_cluster, split_row
+from reconstruct.reconstruction import run
+from tests.materials_scene import TWO_GGX, TWO_LAFORTUNE, capture_three_materials, with_materials
 from tests.test_fit import TRUE, directions
 
 # A glossy orange, a blue of sharper gloss, a near-matte grey: as unlike as painted parts.
@@ -154,3 +157,17 @@ def test_the_count_is_kept_as_json_with_a_row_per_cluster_count() -> None:
     first, second = doc["splits"][:2]
     assert second["misfit_mean"] < 0.1 * first["misfit_mean"]
     assert doc["rule"] == {"gain": 25.0, "share": 0.03, "lookahead": 2}
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+@pytest.mark.parametrize("materials", [TWO_LAFORTUNE, TWO_GGX],
+                         ids=["default scene's materials", "mismatch scene's GGX"])
+def test_auto_finds_two_materials_in_a_captured_scene(tmp_path, materials: str) -> None:
+    capture = capture_three_materials(tmp_path, scene_text=with_materials(materials))
+    config = ReconstructConfig(name="auto", projection={"pfa": False})
+    rec = run(config, capture, capture / "truth" / "object.ply")
+    s = rec.summary
+    assert s["M"] == s["materials_found"] == 2 and s["C"] == 3 and s["materials_given"] is None
+    shares = [r["better_share"] for r in s["material_count"]["splits"][2:]]
+    assert len(shares) >= 2 and max(abs(x) for x in shares) < 0.5 * CountRule().share

@@ -37,8 +37,9 @@ def reconstruct(
         = None,
     force: Annotated[bool, typer.Option(help="redo every step even when up to date")] = False,
 ) -> None:
-    """Resample lumitexels, fit Lafortune BRDFs, cluster them into 2M-1 materials, project
-    every lumitexel onto its cluster's basis and refine the bases (PFA)."""
+    """Resample lumitexels, fit Lafortune BRDFs, cluster them into 2M-1 clusters for M
+    materials (M from the data unless given), project every lumitexel onto its cluster's
+    basis and refine the bases (PFA)."""
     from reconstruct.config import ReconstructConfig
     from reconstruct.reconstruction import run
 
