@@ -14,13 +14,18 @@ CONFIGS = ROOT / "configs"
 
 
 def contention() -> float:
-    """How many times longer than on an idle machine a CPU-bound test takes now: the runnable
-    processes per core (one-minute load average over the cores), at least 1."""
+    """How many times longer than on an idle machine a CPU-bound test takes now: runnable
+    processes per core, the larger of the one-minute load average and the count running at
+    this moment (the average lags a minute behind a load that has just begun), at least 1."""
     try:
         load = os.getloadavg()[0]
     except OSError:  # no load average on this platform
         return 1.0
-    return max(1.0, load / (os.cpu_count() or 1))
+    try:
+        running = float(Path("/proc/loadavg").read_text().split()[3].split("/")[0])
+    except (OSError, IndexError, ValueError):
+        running = 0.0
+    return max(1.0, max(load, running) / (os.cpu_count() or 1))
 
 
 @pytest.hookimpl(hookwrapper=True, tryfirst=True)

@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
 
-from tests.conftest import ROOT
+from tests.conftest import ROOT, contention
 
 pytest_plugins = ["pytester"]
 
 INNER = """
-import os
-os.getloadavg = lambda: ({load} * (os.cpu_count() or 1),) * 3
+import tests.conftest
+tests.conftest.contention = lambda: {load}
 from tests.conftest import pytest_runtest_protocol  # noqa: F401
 """
 SLOW = """
@@ -23,7 +25,16 @@ def test_two_seconds_of_work():
 """
 
 
-@pytest.mark.parametrize(("load", "passes"), [(0.5, False), (4.0, True)])
+def test_contention_is_the_load_per_core_and_never_below_one(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    cores = os.cpu_count() or 1
+    monkeypatch.setattr(os, "getloadavg", lambda: (8.0 * cores,) * 3)
+    assert contention() >= 8.0  # the processes running right now can only add to it
+    monkeypatch.setattr(os, "getloadavg", lambda: (0.0,) * 3)
+    assert contention() >= 1.0
+
+
+@pytest.mark.parametrize(("load", "passes"), [(1.0, False), (4.0, True)])
 def test_a_one_second_budget_stretches_with_contention(pytester: pytest.Pytester,
                                                        monkeypatch: pytest.MonkeyPatch,
                                                        load: float, passes: bool) -> None:
