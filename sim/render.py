@@ -21,6 +21,7 @@ from reconstruct.rasterize import Rasterizer
 from reconstruct.raycast import intersect
 from reconstruct.shading import LightGeometry
 from reconstruct.shadow import ShadowMap
+from sim.optics import add_point, blur
 from sim.scene import Scene, Surface
 
 CACHED_VIEWS = 2
@@ -254,7 +255,8 @@ class SceneRenderer:
         (cached with the view: radiance is linear in the LEDs' intensities)."""
         view = self.view(angle_deg, board_pose)
         if led not in view.unit_images:
-            image = self._pixels(view, self.sample_radiance(angle_deg, led, board_pose))
+            image = blur(self._pixels(view, self.sample_radiance(angle_deg, led, board_pose)),
+                         self.scene.psf_sigma_px)
             self._add_highlights(image, view, led)
             view.unit_images[led] = image.astype(np.float32)
         return view.unit_images[led]
@@ -272,12 +274,15 @@ class SceneRenderer:
         ambient = self.scene.config.render.ambient
         if ambient > 0:
             view = self.view(angle_deg, board_pose)
-            image += ambient * self._pixels(view, self._albedo(view))
+            image += ambient * blur(self._pixels(view, self._albedo(view)),
+                                    self.scene.psf_sigma_px)
         return image
 
     def _add_highlights(self, image: np.ndarray, view: View, led: int) -> None:
-        """Add each chrome sphere's mirror image of LED ``led`` at 1 W/sr (energy-conserving
-        splat of the emitter sphere's reflection, whose image is below a pixel)."""
+        """Add each chrome sphere's mirror image of LED ``led`` at 1 W/sr: the emitter
+        sphere's reflection, a fraction of a pixel across, through the lens's PSF (its
+        Gaussian widened by the reflection's own extent) and each pixel's area
+        (:mod:`sim.optics`)."""
         scene = self.scene
         if len(scene.sphere_radii) == 0:
             return
@@ -303,7 +308,10 @@ class SceneRenderer:
                 continue
             reflectance = scene.config.spheres[k].reflectance
             energy = reflectance * radiance_e * area_px[k] * vis[k]
-            splat(image, uv[0][k], energy * np.ones(3))
+            # A uniform disc of area A has a standard deviation of sqrt(A / pi) / 2 per axis.
+            extent = np.sqrt(area_px[k] / np.pi) / 2.0
+            sigma = np.sqrt(self.scene.psf_sigma_px**2 + extent**2)
+            add_point(image, uv[0][k], energy * np.ones(3), sigma)
 
     def _sees(self, view: View, point: np.ndarray, label: int) -> bool:
         """Whether the camera sees ``point`` on surface ``label``: the nearest surface in the
@@ -336,15 +344,3 @@ def specular_points(
         h += (eye - p) / np.linalg.norm(eye - p, axis=1, keepdims=True)
         n = h / np.linalg.norm(h, axis=1, keepdims=True)
     return centres + radii[:, None] * n, n
-
-
-def splat(image: np.ndarray, uv: np.ndarray, energy: np.ndarray) -> None:
-    """Add ``energy`` (3,) (radiance x pixel area) at sub-pixel ``uv`` bilinearly."""
-    h, w = image.shape[:2]
-    u0, v0 = int(np.floor(uv[0])), int(np.floor(uv[1]))
-    fu, fv = uv[0] - u0, uv[1] - v0
-    for du, dv, wgt in ((0, 0, (1 - fu) * (1 - fv)), (1, 0, fu * (1 - fv)),
-                        (0, 1, (1 - fu) * fv), (1, 1, fu * fv)):
-        x, y = u0 + du, v0 + dv
-        if 0 <= x < w and 0 <= y < h:
-            image[y, x] += wgt * energy

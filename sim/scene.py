@@ -90,6 +90,17 @@ class Scene:
         """Camera centre (3,) in the world frame, metres."""
         return -self.cam_from_world[:3, :3].T @ self.cam_from_world[:3, 3]
 
+    @property
+    def psf_sigma_px(self) -> np.ndarray:
+        """Standard deviation (3,) px of the lens's PSF per channel (zeros with render.psf
+        off)."""
+        from sim.optics import diffraction_sigma_px
+
+        cam = self.config.camera
+        if not self.config.render.psf:
+            return np.zeros(3)
+        return diffraction_sigma_px(cam.f_number, cam.pixel_pitch_um, cam.wavelengths_nm)
+
     def led_intensity(self, current_a: float) -> float:
         """Radiant intensity in W/sr of an LED driven at ``current_a`` (linear in current)."""
         leds = self.config.leds

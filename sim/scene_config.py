@@ -35,6 +35,13 @@ class SceneCamera(StrictModel):
         [0.0, 0.0, 0.0], description="shift of the camera (orientation kept) in the world, m: "
         "a camera knocked between two sessions"
     )
+    f_number: float = Field(8.0, ge=0.7, le=64, description="the lens's working f-number")
+    pixel_pitch_um: float = Field(
+        4.3, gt=0.5, le=50, description="photosite pitch, um (4.3: a 20-MP APS-C body, 23.5 mm "
+        "over 5472 px)")
+    wavelengths_nm: list[Annotated[float, Field(gt=200, le=2000)]] = Field(
+        [600.0, 530.0, 460.0], min_length=3, max_length=3,
+        description="effective wavelength of the R, G and B channels for diffraction, nm")
 
 
 class PlatePattern(StrictModel):
@@ -206,6 +213,9 @@ class Render(StrictModel):
     """Rendering quality settings."""
 
     supersample: int = Field(2, ge=1, le=8, description="samples per pixel along each axis")
+    psf: bool = Field(
+        True, description="form images through the lens's diffraction PSF (camera.f_number, "
+        "pixel_pitch_um, wavelengths_nm); false: pixel-area integration only")
     shadow_map_px: int = Field(1024, ge=64, le=8192, description="shadow depth map size, px")
     shadow_bias_m: float = Field(0.0015, ge=0, le=0.05, description="depth bias of shadows, m")
     ambient: float = Field(

@@ -29,7 +29,9 @@ def scene(**overrides) -> Scene:
         "name": "test",
         "camera": {"width": 320, "height": 240, "fx": 550.0, "fy": 550.0},
         "object": {"materials": [LAMBERT]},
-        "render": {"supersample": 2},
+        # Shading against closed forms, pixel by pixel: the lens's PSF (tests/test_sim_optics.py)
+        # would mix neighbouring pixels into each.
+        "render": {"supersample": 2, "psf": False},
     }
     for key, value in overrides.items():
         if isinstance(value, dict) and isinstance(data.get(key), dict):

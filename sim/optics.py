@@ -1,0 +1,92 @@
+"""The lens and the pixel: how a camera turns the scene's radiance into pixel values.
+
+A pixel integrates the image over its own area (1 x 1 px, centred on integer coordinates as
+in OpenCV), and the image it integrates is the scene blurred by the lens's point-spread
+function. Diffraction at f-number N gives an Airy pattern; its core is closest to a Gaussian of
+standard deviation ``0.42 lambda N`` (Zhang, Zerubia and Olivo-Marin, "Gaussian approximations
+of fluorescence microscope point-spread function models", Appl. Opt. 2007), which is the PSF
+here, in pixels ``0.42 lambda N / pitch``, one per colour channel at its effective wavelength.
+
+Surfaces reach the image already integrated over each pixel's area (the renderer's
+supersamples), so they are convolved with the PSF taken between pixel centres as linear
+interpolation does (:func:`psf_kernel`). A point
+source (an LED's mirror image on a chrome sphere, a fraction of a pixel across) lands exactly:
+each pixel gets the PSF's energy over that pixel's square, ``Phi`` differences of the Gaussian
+along x and y, normalised so the point's energy is kept. Without a PSF a point's energy goes
+to the one pixel whose square holds it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage, special
+
+AIRY_GAUSSIAN = 0.42  # sigma of the Gaussian nearest the Airy core, in units of lambda N
+
+
+def diffraction_sigma_px(f_number: float, pixel_pitch_um: float,
+                         wavelength_nm: np.ndarray) -> np.ndarray:
+    """Standard deviation (px) of the diffraction PSF per channel (``wavelength_nm`` (3,))."""
+    return AIRY_GAUSSIAN * np.asarray(wavelength_nm, dtype=np.float64) * 1e-3 * f_number \
+        / pixel_pitch_um
+
+
+def pixel_weights(position: float, sigma: float) -> tuple[int, np.ndarray]:
+    """The share of a point's energy at ``position`` (px, along one axis) that falls on each
+    pixel's extent through a Gaussian PSF of ``sigma`` px: the first pixel's index and the
+    weights (k,), summing to 1. ``sigma`` 0: all of it on the pixel holding the point."""
+    centre = int(np.floor(position + 0.5))
+    if sigma <= 0:
+        return centre, np.ones(1)
+    reach = int(np.ceil(6.0 * sigma)) + 1
+    edges = np.arange(centre - reach, centre + reach + 2) - 0.5
+    cdf = special.ndtr((edges - position) / sigma)
+    weights = np.diff(cdf)
+    return centre - reach, weights / weights.sum()
+
+
+def add_point(image: np.ndarray, uv: np.ndarray, energy: np.ndarray,
+              sigma: np.ndarray) -> None:
+    """Add a point source of ``energy`` (3,) (radiance x pixel area) at sub-pixel ``uv`` (2,)
+    to ``image`` (height, width, 3) in place, through PSFs of ``sigma`` (3,) px per channel;
+    what falls outside the image is lost, as on a sensor."""
+    h, w = image.shape[:2]
+    for c in range(3):
+        x0, wx = pixel_weights(float(uv[0]), float(sigma[c]))
+        y0, wy = pixel_weights(float(uv[1]), float(sigma[c]))
+        xs, ys = slice(max(x0, 0), min(x0 + len(wx), w)), slice(max(y0, 0), min(y0 + len(wy), h))
+        if xs.start >= xs.stop or ys.start >= ys.stop:
+            continue
+        patch = np.outer(wy[ys.start - y0: ys.stop - y0], wx[xs.start - x0: xs.stop - x0])
+        image[ys, xs, c] += energy[c] * patch
+
+
+def psf_kernel(sigma: float) -> np.ndarray:
+    """The 1-D kernel (2 r + 1,) that takes pixel-integrated samples through a Gaussian PSF
+    of ``sigma`` px: the Gaussian convolved with the triangle of linear interpolation between
+    the samples (the image between pixel centres as a pixel-integrated image is, exactly so
+    across a sharp edge), at whole-pixel offsets, normalised."""
+    reach = int(np.ceil(4.0 * sigma)) + 1
+    t = np.linspace(-1.0, 1.0, 129)  # the triangle's support, trapezoid rule
+    tri = 1.0 - np.abs(t)
+    offsets = np.arange(-reach, reach + 1)
+    g = np.exp(-0.5 * ((offsets[:, None] - t[None, :]) / sigma) ** 2)
+    k = np.trapezoid(g * tri, t, axis=1)
+    return k / k.sum()
+
+
+def blur(image: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+    """``image`` (height, width, 3) of pixel-integrated radiance through PSFs of ``sigma``
+    (3,) px per channel (:func:`psf_kernel` along rows and columns; energy kept, the border
+    repeats its edge pixels)."""
+    out = np.empty_like(image)
+    for c in range(3):
+        s = float(sigma[c])
+        if s <= 0:
+            out[..., c] = image[..., c]
+            continue
+        k = psf_kernel(s)
+        out[..., c] = ndimage.convolve1d(ndimage.convolve1d(image[..., c], k, axis=0,
+                                                            mode="nearest"),
+                                         k, axis=1, mode="nearest")
+    return out
