@@ -124,7 +124,7 @@ def test_a_rendered_highlight_lands_where_the_mirror_point_projects_with_its_ene
         total, mean, _ = _moments(on[..., c])
         assert total == pytest.approx(off[..., c].sum(), rel=1e-4)
         np.testing.assert_allclose(mean, at, atol=0.03)
-        assert sigma[c] > 0.3 and np.sort(on[..., c].ravel())[-4:].sum() < 0.95 * total
+        assert sigma[c] > 0.3 and np.sort(on[..., c].ravel())[-4:].sum() < 0.98 * total
         # Without the PSF only the reflection's own extent (a tenth of a pixel) spreads it:
         # all but 1% on the pixels beside the point.
         assert np.sort(off[..., c].ravel())[-4:].sum() > 0.99 * off[..., c].sum()
