@@ -138,7 +138,7 @@ def main() -> None:
            for led, p in lights.positions_world.items()]
     print(f"lights: {lights_s:.2f} s, {len(obs)} highlights; LED error <= {max(rel) * 100:.2f}% "
           f"of their distance; held-out highlights <= {max(lights.heldout_err_px):.3f} px "
-          "(noise-free radiance, the renderer's point splat: no demosaic)")
+          "(noise-free radiance through the lens's PSF: no demosaic)")
 
 
 if __name__ == "__main__":
