@@ -8,7 +8,9 @@ Times per stage, each against a named baseline in the same run:
   check) against OpenCV's CharucoDetector with default parameters on the same 8-bit image;
 - the turntable bundle adjustment (camera refined jointly with the board views, covariance)
   against independent per-view solvePnP with the camera fixed;
-and the accuracy of the result against the simulator's truth.
+and the accuracy of the result against the simulator's truth; the light calibration twice,
+on highlights through the lens's PSF and on the same highlights with pixel-area integration
+alone (render.psf off).
 
 Run: .venv/bin/python bench/calibration.py
 """
@@ -122,23 +124,36 @@ def main() -> None:
           f"focal {focal:.3f}%, principal point {principal:.2f} px, rotation <= "
           f"{max(rot):.4f} deg, centre <= {max(centre):.3f} mm, axis {axis_err:.4f} deg")
 
-    t0 = time.monotonic()
-    obs = []
-    for angle, led, img in highlight_images:
-        found = find_highlights(img, np.zeros(img.shape[:2]), cfa_2x2=None)
-        k = round(angle / (360.0 / ANGLES))
-        obs += [HighlightObservation(f"a{k}", led, uv) for uv in found.uv]
     poses = dict(zip(sol.views, sol.cam_from_object, strict=True))
     K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
-    lights = calibrate_lights(obs, poses, sol.cam_from_axis, K, sol.intrinsics[4:],
-                              rig.targets.spheres.radius_m, rig.targets.spheres.count,
-                              {f"a{ANGLES - 3}"})
-    lights_s = time.monotonic() - t0
-    rel = [np.linalg.norm(p - scene.led_positions[led]) / np.linalg.norm(scene.led_positions[led])
-           for led, p in lights.positions_world.items()]
-    print(f"lights: {lights_s:.2f} s, {len(obs)} highlights; LED error <= {max(rel) * 100:.2f}% "
-          f"of their distance; held-out highlights <= {max(lights.heldout_err_px):.3f} px "
-          "(noise-free radiance through the lens's PSF: no demosaic)")
+
+    def lights_from(images: list[tuple[float, int, np.ndarray]], what: str) -> None:
+        t0 = time.monotonic()
+        obs = []
+        for angle, led, img in images:
+            found = find_highlights(img, np.zeros(img.shape[:2]), cfa_2x2=None)
+            k = round(angle / (360.0 / ANGLES))
+            obs += [HighlightObservation(f"a{k}", led, uv) for uv in found.uv]
+        lights = calibrate_lights(obs, poses, sol.cam_from_axis, K, sol.intrinsics[4:],
+                                  rig.targets.spheres.radius_m, rig.targets.spheres.count,
+                                  {f"a{ANGLES - 3}"})
+        lights_s = time.monotonic() - t0
+        rel = [np.linalg.norm(p - scene.led_positions[led])
+               / np.linalg.norm(scene.led_positions[led])
+               for led, p in lights.positions_world.items()]
+        print(f"lights, {what}: {lights_s:.2f} s, {len(obs)} highlights; LED error <= "
+              f"{max(rel) * 100:.2f}% of their distance; held-out highlights <= "
+              f"{max(lights.heldout_err_px):.3f} px (noise-free radiance: no demosaic)")
+
+    lights_from(highlight_images, "through the lens's PSF")
+    # The same highlights with pixel-area integration alone (render.psf off): a point the
+    # size of a fifth of a pixel falls into one pixel, and its centroid says little more.
+    flat = build_scene(cfg.model_copy(update={"render": cfg.render.model_copy(
+        update={"psf": False})}))
+    with SceneRenderer(flat) as renderer:
+        bare = [(angle, led, renderer.unit_image(angle, led))
+                for angle, led, _ in highlight_images]
+    lights_from(bare, "pixel area only (no PSF)")
 
 
 if __name__ == "__main__":
