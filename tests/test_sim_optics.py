@@ -106,10 +106,10 @@ def test_a_rendered_highlight_lands_where_the_mirror_point_projects_with_its_ene
     from tests.conftest import CONFIGS
 
     config = load_config(CONFIGS / "scene" / "default.toml", SceneConfig)
-    windows = {}
+    windows, scenes = {}, {}
     for psf in (True, False):
-        sc = build_scene(config.model_copy(update={"render": config.render.model_copy(
-            update={"psf": psf})}))
+        scenes[psf] = sc = build_scene(config.model_copy(update={
+            "render": config.render.model_copy(update={"psf": psf})}))
         with SceneRenderer(sc) as renderer:
             image = renderer.unit_image(30.0, 7)
             view = renderer.view(30.0)
@@ -119,7 +119,8 @@ def test_a_rendered_highlight_lands_where_the_mirror_point_projects_with_its_ene
         u, v = np.floor(uv + 0.5).astype(int)
         windows[psf] = image[v - 6:v + 7, u - 6:u + 7].astype(np.float64), uv - [u - 6, v - 6]
     (on, at), (off, _) = windows[True], windows[False]
-    sigma = build_scene(config).psf_sigma_px
+    sigma = scenes[True].psf_sigma_px
+    assert not scenes[False].psf_sigma_px.any()
     for c in range(3):
         total, mean, _ = _moments(on[..., c])
         assert total == pytest.approx(off[..., c].sum(), rel=1e-4)
