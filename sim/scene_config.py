@@ -214,9 +214,8 @@ class Render(StrictModel):
 
     supersample: int = Field(2, ge=1, le=8, description="samples per pixel along each axis")
     psf: bool = Field(
-        False, description="form images through the lens's diffraction PSF (camera.f_number, "
-        "pixel_pitch_um, wavelengths_nm); false: pixel-area integration only (the default "
-        "until every stage holds on blurred images: docs/decisions/0021-lens-psf.md)")
+        True, description="form images through the lens's diffraction PSF (camera.f_number, "
+        "pixel_pitch_um, wavelengths_nm); false: pixel-area integration only")
     shadow_map_px: int = Field(1024, ge=64, le=8192, description="shadow depth map size, px")
     shadow_bias_m: float = Field(0.0015, ge=0, le=0.05, description="depth bias of shadows, m")
     ambient: float = Field(
