@@ -6,8 +6,11 @@ The plate's white print is a Lambertian reflector of known albedo rho (``targets
 paper_albedo``), so on it ``k = value * d^2 / (rho / pi * cos(theta_i))``. Its pixels are found
 by intersecting every (second) pixel's ray with the plate plane under the calibrated pose and
 keeping those on the white margins of the marker squares, away from every edge by half a
-millimetre and from the plate's rim; pixels that in fact see the object, a sphere or a shadow
-are outliers of the per-LED ratio and are dropped by an iterated 10% window about the median.
+millimetre or three pixels' footprint on the plate, whichever is more (the lens's blur and the
+demosaic draw the black print into the pixels beside it: 0.5 mm alone put the scale 2.1% low
+through the simulated lens at 1280x960), and from the plate's rim; pixels that in fact see
+the object, a sphere or a shadow are outliers of the per-LED ratio and are dropped by an
+iterated 10% window about the median.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from calibration.projection import rays
 from calibration.targets import Target
 
 EDGE_M = 0.0005
+EDGE_PX = 3.0
 RIM_M = 0.004
 STRIDE = 2
 WINDOW = 0.1
@@ -36,8 +40,10 @@ class Scale:
     candidates: int
 
 
-def white_print(plate: Target, xy: np.ndarray, radius_m: float) -> np.ndarray:
-    """Whether object-frame plate points (N, 2) lie on white print away from every edge."""
+def white_print(plate: Target, xy: np.ndarray, radius_m: float,
+                margin_m: np.ndarray | float = EDGE_M) -> np.ndarray:
+    """Whether object-frame plate points (N, 2) lie on white print at least ``margin_m`` (m;
+    (N,) or one for all) from every edge of the print."""
     cfg = plate.config
     s, m = cfg.square_m, cfg.marker_m
     b = np.c_[xy[:, 0] + cfg.squares_x * s / 2, cfg.squares_y * s / 2 - xy[:, 1]]
@@ -51,9 +57,10 @@ def white_print(plate: Target, xy: np.ndarray, radius_m: float) -> np.ndarray:
     inside = (sq >= 0).all(axis=1) & (sq[:, 0] < cfg.squares_x) & (sq[:, 1] < cfg.squares_y)
     on_white = np.zeros(len(xy), bool)
     on_white[inside] = white[sq[inside, 1], sq[inside, 0]]
-    lo, hi = (s - m) / 2 - EDGE_M, (s + m) / 2 + EDGE_M
+    e = np.broadcast_to(np.asarray(margin_m, dtype=np.float64), (len(xy),))[:, None]
+    lo, hi = (s - m) / 2 - e, (s + m) / 2 + e
     off_marker = ((u < lo) | (u > hi)).any(axis=1)
-    off_edge = ((u > EDGE_M) & (u < s - EDGE_M)).all(axis=1)
+    off_edge = ((u > e) & (u < s - e)).all(axis=1)
     on_plate = np.hypot(xy[:, 0], xy[:, 1]) < radius_m - RIM_M
     return on_white & off_marker & off_edge & on_plate
 
@@ -69,7 +76,13 @@ def plate_samples(cam_from_object: np.ndarray, K: np.ndarray, dist: np.ndarray,
         t = -origin[2] / directions[:, 2]
     hit = t > 0
     points = origin + t[:, None] * directions
-    keep = hit & white_print(plate, points[:, :2], radius_m)
+    grid = points.reshape(*uu.shape, 3)
+    with np.errstate(invalid="ignore"):
+        along_u = np.linalg.norm(np.gradient(grid, axis=1), axis=2)
+        along_v = np.linalg.norm(np.gradient(grid, axis=0), axis=2)
+    footprint = np.nan_to_num(np.maximum(along_u, along_v).ravel() / STRIDE, nan=np.inf)
+    margin = np.maximum(EDGE_M, EDGE_PX * footprint)
+    keep = hit & white_print(plate, points[:, :2], radius_m, margin)
     return uv[keep].astype(np.int64), points[keep]
 
 
