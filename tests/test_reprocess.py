@@ -17,6 +17,7 @@ import pytest
 from reconstruct.chunk_map import InProcess
 from reconstruct.config import ReconstructConfig
 from rig.cli.main import main
+from rig.cli.reprocess_cmd import local_cluster
 from rig.exr import read_exr
 from tests.rigs import calibration_session
 
@@ -69,8 +70,7 @@ def reference(raw_capture: Path) -> Path:
 
 @pytest.fixture(scope="module")
 def cluster():
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=":0") as cluster:
+    with local_cluster(2, dashboard_address=":0") as cluster:
         yield cluster
 
 

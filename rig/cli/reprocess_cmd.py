@@ -92,9 +92,29 @@ def cluster_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
     environ.update({k: share for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS",
                                        "OPENBLAS_NUM_THREADS")})
     with dask.config.set({"distributed.nanny.pre-spawn-environ": environ}), \
-            distributed.LocalCluster(n_workers=n, threads_per_worker=1,
-                                     processes=True) as cluster, distributed.Client(cluster) as c:
+            local_cluster(n) as cluster, distributed.Client(cluster) as c:
         yield c
+
+
+@contextlib.contextmanager
+def local_cluster(workers: int, **options: Any) -> Iterator[Any]:
+    """A Dask LocalCluster of ``workers`` processes with one thread each (``options`` passed
+    on), closed on exit. Dask gives each worker 5 s to stop; on a machine busy with other work
+    that can pass while the results are all in, and the close's TimeoutError would turn a
+    finished run into a traceback: the workers are then left to end with this process."""
+    import distributed
+
+    cluster = distributed.LocalCluster(n_workers=workers, threads_per_worker=1,
+                                       processes=True, **options)
+    try:
+        yield cluster
+    finally:
+        try:
+            cluster.close()
+        except TimeoutError:
+            logging.getLogger("lumirig.reprocess").warning(
+                "reprocess: the local Dask workers were slow to stop (a busy machine); they "
+                "end with this command")
 
 
 def run_jobs(client: Any, todo: list[Job], console: Console) -> dict[str, dict[str, Any]]:
