@@ -11,6 +11,7 @@ from calibration.result import write
 from rig.cli.main import main
 from sim.procedural_mesh import procedural_object
 from sim.truth_calibration import truth_calibration
+from tests.conftest import CONFIGS
 from tests.rigs import plan_file, sim_rig_file
 
 THREE_MATERIALS = """\
@@ -101,34 +102,17 @@ def three_ggx_materials() -> str:
     return with_materials(GGX_MATERIALS)
 
 
-# configs/scene/default.toml's two materials
-TWO_LAFORTUNE = """
-[[object.materials]]
-family = "lafortune"
-diffuse = [0.55, 0.25, 0.12]
-variation = 0.1
-lobes = [{ cxy = [-0.9, -0.9, -0.9], cz = [0.9, 0.9, 0.9], n = 25.0 }]
+def materials_of(scene_file: Path) -> str:
+    """The ``[[object.materials]]`` tables of a scene config, as TOML text."""
+    lines = scene_file.read_text().splitlines()
+    start = lines.index("[[object.materials]]")
+    end = next((i for i in range(start, len(lines)) if lines[i].startswith("[")
+                and lines[i] != "[[object.materials]]"), len(lines))
+    return "\n".join(lines[start:end]) + "\n"
 
-[[object.materials]]
-family = "lafortune"
-diffuse = [0.1, 0.3, 0.55]
-variation = 0.1
-lobes = [{ cxy = [-1.0, -1.0, -1.0], cz = [1.0, 1.0, 1.0], n = 60.0 }]
-"""
-# configs/scene/mismatch.toml's two GGX materials
-TWO_GGX = """
-[[object.materials]]
-family = "ggx"
-diffuse = [0.5, 0.3, 0.2]
-specular = [0.05, 0.05, 0.05]
-roughness = 0.25
 
-[[object.materials]]
-family = "ggx"
-diffuse = [0.15, 0.2, 0.45]
-specular = [0.04, 0.04, 0.04]
-roughness = 0.12
-"""
+TWO_LAFORTUNE = materials_of(CONFIGS / "scene" / "default.toml")
+TWO_GGX = materials_of(CONFIGS / "scene" / "mismatch.toml")
 
 
 def with_materials(text: str) -> str:
