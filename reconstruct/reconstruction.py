@@ -421,13 +421,18 @@ def _metric(config: ReconstructConfig) -> ErrorMetric:
     return ErrorMetric(config.fitting.intensity_weight, config.fitting.sigma_floor_rel)
 
 
+def given_materials(config: ReconstructConfig) -> int | None:
+    """The material count the config gives, None for "auto" (from the data)."""
+    materials = config.clustering.materials
+    return None if materials == "auto" else int(materials)
+
+
 def clustering_settings(config: ReconstructConfig) -> tuple[ClusterSettings, CountRule]:
     """The clustering's settings and the rule that judges its splits, from ``config``."""
     from reconstruct.material_count import CountRule
 
     cc = config.clustering
-    given = None if cc.materials == "auto" else cc.materials
-    settings = ClusterSettings(clusters=2 * (given or 1) - 1,
+    settings = ClusterSettings(clusters=2 * (given_materials(config) or 1) - 1,
                                lobes=config.fitting.lobes, tau=cc.split_tau,
                                max_rounds=cc.max_split_iterations,
                                settled=cc.settled_fraction,
@@ -451,11 +456,12 @@ def _cluster(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
                            "(lumitexels.min_samples): capture more angles or LEDs, or lower it")
     from reconstruct.material_count import count_and_cluster
 
-    given = None if config.clustering.materials == "auto" else config.clustering.materials
     settings, rule = clustering_settings(config)
+    given = given_materials(config)
     state, count = count_and_cluster(lumitexels, subset, metric, settings, given, rule,
                                      progress)
-    if (remark := count.remark()) is not None:
+    remark = count.remark()
+    if remark is not None:
         log.warning("reconstruct: %s", remark)
     fits = refit_on_sample(state.fits, lumitexels, metric, settings, rng,
                            config.clustering.refit_lumitexels)
@@ -472,7 +478,7 @@ def _cluster(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
         "R": float(counts.mean()) if len(counts) else 0.0,
         "C": len(params),
         "M": count.chosen, "materials_found": count.found,
-        "materials_given": given, "materials_remark": count.remark(),
+        "materials_given": given, "materials_remark": remark,
         "material_count": count.to_json(),
         "one_rms": one_rms[0], "one_rms_rel": one_rms[1],
         "c_rms": c_rms[0], "c_rms_rel": c_rms[1],
