@@ -124,7 +124,10 @@ def test_a_rendered_highlight_lands_where_the_mirror_point_projects_with_its_ene
     for c in range(3):
         total, mean, _ = _moments(on[..., c])
         assert total == pytest.approx(off[..., c].sum(), rel=1e-4)
-        np.testing.assert_allclose(mean, at, atol=0.03)
+        # Within the sampling ripple of the lens's PSF alone (the reflection's own extent
+        # only widens the spot and shrinks the ripple).
+        ripple = np.exp(-2 * np.pi**2 * sigma[c] ** 2) / np.pi
+        np.testing.assert_allclose(mean, at, atol=1.05 * ripple + 1e-3)
         assert sigma[c] > 0.3 and np.sort(on[..., c].ravel())[-4:].sum() < 0.98 * total
         # Without the PSF only the reflection's own extent (a tenth of a pixel) spreads it:
         # all but 1% on the pixels beside the point.
