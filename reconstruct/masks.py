@@ -9,8 +9,11 @@ largest connected region, holes filled, is the object.
 
 Along the border, where a pixel holds both, the mask takes the pixels the object covers by
 at least half: the object's share of a mixed pixel is the projection of its change
-(``O - E``) onto the change of the object pixels beside it (``R - E``), read under the LED
-that gives the border the most contrast with an unshadowed plate next to it.
+(``O - E``) onto the change of the object pixels beside it (``R - E``), over every LED and
+channel. The lens blurs the object's edge over the plate beside it, so the changed region
+reaches past the edge and the object pixels just inside it are mixed too; the share is
+therefore estimated twice: about the changed region, then about the first estimate's
+half-covered line, whose inner pixels are the object's alone.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ CHANGED_SIGMA = 5.0  # a change above this many standard deviations is real
 LIT_SIGMA = 20.0  # the plate is seen lit where its empty image is this far above noise
 RELATIVE_NOISE = 0.02  # unmodelled change between two takes (shutter, LED, interreflection)
 BAND_PX = 2  # the border band in which coverage is estimated
+PASSES = 2  # border estimates: about the changed region, then about the first's mask
 WINDOW_PX = 7  # where a border pixel's object and plate references are taken
 
 
@@ -93,18 +97,18 @@ def view_mask(pairs: list[tuple[int, Path, Path]]) -> ViewMask:
         emp.append(e.astype(np.float32))
         variances.append(np.nan_to_num(var, nan=np.inf, posinf=np.inf).astype(np.float32))
         unchanged_lit.append(quiet)
-    candidate = _largest_region(changed_any & ~(background & ~brighter))
-    coverage = np.zeros(candidate.shape, np.float32)
-    rows, cols = np.nonzero(candidate)
+    mask = _largest_region(changed_any & ~(background & ~brighter))
+    coverage = mask.astype(np.float32)
+    rows, cols = np.nonzero(mask)
     if len(rows):
-        m = BAND_PX + WINDOW_PX
+        m = BAND_PX + WINDOW_PX + 2
         box = (slice(max(rows.min() - m, 0), rows.max() + m + 1),
                slice(max(cols.min() - m, 0), cols.max() + m + 1))
-        coverage[box] = _border_coverage(candidate[box], np.stack([o[box] for o in obs]),
-                                         np.stack([e[box] for e in emp]),
-                                         np.stack([v[box] for v in variances]),
-                                         np.stack([u[box] for u in unchanged_lit]))
-    mask = _largest_region(coverage >= 0.5)
+        stacks = [np.stack([a[box] for a in arrays])
+                  for arrays in (obs, emp, variances, unchanged_lit)]
+        for _ in range(PASSES):
+            coverage[box] = _border_coverage(mask[box], *stacks)
+            mask = _largest_region(coverage >= 0.5)
     return ViewMask(mask, coverage, [p[0] for p in pairs], float(mask.mean()))
 
 
