@@ -94,7 +94,7 @@ def object_views(capture_dir: Path, cal: dict[str, Any]) -> tuple[list[Silhouett
         if name not in poses:
             continue
         vm = view_mask(pairs)
-        views.append(SilhouetteView(name, poses[name], MaskField.of(vm.mask)))
+        views.append(SilhouetteView(name, poses[name], MaskField.of(vm.mask, vm.coverage_sigma)))
         masks.append(vm)
     if len(views) < MIN_VIEWS:
         raise LumirigError(f"{capture_dir}: {len(views)} object views have a mask and a pose; "

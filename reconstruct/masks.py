@@ -32,17 +32,20 @@ LIT_SIGMA = 20.0  # the plate is seen lit where its empty image is this far abov
 RELATIVE_NOISE = 0.02  # unmodelled change between two takes (shutter, LED, interreflection)
 BAND_PX = 2  # the border band in which coverage is estimated
 PASSES = 2  # border estimates: about the changed region, then about the first's mask
+RIDGE = 0.05  # pulls the plane's slope towards none where few pixels hold it
 WINDOW_PX = 7  # where a border pixel's object and plate references are taken
 
 
 @dataclass(frozen=True)
 class ViewMask:
     """The object's mask of one object view: ``mask`` (H, W) bool, ``coverage`` (H, W) float32
-    in [0, 1] (the object's estimated share of each border pixel; 0 or 1 elsewhere), the
-    lights compared and the fraction of the frame that is object."""
+    in [0, 1] (the object's estimated share of each border pixel; 0 or 1 elsewhere) and its
+    standard deviation ``coverage_sigma`` (H, W) float32 (0 off the border), the lights
+    compared and the fraction of the frame that is object."""
 
     mask: np.ndarray
     coverage: np.ndarray
+    coverage_sigma: np.ndarray
     lights: list[int]
     area_frac: float
 
@@ -99,6 +102,7 @@ def view_mask(pairs: list[tuple[int, Path, Path]]) -> ViewMask:
         unchanged_lit.append(quiet)
     mask = _largest_region(changed_any & ~(background & ~brighter))
     coverage = mask.astype(np.float32)
+    sigma = np.zeros(mask.shape, np.float32)
     rows, cols = np.nonzero(mask)
     if len(rows):
         m = BAND_PX + WINDOW_PX + 2
@@ -107,9 +111,9 @@ def view_mask(pairs: list[tuple[int, Path, Path]]) -> ViewMask:
         stacks = [np.stack([a[box] for a in arrays])
                   for arrays in (obs, emp, variances, unchanged_lit)]
         for _ in range(PASSES):
-            coverage[box] = _border_coverage(mask[box], *stacks)
+            coverage[box], sigma[box] = _border_coverage(mask[box], *stacks)
             mask = _largest_region(coverage >= 0.5)
-    return ViewMask(mask, coverage, [p[0] for p in pairs], float(mask.mean()))
+    return ViewMask(mask, coverage, sigma, [p[0] for p in pairs], float(mask.mean()))
 
 
 def _largest_region(mask: np.ndarray) -> np.ndarray:
@@ -128,14 +132,19 @@ def _border_coverage(mask: np.ndarray, obj: np.ndarray, emp: np.ndarray, var: np
     images, ``var`` (L, H, W) their difference's noise variance, ``unchanged_lit`` (L, H, W)
     where each light shows the plate lit and unchanged.
 
-    A border pixel is ``O = a X + (1 - a) B``: ``X`` the object's radiance, taken as the mean
-    ``R`` of the object pixels beside it, ``B`` the background, taken as the empty image
-    ``E``. So ``O - E = a (R - E)`` plus errors, and ``a`` is their least-squares solution
-    over every light and channel, each weighted by its variance: the pixel noise; ``X``'s
-    spread about ``R`` (the object pixels' variance in the window, times a^2 ~ 1/4); and where
-    the plate behind is not seen lit and unchanged, a shadow of the object that may darken
-    ``B`` anywhere from ``E`` to 0, ``(E / 2)^2``. A light that leaves the border dark adds
-    nothing; the dark sky above a plate is known background under every light."""
+    A border pixel is ``O = a X + (1 - a) B``: ``X`` the object's radiance, taken as ``R``
+    from the object pixels beside it (:func:`_object_reference`), ``B`` the background,
+    taken as the empty image ``E``. So ``O - E = a (R - E)`` plus errors, and ``a`` is their
+    least-squares solution over every light and channel, each weighted by its variance: the
+    pixel noise; ``X``'s spread about ``R`` (times a^2 ~ 1/4); and where the plate behind is
+    not seen lit and unchanged, a shadow of the object that may darken ``B`` anywhere from
+    ``E`` to 0, ``(E / 2)^2``. A light that leaves the border dark adds nothing; the dark sky
+    above a plate is known background under every light.
+
+    Returns the coverage and its standard deviation (H, W) float32 (0 off the band, at most
+    1): the noise's, and a shadow's, which darkens every channel and every light that leaves
+    the plate unconfirmed alike, so its error does not average out (where the object stands
+    on the plate, its foot, every LED shadows the plate behind the border)."""
     inner = ndimage.binary_erosion(mask, iterations=BAND_PX)
     outer = ndimage.binary_dilation(mask, iterations=BAND_PX)
     band = outer & ~inner
@@ -144,20 +153,53 @@ def _border_coverage(mask: np.ndarray, obj: np.ndarray, emp: np.ndarray, var: np
     have = ndimage.uniform_filter(inner.astype(np.float32), w)
     rows, cols = np.nonzero(band & (have > 0.5 / w**2))
     if len(rows) == 0:
-        return coverage
-    inside = inner[None, :, :, None]
-    norm = np.maximum(have, 1e-6)[None, :, :, None]
-    R = ndimage.uniform_filter(obj * inside, (1, w, w, 1)) / norm
-    R2 = ndimage.uniform_filter(obj**2 * inside, (1, w, w, 1)) / norm
+        return coverage, np.zeros(mask.shape, np.float32)
+    R, spread = _object_reference(inner, obj, rows, cols)
     plate = ndimage.uniform_filter((unchanged_lit & ~outer).astype(np.float32), (1, w, w)) / \
         np.maximum(ndimage.uniform_filter((~outer).astype(np.float32), w), 1e-6)[None]
     e = emp[:, rows, cols]
-    r = R[:, rows, cols] - e
+    r = R - e
     d = obj[:, rows, cols] - e
-    spread = np.maximum(R2[:, rows, cols] - R[:, rows, cols] ** 2, 0.0)
-    shadow = np.where(plate[:, rows, cols] > 0.5, 0.0, 1.0)[..., None] * (0.5 * e) ** 2
-    weight = 1.0 / (var[:, rows, cols, None] + 0.25 * spread + shadow)
-    alpha = (weight * d * r).sum(axis=(0, 2)) / np.maximum((weight * r * r).sum(axis=(0, 2)),
-                                                            1e-300)
-    coverage[rows, cols] = np.clip(alpha, 0.0, 1.0)
-    return coverage
+    shade = np.where(plate[:, rows, cols] > 0.5, 0.0, 1.0)[..., None] * 0.5 * e
+    weight = 1.0 / (var[:, rows, cols, None] + 0.25 * spread + shade**2)
+    information = np.maximum((weight * r * r).sum(axis=(0, 2)), 1e-300)
+    coverage[rows, cols] = np.clip((weight * d * r).sum(axis=(0, 2)) / information, 0.0, 1.0)
+    shadow_error = (weight * r * shade).sum(axis=(0, 2)) / information
+    sigma = np.zeros(mask.shape, np.float32)
+    sigma[rows, cols] = np.minimum(np.sqrt(1.0 / information + shadow_error**2), 1.0)
+    return coverage, sigma
+
+
+def _object_reference(inner: np.ndarray, obj: np.ndarray, rows: np.ndarray, cols: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """The object's radiance (L, N, 3) at border pixels ``rows``, ``cols`` (N,), from the
+    object pixels ``inner`` (H, W) bool within ``WINDOW_PX`` of each: a plane in the image
+    fitted to them and carried to the border pixel, since the radiance runs steeply towards
+    a silhouette (grazing normals); and the pixels' variance about that plane (L, N, 3).
+    ``obj`` (L, H, W, 3)."""
+    h, w = inner.shape
+    y, x = np.mgrid[0:h, 0:w].astype(np.float64)
+    x, y = x - cols.mean(), y - rows.mean()  # small moments, no cancellation
+    m = inner.astype(np.float64)
+
+    def window_sum(a: np.ndarray) -> np.ndarray:
+        size = (WINDOW_PX,) * 2 if a.ndim == 2 else (1, WINDOW_PX, WINDOW_PX, 1)
+        total = ndimage.uniform_filter(a, size) * WINDOW_PX**2
+        return total[rows, cols] if a.ndim == 2 else total[:, rows, cols]
+
+    px, py = x[rows, cols], y[rows, cols]
+    n, sx, sy = window_sum(m), window_sum(m * x), window_sum(m * y)
+    sxx, sxy, syy = window_sum(m * x * x), window_sum(m * x * y), window_sum(m * y * y)
+    mx, my = sx - n * px, sy - n * py
+    mxx = sxx - 2 * px * sx + n * px**2 + RIDGE * n
+    myy = syy - 2 * py * sy + n * py**2 + RIDGE * n
+    mxy = sxy - px * sy - py * sx + n * px * py
+    normal = np.stack([np.stack([n, mx, my], -1), np.stack([mx, mxx, mxy], -1),
+                       np.stack([my, mxy, myy], -1)], -2)
+    mm = m[None, :, :, None]
+    v = window_sum(obj * mm)
+    moments = np.stack([v, window_sum(obj * mm * x[None, :, :, None]) - px[None, :, None] * v,
+                        window_sum(obj * mm * y[None, :, :, None]) - py[None, :, None] * v], -1)
+    plane = np.einsum("nij,lncj->lnci", np.linalg.inv(normal), moments)
+    residual = window_sum(obj**2 * mm) - (plane * moments).sum(-1)
+    return plane[..., 0], np.maximum(residual, 0.0) / np.maximum(n - 3, 1.0)[None, :, None]

@@ -36,6 +36,7 @@ ACCEPT_IOU = 0.97  # a refined start whose every view agrees this well ends the 
 ACCEPT_INSIDE = 0.002  # ... and shows the mesh's inside in at most this share of any silhouette
 ROUNDS = 8
 HUBER_PX = 1.5
+BORDER_FLOOR_PX = 0.2  # a mask border's error where the images place it well (0.15-0.25 px)
 COARSE = 4  # the start's scoring runs at a quarter of the resolution
 STRAY_FRACTION = 0.01  # a connected piece with fewer faces than this share of the largest
 ARCS = 12  # stretches of each view's outline whose mask errors are taken as one
@@ -222,7 +223,21 @@ def _round_cost(silhouettes: MeshSilhouettes, views: list[SilhouetteView], camer
         np.zeros(3), pose.t, np.log(pose.s))
     a = np.abs(r0)
     weights = np.where(a <= HUBER_PX, 1.0, np.sqrt(HUBER_PX / np.maximum(a, 1e-12)))
+    weights = weights * _border_weights(y, owner, views, camera, pose)
     return OutlineCost(y, owner, views, camera, weights), normals @ pose.R.T
+
+
+def _border_weights(points: np.ndarray, view_of: np.ndarray, views: list[SilhouetteView],
+                    camera: Camera, pose: Pose) -> np.ndarray:
+    """Per outline point (N,), turned by the pose's rotation (N, 3), the weight its view's
+    mask border deserves where the point falls (:meth:`MaskField.border_weight`): a border
+    the images cannot place, such as the object's foot in its own shadow, counts for less."""
+    weights = np.ones(len(points))
+    for k, view in enumerate(views):
+        sel = view_of == k
+        uv = camera.project(transform(view.cam_from_object, pose.s * points[sel] + pose.t))
+        weights[sel] = view.field.border_weight(uv, BORDER_FLOOR_PX)
+    return weights
 
 
 def refine(silhouettes: MeshSilhouettes, views: list[SilhouetteView], camera: Camera,

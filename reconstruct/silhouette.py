@@ -22,16 +22,33 @@ from reconstruct.rasterize import Part, Rasterizer
 @dataclass(frozen=True)
 class MaskField:
     """A mask's signed distance (H, W) float32 in pixels: negative inside, positive outside,
-    zero on the border between a pixel of each (pixel centres at integers)."""
+    zero on the border between a pixel of each (pixel centres at integers); and how far its
+    border may be off at each pixel, ``border_sigma`` (H, W) float32 px (0 where nothing
+    says it is worse than the pixel grid)."""
 
     sdf: np.ndarray
+    border_sigma: np.ndarray
 
     @classmethod
-    def of(cls, mask: np.ndarray) -> MaskField:
-        """The field of a boolean mask (H, W)."""
+    def of(cls, mask: np.ndarray, coverage_sigma: np.ndarray | None = None) -> MaskField:
+        """The field of a boolean mask (H, W); ``coverage_sigma`` (H, W) the standard
+        deviation of its border pixels' coverage, which moves the border by as many pixels,
+        taken over each pixel's neighbours since a border point lies between pixels."""
         outside = ndimage.distance_transform_edt(~mask)
         inside = ndimage.distance_transform_edt(mask)
-        return cls(np.where(mask, 0.5 - inside, outside - 0.5).astype(np.float32))
+        sdf = np.where(mask, 0.5 - inside, outside - 0.5).astype(np.float32)
+        sigma = (np.zeros(mask.shape, np.float32) if coverage_sigma is None else
+                 ndimage.maximum_filter(coverage_sigma.astype(np.float32), 3))
+        return cls(sdf, sigma)
+
+    def border_weight(self, uv: np.ndarray, floor_px: float) -> np.ndarray:
+        """Weights (N,) for residuals at pixel positions (N, 2): ``floor_px`` over the border's
+        standard deviation there, that of the pixel grid (``floor_px``) and ``border_sigma``
+        together; 1 where the border is as good as the grid, and off the image."""
+        h, w = self.sdf.shape
+        col = np.clip(np.rint(uv[:, 0]).astype(np.int64), 0, w - 1)
+        row = np.clip(np.rint(uv[:, 1]).astype(np.int64), 0, h - 1)
+        return floor_px / np.hypot(floor_px, self.border_sigma[row, col])
 
     def sample(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Bilinear value (N,) and gradient (N, 2) at pixel positions (N, 2), and which of

@@ -48,12 +48,6 @@ lobes = [{ cxy = [-1.0, -1.0, -1.0], cz = [1.0, 1.0, 1.0], n = 60.0 }]
 
 [render]
 supersample = 2
-# The masks' border unmixing reads each pixel as object and plate mixed by area; through the
-# lens's PSF the plate's print blurs under the object's edge, and the mask border went from
-# 0.15-0.34 to 0.44 px off per border pixel, the registration from 0.068 to 0.13 deg and
-# 0.036 to 0.32 mm, beyond its sigmas (issue #23; docs/decisions/0021-lens-psf.md). These
-# tests hold the geometry to the sharp image until the unmixing models the blur.
-psf = false
 """
 
 
