@@ -75,9 +75,11 @@ def test_masks_match_the_true_silhouettes_despite_shadows_and_a_dark_material(
     """The object part's cast shadows and its near-black material (albedo 0.05) must not
     enter or leave the mask: each view's IoU with the true silhouette (pixels covered at
     least half) >= 0.99 (the object is 200 px tall), the border off by at most 0.4 px on
-    average (0.15-0.34 measured; where every LED shadows the plate right behind a dark border,
-    the two look alike). Against the dark sky above the plate the border is read under the
-    lights that light it (one that leaves it dark gave 0.5 px off there)."""
+    average through the lens's blur (0.13-0.36 measured; 0.42-0.72 with the object's reference
+    taken about the changed region alone, which the blur widens; where every LED shadows the
+    plate right behind a dark border, the two look alike). Against the dark sky above the
+    plate the border is read under the lights that light it (one that leaves it dark gave
+    0.5 px off there)."""
     from scipy import ndimage
 
     truth = _truth(capture)
@@ -88,6 +90,33 @@ def test_masks_match_the_true_silhouettes_despite_shadows_and_a_dark_material(
         border = (true & ~ndimage.binary_erosion(true)).sum()
         assert iou >= 0.99, f"view {angle}: IoU {iou:.4f}"
         assert (mask ^ true).sum() / border < 0.4, f"view {angle}: {(mask ^ true).sum()} px off"
+
+
+def test_a_mask_border_is_as_uncertain_as_its_coverage_sigma_says(capture: Path, scene) -> None:
+    """Where the masks' coverage standard deviation is large (the object's foot, whose plate
+    every LED shadows) the coverage is further off the truth than where it is small: over
+    every view's mixed pixels, the RMS error where sigma > 0.1 is at least 1.5 times that
+    where sigma < 0.05 (0.37-0.56 against 0.19-0.22 measured); the weights registration
+    takes from it fall to a third where sigma is 0.5 px."""
+    from reconstruct.silhouette import MaskField
+
+    truth = _truth(capture)
+    low, high = [], []
+    for angle, pairs in hdr_pairs(capture).items():
+        vm = view_mask(pairs)
+        true = object_coverage(scene, truth["views"][angle]["angle_deg"], 4)
+        mixed = (vm.coverage_sigma > 0) & (true > 0.05) & (true < 0.95)
+        err = (vm.coverage - true)[mixed]
+        sigma = vm.coverage_sigma[mixed]
+        low.append(err[sigma < 0.05])
+        high.append(err[sigma > 0.1])
+    low_rms, high_rms = (np.sqrt(np.mean(np.concatenate(e) ** 2)) for e in (low, high))
+    assert sum(len(h) for h in high) > 30 and high_rms > 1.5 * low_rms, (low_rms, high_rms)
+    sigma = np.zeros((5, 5), np.float32)
+    sigma[2, 2] = 0.5
+    field = MaskField.of(np.ones((5, 5), bool), sigma)
+    w = field.border_weight(np.array([[2.0, 2.0], [3.4, 2.6], [0.0, 0.0]]), 0.2)
+    assert np.allclose(w, [0.2 / np.hypot(0.2, 0.5)] * 2 + [1.0])
 
 
 def test_the_visual_hull_holds_the_object_and_is_watertight(cli, capture: Path, true_mesh,
@@ -138,13 +167,15 @@ def test_a_scan_in_any_pose_is_registered_by_its_silhouettes(capture: Path, true
     """From a random scanner pose, with no hint: every view's IoU >= 0.98; with the units
     given the registered scan lies within 0.1 mm RMS of the true surface and the pose is within
     0.1 deg and 0.1 mm (at this scene's 0.5 mm per pixel, 0.1 deg moves the top by 0.2 px;
-    0.068 deg and 0.036 mm measured); each rotation component and the translation within 3
-    of their reported standard deviations, which stay below 0.1 deg (0.03-0.04 deg, the
-    scan's 0.05 mm accuracy included); with the units estimated within 0.15 mm and the scale
-    within 0.3% and 3 sigma (+0.11%, sigma 0.12%). The registered scan's jets put it within
-    0.05 mm of the true surface (0.030 mm measured) and its normals within 0.5 deg at the
-    median (0.32 deg; the scanned facets' 1.8 deg, 26 deg at the 99th percentile). An STL
-    scan (every triangle with vertices of its own) registers as a PLY does."""
+    0.053 deg and 0.096 mm measured through the lens's blur, 0.13 deg and 0.32 mm before the
+    masks took their object reference about their own first border); each rotation
+    component and the translation within 3 of their reported standard deviations, which stay
+    below 0.1 deg (0.03-0.04 deg, the scan's 0.05 mm accuracy included); with the units
+    estimated within 0.15 mm and the scale within 0.3% and 3 sigma (+0.14% through the blur).
+    The registered scan's jets put it within 0.05 mm of the true surface (0.030 mm measured)
+    and its normals within 0.5 deg at the median (0.32 deg; the scanned facets' 1.8 deg, 26 deg
+    at the 99th percentile). An STL scan (every triangle with vertices of its own) registers
+    as a PLY does."""
     scan = scan_object(true_mesh, ScannerSettings(), seed)
     path = tmp_path / f"scan{suffix}"
     scan.mesh.export(path)
