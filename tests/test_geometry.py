@@ -96,8 +96,9 @@ def test_a_mask_border_is_as_uncertain_as_its_coverage_sigma_says(capture: Path,
     """Where the masks' coverage standard deviation is large (the object's foot, whose plate
     every LED shadows) the coverage is further off the truth than where it is small: over
     every view's mixed pixels, the RMS error where sigma > 0.1 is at least 1.5 times that
-    where sigma < 0.05 (0.37-0.56 against 0.19-0.22 measured); the weights registration
-    takes from it fall to a third where sigma is 0.5 px."""
+    where sigma < 0.05 (0.37-0.56 against 0.19-0.22 measured), and the shadow's share of the
+    sigma flags at least 60 such pixels in all (74; the noise alone flags 51). The weights
+    registration takes from it fall to a third where sigma is 0.5 px."""
     from reconstruct.silhouette import MaskField
 
     truth = _truth(capture)
@@ -111,7 +112,7 @@ def test_a_mask_border_is_as_uncertain_as_its_coverage_sigma_says(capture: Path,
         low.append(err[sigma < 0.05])
         high.append(err[sigma > 0.1])
     low_rms, high_rms = (np.sqrt(np.mean(np.concatenate(e) ** 2)) for e in (low, high))
-    assert sum(len(h) for h in high) > 30 and high_rms > 1.5 * low_rms, (low_rms, high_rms)
+    assert sum(len(h) for h in high) >= 60 and high_rms > 1.5 * low_rms, (low_rms, high_rms)
     sigma = np.zeros((5, 5), np.float32)
     sigma[2, 2] = 0.5
     field = MaskField.of(np.ones((5, 5), bool), sigma)
