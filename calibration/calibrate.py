@@ -195,8 +195,11 @@ def _lights(capture: CaptureDir, tg, rig: RigSolution,
             light = int(path.stem.split("_l")[1])
             channels[light] = sorted(meta.get("led_current_a", {}))
             found = find_highlights(channels_["RGB"], channels_["saturated"],
-                                    config.lights.highlight_contrast, meta.get("cfa_2x2"))
-            obs += [HighlightObservation(f"lights/a{index:03d}", light, uv) for uv in found.uv]
+                                    config.lights.highlight_contrast, meta.get("cfa_2x2"),
+                                    sigma=channels_.get("sigma"))
+            obs += [HighlightObservation(f"lights/a{index:03d}", light, uv,
+                                         np.diagonal(cov).copy())
+                    for uv, cov in zip(found.uv, found.cov, strict=True)]
     poses = dict(zip(rig.views, rig.cam_from_object, strict=True))
     held = {f"lights/a{max(files):03d}"} if len(files) >= 3 else set()
     sol = calibrate_lights(obs, poses, rig.cam_from_axis, *camera_of(rig.intrinsics),

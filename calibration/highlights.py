@@ -1,13 +1,14 @@
 """Mirror highlights of the LEDs on chrome spheres, found in HDR images.
 
 A highlight is a blob far brighter than anything diffuse: photosites above ``contrast`` times
-the image's 99.5th percentile. Its centre is the centroid of the blob's signal above the local
-background in a small window around the peak. The LED's image on a sphere is smaller than a
-pixel, so the centroid is taken on the raw mosaic (each photosite's own channel, recovered from
-the demosaiced image with the CFA layout the HDR file records), white-balanced with the
-channel ratios of the image's bright diffuse pixels: the demosaiced channels each see the point
-through their own sub-lattice and their centroids are biased by up to half a pixel. A blob that
-touches a photosite saturated in every frame only bounds the radiance there and is dropped.
+the image's 99.5th percentile. The LED's image on a sphere is a point's: the lens's PSF over
+the photosites, so its centre is fitted with that model (:mod:`calibration.spot_fit`) on the
+raw mosaic (each photosite's own channel, recovered from the demosaiced image with the CFA
+layout the HDR file records), white-balanced with the channel ratios of the image's bright
+diffuse pixels: the demosaiced channels each see the point through their own sub-lattice and
+their centroids are biased by up to half a pixel. Each photosite is weighted by its HDR
+variance; one saturated in every frame only bounds the radiance there and gets no weight, so
+a clipped highlight is placed by its wings and flagged, with the wider sigma its fit gives.
 """
 
 from __future__ import annotations
@@ -17,63 +18,67 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-WINDOW = 3  # half size of the centroid window, px
+from calibration.spot_fit import fit_spots
 
 
 @dataclass(frozen=True)
 class Highlights:
-    """Blobs of one image: centres ``uv`` (B, 2) px (OpenCV convention) and peak values
-    ``peak`` (B,) in the image's units."""
+    """Blobs of one image: centres ``uv`` (B, 2) px (OpenCV convention), their covariances
+    ``cov`` (B, 2, 2) px^2 from the spot's fit, peak values ``peak`` (B,) in the image's units,
+    the fitted spot widths ``width`` (B,) px and the flags ``clipped`` and ``unresolved``
+    (B,) bool (:class:`calibration.spot_fit.SpotFit`)."""
 
     uv: np.ndarray
+    cov: np.ndarray
     peak: np.ndarray
+    width: np.ndarray
+    clipped: np.ndarray
+    unresolved: np.ndarray
+
+    @classmethod
+    def none(cls) -> Highlights:
+        """No blob."""
+        return cls(np.zeros((0, 2)), np.zeros((0, 2, 2)), np.zeros(0), np.zeros(0),
+                   np.zeros(0, bool), np.zeros(0, bool))
 
 
-def white_mosaic(rgb: np.ndarray, cfa_2x2: list[list[int]] | None) -> np.ndarray:
-    """The white-balanced raw mosaic (H, W) of a demosaiced linear image (H, W, 3); without
-    a CFA layout, the mean of the channels."""
+def white_mosaic(rgb: np.ndarray, cfa_2x2: list[list[int]] | None,
+                 sigma: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The white-balanced raw mosaic (H, W) of a demosaiced linear image (H, W, 3) and its
+    variance (H, W) from the HDR standard deviations ``sigma`` (H, W, 3; negative or inf:
+    unknown; None: ones); without a CFA layout, the mean of the channels."""
+    sd = np.ones_like(rgb) if sigma is None else np.where(sigma < 0, np.inf, sigma)
     if cfa_2x2 is None:
-        return rgb.mean(axis=2)
+        return rgb.mean(axis=2), (sd**2).sum(axis=2) / 9.0
     h, w = rgb.shape[:2]
     cfa = np.tile(np.asarray(cfa_2x2), (h // 2 + 1, w // 2 + 1))[:h, :w]
     mosaic = np.take_along_axis(rgb, cfa[..., None], axis=2)[..., 0]
+    site_sd = np.take_along_axis(sd, cfa[..., None], axis=2)[..., 0]
     lum = rgb.mean(axis=2)
     bright = lum > np.percentile(lum, 95)
     medians = np.median(rgb[bright], axis=0)
-    gains = medians[1] / np.maximum(medians, 1e-30)
-    return mosaic * gains[cfa]
+    gains = (medians[1] / np.maximum(medians, 1e-30))[cfa]
+    return mosaic * gains, (site_sd * gains) ** 2
 
 
 def find_highlights(rgb: np.ndarray, saturated: np.ndarray, contrast: float = 30.0,
-                    cfa_2x2: list[list[int]] | None = None, max_blobs: int = 16) -> Highlights:
-    """Highlights in a linear image (H, W, 3) with its all-frames-saturated mask (H, W) and
-    the CFA layout (2x2 channel indices, 0 R 1 G 2 B) of the raw it was merged from."""
-    g = white_mosaic(rgb, cfa_2x2)
+                    cfa_2x2: list[list[int]] | None = None, max_blobs: int = 16,
+                    sigma: np.ndarray | None = None) -> Highlights:
+    """Highlights in a linear image (H, W, 3) with its all-frames-saturated mask (H, W), the
+    CFA layout (2x2 channel indices, 0 R 1 G 2 B) of the raw it was merged from and its HDR
+    standard deviations ``sigma`` (H, W, 3; None: equal weights, the fit's misfit sets the
+    scale)."""
+    g, variance = white_mosaic(rgb, cfa_2x2, sigma)
     positive = g[g > 0]
     if positive.size == 0:
-        return Highlights(np.zeros((0, 2)), np.zeros(0))
+        return Highlights.none()
     level = contrast * float(np.percentile(positive, 99.5))
     labels, count = ndimage.label(g > level)
     if count == 0:
-        return Highlights(np.zeros((0, 2)), np.zeros(0))
+        return Highlights.none()
     index = np.arange(1, count + 1)
-    peaks = ndimage.maximum_position(g, labels, index)
     values = np.asarray(ndimage.maximum(g, labels, index))
-    clipped = np.asarray(ndimage.maximum(saturated > 0, labels, index), dtype=bool)
     order = np.argsort(-values)[:max_blobs]
-    h, w = g.shape
-    uv, peak = [], []
-    for k in order:
-        if clipped[k]:
-            continue
-        y, x = peaks[k]
-        y0, y1 = max(0, y - WINDOW), min(h, y + WINDOW + 1)
-        x0, x1 = max(0, x - WINDOW), min(w, x + WINDOW + 1)
-        patch = g[y0:y1, x0:x1]
-        weight = np.maximum(patch - np.median(np.r_[patch[0], patch[-1], patch[:, 0],
-                                                     patch[:, -1]]), 0.0)
-        yy, xx = np.mgrid[y0:y1, x0:x1]
-        total = weight.sum()
-        uv.append([(weight * xx).sum() / total, (weight * yy).sum() / total])
-        peak.append(values[k])
-    return Highlights(np.array(uv).reshape(-1, 2), np.array(peak))
+    peaks = np.array(ndimage.maximum_position(g, labels, index))[order]
+    fit = fit_spots(g, variance, saturated <= 0, peaks)
+    return Highlights(fit.uv, fit.cov, values[order], fit.width, fit.clipped, fit.unresolved)

@@ -15,7 +15,7 @@ object) and the problem is solved again.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pyceres
@@ -29,11 +29,14 @@ STEP_M = 1e-7
 
 @dataclass(frozen=True)
 class HighlightObservation:
-    """Highlight of LED ``light`` in view ``view`` at ``uv`` (2,) px."""
+    """Highlight of LED ``light`` in view ``view`` at ``uv`` (2,) px, with the variance of
+    its centre ``variance`` (2,) px^2 per axis from the spot's fit (0: unknown, the solve's
+    common pixel sigma alone)."""
 
     view: str
     light: int
     uv: np.ndarray
+    variance: np.ndarray = field(default_factory=lambda: np.zeros(2))
 
 
 @dataclass(frozen=True)
@@ -68,12 +71,13 @@ def mirror_points(centres: np.ndarray, radius: float, lights: np.ndarray) -> np.
 
 
 class LightCost(pyceres.CostFunction):
-    """Highlight residuals (2M,) of one LED in standard deviations; blocks: the LED position
-    (3, world frame) and every sphere's centre (2, object frame x, y)."""
+    """Highlight residuals (2M,) of one LED in standard deviations (``sigma`` (M, 2) px per
+    highlight and axis); blocks: the LED position (3, world frame) and every sphere's centre
+    (2, object frame x, y)."""
 
     def __init__(self, poses: np.ndarray, sphere: np.ndarray, uv: np.ndarray, spheres: int,
                  radius: float, cam_from_world: np.ndarray, K: np.ndarray, dist: np.ndarray,
-                 sigma: float) -> None:
+                 sigma: np.ndarray) -> None:
         super().__init__()
         self.set_num_residuals(2 * len(uv))
         self.set_parameter_block_sizes([3] + [2] * spheres)
@@ -197,36 +201,36 @@ def calibrate_lights(obs: list[HighlightObservation], poses: dict[str, np.ndarra
             continue
         positions[light] = _initial_light([fit[i] for i in mine], sphere_of[mine], poses, K,
                                           dist, centres, radius, world_from_cam)
+    solved = np.array([o.light in positions for o in fit], dtype=bool)
+    fit = [o for o, k in zip(fit, solved, strict=True) if k]
+    sphere_of = sphere_of[solved]
     centre_blocks = [c.astype(np.float64).copy() for c in centres]
     sigma, outliers = 1.0, 0
     for _ in range(4):
+        spot_var = np.stack([o.variance for o in fit])
+        total = np.sqrt(spot_var + sigma**2)
         problem, costs = _problem(fit, sphere_of, poses, positions, centre_blocks, radius,
-                                  cam_from_world, K, dist, sigma)
+                                  cam_from_world, K, dist, total)
         options = pyceres.SolverOptions()
         options.linear_solver_type = pyceres.LinearSolverType.DENSE_QR
         options.max_num_iterations = 100
         summary = pyceres.SolverSummary()
         pyceres.solve(options, problem, summary)
-        res = {light: costs[light].residuals(positions[light], centre_blocks).reshape(-1, 2)
-               * sigma for light in positions}
-        flat = np.concatenate(list(res.values()))
-        new_sigma = max(float(np.sqrt(np.mean(flat**2))), 1e-3)
-        bad = set()
-        for light, r in res.items():
-            idx = [i for i, o in enumerate(fit) if o.light == light]
-            far = np.abs(r).max(axis=1) > outlier_sigma * new_sigma
-            bad |= {idx[j] for j in np.nonzero(far)[0]}
-        converged = not bad and abs(new_sigma / sigma - 1) < 0.05
+        raw = _raw_residuals(fit, costs, positions, centre_blocks, total)
+        new_sigma = common_sigma(raw, spot_var)
+        far = np.abs(raw).max(axis=1) > outlier_sigma * np.sqrt(spot_var + new_sigma**2).max(
+            axis=1)
+        converged = not far.any() and abs(new_sigma / sigma - 1) < 0.05
         sigma = new_sigma
-        if bad:
-            outliers += len(bad)
-            keep = np.array([i not in bad for i in range(len(fit))])
-            fit = [o for o, k in zip(fit, keep, strict=True) if k]
-            sphere_of = sphere_of[keep]
+        if far.any():
+            outliers += int(far.sum())
+            fit = [o for o, bad in zip(fit, far, strict=True) if not bad]
+            sphere_of = sphere_of[~far]
         if converged:
             break
+    total = np.sqrt(np.stack([o.variance for o in fit]) + sigma**2)
     problem, costs = _problem(fit, sphere_of, poses, positions, centre_blocks, radius,
-                              cam_from_world, K, dist, sigma)
+                              cam_from_world, K, dist, total)
     pyceres.solve(options, problem, pyceres.SolverSummary())
     cov = pyceres.Covariance(pyceres.CovarianceOptions())
     if not cov.compute([(positions[light], positions[light]) for light in positions], problem):
@@ -234,8 +238,7 @@ def calibrate_lights(obs: list[HighlightObservation], poses: dict[str, np.ndarra
                            "(too few spheres or views)")
     std = {light: np.sqrt(np.maximum(np.diag(cov.get_covariance_block(p, p)), 0.0))
            for light, p in positions.items()}
-    flat = np.concatenate([costs[light].residuals(positions[light], centre_blocks)
-                           for light in positions]).reshape(-1, 2) * sigma
+    flat = _raw_residuals(fit, costs, positions, centre_blocks, total)
     centres3 = np.c_[np.asarray(centre_blocks), np.full(len(centre_blocks), radius)]
     heldout = [o for o in obs if o.view in heldout_views and o.view in poses
                and o.light in positions]
@@ -251,6 +254,34 @@ def calibrate_lights(obs: list[HighlightObservation], poses: dict[str, np.ndarra
                           counts, outliers, errors, sigma)
 
 
+def common_sigma(residuals: np.ndarray, spot_variance: np.ndarray) -> float:
+    """The pixel sigma (px) all highlights share beyond their spots' own (the poses',
+    the sphere's and the model's errors): the ``s`` at which ``residuals`` (N, 2) px divided
+    by ``sqrt(spot_variance + s^2)`` (N, 2) have unit mean square; at least 1e-3 px."""
+    r2 = residuals**2
+
+    def excess(log_s: float) -> float:
+        return float(np.mean(r2 / (spot_variance + np.exp(2 * log_s)))) - 1.0
+
+    lo, hi = np.log(1e-3), np.log(max(float(np.sqrt(r2.mean())), 1e-3) * 2 + 1e-3)
+    if excess(lo) <= 0:
+        return 1e-3
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if excess(mid) > 0 else (lo, mid)
+    return float(np.exp(0.5 * (lo + hi)))
+
+
+def _raw_residuals(fit, costs, positions, centre_blocks, total) -> np.ndarray:
+    """Residuals (N, 2) px of every observation in ``fit``'s order."""
+    raw = np.zeros((len(fit), 2))
+    for light in positions:
+        idx = [i for i, o in enumerate(fit) if o.light == light]
+        raw[idx] = costs[light].residuals(positions[light], centre_blocks).reshape(-1, 2) * \
+            total[idx]
+    return raw
+
+
 def _problem(fit, sphere_of, poses, positions, centre_blocks, radius, cam_from_world, K,
              dist, sigma):
     problem = pyceres.Problem()
@@ -259,7 +290,7 @@ def _problem(fit, sphere_of, poses, positions, centre_blocks, radius, cam_from_w
         idx = [i for i, o in enumerate(fit) if o.light == light]
         cost = LightCost(np.stack([poses[fit[i].view] for i in idx]), sphere_of[idx],
                          np.stack([fit[i].uv for i in idx]), len(centre_blocks), radius,
-                         cam_from_world, K, dist, sigma)
+                         cam_from_world, K, dist, sigma[idx])
         costs[light] = cost
         problem.add_residual_block(cost, None, [position, *centre_blocks])
     return problem, costs

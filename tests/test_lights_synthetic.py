@@ -74,3 +74,36 @@ def test_leds_are_found_where_they_are_with_standard_deviations_matching_their_s
     assert 0.5 < np.median(ratio) < 2.0, ratio
     # Two-sided (measured 0.82): a covariance left unscaled (28x) or doubled (0.58) fails.
     assert 0.65 < np.sqrt((z**2).mean()) < 1.5
+
+
+def test_highlights_with_their_own_sigmas_are_weighted_by_them() -> None:
+    """Half the highlights 10x noisier than the rest (clipped or unresolved spots), each with
+    its fit's variance: the solve weighs them by it. Over 10 solves the LEDs' errors are
+    covered by their standard deviations (z RMS 0.65-1.5; 0.93 measured) and under 0.4 of a
+    solve's that takes every highlight alike (2.4 mm against 15 mm), whose common sigma
+    (0.33 px) is the noisy half's; with the variances the common sigma is its floor."""
+    cam_from_world = _cam_from_world()
+    poses = _poses(cam_from_world)
+    rng = np.random.default_rng(11)
+    z, err_weighted, err_alike, common = [], [], [], []
+    for _ in range(10):
+        obs = []
+        for o in _highlights(poses, cam_from_world, rng):
+            noisy = rng.random() < 0.5
+            extra = rng.normal(0.0, 0.5, 2) if noisy else np.zeros(2)
+            variance = np.full(2, 0.5**2 if noisy else NOISE_PX**2)
+            obs.append(HighlightObservation(o.view, o.light, o.uv + extra, variance))
+        sol = calibrate_lights(obs, poses, cam_from_world, K, DIST, RADIUS, len(SPHERES), set())
+        alike = calibrate_lights([HighlightObservation(o.view, o.light, o.uv) for o in obs],
+                                 poses, cam_from_world, K, DIST, RADIUS, len(SPHERES), set())
+        found = np.array([sol.positions_world[light] for light in range(len(LEDS))])
+        std = np.array([sol.std_m[light] for light in range(len(LEDS))])
+        z.append((found - LEDS) / std)
+        err_weighted.append(np.linalg.norm(found - LEDS, axis=1))
+        err_alike.append(np.linalg.norm(
+            np.array([alike.positions_world[light] for light in range(len(LEDS))]) - LEDS,
+            axis=1))
+        common.append((sol.sigma_px, alike.sigma_px))
+    assert 0.65 < np.sqrt(np.mean(np.square(z))) < 1.5, z
+    assert np.mean(err_weighted) < 0.4 * np.mean(err_alike), (err_weighted, err_alike)
+    assert np.median([c[0] for c in common]) < 0.02 < 0.2 < np.median([c[1] for c in common])

@@ -1,0 +1,154 @@
+"""A point of light's image fitted with a model of the spot: the sub-pixel centre of an LED's
+mirror highlight, with its standard deviation.
+
+A highlight on a chrome sphere is a point's image: the lens's PSF (near a Gaussian) integrated
+over each photosite's area, on a locally flat background. The model of a window is
+``b + A * Px(x) * Py(y)`` with ``Px(x) = Phi((x + 1/2 - u) / s) - Phi((x - 1/2 - u) / s)``
+(the Gaussian's share of the photosite at column ``x``) and likewise ``Py``; ``u``, ``v`` the
+centre (px, OpenCV convention: pixel centres at integers), ``s`` the spot's width (px), ``A``
+its energy, ``b`` the background. Every spot of an image is fitted at once by damped
+Gauss-Newton steps (numpy over spots and window pixels), each photosite weighted by its
+HDR variance; photosites saturated in every frame say only that the signal is above the
+clip, so they get no weight. The centre's covariance is the fit's, scaled by its reduced
+chi-square where that exceeds one (a spot that does not look like the model is not trusted
+more than its misfit allows).
+
+A spot narrower than ``UNRESOLVED_PX`` falls into one photosite: where in it the point lies
+is then not in the data, and the centre's covariance is at least that of a position uniform
+over a pixel (1/12 px^2 per axis). A spot with saturated photosites is flagged ``clipped``:
+its wings still place it, with the wider covariance the fit gives.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import ndtr
+
+HALF = 3  # half size of the fitted window, px
+UNRESOLVED_PX = 0.25  # a spot's width below which its photosite's sub-pixel position is unknown
+STEPS = 30
+_SQRT2PI = np.sqrt(2.0 * np.pi)
+
+
+@dataclass(frozen=True)
+class SpotFit:
+    """Fitted spots: centres ``uv`` (B, 2) px, their covariances ``cov`` (B, 2, 2) px^2,
+    widths ``width`` (B,) px, energies ``energy`` (B,) (image units x px^2), reduced
+    chi-square ``chi2`` (B,), and the flags ``clipped`` and ``unresolved`` (B,) bool."""
+
+    uv: np.ndarray
+    cov: np.ndarray
+    width: np.ndarray
+    energy: np.ndarray
+    chi2: np.ndarray
+    clipped: np.ndarray
+    unresolved: np.ndarray
+
+
+def _pixel_shares(offset: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The Gaussian's share of each photosite (B, 2H+1) at ``offset`` (B, 2H+1) = pixel
+    centre minus spot centre, width ``s`` (B, 1); its derivatives by the centre and by log s."""
+    hi = (offset + 0.5) / s
+    lo = (offset - 0.5) / s
+    share = ndtr(hi) - ndtr(lo)
+    g_hi = np.exp(-0.5 * hi**2) / _SQRT2PI
+    g_lo = np.exp(-0.5 * lo**2) / _SQRT2PI
+    return share, -(g_hi - g_lo) / s, -(g_hi * hi - g_lo * lo)
+
+
+def _model(p: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Model values (B, N) and Jacobian (B, N, 5) of parameters ``p`` (B, 5) = (u, v, log s,
+    A, b) at window columns ``xs`` and rows ``ys`` (B, 2H+1)."""
+    s = np.exp(p[:, 2:3])
+    px, dpx_du, dpx_dl = _pixel_shares(xs - p[:, 0:1], s)
+    py, dpy_dv, dpy_dl = _pixel_shares(ys - p[:, 1:2], s)
+    A = p[:, 3, None, None]
+    outer = py[:, :, None] * px[:, None, :]
+    n = outer.shape[1] * outer.shape[2]
+    value = p[:, 4, None] + (A * outer).reshape(-1, n)
+    jac = np.stack([(A * py[:, :, None] * dpx_du[:, None, :]).reshape(-1, n),
+                    (A * dpy_dv[:, :, None] * px[:, None, :]).reshape(-1, n),
+                    (A * (dpy_dl[:, :, None] * px[:, None, :]
+                          + py[:, :, None] * dpx_dl[:, None, :])).reshape(-1, n),
+                    outer.reshape(-1, n), np.ones_like(value)], axis=-1)
+    return value, jac
+
+
+def fit_spots(image: np.ndarray, variance: np.ndarray, usable: np.ndarray,
+              peaks: np.ndarray, start_width: float = 0.5) -> SpotFit:
+    """Fit the spots whose brightest photosites are ``peaks`` (B, 2) int (row, col) in
+    ``image`` (H, W) with per-photosite ``variance`` (H, W) (inf: unknown) and ``usable``
+    (H, W) bool (False: saturated in every frame). Windows are (2 HALF + 1)^2 photosites,
+    shifted inward at the image's edge."""
+    h, w = image.shape
+    peaks = np.asarray(peaks, dtype=np.int64).reshape(-1, 2)
+    b_count = len(peaks)
+    if b_count == 0:
+        empty = np.zeros(0)
+        return SpotFit(np.zeros((0, 2)), np.zeros((0, 2, 2)), empty, empty, empty,
+                       np.zeros(0, bool), np.zeros(0, bool))
+    size = 2 * HALF + 1
+    r0 = np.clip(peaks[:, 0] - HALF, 0, h - size)
+    c0 = np.clip(peaks[:, 1] - HALF, 0, w - size)
+    ys = (r0[:, None] + np.arange(size)).astype(np.float64)
+    xs = (c0[:, None] + np.arange(size)).astype(np.float64)
+    rows = np.repeat(ys.astype(np.int64), size, axis=1)
+    cols = np.tile(xs.astype(np.int64), (1, size))
+    data = image[rows, cols]
+    ok = usable[rows, cols] & np.isfinite(variance[rows, cols]) & np.isfinite(data)
+    weight = np.where(ok, 1.0 / np.maximum(np.where(ok, variance[rows, cols], 1.0), 1e-300),
+                      0.0)
+    data = np.where(ok, data, 0.0)
+    p = _start(data, ok, rows, cols, start_width)
+    damping = np.full(b_count, 1e-3)
+    value, jac = _model(p, xs, ys)
+    cost = (weight * (data - value) ** 2).sum(axis=1)
+    for _ in range(STEPS):
+        jtw = jac * weight[:, :, None]
+        normal = np.einsum("bni,bnj->bij", jtw, jac)
+        grad = np.einsum("bni,bn->bi", jtw, data - value)
+        scaled = normal + damping[:, None, None] * np.eye(5) * np.diagonal(
+            normal, axis1=1, axis2=2)[:, None, :].clip(1e-300)
+        step = np.linalg.solve(scaled + 1e-12 * np.eye(5), grad[..., None])[..., 0]
+        trial = p + step
+        trial[:, 2] = np.clip(trial[:, 2], np.log(0.02), np.log(3.0))
+        t_value, t_jac = _model(trial, xs, ys)
+        t_cost = (weight * (data - t_value) ** 2).sum(axis=1)
+        better = t_cost < cost
+        p = np.where(better[:, None], trial, p)
+        value = np.where(better[:, None], t_value, value)
+        jac = np.where(better[:, None, None], t_jac, jac)
+        cost = np.where(better, t_cost, cost)
+        damping = np.where(better, damping * 0.3, damping * 10.0).clip(1e-9, 1e9)
+    return _result(p, jac, weight, cost, ok, usable[rows, cols])
+
+
+def _start(data: np.ndarray, ok: np.ndarray, rows: np.ndarray, cols: np.ndarray,
+           width: float) -> np.ndarray:
+    """Starting parameters (B, 5): the centroid above the window's border median, the given
+    width, the signal's sum and that median."""
+    size = 2 * HALF + 1
+    grid = np.where(ok, data, np.nan).reshape(-1, size, size)
+    border = np.concatenate([grid[:, 0], grid[:, -1], grid[:, 1:-1, 0], grid[:, 1:-1, -1]],
+                            axis=1)
+    background = np.nan_to_num(np.nanmedian(border, axis=1), nan=0.0)
+    signal = np.where(ok, np.maximum(data - background[:, None], 0.0), 0.0)
+    total = np.maximum(signal.sum(axis=1), 1e-300)
+    u = (signal * cols).sum(axis=1) / total
+    v = (signal * rows).sum(axis=1) / total
+    return np.c_[u, v, np.full(len(u), np.log(width)), total, background]
+
+
+def _result(p: np.ndarray, jac: np.ndarray, weight: np.ndarray, cost: np.ndarray,
+            ok: np.ndarray, usable: np.ndarray) -> SpotFit:
+    dof = np.maximum(ok.sum(axis=1) - 5, 1)
+    chi2 = cost / dof
+    normal = np.einsum("bni,bnj->bij", jac * weight[:, :, None], jac)
+    cov = np.linalg.pinv(normal)[:, :2, :2] * np.maximum(chi2, 1.0)[:, None, None]
+    width = np.exp(p[:, 2])
+    unresolved = width < UNRESOLVED_PX
+    cov = cov + unresolved[:, None, None] * np.eye(2) / 12.0
+    return SpotFit(p[:, :2].copy(), cov, width, p[:, 3].copy(), chi2,
+                   ~usable.all(axis=1), unresolved)
