@@ -45,29 +45,28 @@ class Highlights:
 def white_mosaic(rgb: np.ndarray, cfa_2x2: list[list[int]] | None,
                  sigma: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The white-balanced raw mosaic (H, W) of a demosaiced linear image (H, W, 3) and its
-    variance (H, W) from the HDR standard deviations ``sigma`` (H, W, 3; negative or inf:
+    variance (H, W) from the photosites' HDR standard deviations ``sigma`` (H, W; negative:
     unknown; None: ones); without a CFA layout, the mean of the channels."""
-    sd = np.ones_like(rgb) if sigma is None else np.where(sigma < 0, np.inf, sigma)
+    sd = np.ones(rgb.shape[:2]) if sigma is None else np.where(sigma < 0, np.inf, sigma)
     if cfa_2x2 is None:
-        return rgb.mean(axis=2), (sd**2).sum(axis=2) / 9.0
+        return rgb.mean(axis=2), sd**2
     h, w = rgb.shape[:2]
     cfa = np.tile(np.asarray(cfa_2x2), (h // 2 + 1, w // 2 + 1))[:h, :w]
     mosaic = np.take_along_axis(rgb, cfa[..., None], axis=2)[..., 0]
-    site_sd = np.take_along_axis(sd, cfa[..., None], axis=2)[..., 0]
     lum = rgb.mean(axis=2)
     bright = lum > np.percentile(lum, 95)
     medians = np.median(rgb[bright], axis=0)
     gains = (medians[1] / np.maximum(medians, 1e-30))[cfa]
-    return mosaic * gains, (site_sd * gains) ** 2
+    return mosaic * gains, (sd * gains) ** 2
 
 
 def find_highlights(rgb: np.ndarray, saturated: np.ndarray, contrast: float = 30.0,
                     cfa_2x2: list[list[int]] | None = None, max_blobs: int = 16,
                     sigma: np.ndarray | None = None) -> Highlights:
     """Highlights in a linear image (H, W, 3) with its all-frames-saturated mask (H, W), the
-    CFA layout (2x2 channel indices, 0 R 1 G 2 B) of the raw it was merged from and its HDR
-    standard deviations ``sigma`` (H, W, 3; None: equal weights, the fit's misfit sets the
-    scale)."""
+    CFA layout (2x2 channel indices, 0 R 1 G 2 B) of the raw it was merged from and its
+    photosites' HDR standard deviations ``sigma`` (H, W; None: equal weights, the fit's misfit
+    sets the scale)."""
     g, variance = white_mosaic(rgb, cfa_2x2, sigma)
     positive = g[g > 0]
     if positive.size == 0:
@@ -80,5 +79,9 @@ def find_highlights(rgb: np.ndarray, saturated: np.ndarray, contrast: float = 30
     values = np.asarray(ndimage.maximum(g, labels, index))
     order = np.argsort(-values)[:max_blobs]
     peaks = np.array(ndimage.maximum_position(g, labels, index))[order]
-    fit = fit_spots(g, variance, saturated <= 0, peaks)
+    channel = None
+    if cfa_2x2 is not None:
+        h, w = g.shape
+        channel = np.tile(np.asarray(cfa_2x2), (h // 2 + 1, w // 2 + 1))[:h, :w]
+    fit = fit_spots(g, variance, saturated <= 0, peaks, channel)
     return Highlights(fit.uv, fit.cov, values[order], fit.width, fit.clipped, fit.unresolved)

@@ -35,8 +35,9 @@ _SQRT2PI = np.sqrt(2.0 * np.pi)
 @dataclass(frozen=True)
 class SpotFit:
     """Fitted spots: centres ``uv`` (B, 2) px, their covariances ``cov`` (B, 2, 2) px^2,
-    widths ``width`` (B,) px, energies ``energy`` (B,) (image units x px^2), reduced
-    chi-square ``chi2`` (B,), and the flags ``clipped`` and ``unresolved`` (B,) bool."""
+    widths ``width`` (B,) px (the geometric mean of the channels'), energies ``energy`` (B,)
+    (image units x px^2), reduced chi-square ``chi2`` (B,), and the flags ``clipped`` and
+    ``unresolved`` (B,) bool."""
 
     uv: np.ndarray
     cov: np.ndarray
@@ -58,30 +59,44 @@ def _pixel_shares(offset: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, ...]:
     return share, -(g_hi - g_lo) / s, -(g_hi * hi - g_lo * lo)
 
 
-def _model(p: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Model values (B, N) and Jacobian (B, N, 5) of parameters ``p`` (B, 5) = (u, v, log s,
-    A, b) at window columns ``xs`` and rows ``ys`` (B, 2H+1)."""
-    s = np.exp(p[:, 2:3])
-    px, dpx_du, dpx_dl = _pixel_shares(xs - p[:, 0:1], s)
-    py, dpy_dv, dpy_dl = _pixel_shares(ys - p[:, 1:2], s)
-    A = p[:, 3, None, None]
-    outer = py[:, :, None] * px[:, None, :]
-    n = outer.shape[1] * outer.shape[2]
-    value = p[:, 4, None] + (A * outer).reshape(-1, n)
-    jac = np.stack([(A * py[:, :, None] * dpx_du[:, None, :]).reshape(-1, n),
-                    (A * dpy_dv[:, :, None] * px[:, None, :]).reshape(-1, n),
-                    (A * (dpy_dl[:, :, None] * px[:, None, :]
-                          + py[:, :, None] * dpx_dl[:, None, :])).reshape(-1, n),
-                    outer.reshape(-1, n), np.ones_like(value)], axis=-1)
+def _model(p: np.ndarray, xs: np.ndarray, ys: np.ndarray, channel: np.ndarray,
+           widths: int) -> tuple[np.ndarray, np.ndarray]:
+    """Model values (B, N) and Jacobian (B, N, 4 + widths) of parameters ``p`` (B, 4 +
+    widths) = (u, v, A, b, log s per channel) at window columns ``xs`` and rows ``ys``
+    (B, 2H+1), each photosite (B, N) of channel ``channel`` seeing its own width."""
+    size = xs.shape[1]
+    n = size * size
+    A = p[:, 2, None]
+    value = np.repeat(p[:, 3, None], n, axis=1)
+    jac = np.zeros((len(p), n, 4 + widths))
+    jac[:, :, 3] = 1.0
+    for c in range(widths):
+        s = np.exp(p[:, 4 + c: 5 + c])
+        px, dpx_du, dpx_dl = _pixel_shares(xs - p[:, 0:1], s)
+        py, dpy_dv, dpy_dl = _pixel_shares(ys - p[:, 1:2], s)
+        mine = channel == c
+        outer = (py[:, :, None] * px[:, None, :]).reshape(-1, n)
+        value += np.where(mine, A * outer, 0.0)
+        jac[:, :, 0] += np.where(mine, A * (py[:, :, None] * dpx_du[:, None, :]).reshape(-1, n),
+                                 0.0)
+        jac[:, :, 1] += np.where(mine, A * (dpy_dv[:, :, None] * px[:, None, :]).reshape(-1, n),
+                                 0.0)
+        jac[:, :, 2] += np.where(mine, outer, 0.0)
+        jac[:, :, 4 + c] = np.where(mine, A * (dpy_dl[:, :, None] * px[:, None, :]
+                                               + py[:, :, None] * dpx_dl[:, None, :]
+                                               ).reshape(-1, n), 0.0)
     return value, jac
 
 
 def fit_spots(image: np.ndarray, variance: np.ndarray, usable: np.ndarray,
-              peaks: np.ndarray, start_width: float = 0.5) -> SpotFit:
+              peaks: np.ndarray, channel: np.ndarray | None = None,
+              start_width: float = 0.5) -> SpotFit:
     """Fit the spots whose brightest photosites are ``peaks`` (B, 2) int (row, col) in
     ``image`` (H, W) with per-photosite ``variance`` (H, W) (inf: unknown) and ``usable``
-    (H, W) bool (False: saturated in every frame). Windows are (2 HALF + 1)^2 photosites,
-    shifted inward at the image's edge."""
+    (H, W) bool (False: saturated in every frame). ``channel`` (H, W) int: each photosite's
+    colour (0 R, 1 G, 2 B) in a raw mosaic, whose colours the lens blurs to different widths
+    (diffraction grows with the wavelength), each fitted; None: one width. Windows are
+    (2 HALF + 1)^2 photosites, shifted inward at the image's edge."""
     h, w = image.shape
     peaks = np.asarray(peaks, dtype=np.int64).reshape(-1, 2)
     b_count = len(peaks)
@@ -101,20 +116,23 @@ def fit_spots(image: np.ndarray, variance: np.ndarray, usable: np.ndarray,
     weight = np.where(ok, 1.0 / np.maximum(np.where(ok, variance[rows, cols], 1.0), 1e-300),
                       0.0)
     data = np.where(ok, data, 0.0)
-    p = _start(data, ok, rows, cols, start_width)
+    widths = 1 if channel is None else 3
+    colour = np.zeros_like(rows) if channel is None else channel[rows, cols]
+    p = _start(data, ok, rows, cols, start_width, widths)
+    k = p.shape[1]
     damping = np.full(b_count, 1e-3)
-    value, jac = _model(p, xs, ys)
+    value, jac = _model(p, xs, ys, colour, widths)
     cost = (weight * (data - value) ** 2).sum(axis=1)
     for _ in range(STEPS):
         jtw = jac * weight[:, :, None]
         normal = np.einsum("bni,bnj->bij", jtw, jac)
         grad = np.einsum("bni,bn->bi", jtw, data - value)
-        scaled = normal + damping[:, None, None] * np.eye(5) * np.diagonal(
+        scaled = normal + damping[:, None, None] * np.eye(k) * np.diagonal(
             normal, axis1=1, axis2=2)[:, None, :].clip(1e-300)
-        step = np.linalg.solve(scaled + 1e-12 * np.eye(5), grad[..., None])[..., 0]
+        step = np.linalg.solve(scaled + 1e-12 * np.eye(k), grad[..., None])[..., 0]
         trial = p + step
-        trial[:, 2] = np.clip(trial[:, 2], np.log(0.02), np.log(3.0))
-        t_value, t_jac = _model(trial, xs, ys)
+        trial[:, 4:] = np.clip(trial[:, 4:], np.log(0.02), np.log(3.0))
+        t_value, t_jac = _model(trial, xs, ys, colour, widths)
         t_cost = (weight * (data - t_value) ** 2).sum(axis=1)
         better = t_cost < cost
         p = np.where(better[:, None], trial, p)
@@ -126,9 +144,9 @@ def fit_spots(image: np.ndarray, variance: np.ndarray, usable: np.ndarray,
 
 
 def _start(data: np.ndarray, ok: np.ndarray, rows: np.ndarray, cols: np.ndarray,
-           width: float) -> np.ndarray:
-    """Starting parameters (B, 5): the centroid above the window's border median, the given
-    width, the signal's sum and that median."""
+           width: float, widths: int) -> np.ndarray:
+    """Starting parameters (B, 4 + widths): the centroid above the window's border median,
+    the signal's sum, that median and the given width for every channel."""
     size = 2 * HALF + 1
     grid = np.where(ok, data, np.nan).reshape(-1, size, size)
     border = np.concatenate([grid[:, 0], grid[:, -1], grid[:, 1:-1, 0], grid[:, 1:-1, -1]],
@@ -138,17 +156,17 @@ def _start(data: np.ndarray, ok: np.ndarray, rows: np.ndarray, cols: np.ndarray,
     total = np.maximum(signal.sum(axis=1), 1e-300)
     u = (signal * cols).sum(axis=1) / total
     v = (signal * rows).sum(axis=1) / total
-    return np.c_[u, v, np.full(len(u), np.log(width)), total, background]
+    return np.c_[u, v, total, background, np.full((len(u), widths), np.log(width))]
 
 
 def _result(p: np.ndarray, jac: np.ndarray, weight: np.ndarray, cost: np.ndarray,
             ok: np.ndarray, usable: np.ndarray) -> SpotFit:
-    dof = np.maximum(ok.sum(axis=1) - 5, 1)
+    dof = np.maximum(ok.sum(axis=1) - p.shape[1], 1)
     chi2 = cost / dof
     normal = np.einsum("bni,bnj->bij", jac * weight[:, :, None], jac)
     cov = np.linalg.pinv(normal)[:, :2, :2] * np.maximum(chi2, 1.0)[:, None, None]
-    width = np.exp(p[:, 2])
+    width = np.exp(p[:, 4:].mean(axis=1))
     unresolved = width < UNRESOLVED_PX
     cov = cov + unresolved[:, None, None] * np.eye(2) / 12.0
-    return SpotFit(p[:, :2].copy(), cov, width, p[:, 3].copy(), chi2,
+    return SpotFit(p[:, :2].copy(), cov, width, p[:, 2].copy(), chi2,
                    ~usable.all(axis=1), unresolved)
