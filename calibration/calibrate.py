@@ -189,6 +189,8 @@ def _lights(capture: CaptureDir, tg, rig: RigSolution,
         raise LumirigError(f"{capture.root}: no HDR views of the lights part under hdr/lights "
                            "(the rig has [targets.spheres]: capture the lights part)")
     obs, channels = [], {}
+    spots = {"found": 0, "clipped": 0, "unresolved": 0}
+    sigmas = []
     for index, paths in files.items():
         for path in paths:
             channels_, meta = read_exr(path)
@@ -197,6 +199,10 @@ def _lights(capture: CaptureDir, tg, rig: RigSolution,
             found = find_highlights(channels_["RGB"], channels_["saturated"],
                                     config.lights.highlight_contrast, meta.get("cfa_2x2"),
                                     sigma=channels_.get("sigma"))
+            spots["found"] += len(found.uv)
+            spots["clipped"] += int(found.clipped.sum())
+            spots["unresolved"] += int(found.unresolved.sum())
+            sigmas.append(np.sqrt(np.diagonal(found.cov, axis1=1, axis2=2)))
             obs += [HighlightObservation(f"lights/a{index:03d}", light, uv,
                                          np.diagonal(cov).copy())
                     for uv, cov in zip(found.uv, found.cov, strict=True)]
@@ -208,13 +214,16 @@ def _lights(capture: CaptureDir, tg, rig: RigSolution,
     return {
         "lights": [{"index": light, "scpi_channels": channels.get(light, []),
                     "position_world_m": p.tolist(), "std_m": sol.std_m[light].tolist(),
+                    "cov_m2": sol.cov_m2[light].tolist(),
                     "observations": sol.observations[light]}
                    for light, p in sorted(sol.positions_world.items())],
         "spheres": {"centres_object_m": sol.sphere_centres.tolist(),
                     "radius_m": tg.spheres.radius_m, "rms_px": sol.rms_px,
                     "pixel_sigma_px": sol.sigma_px, "outliers": sol.outliers,
                     "heldout_views": sorted(held),
-                    "heldout_err_px": sol.heldout_err_px},
+                    "heldout_err_px": sol.heldout_err_px,
+                    "highlights": {**spots, "median_sigma_px": float(
+                        np.median(np.concatenate(sigmas))) if spots["found"] else None}},
     }
 
 
@@ -295,7 +304,12 @@ def _radiometry(capture: CaptureDir, tg, rig: RigSolution, lights: list[dict[str
     """Per LED of the object part, the scale from HDR units to rho/pi cos/d^2 (see
     calibration.radiometry), at the current it was shot with."""
     from calibration.capture_views import exr_files
-    from calibration.radiometry import plate_samples, robust_scale, scale_from_view
+    from calibration.radiometry import (
+        plate_samples,
+        position_gradient,
+        robust_scale,
+        scale_from_view,
+    )
     from rig.exr import read_exr
 
     plate = Target.of("plate", tg.plate)
@@ -304,6 +318,7 @@ def _radiometry(capture: CaptureDir, tg, rig: RigSolution, lights: list[dict[str
     poses = dict(zip(rig.views, rig.cam_from_object, strict=True))
     by_light = {light["index"]: light for light in lights}
     ratios: dict[int, list[np.ndarray]] = {}
+    seen: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
     meta_of: dict[int, dict[str, Any]] = {}
     for index, paths in exr_files(capture, "object").items():
         pose = poses.get(f"object/a{index:03d}")
@@ -323,14 +338,14 @@ def _radiometry(capture: CaptureDir, tg, rig: RigSolution, lights: list[dict[str
             ratios.setdefault(light, []).append(scale_from_view(
                 channels["RGB"], channels["saturated"], pixels, points,
                 (obj_from_world @ position)[:3], tg.plate.paper_albedo))
+            seen.setdefault(light, []).append((points, obj_from_world))
             meta_of[light] = meta
     out = []
     for light, parts in sorted(ratios.items()):
         scale = robust_scale(np.concatenate(parts))
-        pos = np.array(by_light[light]["position_world_m"])
-        d = np.linalg.norm(pos)
-        sigma_d = float(np.abs(np.asarray(by_light[light]["std_m"]) @ (pos / d)))
-        std = np.hypot(scale.std, scale.k * 2 * sigma_d / d)
+        grad = position_gradient(seen[light], np.array(by_light[light]["position_world_m"]))
+        from_position = float(np.sqrt(grad @ np.asarray(by_light[light]["cov_m2"]) @ grad))
+        std = np.hypot(scale.std, scale.k * from_position)
         meta = meta_of[light]
         out.append({"index": light, "scpi_channels": sorted(meta.get("led_current_a", {})),
                     "current_a": meta.get("led_current_a", {}),

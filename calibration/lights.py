@@ -42,12 +42,14 @@ class HighlightObservation:
 @dataclass(frozen=True)
 class LightsSolution:
     """LED positions ``positions_world`` {light: (3,)} m with their standard deviations
-    ``std_m`` {light: (3,)}, sphere centres (K, 3) in the object frame, the RMS highlight
-    error (px) of the fit, per light the observations used, and the held-out prediction
-    errors (px) of the views kept out of the fit."""
+    ``std_m`` {light: (3,)} and covariances ``cov_m2`` {light: (3, 3)}, sphere centres
+    (K, 3) in the object frame, the RMS highlight error (px) of the fit, per light the
+    observations used, and the held-out prediction errors (px) of the views kept out of the
+    fit."""
 
     positions_world: dict[int, np.ndarray]
     std_m: dict[int, np.ndarray]
+    cov_m2: dict[int, np.ndarray]
     sphere_centres: np.ndarray
     rms_px: float
     observations: dict[int, int]
@@ -236,8 +238,9 @@ def calibrate_lights(obs: list[HighlightObservation], poses: dict[str, np.ndarra
     if not cov.compute([(positions[light], positions[light]) for light in positions], problem):
         raise LumirigError("lights: the LED positions are not determined by the highlights "
                            "(too few spheres or views)")
-    std = {light: np.sqrt(np.maximum(np.diag(cov.get_covariance_block(p, p)), 0.0))
-           for light, p in positions.items()}
+    covariance = {light: np.asarray(cov.get_covariance_block(p, p))
+                  for light, p in positions.items()}
+    std = {light: np.sqrt(np.maximum(np.diag(c), 0.0)) for light, c in covariance.items()}
     flat = _raw_residuals(fit, costs, positions, centre_blocks, total)
     centres3 = np.c_[np.asarray(centre_blocks), np.full(len(centre_blocks), radius)]
     heldout = [o for o in obs if o.view in heldout_views and o.view in poses
@@ -250,8 +253,9 @@ def calibrate_lights(obs: list[HighlightObservation], poses: dict[str, np.ndarra
         p = mirror_points(c_cam, radius, np.broadcast_to(l_cam, c_cam.shape))
         errors.append(float(np.linalg.norm(project(p, K, dist) - o.uv, axis=1).min()))
     counts = {light: sum(o.light == light for o in fit) for light in positions}
-    return LightsSolution(positions, std, centres3, float(np.sqrt((flat**2).sum(axis=1).mean())),
-                          counts, outliers, errors, sigma)
+    return LightsSolution(positions, std, covariance, centres3,
+                          float(np.sqrt((flat**2).sum(axis=1).mean())), counts, outliers,
+                          errors, sigma)
 
 
 def common_sigma(residuals: np.ndarray, spot_variance: np.ndarray) -> float:

@@ -116,3 +116,28 @@ def robust_scale(ratios: np.ndarray) -> Scale:
     used = r[near]
     std = used.std(axis=0) / np.sqrt(max(len(used), 1))
     return Scale(centre, std, len(used), candidates)
+
+
+def position_gradient(views: list[tuple[np.ndarray, np.ndarray]], position_world: np.ndarray,
+                      step_m: float = 1e-3) -> np.ndarray:
+    """How the scale of one LED moves with its position: d(log k) / d(position) (3,) per
+    metre, world frame. ``views`` (points (N, 3) on white print in the object frame,
+    object_from_world (4, 4)) are the pixels the scale was taken from; ``k`` is their ratios'
+    mean, each ratio ``value / (rho/pi cos / d^2)``, so moving the LED scales every ratio by
+    the change of ``cos / d^2`` at its point (the median change over the pixels, central
+    differences of ``step_m``)."""
+    def log_geometry(offset: np.ndarray) -> np.ndarray:
+        out = []
+        for points, obj_from_world in views:
+            light = obj_from_world[:3, :3] @ (position_world + offset) + obj_from_world[:3, 3]
+            to_light = light - points
+            d2 = (to_light**2).sum(axis=1)
+            out.append(np.log(np.maximum(to_light[:, 2], 1e-12)) - 1.5 * np.log(d2))
+        return np.concatenate(out)
+
+    grad = np.zeros(3)
+    for i in range(3):
+        e = np.zeros(3)
+        e[i] = step_m
+        grad[i] = -np.median(log_geometry(e) - log_geometry(-e)) / (2 * step_m)
+    return grad

@@ -5,8 +5,9 @@ A highlight on a chrome sphere is a point's image: the lens's PSF (near a Gaussi
 over each photosite's area, on a locally flat background. The model of a window is
 ``b + A * Px(x) * Py(y)`` with ``Px(x) = Phi((x + 1/2 - u) / s) - Phi((x - 1/2 - u) / s)``
 (the Gaussian's share of the photosite at column ``x``) and likewise ``Py``; ``u``, ``v`` the
-centre (px, OpenCV convention: pixel centres at integers), ``s`` the spot's width (px), ``A``
-its energy, ``b`` the background. Every spot of an image is fitted at once by damped
+centre (px, OpenCV convention: pixel centres at integers), ``s`` the spot's width (px; on a
+raw mosaic one per colour, whose photosites the lens blurs to different widths), ``A`` its
+energy, ``b`` the background. Every spot of an image is fitted at once by damped
 Gauss-Newton steps (numpy over spots and window pixels), each photosite weighted by its
 HDR variance; photosites saturated in every frame say only that the signal is above the
 clip, so they get no weight. The centre's covariance is the fit's, scaled by its reduced
