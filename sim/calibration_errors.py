@@ -98,3 +98,37 @@ def calibration_errors(calib: dict[str, Any], truth: dict[str, Any]) -> dict[str
         "radiometry_err_rel_max": scale_err,
         "radiometry_z_max": scale_z,
     }
+
+
+def calibration_z_scores(calib: dict[str, Any], truth: dict[str, Any]) -> dict[str, np.ndarray]:
+    """Each calibrated quantity's error over its reported standard deviation, by kind:
+    ``focal`` (2: fx, fy), ``principal_point`` (2), ``rotation`` and ``centre`` (3 per
+    view), ``axis`` (1: the angle over its sigma, so never negative), ``lights`` (3 per LED)
+    and ``radiometry`` (3 per LED)."""
+    cam, tcam = calib["camera"], truth["camera"]
+    K, Kt, std = np.array(cam["K"]), np.array(tcam["K"]), cam["std"]
+    truth_by_index = [np.array(v["cam_from_object"]) for v in truth["views"]]
+    rot, centre = [], []
+    for v in calib["views"]:
+        T = np.array(v["cam_from_object"])
+        Tt = truth_by_index[v["angle_index"]]
+        rot.append(_rotvec(T[:3, :3] @ Tt[:3, :3].T)
+                   / np.radians(np.maximum(v["rotation_std_deg"], 1e-12)))
+        centre.append((_centre(T) - _centre(Tt)) / np.maximum(v["centre_std_m"], 1e-15))
+    lights, radiometry = [], []
+    for light in calib.get("lights", []):
+        true = np.array(truth["leds"][int(light["scpi_channels"][0]) - 1]["position_world_m"])
+        lights.append((np.array(light["position_world_m"]) - true)
+                      / np.maximum(light["std_m"], 1e-15))
+    for r in (calib.get("radiometry") or {}).get("lights", []):
+        channel = int(r["scpi_channels"][0])
+        k_true = true_scale(truth, channel, r["current_a"][str(channel)], r["iso"])
+        radiometry.append((np.asarray(r["k_dn_per_s"]) - k_true) / np.asarray(r["k_std"]))
+    return {
+        "focal": np.array([(K[0, 0] - Kt[0, 0]) / std["fx"], (K[1, 1] - Kt[1, 1]) / std["fy"]]),
+        "principal_point": np.array([(K[0, 2] - Kt[0, 2]) / std["cx"],
+                                     (K[1, 2] - Kt[1, 2]) / std["cy"]]),
+        "rotation": np.ravel(rot), "centre": np.ravel(centre),
+        "axis": np.array([calibration_errors(calib, truth)["axis_z"]]),
+        "lights": np.ravel(lights), "radiometry": np.ravel(radiometry),
+    }

@@ -160,13 +160,14 @@ min_board_corners = 8
 """
 
 
-def calibration_session(tmp: Path) -> tuple[Path, Path]:
+def calibration_session(tmp: Path, seed: int = 0) -> tuple[Path, Path]:
     """The rig (the 640x480 calibration scene with its targets) and plan (8 board poses, then
     4 angles x 3 LEDs x 2 exposures of the spheres, at a low current, and of the object) of a
     calibration capture, written into ``tmp``, with ``calibration.toml``
-    (``CALIBRATION_CONFIG``) beside them. Returns (rig, plan)."""
+    (``CALIBRATION_CONFIG``) beside them; ``seed`` the simulator's noise. Returns (rig,
+    plan)."""
     rig = sim_rig_file(tmp, time_scale=100.0, scene=calibration_scene_file(tmp),
-                       targets=CALIBRATION_TARGETS)
+                       targets=CALIBRATION_TARGETS, seed=seed)
     plan = plan_file(tmp, angles=4, channels=(1, 5, 7), exposures=(0.004, 0.016),
                      parts=("intrinsics", "lights", "object"), board_poses=8,
                      extra=CALIBRATION_SPHERES)
