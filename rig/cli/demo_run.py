@@ -29,7 +29,7 @@ from rig.cli.demo_report import write_demo_report
 from rig.cli.stage_times import StageTimes
 from rig.errors import ConfigError
 from rig.exr import read_exr
-from sim.calibration_errors import calibration_errors
+from sim.calibration_errors import calibration_errors, calibration_z_scores
 from sim.reconstruction_errors import cluster_errors, lumitexel_brdf_errors
 from sim.registration_errors import registration_errors
 from sim.relight_errors import relight_errors
@@ -183,7 +183,9 @@ def run_demo(out: Path, scale: Scale, seed: int, configs: Path) -> None:
                   f"worst deviation {exposure_dev * 100:.2f}% (third-stop shutter + jitter)")
     table.add_row("HDR merge", f"{len(sat)} EXR views",
                   f"saturated-everywhere pixels: {np.mean(sat) * 100:.3f}% on average")
-    errors = calibration_errors(json.loads(calibrated.calibration.read_text()), truth)
+    calib = json.loads(calibrated.calibration.read_text())
+    errors = calibration_errors(calib, truth)
+    z_scores = {kind: z.tolist() for kind, z in calibration_z_scores(calib, truth).items()}
     table.add_row("calibration: camera", f"RMS {errors['intrinsics_rms_px']:.3f} px",
                   f"focal {errors['focal_rel_err'] * 100:.3f}%, principal point "
                   f"{errors['principal_point_err_px']:.2f} px")
@@ -268,6 +270,7 @@ def run_demo(out: Path, scale: Scale, seed: int, configs: Path) -> None:
             "axis_err_deg": errors["axis_err_deg"],
             "light_err_rel_max": errors["light_err_rel_max"],
             "details": errors,
+            "z_scores": z_scores,
         },
         "registration": {**{k: reg_err[k] for k in (
             "rotation_err_deg", "translation_err_mm", "scale_err_rel", "surface_rms_mm",
