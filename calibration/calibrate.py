@@ -208,9 +208,11 @@ def _lights(capture: CaptureDir, tg, rig: RigSolution,
                     for uv, cov in zip(found.uv, found.cov, strict=True)]
     poses = dict(zip(rig.views, rig.cam_from_object, strict=True))
     held = {f"lights/a{max(files):03d}"} if len(files) >= 3 else set()
+    pose_std = {name: np.r_[rot, centre] for name, rot, centre in
+                zip(rig.views, rig.rotation_std_rad, rig.centre_std_m, strict=True)}
     sol = calibrate_lights(obs, poses, rig.cam_from_axis, *camera_of(rig.intrinsics),
                            tg.spheres.radius_m, tg.spheres.count, held,
-                           config.solver.outlier_sigma)
+                           config.solver.outlier_sigma, pose_std)
     return {
         "lights": [{"index": light, "scpi_channels": channels.get(light, []),
                     "position_world_m": p.tolist(), "std_m": sol.std_m[light].tolist(),

@@ -72,34 +72,56 @@ def mirror_points(centres: np.ndarray, radius: float, lights: np.ndarray) -> np.
     return centres + radius * n
 
 
+def perturbed(pose: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """A ``cam_from_object`` pose (4, 4) turned by the rotation vector ``delta[:3]`` (camera
+    frame, rad) and with its camera centre moved by ``delta[3:]`` (object frame, m): the
+    parameters whose standard deviations the turntable calibration reports."""
+    from scipy.spatial.transform import Rotation
+
+    R = Rotation.from_rotvec(delta[:3]).as_matrix() @ pose[:3, :3]
+    centre = -pose[:3, :3].T @ pose[:3, 3] + delta[3:]
+    out = np.eye(4)
+    out[:3, :3], out[:3, 3] = R, -R @ centre
+    return out
+
+
 class LightCost(pyceres.CostFunction):
     """Highlight residuals (2M,) of one LED in standard deviations (``sigma`` (M, 2) px per
-    highlight and axis); blocks: the LED position (3, world frame) and every sphere's centre
-    (2, object frame x, y)."""
+    highlight and axis); blocks: the LED position (3, world frame), every sphere's centre
+    (2, object frame x, y) and, where the views' poses are uncertain, a correction of each
+    view's pose (6: :func:`perturbed`; ``view_of`` (M,) the highlight's view among them)."""
 
     def __init__(self, poses: np.ndarray, sphere: np.ndarray, uv: np.ndarray, spheres: int,
                  radius: float, cam_from_world: np.ndarray, K: np.ndarray, dist: np.ndarray,
-                 sigma: np.ndarray) -> None:
+                 sigma: np.ndarray, view_of: np.ndarray | None = None, views: int = 0) -> None:
         super().__init__()
         self.set_num_residuals(2 * len(uv))
-        self.set_parameter_block_sizes([3] + [2] * spheres)
+        self.set_parameter_block_sizes([3] + [2] * spheres + [6] * views)
         self.poses, self.sphere, self.uv, self.radius = poses, sphere, uv, radius
         self.cam_from_world, self.K, self.dist, self.sigma = cam_from_world, K, dist, sigma
+        self.spheres, self.view_of = spheres, view_of
 
-    def residuals(self, light: np.ndarray, centres: list[np.ndarray]) -> np.ndarray:
-        """Residuals (2M,) for an LED position and sphere centres."""
+    def residuals(self, light: np.ndarray, centres: list[np.ndarray],
+                  deltas: list[np.ndarray] | None = None) -> np.ndarray:
+        """Residuals (2M,) for an LED position, sphere centres and pose corrections."""
+        poses = self.poses
+        if deltas:
+            poses = np.stack([perturbed(T, deltas[v]) for T, v in zip(poses, self.view_of,
+                                                                         strict=True)])
         c_obj = np.c_[np.asarray(centres)[self.sphere], np.full(len(self.sphere), self.radius)]
-        c_cam = np.einsum("mij,mj->mi", self.poses[:, :3, :3], c_obj) + self.poses[:, :3, 3]
+        c_cam = np.einsum("mij,mj->mi", poses[:, :3, :3], c_obj) + poses[:, :3, 3]
         l_cam = self.cam_from_world[:3, :3] @ light + self.cam_from_world[:3, 3]
         p = mirror_points(c_cam, self.radius, np.broadcast_to(l_cam, c_cam.shape))
         return ((project(p, self.K, self.dist) - self.uv) / self.sigma).ravel()
 
+    def _split(self, blocks: list[np.ndarray]) -> tuple:
+        return blocks[0], blocks[1:1 + self.spheres], blocks[1 + self.spheres:]
+
     def Evaluate(self, parameters, residuals, jacobians) -> bool:  # noqa: N802 (pyceres API)
-        light, centres = np.array(parameters[0]), [np.array(c) for c in parameters[1:]]
-        residuals[:] = self.residuals(light, centres)
+        blocks = [np.array(p) for p in parameters]
+        residuals[:] = self.residuals(*self._split(blocks))
         if jacobians is None:
             return True
-        blocks = [light, *centres]
         for b, block in enumerate(blocks):
             if jacobians[b] is None:
                 continue
@@ -109,9 +131,26 @@ class LightCost(pyceres.CostFunction):
                 lo = [x.copy() for x in blocks]
                 hi[b][k] += STEP_M
                 lo[b][k] -= STEP_M
-                J[:, k] = (self.residuals(hi[0], hi[1:]) - self.residuals(lo[0], lo[1:])) / (
-                    2 * STEP_M)
+                J[:, k] = (self.residuals(*self._split(hi)) - self.residuals(*self._split(lo))
+                           ) / (2 * STEP_M)
             jacobians[b][:] = J.ravel()
+        return True
+
+
+class PosePrior(pyceres.CostFunction):
+    """A view's pose correction (6) against its calibrated standard deviations ``std`` (6):
+    residuals ``delta / std``."""
+
+    def __init__(self, std: np.ndarray) -> None:
+        super().__init__()
+        self.set_num_residuals(6)
+        self.set_parameter_block_sizes([6])
+        self.std = np.maximum(np.asarray(std, dtype=np.float64), 1e-12)
+
+    def Evaluate(self, parameters, residuals, jacobians) -> bool:  # noqa: N802 (pyceres API)
+        residuals[:] = np.asarray(parameters[0]) / self.std
+        if jacobians is not None and jacobians[0] is not None:
+            jacobians[0][:] = np.diag(1.0 / self.std).ravel()
         return True
 
 
@@ -182,9 +221,13 @@ def _initial_light(obs, sphere_of, poses, K, dist, centres, radius, world_from_c
 def calibrate_lights(obs: list[HighlightObservation], poses: dict[str, np.ndarray],
                      cam_from_world: np.ndarray, K: np.ndarray, dist: np.ndarray,
                      radius: float, count: int, heldout_views: set[str],
-                     outlier_sigma: float = 5.0) -> LightsSolution:
+                     outlier_sigma: float = 5.0,
+                     pose_std: dict[str, np.ndarray] | None = None) -> LightsSolution:
     """LED positions in the world (turntable) frame from highlights in views with known
-    ``cam_from_object`` poses; views in ``heldout_views`` only validate."""
+    ``cam_from_object`` poses; views in ``heldout_views`` only validate. ``pose_std`` {view:
+    (6,)}: the poses' standard deviations (rotation vector in the camera frame, rad; camera
+    centre in the object frame, m); each such view's pose is corrected under that prior, so
+    that its error, which every highlight of the view shares, reaches the LEDs' covariance."""
     fit = [o for o in obs if o.view not in heldout_views and o.view in poses]
     if not fit:
         raise LumirigError("lights: no highlight on a chrome sphere in any posed view of the "
@@ -207,12 +250,15 @@ def calibrate_lights(obs: list[HighlightObservation], poses: dict[str, np.ndarra
     fit = [o for o, k in zip(fit, solved, strict=True) if k]
     sphere_of = sphere_of[solved]
     centre_blocks = [c.astype(np.float64).copy() for c in centres]
+    pose_blocks = {view: (np.zeros(6), np.asarray(std, dtype=np.float64))
+                   for view, std in (pose_std or {}).items()
+                   if any(o.view == view for o in fit)}
     sigma, outliers = 1.0, 0
     for _ in range(4):
         spot_var = np.stack([o.variance for o in fit])
         total = np.sqrt(spot_var + sigma**2)
         problem, costs = _problem(fit, sphere_of, poses, positions, centre_blocks, radius,
-                                  cam_from_world, K, dist, total)
+                                  cam_from_world, K, dist, total, pose_blocks)
         options = pyceres.SolverOptions()
         options.linear_solver_type = pyceres.LinearSolverType.DENSE_QR
         options.max_num_iterations = 100
@@ -232,7 +278,7 @@ def calibrate_lights(obs: list[HighlightObservation], poses: dict[str, np.ndarra
             break
     total = np.sqrt(np.stack([o.variance for o in fit]) + sigma**2)
     problem, costs = _problem(fit, sphere_of, poses, positions, centre_blocks, radius,
-                              cam_from_world, K, dist, total)
+                              cam_from_world, K, dist, total, pose_blocks)
     pyceres.solve(options, problem, pyceres.SolverSummary())
     cov = pyceres.Covariance(pyceres.CovarianceOptions())
     if not cov.compute([(positions[light], positions[light]) for light in positions], problem):
@@ -281,20 +327,29 @@ def _raw_residuals(fit, costs, positions, centre_blocks, total) -> np.ndarray:
     raw = np.zeros((len(fit), 2))
     for light in positions:
         idx = [i for i, o in enumerate(fit) if o.light == light]
-        raw[idx] = costs[light].residuals(positions[light], centre_blocks).reshape(-1, 2) * \
+        cost, deltas = costs[light]
+        raw[idx] = cost.residuals(positions[light], centre_blocks, deltas).reshape(-1, 2) * \
             total[idx]
     return raw
 
 
 def _problem(fit, sphere_of, poses, positions, centre_blocks, radius, cam_from_world, K,
-             dist, sigma):
+             dist, sigma, pose_blocks):
+    """The light problem; ``pose_blocks`` {view: (correction (6,), std (6,))} adds each
+    view's pose correction under its prior (empty: poses taken as exact)."""
     problem = pyceres.Problem()
     costs = {}
+    for delta, std in pose_blocks.values():
+        problem.add_residual_block(PosePrior(std), None, [delta])
     for light, position in positions.items():
         idx = [i for i, o in enumerate(fit) if o.light == light]
+        views = sorted({fit[i].view for i in idx if fit[i].view in pose_blocks})
+        local = {v: k for k, v in enumerate(views)}
+        view_of = np.array([local.get(fit[i].view, -1) for i in idx])
         cost = LightCost(np.stack([poses[fit[i].view] for i in idx]), sphere_of[idx],
                          np.stack([fit[i].uv for i in idx]), len(centre_blocks), radius,
-                         cam_from_world, K, dist, sigma[idx])
-        costs[light] = cost
-        problem.add_residual_block(cost, None, [position, *centre_blocks])
+                         cam_from_world, K, dist, sigma[idx], view_of, len(views))
+        deltas = [pose_blocks[v][0] for v in views]
+        costs[light] = (cost, deltas)
+        problem.add_residual_block(cost, None, [position, *centre_blocks, *deltas])
     return problem, costs
