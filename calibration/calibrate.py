@@ -210,9 +210,11 @@ def _lights(capture: CaptureDir, tg, rig: RigSolution,
     held = {f"lights/a{max(files):03d}"} if len(files) >= 3 else set()
     pose_std = {name: np.r_[rot, centre] for name, rot, centre in
                 zip(rig.views, rig.rotation_std_rad, rig.centre_std_m, strict=True)}
+    world_std = np.r_[np.median(np.asarray(rig.rotation_std_rad), axis=0),
+                      rig.camera_centre_axis_std_m]
     sol = calibrate_lights(obs, poses, rig.cam_from_axis, *camera_of(rig.intrinsics),
                            tg.spheres.radius_m, tg.spheres.count, held,
-                           config.solver.outlier_sigma, pose_std)
+                           config.solver.outlier_sigma, pose_std, world_std)
     return {
         "lights": [{"index": light, "scpi_channels": channels.get(light, []),
                     "position_world_m": p.tolist(), "std_m": sol.std_m[light].tolist(),

@@ -93,29 +93,35 @@ class LightCost(pyceres.CostFunction):
 
     def __init__(self, poses: np.ndarray, sphere: np.ndarray, uv: np.ndarray, spheres: int,
                  radius: float, cam_from_world: np.ndarray, K: np.ndarray, dist: np.ndarray,
-                 sigma: np.ndarray, view_of: np.ndarray | None = None, views: int = 0) -> None:
+                 sigma: np.ndarray, view_of: np.ndarray | None = None, views: int = 0,
+                 world: bool = False) -> None:
         super().__init__()
         self.set_num_residuals(2 * len(uv))
-        self.set_parameter_block_sizes([3] + [2] * spheres + [6] * views)
+        self.set_parameter_block_sizes([3] + [2] * spheres + [6] * views + [6] * world)
         self.poses, self.sphere, self.uv, self.radius = poses, sphere, uv, radius
         self.cam_from_world, self.K, self.dist, self.sigma = cam_from_world, K, dist, sigma
-        self.spheres, self.view_of = spheres, view_of
+        self.spheres, self.view_of, self.views, self.world = spheres, view_of, views, world
 
     def residuals(self, light: np.ndarray, centres: list[np.ndarray],
-                  deltas: list[np.ndarray] | None = None) -> np.ndarray:
-        """Residuals (2M,) for an LED position, sphere centres and pose corrections."""
+                  deltas: list[np.ndarray] | None = None,
+                  world: np.ndarray | None = None) -> np.ndarray:
+        """Residuals (2M,) for an LED position, sphere centres, the views' pose corrections
+        and the world frame's (a correction of ``cam_from_world``, as :func:`perturbed`)."""
         poses = self.poses
         if deltas:
             poses = np.stack([perturbed(T, deltas[v]) for T, v in zip(poses, self.view_of,
                                                                          strict=True)])
         c_obj = np.c_[np.asarray(centres)[self.sphere], np.full(len(self.sphere), self.radius)]
         c_cam = np.einsum("mij,mj->mi", poses[:, :3, :3], c_obj) + poses[:, :3, 3]
-        l_cam = self.cam_from_world[:3, :3] @ light + self.cam_from_world[:3, 3]
+        cam_from_world = self.cam_from_world if world is None else perturbed(
+            self.cam_from_world, world)
+        l_cam = cam_from_world[:3, :3] @ light + cam_from_world[:3, 3]
         p = mirror_points(c_cam, self.radius, np.broadcast_to(l_cam, c_cam.shape))
         return ((project(p, self.K, self.dist) - self.uv) / self.sigma).ravel()
 
     def _split(self, blocks: list[np.ndarray]) -> tuple:
-        return blocks[0], blocks[1:1 + self.spheres], blocks[1 + self.spheres:]
+        k, v = 1 + self.spheres, 1 + self.spheres + self.views
+        return blocks[0], blocks[1:k], blocks[k:v], blocks[v] if self.world else None
 
     def Evaluate(self, parameters, residuals, jacobians) -> bool:  # noqa: N802 (pyceres API)
         blocks = [np.array(p) for p in parameters]
@@ -222,12 +228,15 @@ def calibrate_lights(obs: list[HighlightObservation], poses: dict[str, np.ndarra
                      cam_from_world: np.ndarray, K: np.ndarray, dist: np.ndarray,
                      radius: float, count: int, heldout_views: set[str],
                      outlier_sigma: float = 5.0,
-                     pose_std: dict[str, np.ndarray] | None = None) -> LightsSolution:
+                     pose_std: dict[str, np.ndarray] | None = None,
+                     world_std: np.ndarray | None = None) -> LightsSolution:
     """LED positions in the world (turntable) frame from highlights in views with known
     ``cam_from_object`` poses; views in ``heldout_views`` only validate. ``pose_std`` {view:
     (6,)}: the poses' standard deviations (rotation vector in the camera frame, rad; camera
     centre in the object frame, m); each such view's pose is corrected under that prior, so
-    that its error, which every highlight of the view shares, reaches the LEDs' covariance."""
+    that its error, which every highlight of the view shares, reaches the LEDs' covariance.
+    ``world_std`` (6,): likewise for ``cam_from_world``, whose error moves every LED alike
+    in the world frame they are given in."""
     fit = [o for o in obs if o.view not in heldout_views and o.view in poses]
     if not fit:
         raise LumirigError("lights: no highlight on a chrome sphere in any posed view of the "
@@ -253,12 +262,14 @@ def calibrate_lights(obs: list[HighlightObservation], poses: dict[str, np.ndarra
     pose_blocks = {view: (np.zeros(6), np.asarray(std, dtype=np.float64))
                    for view, std in (pose_std or {}).items()
                    if any(o.view == view for o in fit)}
+    world_block = None if world_std is None else (np.zeros(6),
+                                                  np.asarray(world_std, dtype=np.float64))
     sigma, outliers = 1.0, 0
     for _ in range(4):
         spot_var = np.stack([o.variance for o in fit])
         total = np.sqrt(spot_var + sigma**2)
         problem, costs = _problem(fit, sphere_of, poses, positions, centre_blocks, radius,
-                                  cam_from_world, K, dist, total, pose_blocks)
+                                  cam_from_world, K, dist, total, pose_blocks, world_block)
         options = pyceres.SolverOptions()
         options.linear_solver_type = pyceres.LinearSolverType.DENSE_QR
         options.max_num_iterations = 100
@@ -278,7 +289,7 @@ def calibrate_lights(obs: list[HighlightObservation], poses: dict[str, np.ndarra
             break
     total = np.sqrt(np.stack([o.variance for o in fit]) + sigma**2)
     problem, costs = _problem(fit, sphere_of, poses, positions, centre_blocks, radius,
-                              cam_from_world, K, dist, total, pose_blocks)
+                              cam_from_world, K, dist, total, pose_blocks, world_block)
     pyceres.solve(options, problem, pyceres.SolverSummary())
     cov = pyceres.Covariance(pyceres.CovarianceOptions())
     if not cov.compute([(positions[light], positions[light]) for light in positions], problem):
@@ -327,20 +338,22 @@ def _raw_residuals(fit, costs, positions, centre_blocks, total) -> np.ndarray:
     raw = np.zeros((len(fit), 2))
     for light in positions:
         idx = [i for i, o in enumerate(fit) if o.light == light]
-        cost, deltas = costs[light]
-        raw[idx] = cost.residuals(positions[light], centre_blocks, deltas).reshape(-1, 2) * \
-            total[idx]
+        cost, deltas, world = costs[light]
+        raw[idx] = cost.residuals(positions[light], centre_blocks, deltas, world).reshape(
+            -1, 2) * total[idx]
     return raw
 
 
 def _problem(fit, sphere_of, poses, positions, centre_blocks, radius, cam_from_world, K,
-             dist, sigma, pose_blocks):
+             dist, sigma, pose_blocks, world_block):
     """The light problem; ``pose_blocks`` {view: (correction (6,), std (6,))} adds each
-    view's pose correction under its prior (empty: poses taken as exact)."""
+    view's pose correction under its prior (empty: poses taken as exact), ``world_block``
+    (correction (6,), std (6,)) or None the world frame's."""
     problem = pyceres.Problem()
     costs = {}
-    for delta, std in pose_blocks.values():
+    for delta, std in [*pose_blocks.values(), *([world_block] if world_block else [])]:
         problem.add_residual_block(PosePrior(std), None, [delta])
+    world = world_block[0] if world_block else None
     for light, position in positions.items():
         idx = [i for i, o in enumerate(fit) if o.light == light]
         views = sorted({fit[i].view for i in idx if fit[i].view in pose_blocks})
@@ -348,8 +361,10 @@ def _problem(fit, sphere_of, poses, positions, centre_blocks, radius, cam_from_w
         view_of = np.array([local.get(fit[i].view, -1) for i in idx])
         cost = LightCost(np.stack([poses[fit[i].view] for i in idx]), sphere_of[idx],
                          np.stack([fit[i].uv for i in idx]), len(centre_blocks), radius,
-                         cam_from_world, K, dist, sigma[idx], view_of, len(views))
+                         cam_from_world, K, dist, sigma[idx], view_of, len(views),
+                         world is not None)
         deltas = [pose_blocks[v][0] for v in views]
-        costs[light] = (cost, deltas)
-        problem.add_residual_block(cost, None, [position, *centre_blocks, *deltas])
+        costs[light] = (cost, deltas, world)
+        problem.add_residual_block(cost, None, [position, *centre_blocks, *deltas,
+                                                *([world] if world is not None else [])])
     return problem, costs
