@@ -88,8 +88,9 @@ def perturbed(pose: np.ndarray, delta: np.ndarray) -> np.ndarray:
 class LightCost(pyceres.CostFunction):
     """Highlight residuals (2M,) of one LED in standard deviations (``sigma`` (M, 2) px per
     highlight and axis); blocks: the LED position (3, world frame), every sphere's centre
-    (2, object frame x, y) and, where the views' poses are uncertain, a correction of each
-    view's pose (6: :func:`perturbed`; ``view_of`` (M,) the highlight's view among them)."""
+    (2, object frame x, y), where the views' poses are uncertain a correction of each view's
+    pose (6: :func:`perturbed`; ``view_of`` (M,) the highlight's view among them), and with
+    ``world`` one of ``cam_from_world``."""
 
     def __init__(self, poses: np.ndarray, sphere: np.ndarray, uv: np.ndarray, spheres: int,
                  radius: float, cam_from_world: np.ndarray, K: np.ndarray, dist: np.ndarray,
@@ -100,47 +101,96 @@ class LightCost(pyceres.CostFunction):
         self.set_parameter_block_sizes([3] + [2] * spheres + [6] * views + [6] * world)
         self.poses, self.sphere, self.uv, self.radius = poses, sphere, uv, radius
         self.cam_from_world, self.K, self.dist, self.sigma = cam_from_world, K, dist, sigma
-        self.spheres, self.view_of, self.views, self.world = spheres, view_of, views, world
+        self.spheres, self.views, self.world = spheres, views, world
+        self.view_of = np.full(len(uv), -1) if view_of is None else np.asarray(view_of)
+
+    def _frames(self, light, centres, deltas, world) -> tuple[np.ndarray, ...]:
+        """Per highlight the sphere centre ``c_cam`` (M, 3) and LED ``l_cam`` (M, 3) in the
+        camera frame, the poses' rotations (M, 3, 3) and the camera's from the world."""
+        poses = self.poses
+        if deltas:
+            moved = self.view_of >= 0
+            if moved.any():
+                poses = poses.copy()
+                poses[moved] = _perturbed_many(poses[moved],
+                                               np.asarray(deltas)[self.view_of[moved]])
+        c_obj = np.c_[np.asarray(centres)[self.sphere], np.full(len(self.sphere), self.radius)]
+        c_cam = np.einsum("mij,mj->mi", poses[:, :3, :3], c_obj) + poses[:, :3, 3]
+        cw = self.cam_from_world if world is None else perturbed(self.cam_from_world, world)
+        l_cam = np.broadcast_to(cw[:3, :3] @ light + cw[:3, 3], c_cam.shape)
+        return c_cam, l_cam, poses[:, :3, :3], cw[:3, :3]
+
+    def _image_residuals(self, c_cam: np.ndarray, l_cam: np.ndarray) -> np.ndarray:
+        p = mirror_points(c_cam, self.radius, l_cam)
+        return (project(p, self.K, self.dist) - self.uv) / self.sigma
 
     def residuals(self, light: np.ndarray, centres: list[np.ndarray],
                   deltas: list[np.ndarray] | None = None,
                   world: np.ndarray | None = None) -> np.ndarray:
         """Residuals (2M,) for an LED position, sphere centres, the views' pose corrections
         and the world frame's (a correction of ``cam_from_world``, as :func:`perturbed`)."""
-        poses = self.poses
-        if deltas:
-            poses = np.stack([perturbed(T, deltas[v]) for T, v in zip(poses, self.view_of,
-                                                                         strict=True)])
-        c_obj = np.c_[np.asarray(centres)[self.sphere], np.full(len(self.sphere), self.radius)]
-        c_cam = np.einsum("mij,mj->mi", poses[:, :3, :3], c_obj) + poses[:, :3, 3]
-        cam_from_world = self.cam_from_world if world is None else perturbed(
-            self.cam_from_world, world)
-        l_cam = cam_from_world[:3, :3] @ light + cam_from_world[:3, 3]
-        p = mirror_points(c_cam, self.radius, np.broadcast_to(l_cam, c_cam.shape))
-        return ((project(p, self.K, self.dist) - self.uv) / self.sigma).ravel()
+        c_cam, l_cam, _, _ = self._frames(light, centres, deltas, world)
+        return self._image_residuals(c_cam, l_cam).ravel()
 
     def _split(self, blocks: list[np.ndarray]) -> tuple:
         k, v = 1 + self.spheres, 1 + self.spheres + self.views
         return blocks[0], blocks[1:k], blocks[k:v], blocks[v] if self.world else None
 
     def Evaluate(self, parameters, residuals, jacobians) -> bool:  # noqa: N802 (pyceres API)
-        blocks = [np.array(p) for p in parameters]
-        residuals[:] = self.residuals(*self._split(blocks))
+        """Residuals, and Jacobians by the chain rule through the two points every residual
+        depends on (sphere centre and LED in the camera frame; their derivatives by central
+        differences, every highlight at once)."""
+        light, centres, deltas, world = self._split([np.array(p) for p in parameters])
+        c_cam, l_cam, R_obj, R_world = self._frames(light, centres, deltas, world)
+        residuals[:] = self._image_residuals(c_cam, l_cam).ravel()
         if jacobians is None:
             return True
-        for b, block in enumerate(blocks):
-            if jacobians[b] is None:
-                continue
-            J = np.zeros((len(residuals), len(block)))
-            for k in range(len(block)):
-                hi = [x.copy() for x in blocks]
-                lo = [x.copy() for x in blocks]
-                hi[b][k] += STEP_M
-                lo[b][k] -= STEP_M
-                J[:, k] = (self.residuals(*self._split(hi)) - self.residuals(*self._split(lo))
-                           ) / (2 * STEP_M)
-            jacobians[b][:] = J.ravel()
+        m = len(c_cam)
+        d_c, d_l = np.zeros((m, 2, 3)), np.zeros((m, 2, 3))
+        for k in range(3):
+            e = np.zeros(3)
+            e[k] = STEP_M
+            d_c[:, :, k] = (self._image_residuals(c_cam + e, l_cam)
+                            - self._image_residuals(c_cam - e, l_cam)) / (2 * STEP_M)
+            d_l[:, :, k] = (self._image_residuals(c_cam, l_cam + e)
+                            - self._image_residuals(c_cam, l_cam - e)) / (2 * STEP_M)
+        def put(b: int, J: np.ndarray) -> None:
+            if jacobians[b] is not None:
+                jacobians[b][:] = J.reshape(2 * m, -1).ravel()
+        put(0, d_l @ R_world)
+        for k in range(self.spheres):
+            put(1 + k, np.where((self.sphere == k)[:, None, None],
+                                d_c @ R_obj[:, :, :2], 0.0))
+        # d(exp(w) v)/dw = -[v]x at a small correction; d c_cam / d centre = -R
+        first = 1 + self.spheres
+        for v in range(self.views):
+            mine = (self.view_of == v)[:, None, None]
+            J = np.concatenate([-d_c @ _skew(c_cam), -d_c @ R_obj], axis=2)
+            put(first + v, np.where(mine, J, 0.0))
+        if self.world:
+            put(first + self.views, np.concatenate([-d_l @ _skew(l_cam), -d_l @ R_world],
+                                                   axis=2))
         return True
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """Cross-product matrices (M, 3, 3) of vectors (M, 3)."""
+    out = np.zeros((len(v), 3, 3))
+    out[:, 0, 1], out[:, 0, 2], out[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    out[:, 1, 0], out[:, 2, 0], out[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    return out
+
+
+def _perturbed_many(poses: np.ndarray, deltas: np.ndarray) -> np.ndarray:
+    """:func:`perturbed` of poses (M, 4, 4) by deltas (M, 6)."""
+    from scipy.spatial.transform import Rotation
+
+    R = Rotation.from_rotvec(deltas[:, :3]).as_matrix() @ poses[:, :3, :3]
+    centre = -np.einsum("mji,mj->mi", poses[:, :3, :3], poses[:, :3, 3]) + deltas[:, 3:]
+    out = np.tile(np.eye(4), (len(poses), 1, 1))
+    out[:, :3, :3] = R
+    out[:, :3, 3] = -np.einsum("mij,mj->mi", R, centre)
+    return out
 
 
 class PosePrior(pyceres.CostFunction):

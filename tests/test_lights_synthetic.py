@@ -40,14 +40,15 @@ def _poses(cam_from_world: np.ndarray) -> dict[str, np.ndarray]:
     return out
 
 
-def _highlights(poses, cam_from_world, rng) -> list[HighlightObservation]:
+def _highlights(poses, cam_from_world, rng, noise_px: float = NOISE_PX
+                ) -> list[HighlightObservation]:
     obs = []
     for view, T in poses.items():
         centres = np.c_[SPHERES, np.full(len(SPHERES), RADIUS)] @ T[:3, :3].T + T[:3, 3]
         for light, led in enumerate(LEDS):
             l_cam = cam_from_world[:3, :3] @ led + cam_from_world[:3, 3]
             p = mirror_points(centres, RADIUS, np.broadcast_to(l_cam, centres.shape))
-            uv = project(p, K, DIST) + rng.normal(0.0, NOISE_PX, (len(p), 2))
+            uv = project(p, K, DIST) + rng.normal(0.0, noise_px, (len(p), 2))
             obs += [HighlightObservation(view, light, u) for u in uv]
     return obs
 
@@ -107,3 +108,34 @@ def test_highlights_with_their_own_sigmas_are_weighted_by_them() -> None:
     assert 0.65 < np.sqrt(np.mean(np.square(z))) < 1.5, z
     assert np.mean(err_weighted) < 0.4 * np.mean(err_alike), (err_weighted, err_alike)
     assert np.median([c[0] for c in common]) < 0.02 < 0.2 < np.median([c[1] for c in common])
+
+
+def test_pose_errors_shared_by_a_views_highlights_reach_the_led_covariance() -> None:
+    """Each view's pose off by a draw of known standard deviations (0.01 deg, 0.2 mm), the
+    highlights otherwise exact to 0.005 px: given those sigmas, the solve corrects the poses
+    under them, its LED sigmas cover the errors over 10 solves (z RMS 0.5-1.5; 1.06
+    measured) and its LEDs are far closer than a solve's that takes the poses as exact
+    (0.35 mm against 17 mm)."""
+    from calibration.lights import perturbed
+
+    cam_from_world = _cam_from_world()
+    poses = _poses(cam_from_world)
+    rng = np.random.default_rng(5)
+    std = np.r_[np.full(3, np.radians(0.01)), np.full(3, 2e-4)]
+    z_with, err_with, err_without = [], [], []
+    for _ in range(10):
+        obs = [HighlightObservation(o.view, o.light, o.uv, np.full(2, 0.005**2))
+               for o in _highlights(poses, cam_from_world, rng, noise_px=0.005)]
+        drawn = {view: perturbed(T, rng.normal(0.0, std)) for view, T in poses.items()}
+        for pose_std, errs in (({view: std for view in poses}, err_with), (None, err_without)):
+            sol = calibrate_lights(obs, drawn, cam_from_world, K, DIST, RADIUS, len(SPHERES),
+                                   set(), pose_std=pose_std)
+            err = np.array([sol.positions_world[light] - LEDS[light]
+                            for light in range(len(LEDS))])
+            errs.append(np.linalg.norm(err, axis=1))
+            if pose_std is not None:
+                z_with.append(err / np.array([sol.std_m[light] for light in range(len(LEDS))]))
+    rms = np.sqrt(np.mean(np.square(z_with)))
+    assert 0.5 < rms < 1.5, rms
+    assert np.mean(err_with) < 0.2 * np.mean(err_without), (np.mean(err_with),
+                                                              np.mean(err_without))
