@@ -7,10 +7,16 @@ plane z = r near their sphere, which gives the centres (clustered over all views
 camera rays reflected at those spheres pass near their LED, whose position is the
 least-squares intersection of its reflected rays. Refinement: pyceres adjusts LED positions
 (world frame, metres) and sphere centres to the highlights in image space, one cost function
-per LED carrying all its highlights, with derivatives by central differences of the
-closed-form model (a few hundred points). Highlights beyond ``outlier_sigma`` standard
-deviations are dropped (the image of an LED seen past the object's edge, a reflection on the
-object) and the problem is solved again.
+per LED carrying all its highlights, each weighted by its spot fit's variance plus a common
+sigma. The views' poses and the camera's place in the world come from the turntable
+calibration with standard deviations; each gets a small correction under that prior, since
+a pose's error is shared by every highlight of its view and a frame's by every LED, and
+highlights fitted to a few thousandths of a pixel say more about a pose than its sigma does.
+Derivatives are taken by the chain rule through the two points each residual depends on
+(sphere centre and LED in the camera frame, by central differences of the closed-form
+model). Highlights beyond ``outlier_sigma`` standard deviations are dropped (the image of an
+LED seen past the object's edge, a reflection on the object) and the problem is solved
+again.
 """
 
 from __future__ import annotations
