@@ -25,9 +25,10 @@ def test_reported_sigmas_cover_the_errors_of_repeated_noise_draws(tmp_path: Path
     within 3 reported sigmas, and the z-scores' RMS over every draw is at most 2 (the bias
     the scene puts in every draw alike counts, as it does for a user) and at least 0.2 (a
     sigma inflated five times past the error fails). Measured RMS: focal 0.57, principal
-    point 0.34, rotation 0.50, centre 0.78, axis 0.26, LEDs 1.53, radiometric scale 0.96:
-    the camera's, the poses' and the axis's sigmas are 1.3-4x larger than their errors, the
-    LEDs' a third too small."""
+    point 0.34, rotation 0.50, centre 0.78, axis 0.26, LEDs 0.55, radiometric scale 0.62,
+    every component within 3 sigma: the sigmas cover, and are 1.3-4x larger than the errors
+    (the LEDs' were 1.5x too small, 91% within 3 sigma, before the light solve corrected the
+    poses under their priors)."""
     pooled: dict[str, list[np.ndarray]] = {}
     for seed in range(DRAWS):
         tmp = tmp_path / f"draw{seed}"
