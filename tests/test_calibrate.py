@@ -298,9 +298,12 @@ def test_check_passes_a_second_capture_and_flags_a_camera_moved_by_1_mm(
     assert code == 3, out
     assert "DRIFT" not in out and "intrinsics: not checked" in out
     assert out.count("PASS") >= 4, "the camera pose and the reprojection RMS"
-    # Four angles pin each LED down to 14-30 mm only (a 20 mm move would pass): not
-    # measurable, and what the capture lacks is said; the axis (0.4 deg) likewise.
-    assert out.count("NOT MEASURABLE: LED on channel") == 3 and "turntable.count" in out
+    # Four angles pin the LEDs down to 3.5-6.4 mm (14-30 mm before the light solve corrected
+    # the poses under their priors): those within the 5 mm a useful check needs pass, the
+    # others are not measurable with what the capture lacks said; the axis (0.34 deg) too.
+    leds = [line for line in out.splitlines() if "│ LED on channel" in line]
+    assert len(leds) == 3 and all("PASS" in line or "NOT MEASURABLE" in line for line in leds)
+    assert out.count("NOT MEASURABLE: LED on channel") >= 1 and "turntable.count" in out, out
     moved = base.replace("elevation_deg = 45.0\n", "elevation_deg = 45.0\n"
                          "offset_m = [0.0, 0.0, 0.001]\n")
     assert moved != base
