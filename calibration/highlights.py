@@ -42,6 +42,12 @@ class Highlights:
                    np.zeros(0, bool), np.zeros(0, bool))
 
 
+def _cfa_map(cfa_2x2: list[list[int]], shape: tuple[int, ...]) -> np.ndarray:
+    """Each photosite's colour (H, W) int of a mosaic of ``shape`` (H, W)."""
+    h, w = shape
+    return np.tile(np.asarray(cfa_2x2), (h // 2 + 1, w // 2 + 1))[:h, :w]
+
+
 def white_mosaic(rgb: np.ndarray, cfa_2x2: list[list[int]] | None,
                  sigma: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The white-balanced raw mosaic (H, W) of a demosaiced linear image (H, W, 3) and its
@@ -50,8 +56,7 @@ def white_mosaic(rgb: np.ndarray, cfa_2x2: list[list[int]] | None,
     sd = np.ones(rgb.shape[:2]) if sigma is None else np.where(sigma < 0, np.inf, sigma)
     if cfa_2x2 is None:
         return rgb.mean(axis=2), sd**2
-    h, w = rgb.shape[:2]
-    cfa = np.tile(np.asarray(cfa_2x2), (h // 2 + 1, w // 2 + 1))[:h, :w]
+    cfa = _cfa_map(cfa_2x2, rgb.shape[:2])
     mosaic = np.take_along_axis(rgb, cfa[..., None], axis=2)[..., 0]
     lum = rgb.mean(axis=2)
     bright = lum > np.percentile(lum, 95)
@@ -79,9 +84,6 @@ def find_highlights(rgb: np.ndarray, saturated: np.ndarray, contrast: float = 30
     values = np.asarray(ndimage.maximum(g, labels, index))
     order = np.argsort(-values)[:max_blobs]
     peaks = np.array(ndimage.maximum_position(g, labels, index))[order]
-    channel = None
-    if cfa_2x2 is not None:
-        h, w = g.shape
-        channel = np.tile(np.asarray(cfa_2x2), (h // 2 + 1, w // 2 + 1))[:h, :w]
+    channel = None if cfa_2x2 is None else _cfa_map(cfa_2x2, g.shape)
     fit = fit_spots(g, variance, saturated <= 0, peaks, channel)
     return Highlights(fit.uv, fit.cov, values[order], fit.width, fit.clipped, fit.unresolved)

@@ -82,13 +82,7 @@ def perturbed(pose: np.ndarray, delta: np.ndarray) -> np.ndarray:
     """A ``cam_from_object`` pose (4, 4) turned by the rotation vector ``delta[:3]`` (camera
     frame, rad) and with its camera centre moved by ``delta[3:]`` (object frame, m): the
     parameters whose standard deviations the turntable calibration reports."""
-    from scipy.spatial.transform import Rotation
-
-    R = Rotation.from_rotvec(delta[:3]).as_matrix() @ pose[:3, :3]
-    centre = -pose[:3, :3].T @ pose[:3, 3] + delta[3:]
-    out = np.eye(4)
-    out[:3, :3], out[:3, 3] = R, -R @ centre
-    return out
+    return _perturbed_many(pose[None], np.asarray(delta)[None])[0]
 
 
 class LightCost(pyceres.CostFunction):
