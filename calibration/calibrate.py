@@ -208,10 +208,10 @@ def _lights(capture: CaptureDir, tg, rig: RigSolution,
                     for uv, cov in zip(found.uv, found.cov, strict=True)]
     poses = dict(zip(rig.views, rig.cam_from_object, strict=True))
     held = {f"lights/a{max(files):03d}"} if len(files) >= 3 else set()
-    pose_std = {name: np.r_[rot, centre] for name, rot, centre in
+    pose_std = {name: _significant(np.r_[rot, centre]) for name, rot, centre in
                 zip(rig.views, rig.rotation_std_rad, rig.centre_std_m, strict=True)}
-    world_std = np.r_[np.median(np.asarray(rig.rotation_std_rad), axis=0),
-                      rig.camera_centre_axis_std_m]
+    world_std = _significant(np.r_[np.median(np.asarray(rig.rotation_std_rad), axis=0),
+                                   rig.camera_centre_axis_std_m])
     sol = calibrate_lights(obs, poses, rig.cam_from_axis, *camera_of(rig.intrinsics),
                            tg.spheres.radius_m, tg.spheres.count, held,
                            config.solver.outlier_sigma, pose_std, world_std)
@@ -301,6 +301,15 @@ def _colmap(capture: CaptureDir, config: CalibrationConfig, images: list[AngleIm
         "tracks": check.tracks, "points_file": points.name,
         "poses_downstream": "tag-based (turntable adjustment); see docs/decisions/0009",
     }
+
+
+def _significant(values: np.ndarray, digits: int = 6) -> np.ndarray:
+    """``values`` rounded to ``digits`` significant digits. The turntable's sigmas differ in
+    their last digits with the BLAS's thread count (a Dask worker against a shell), and as the
+    light solve's priors they moved its LEDs by its tolerance, 1e-10 m; six digits are more
+    than a standard deviation carries."""
+    return np.array([float(f"{v:.{digits}g}") for v in np.ravel(values)]).reshape(
+        np.shape(values))
 
 
 def _radiometry(capture: CaptureDir, tg, rig: RigSolution, lights: list[dict[str, Any]],
