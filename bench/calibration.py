@@ -27,6 +27,7 @@ sys.path[0] = str(Path(__file__).resolve().parents[1])
 import cv2
 import numpy as np
 
+from calibration.calibrate import pose_priors
 from calibration.config import Detection
 from calibration.detect import detect_board, detect_tags
 from calibration.highlights import find_highlights
@@ -125,6 +126,7 @@ def main() -> None:
           f"{max(rot):.4f} deg, centre <= {max(centre):.3f} mm, axis {axis_err:.4f} deg")
 
     poses = dict(zip(sol.views, sol.cam_from_object, strict=True))
+    pose_std, world_std = pose_priors(sol)
     K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
 
     def lights_from(images: list[tuple[float, int, np.ndarray]], what: str) -> None:
@@ -133,10 +135,11 @@ def main() -> None:
         for angle, led, img in images:
             found = find_highlights(img, np.zeros(img.shape[:2]), cfa_2x2=None)
             k = round(angle / (360.0 / ANGLES))
-            obs += [HighlightObservation(f"a{k}", led, uv) for uv in found.uv]
+            obs += [HighlightObservation(f"a{k}", led, uv, np.diagonal(cov).copy())
+                    for uv, cov in zip(found.uv, found.cov, strict=True)]
         lights = calibrate_lights(obs, poses, sol.cam_from_axis, K, sol.intrinsics[4:],
                                   rig.targets.spheres.radius_m, rig.targets.spheres.count,
-                                  {f"a{ANGLES - 3}"})
+                                  {f"a{ANGLES - 3}"}, pose_std=pose_std, world_std=world_std)
         lights_s = time.monotonic() - t0
         rel = [np.linalg.norm(p - scene.led_positions[led])
                / np.linalg.norm(scene.led_positions[led])

@@ -208,10 +208,7 @@ def _lights(capture: CaptureDir, tg, rig: RigSolution,
                     for uv, cov in zip(found.uv, found.cov, strict=True)]
     poses = dict(zip(rig.views, rig.cam_from_object, strict=True))
     held = {f"lights/a{max(files):03d}"} if len(files) >= 3 else set()
-    pose_std = {name: _significant(np.r_[rot, centre]) for name, rot, centre in
-                zip(rig.views, rig.rotation_std_rad, rig.centre_std_m, strict=True)}
-    world_std = _significant(np.r_[np.median(np.asarray(rig.rotation_std_rad), axis=0),
-                                   rig.camera_centre_axis_std_m])
+    pose_std, world_std = pose_priors(rig)
     sol = calibrate_lights(obs, poses, rig.cam_from_axis, *camera_of(rig.intrinsics),
                            tg.spheres.radius_m, tg.spheres.count, held,
                            config.solver.outlier_sigma, pose_std, world_std)
@@ -301,6 +298,18 @@ def _colmap(capture: CaptureDir, config: CalibrationConfig, images: list[AngleIm
         "tracks": check.tracks, "points_file": points.name,
         "poses_downstream": "tag-based (turntable adjustment); see docs/decisions/0009",
     }
+
+
+def pose_priors(rig: RigSolution) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """The light solve's priors from the turntable calibration: per view the standard
+    deviations (6,) of its rotation vector (camera frame, rad) and camera centre (object
+    frame, m), and those (6,) of the camera's place in the world frame (the views' median
+    rotation sigma and the camera centre's on the axis)."""
+    pose_std = {name: _significant(np.r_[rot, centre]) for name, rot, centre in
+                zip(rig.views, rig.rotation_std_rad, rig.centre_std_m, strict=True)}
+    world_std = _significant(np.r_[np.median(np.asarray(rig.rotation_std_rad), axis=0),
+                                   rig.camera_centre_axis_std_m])
+    return pose_std, world_std
 
 
 def _significant(values: np.ndarray, digits: int = 6) -> np.ndarray:
