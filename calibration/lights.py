@@ -27,6 +27,7 @@ import numpy as np
 import pyceres
 
 from calibration.projection import bearings, project
+from calibration.turntable import hat
 from rig.errors import LumirigError
 
 MIRROR_ITERATIONS = 60
@@ -165,20 +166,12 @@ class LightCost(pyceres.CostFunction):
         first = 1 + self.spheres
         for v in range(self.views):
             mine = (self.view_of == v)[:, None, None]
-            J = np.concatenate([-d_c @ _skew(c_cam), -d_c @ R_obj], axis=2)
+            J = np.concatenate([-d_c @ hat(c_cam), -d_c @ R_obj], axis=2)
             put(first + v, np.where(mine, J, 0.0))
         if self.world:
-            put(first + self.views, np.concatenate([-d_l @ _skew(l_cam), -d_l @ R_world],
+            put(first + self.views, np.concatenate([-d_l @ hat(l_cam), -d_l @ R_world],
                                                    axis=2))
         return True
-
-
-def _skew(v: np.ndarray) -> np.ndarray:
-    """Cross-product matrices (M, 3, 3) of vectors (M, 3)."""
-    out = np.zeros((len(v), 3, 3))
-    out[:, 0, 1], out[:, 0, 2], out[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
-    out[:, 1, 0], out[:, 2, 0], out[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
-    return out
 
 
 def _perturbed_many(poses: np.ndarray, deltas: np.ndarray) -> np.ndarray:

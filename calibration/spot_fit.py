@@ -112,10 +112,9 @@ def fit_spots(image: np.ndarray, variance: np.ndarray, usable: np.ndarray,
     xs = (c0[:, None] + np.arange(size)).astype(np.float64)
     rows = np.repeat(ys.astype(np.int64), size, axis=1)
     cols = np.tile(xs.astype(np.int64), (1, size))
-    data = image[rows, cols]
-    ok = usable[rows, cols] & np.isfinite(variance[rows, cols]) & np.isfinite(data)
-    weight = np.where(ok, 1.0 / np.maximum(np.where(ok, variance[rows, cols], 1.0), 1e-300),
-                      0.0)
+    data, site_variance, site_usable = image[rows, cols], variance[rows, cols], usable[rows, cols]
+    ok = site_usable & np.isfinite(site_variance) & np.isfinite(data)
+    weight = np.where(ok, 1.0 / np.maximum(np.where(ok, site_variance, 1.0), 1e-300), 0.0)
     data = np.where(ok, data, 0.0)
     widths = 1 if channel is None else 3
     colour = np.zeros_like(rows) if channel is None else channel[rows, cols]
@@ -141,7 +140,7 @@ def fit_spots(image: np.ndarray, variance: np.ndarray, usable: np.ndarray,
         jac = np.where(better[:, None, None], t_jac, jac)
         cost = np.where(better, t_cost, cost)
         damping = np.where(better, damping * 0.3, damping * 10.0).clip(1e-9, 1e9)
-    return _result(p, jac, weight, cost, ok, usable[rows, cols])
+    return _result(p, jac, weight, cost, ok, site_usable)
 
 
 def _start(data: np.ndarray, ok: np.ndarray, rows: np.ndarray, cols: np.ndarray,
