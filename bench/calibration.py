@@ -1,8 +1,10 @@
-"""Calibration stages on a 36-view turntable capture at 2048x1536, timed and against truth.
+"""Calibration stages on a 36-view turntable capture, timed and against truth, at the full
+(2048x1536) and the quick (1280x960, the default scene's camera and the quick demo's)
+resolutions.
 
 Renders (noise-free radiance plus 0.5% Gaussian noise, no capture engine: this measures the
-stages, not the rig) 12 board poses and 36 turntable angles of the default scene at 2048x1536,
-each angle lit by LEDs 1, 3, 5, 7 summed, and 12 of the angles per LED for the highlights.
+stages, not the rig) 12 board poses and 36 turntable angles of the default scene, each
+angle lit by LEDs 1, 3, 5, 7 summed, and 12 of the angles per LED for the highlights.
 Times per stage, each against a named baseline in the same run:
 - detection per view: ours (tuned aruco, ChArUco interpolation, float refinement, saddle
   check) against OpenCV's CharucoDetector with default parameters on the same 8-bit image;
@@ -12,11 +14,12 @@ and the accuracy of the result against the simulator's truth; the light calibrat
 on highlights through the lens's PSF and on the same highlights with pixel-area integration
 alone (render.psf off).
 
-Run: .venv/bin/python bench/calibration.py
+Run: .venv/bin/python bench/calibration.py [--scale quick|full|both]  (both: about 20 min)
 """
 
 from __future__ import annotations
 
+import argparse
 import sys
 import time
 from pathlib import Path
@@ -44,7 +47,7 @@ from sim.scene import build_scene
 from sim.scene_config import SceneConfig
 
 ROOT = Path(__file__).resolve().parents[1]
-WIDTH, HEIGHT, FOCAL = 2048, 1536, 3520.0
+SCALES = {"full": (2048, 1536, 3520.0), "quick": (1280, 960, 2200.0)}
 ANGLES = 36
 LEDS = (0, 2, 4, 6)
 
@@ -55,10 +58,20 @@ def noisy(radiance: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scale", choices=("quick", "full", "both"), default="both")
+    scales = ("quick", "full") if (a := parser.parse_args().scale) == "both" else (a,)
+    for scale in scales:
+        print(f"== {scale} scale: {SCALES[scale][0]}x{SCALES[scale][1]}")
+        run(*SCALES[scale])
+
+
+def run(width: int, height: int, focal: float) -> None:
+    """Render, calibrate and print one resolution's figures."""
     cfg = load_config(ROOT / "configs/scene/default.toml", SceneConfig)
     cfg = cfg.model_copy(update={
-        "camera": cfg.camera.model_copy(update={"width": WIDTH, "height": HEIGHT, "fx": FOCAL,
-                                                "fy": FOCAL}),
+        "camera": cfg.camera.model_copy(update={"width": width, "height": height, "fx": focal,
+                                                "fy": focal}),
         "board": cfg.board.model_copy(update={"poses": 12})})
     scene = build_scene(cfg)
     rig = load_config(ROOT / "configs/rig/sim.toml", RigConfig)
@@ -79,7 +92,7 @@ def main() -> None:
             if k % 3 == 0:
                 highlight_images += [(angle, led, img) for led, img in units.items()]
     render_s = time.monotonic() - t0
-    print(f"rendered 12 board + {ANGLES} turntable views at {WIDTH}x{HEIGHT} in {render_s:.0f} s")
+    print(f"rendered 12 board + {ANGLES} turntable views at {width}x{height} in {render_s:.0f} s")
 
     t0 = time.monotonic()
     boards = [detect_board(img, detect_tags(img, det), board, det) for img in board_images]
@@ -96,7 +109,7 @@ def main() -> None:
 
     t0 = time.monotonic()
     views = [ViewPoints(f"b{k}", board.corners[b.ids], b.uv) for k, b in enumerate(boards)]
-    intr = calibrate_intrinsics(views, WIDTH, HEIGHT)
+    intr = calibrate_intrinsics(views, width, height)
     intr_s = time.monotonic() - t0
     plate_views = [PlateView(f"a{k}", angle, plate.corners[p.ids], p.uv)
                    for k, ((angle, _), p) in enumerate(zip(plate_images, plates, strict=True))]

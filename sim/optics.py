@@ -14,6 +14,15 @@ source (an LED's mirror image on a chrome sphere, a fraction of a pixel across) 
 each pixel gets the PSF's energy over that pixel's square, ``Phi`` differences of the Gaussian
 along x and y, normalised so the point's energy is kept. Without a PSF a point's energy goes
 to the one pixel whose square holds it.
+
+A lens focused at one distance blurs every other depth: a thin lens of focal length ``f`` and
+aperture ``f / N`` focused at ``s_f`` images a point at depth ``s`` as a disc of diameter
+``(f / N) f / (s_f - f) |s - s_f| / s`` on the sensor, whose standard deviation per axis is a
+quarter of that (:func:`defocus_sigma_px`); it widens the diffraction Gaussian in quadrature.
+Each sample spreads by its own depth's blur (:func:`blur_by_depth`): a scattering model, so
+energy is kept; where a blurred background meets a sharp foreground its light spreads over the
+foreground's edge, which the foreground's partial occlusion of the aperture would limit on a
+real lens (not modelled).
 """
 
 from __future__ import annotations
@@ -22,6 +31,8 @@ import numpy as np
 from scipy import ndimage, special
 
 AIRY_GAUSSIAN = 0.42  # sigma of the Gaussian nearest the Airy core, in units of lambda N
+FIRST_LEVEL_PX = 0.125  # the narrowest defocus blur level above none
+LEVEL_RATIO = np.sqrt(2.0)  # between neighbouring defocus blur levels
 
 
 def diffraction_sigma_px(f_number: float, pixel_pitch_um: float,
@@ -89,4 +100,53 @@ def blur(image: np.ndarray, sigma: np.ndarray) -> np.ndarray:
         out[..., c] = ndimage.convolve1d(ndimage.convolve1d(image[..., c], k, axis=0,
                                                             mode="nearest"),
                                          k, axis=1, mode="nearest")
+    return out
+
+
+def defocus_sigma_px(depth_m: np.ndarray, focus_m: float, focal_px: float, f_number: float,
+                     pixel_pitch_um: float) -> np.ndarray:
+    """Standard deviation (px, per axis) of the defocus blur of points at ``depth_m`` (N,)
+    (m, along the optical axis) through a thin lens of focal length ``focal_px`` px (that is
+    ``focal_px`` pitches on the sensor) at ``f_number``, focused at ``focus_m``: a quarter of
+    the circle of confusion's diameter, the standard deviation of a uniform disc."""
+    pitch = pixel_pitch_um * 1e-6
+    f = focal_px * pitch
+    depth = np.asarray(depth_m, dtype=np.float64)
+    diameter = (f / f_number) * f / (focus_m - f) * np.abs(depth - focus_m) / depth
+    return diameter / pitch / 4.0
+
+
+def blur_levels(sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Blur widths ``sigma`` (N,) px shared between neighbouring levels: the levels (K,) px
+    (0, then ``FIRST_LEVEL_PX`` growing by ``LEVEL_RATIO``), each sample's lower level (N,)
+    and its weight on the level above (N,), chosen so that the two levels' mixture has the
+    variance ``sigma**2``."""
+    sigma = np.asarray(sigma, dtype=np.float64)
+    top = max(float(sigma.max(initial=0.0)), FIRST_LEVEL_PX)
+    count = int(np.ceil(np.log(top / FIRST_LEVEL_PX) / np.log(LEVEL_RATIO) + 1e-9)) + 1
+    levels = np.r_[0.0, FIRST_LEVEL_PX * LEVEL_RATIO ** np.arange(count)]
+    lower = np.clip(np.searchsorted(levels, sigma, side="right") - 1, 0, len(levels) - 2)
+    var_lo, var_hi = levels[lower] ** 2, levels[lower + 1] ** 2
+    upper = np.clip((sigma**2 - var_lo) / (var_hi - var_lo), 0.0, 1.0)
+    return levels, lower, upper
+
+
+def blur_by_depth(pixel: np.ndarray, values: np.ndarray, defocus_px: np.ndarray,
+                  shape: tuple[int, int], psf_sigma: np.ndarray) -> np.ndarray:
+    """Pixel radiance (height, width, 3) from samples at flat pixel indices ``pixel`` (N,)
+    carrying ``values`` (N, 3) (radiance times their share of the pixel), each spread by the
+    lens's PSF ``psf_sigma`` (3,) px widened in quadrature by its own defocus ``defocus_px``
+    (N,) px. The samples are split between blur levels (:func:`blur_levels`) and each level's
+    image goes through :func:`blur` at its width; energy is kept."""
+    levels, lower, upper = blur_levels(defocus_px)
+    size = shape[0] * shape[1]
+    out = np.zeros((*shape, 3))
+    for k, level in enumerate(levels):
+        share = np.where(lower == k, 1.0 - upper, 0.0) + np.where(lower + 1 == k, upper, 0.0)
+        on = np.nonzero(share > 0)[0]
+        if len(on) == 0:
+            continue
+        image = np.stack([np.bincount(pixel[on], weights=values[on, c] * share[on],
+                                      minlength=size) for c in range(3)], axis=1)
+        out += blur(image.reshape(*shape, 3), np.sqrt(np.asarray(psf_sigma) ** 2 + level**2))
     return out

@@ -21,7 +21,7 @@ from reconstruct.rasterize import Rasterizer
 from reconstruct.raycast import intersect
 from reconstruct.shading import LightGeometry
 from reconstruct.shadow import ShadowMap
-from sim.optics import add_point, blur
+from sim.optics import add_point, blur, blur_by_depth
 from sim.scene import Scene, Surface
 
 CACHED_VIEWS = 2
@@ -42,7 +42,8 @@ class View:
     ``obj_point`` (N, 3) position in the frame of its part (the object frame; the board frame
     for board samples), ``pixel`` (N,) flat pixel index, ``weight`` (N,) its share of the
     pixel, ``print_albedo`` (N,) the diffuse albedo of plate and board samples (0 on the object
-    and the mirrors), computed once per view. ``shadows`` are the shadow maps of the LEDs used
+    and the mirrors), computed once per view, ``defocus_px`` (N,) the standard deviation of
+    each sample's defocus blur (None: all in focus). ``shadows`` are the shadow maps of the LEDs used
     so far, ``unit_images`` their pixel radiance images (height, width, 3) for a radiant
     intensity of 1 W/sr.
     """
@@ -56,6 +57,7 @@ class View:
     pixel: np.ndarray
     weight: np.ndarray
     print_albedo: np.ndarray
+    defocus_px: np.ndarray | None = None
     shadows: dict[int, ShadowMap] = field(default_factory=dict)
     unit_images: dict[int, np.ndarray] = field(default_factory=dict)
 
@@ -97,8 +99,9 @@ class SceneRenderer:
         del gb  # the per-supersample buffer is not cached: only the shading samples are
         label = self.scene.labels[face].astype(np.int8)
         local = self._local(point, label, poses)
+        depth = transform(self.scene.cam_from_world, point)[:, 2]
         view = View(angle_deg, poses, point, normal, label, local.astype(np.float32), pixel,
-                    weight, self._print_albedo(label, local))
+                    weight, self._print_albedo(label, local), self.scene.defocus_px(depth))
         self._views[key] = view
         while len(self._views) > CACHED_VIEWS:
             self._views.popitem(last=False)
@@ -242,21 +245,26 @@ class SceneRenderer:
             out[idx] = params.rho_d if isinstance(params, Lafortune) else params.diffuse
         return out
 
-    def _pixels(self, view: View, values: np.ndarray) -> np.ndarray:
-        """Pixel values from per-shading-sample ``values`` (N, 3): weighted sums per pixel."""
+    def _image(self, view: View, values: np.ndarray) -> np.ndarray:
+        """The image (height, width, 3) the lens forms of per-shading-sample radiance
+        ``values`` (N, 3): weighted sums per pixel through the PSF, each sample widened by
+        its defocus where the lens has a focus distance."""
         cam = self.scene.camera
+        weighted = values * view.weight[:, None]
+        if view.defocus_px is not None:
+            return blur_by_depth(view.pixel, weighted, view.defocus_px,
+                                 (cam.height, cam.width), self.scene.psf_sigma_px)
         n_pix = cam.width * cam.height
-        image = np.stack([np.bincount(view.pixel, weights=values[:, c] * view.weight,
-                                      minlength=n_pix) for c in range(3)], axis=1)
-        return image.reshape(cam.height, cam.width, 3)
+        image = np.stack([np.bincount(view.pixel, weights=weighted[:, c], minlength=n_pix)
+                          for c in range(3)], axis=1)
+        return blur(image.reshape(cam.height, cam.width, 3), self.scene.psf_sigma_px)
 
     def unit_image(self, angle_deg: float, led: int, board_pose: int | None = None) -> np.ndarray:
         """Pixel radiance (height, width, 3) lit by LED ``led`` at 1 W/sr, highlights included
         (cached with the view: radiance is linear in the LEDs' intensities)."""
         view = self.view(angle_deg, board_pose)
         if led not in view.unit_images:
-            image = blur(self._pixels(view, self.sample_radiance(angle_deg, led, board_pose)),
-                         self.scene.psf_sigma_px)
+            image = self._image(view, self.sample_radiance(angle_deg, led, board_pose))
             self._add_highlights(image, view, led)
             view.unit_images[led] = image.astype(np.float32)
         return view.unit_images[led]
@@ -274,15 +282,14 @@ class SceneRenderer:
         ambient = self.scene.config.render.ambient
         if ambient > 0:
             view = self.view(angle_deg, board_pose)
-            image += ambient * blur(self._pixels(view, self._albedo(view)),
-                                    self.scene.psf_sigma_px)
+            image += ambient * self._image(view, self._albedo(view))
         return image
 
     def _add_highlights(self, image: np.ndarray, view: View, led: int) -> None:
         """Add each chrome sphere's mirror image of LED ``led`` at 1 W/sr: the emitter
         sphere's reflection, a fraction of a pixel across, through the lens's PSF (its
-        Gaussian widened by the reflection's own extent) and each pixel's area
-        (:mod:`sim.optics`)."""
+        Gaussian widened by the reflection's own extent and by the mirror point's defocus)
+        and each pixel's area (:mod:`sim.optics`)."""
         scene = self.scene
         if len(scene.sphere_radii) == 0:
             return
@@ -303,6 +310,7 @@ class SceneRenderer:
         area_px = np.pi * np.abs(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
         radiance_e = 1.0 / (np.pi * r_e**2)
         vis = self.shadow_map(view, led).visibility(p, n)
+        defocus = self.scene.defocus_px(transform(scene.cam_from_world, p)[:, 2])
         for k in range(len(centres)):
             if vis[k] <= 0 or not self._sees(view, p[k], Surface.SPHERE + k):
                 continue
@@ -310,7 +318,8 @@ class SceneRenderer:
             energy = reflectance * radiance_e * area_px[k] * vis[k]
             # A uniform disc of area A has a standard deviation of sqrt(A / pi) / 2 per axis.
             extent = np.sqrt(area_px[k] / np.pi) / 2.0
-            sigma = np.sqrt(self.scene.psf_sigma_px**2 + extent**2)
+            sigma = np.sqrt(self.scene.psf_sigma_px**2 + extent**2
+                            + (0.0 if defocus is None else defocus[k] ** 2))
             add_point(image, uv[0][k], energy * np.ones(3), sigma)
 
     def _sees(self, view: View, point: np.ndarray, label: int) -> bool:

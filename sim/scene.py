@@ -101,6 +101,18 @@ class Scene:
             return np.zeros(3)
         return diffraction_sigma_px(cam.f_number, cam.pixel_pitch_um, cam.wavelengths_nm)
 
+    def defocus_px(self, depth_m: np.ndarray) -> np.ndarray | None:
+        """Standard deviation (N,) px of the defocus blur at ``depth_m`` (N,) along the
+        optical axis; None where every depth is in focus (no camera.focus_distance_m, or
+        render.psf off)."""
+        from sim.optics import defocus_sigma_px
+
+        cam = self.config.camera
+        if cam.focus_distance_m is None or not self.config.render.psf:
+            return None
+        return defocus_sigma_px(depth_m, cam.focus_distance_m, float(np.sqrt(cam.fx * cam.fy)),
+                                cam.f_number, cam.pixel_pitch_um)
+
     def led_intensity(self, current_a: float) -> float:
         """Radiant intensity in W/sr of an LED driven at ``current_a`` (linear in current)."""
         leds = self.config.leds

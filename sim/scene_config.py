@@ -42,6 +42,10 @@ class SceneCamera(StrictModel):
     wavelengths_nm: list[Annotated[float, Field(gt=200, le=2000)]] = Field(
         [600.0, 530.0, 460.0], min_length=3, max_length=3,
         description="effective wavelength of the R, G and B channels for diffraction, nm")
+    focus_distance_m: float | None = Field(
+        None, gt=0.05, le=100, description="depth (along the optical axis) the lens is focused "
+        "at, m; every other depth is blurred by its circle of confusion (thin lens of focal "
+        "length fx pitches at f_number); None: every depth in focus")
 
 
 class PlatePattern(StrictModel):
@@ -215,7 +219,8 @@ class Render(StrictModel):
     supersample: int = Field(2, ge=1, le=8, description="samples per pixel along each axis")
     psf: bool = Field(
         True, description="form images through the lens's diffraction PSF (camera.f_number, "
-        "pixel_pitch_um, wavelengths_nm); false: pixel-area integration only")
+        "pixel_pitch_um, wavelengths_nm) and its defocus (camera.focus_distance_m); false: "
+        "pixel-area integration only")
     shadow_map_px: int = Field(1024, ge=64, le=8192, description="shadow depth map size, px")
     shadow_bias_m: float = Field(0.0015, ge=0, le=0.05, description="depth bias of shadows, m")
     ambient: float = Field(
