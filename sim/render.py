@@ -43,9 +43,9 @@ class View:
     for board samples), ``pixel`` (N,) flat pixel index, ``weight`` (N,) its share of the
     pixel, ``print_albedo`` (N,) the diffuse albedo of plate and board samples (0 on the object
     and the mirrors), computed once per view, ``defocus_px`` (N,) the standard deviation of
-    each sample's defocus blur (None: all in focus). ``shadows`` are the shadow maps of the LEDs used
-    so far, ``unit_images`` their pixel radiance images (height, width, 3) for a radiant
-    intensity of 1 W/sr.
+    each sample's defocus blur (None: all in focus). ``shadows`` are the shadow maps of the
+    LEDs used so far, ``unit_images`` their pixel radiance images (height, width, 3) for a
+    radiant intensity of 1 W/sr.
     """
 
     angle_deg: float
