@@ -130,7 +130,7 @@ def test_a_highlight_through_the_lens_is_found_with_sigmas_the_size_of_its_error
     """The default scene's 4 mm emitter, through the lens at f/8 (its image a tenth of a pixel
     across, spread over photosites by diffraction, each colour to its own width), on a raw
     mosaic: resolved, within 0.05 px RMS at this noise, and the errors in their sigmas of
-    RMS 0.7-1.5 (1.29 measured; 1.02-1.07 for a point-like emitter or equal widths)."""
+    RMS 0.7-1.5 (1.15 measured; 1.29 before the spot model had a flat top)."""
     err, cov, unresolved = _errors(0.004, psf=True)
     assert np.sqrt(np.mean(err**2)) < 0.05
     assert not unresolved.any()
@@ -140,15 +140,17 @@ def test_a_highlight_through_the_lens_is_found_with_sigmas_the_size_of_its_error
 
 
 def test_a_large_emitters_highlight_is_found_within_a_tenth_of_a_pixel_without_a_lens() -> None:
-    """A diffused 50 mm emitter with pixel area alone (no PSF): its mirror image, 1.4 px
-    across, places it within 0.1 px RMS though its flat top is no Gaussian. Its sigmas do not
-    cover the errors (measured: 0.05 px errors against 0.01-0.02 px sigmas, 60% of the
-    components within 3 sigma): the Gaussian spot model's misfit to a flat top is systematic
-    with the sub-pixel position, and the emitter's extent moves the image's centre of energy
-    off the mirror point of its centre. The default lens at f/8 (the test above) is what the
-    light solve's sigmas are claimed for."""
+    """Diffused 50 and 70 mm emitters with pixel area alone (no PSF): their mirror images,
+    1.4 and 2 px across, are placed within 0.1 px RMS (0.046 and 0.016 measured). The 70 mm
+    one's sigmas cover its errors. The 50 mm one's do not (0.046 px against 0.013 px, 64%
+    within 3 sigma): a sharp disc about a pixel across is not the model's square flat top,
+    and the misfit moves the centre with the sub-pixel position. Through the default lens's
+    blur the difference washes out (the test above)."""
     err, _, _ = _errors(0.025, psf=False)
     assert np.sqrt(np.mean(err**2)) < 0.1
+    err, cov, _ = _errors(0.035, psf=False)
+    assert np.sqrt(np.mean(err**2)) < 0.05
+    assert _coverage(err, cov) >= 0.97
 
 
 def test_a_highlight_inside_one_photosite_is_flagged_and_its_sigma_covers_the_error() -> None:
