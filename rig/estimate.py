@@ -46,16 +46,20 @@ def move_s(rig: RigConfig, distance_deg: float) -> float:
 
 def estimate(rig: RigConfig, plan: PlanConfig, n_shots: int) -> Estimate:
     """The session of ``plan`` (``n_shots`` shots) on ``rig``: every part that turns the plate
-    visits the plan's angles forwards from 0, settling after each move; every view exposes its
-    bracket, downloads each frame and settles the light once."""
-    angles = plan.turntable.resolved_deg()
+    visits its angles (:meth:`PlanConfig.turntable_views`) forwards from 0, settling after
+    each move; every view exposes its bracket, downloads each frame and settles the light
+    once."""
     tt = rig.turntable
-    one_pass = sum(move_s(rig, (b - a) % 360) + tt.settle_s
+
+    def one_pass(part: str) -> float:
+        angles = [angle for _, angle, _ in plan.turntable_views(part)]
+        return sum(move_s(rig, (b - a) % 360) + tt.settle_s
                    for a, b in zip([0.0, *angles], angles, strict=False))
-    turning = sum(1 for p in plan.parts if p not in STILL_PARTS)
+
+    moves = sum(one_pass(p) for p in plan.parts if p not in STILL_PARTS)
     exposures = plan.bracket.exposures_s
     per_view = sum(exposures) + DOWNLOAD_S[rig.camera.backend] * len(exposures) + \
         rig.light.settle_s
     views = n_shots // max(1, len(exposures))
-    return Estimate(one_pass * turning, views * per_view,
+    return Estimate(moves, views * per_view,
                     n_shots * SHOT_BYTES[rig.camera.backend])

@@ -27,9 +27,10 @@ class Shot:
 def plan_shots(plan: PlanConfig) -> list[Shot]:
     """Every shot of the plan, part by part, ordered to minimise motion: all LEDs and the
     whole bracket at one angle before the next move, and within an angle every exposure of
-    one LED before switching LEDs. Intrinsics shots are one per board pose, at angle 0."""
+    one LED before switching LEDs; the empty and object parts visit the silhouettes' angles
+    too, in order of angle (:meth:`PlanConfig.turntable_views`). Intrinsics shots are one per
+    board pose, at angle 0."""
     shots = []
-    angles = plan.turntable.resolved_deg()
     for part in plan.parts:
         if part == "sensor":
             shots += sensor_shots(plan)
@@ -40,11 +41,12 @@ def plan_shots(plan: PlanConfig) -> list[Shot]:
             shots += [Shot(ShotKey(part, pose, 0, 0), 0.0, tuple(ip.light_channels),
                            ip.current_a, ip.exposure_s, pose) for pose in range(ip.poses)]
             continue
-        for a, angle in enumerate(angles):
-            for li, channel in enumerate(plan.lights.channels):
-                for e, exposure in enumerate(plan.exposures_s(part)):
-                    shots.append(Shot(ShotKey(part, a, li, e), angle, (channel,),
-                                      plan.current_a(part), exposure))
+        for a, angle, lights in plan.turntable_views(part):
+            for li in lights:
+                for e, exposure in enumerate(plan.exposures_s(part, a)):
+                    shots.append(Shot(ShotKey(part, a, li, e), angle,
+                                      (plan.lights.channels[li],), plan.current_a(part),
+                                      exposure))
     return shots
 
 
@@ -124,8 +126,7 @@ def metered(plan: PlanConfig, part: str) -> bool:
 
 def plan_views(plan: PlanConfig) -> list[ViewPlan]:
     """The metered parts' views in shooting order (see :func:`metered`)."""
-    angles = plan.turntable.resolved_deg()
-    return [ViewPlan(part, a, li, angle, (ch,), plan.current_a(part))
+    return [ViewPlan(part, a, li, angle, (plan.lights.channels[li],), plan.current_a(part))
             for part in plan.parts if metered(plan, part)
-            for a, angle in enumerate(angles)
-            for li, ch in enumerate(plan.lights.channels)]
+            for a, angle, lights in plan.turntable_views(part)
+            for li in lights]

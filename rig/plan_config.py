@@ -9,6 +9,7 @@ from pydantic import Field, model_validator
 from rig.configfile import StrictModel
 
 Part = Literal["sensor", "intrinsics", "empty", "lights", "object"]
+SILHOUETTE_PARTS = ("empty", "object")  # the parts that shoot the silhouettes' angles too
 
 
 class Angles(StrictModel):
@@ -35,6 +36,31 @@ class Angles(StrictModel):
             return list(self.angles_deg)
         assert self.count is not None
         return [360.0 * i / self.count for i in range(self.count)]
+
+
+class Silhouettes(Angles):
+    """More turntable angles for the object's outline: the empty and object parts shoot them
+    too, under a few of the plan's LEDs, so that the masks, the visual hull and the scan's
+    registration see the object from more sides than the full views give. Angles that are
+    already turntable angles add nothing."""
+
+    channels: list[Annotated[int, Field(ge=1, le=64)]] = Field(
+        min_length=1, description="SCPI channels lit one at a time at these angles; each one "
+        "of [lights].channels (two from different sides tell a cast shadow from the object)"
+    )
+
+    exposures_s: list[Annotated[float, Field(gt=0, le=3600)]] | None = Field(
+        None, min_length=1, description="bracket at these angles, s, increasing (None: "
+        "[bracket]); an outline needs less range than the reflectance does"
+    )
+
+    @model_validator(mode="after")
+    def _distinct_channels(self) -> Silhouettes:
+        _distinct(self.channels, "channels")
+        if self.exposures_s is not None and sorted(self.exposures_s) != list(self.exposures_s):
+            raise ValueError(f"exposures_s must be increasing, got {self.exposures_s}")
+        _distinct(self.exposures_s or [], "exposures_s")
+        return self
 
 
 class Lights(StrictModel):
@@ -157,6 +183,29 @@ class PlanConfig(StrictModel):
     intrinsics: IntrinsicsPart | None = Field(None, description="required if parts has intrinsics")
     spheres: SpheresPart = Field(default_factory=SpheresPart)
     sensor: SensorPart | None = Field(None, description="required if parts has sensor")
+    silhouettes: Silhouettes | None = Field(
+        None, description="extra angles of the empty and object parts for the outline alone")
+
+    def angles_deg(self) -> list[float]:
+        """Every turntable angle by its index in shot names: the turntable's, then the
+        silhouettes' that are not among them, deg."""
+        angles = self.turntable.resolved_deg()
+        if self.silhouettes is None:
+            return angles
+        known = {round(a, 6) for a in angles}
+        return angles + [a for a in self.silhouettes.resolved_deg() if round(a, 6) not in known]
+
+    def turntable_views(self, part: str) -> list[tuple[int, float, list[int]]]:
+        """A turntable part's angles as (angle index, angle deg, indices into
+        ``lights.channels`` lit there), in shooting order: the plan's order, or by angle
+        where the empty and object parts have silhouette angles beside their own."""
+        every = list(range(len(self.lights.channels)))
+        views = [(a, angle, every) for a, angle in enumerate(self.turntable.resolved_deg())]
+        if self.silhouettes is None or part not in SILHOUETTE_PARTS:
+            return views
+        few = [self.lights.channels.index(c) for c in self.silhouettes.channels]
+        extra = list(enumerate(self.angles_deg()))[len(views):]
+        return sorted(views + [(a, angle, few) for a, angle in extra], key=lambda v: v[1])
 
     def current_a(self, part: str) -> float:
         """LED current of a turntable part's shots, A."""
@@ -164,10 +213,14 @@ class PlanConfig(StrictModel):
             return self.spheres.current_a
         return self.lights.current_a
 
-    def exposures_s(self, part: str) -> list[float]:
-        """Nominal bracket of a turntable part's views, s."""
+    def exposures_s(self, part: str, angle_index: int = 0) -> list[float]:
+        """Nominal bracket of a turntable part's views at ``angle_index``, s."""
         if part == "lights" and self.spheres.exposures_s is not None:
             return list(self.spheres.exposures_s)
+        sil = self.silhouettes
+        if sil is not None and sil.exposures_s is not None and part in SILHOUETTE_PARTS and \
+                angle_index >= len(self.turntable.resolved_deg()):
+            return list(sil.exposures_s)
         return list(self.bracket.exposures_s)
 
     @model_validator(mode="after")
@@ -178,4 +231,9 @@ class PlanConfig(StrictModel):
             raise ValueError("parts includes 'intrinsics' but the [intrinsics] table is missing")
         if "sensor" in self.parts and self.sensor is None:
             raise ValueError("parts includes 'sensor' but the [sensor] table is missing")
+        if self.silhouettes is not None:
+            stray = [c for c in self.silhouettes.channels if c not in self.lights.channels]
+            if stray:
+                raise ValueError(f"silhouettes.channels: {stray} not in lights.channels "
+                                 f"{self.lights.channels}")
         return self

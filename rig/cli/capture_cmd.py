@@ -34,6 +34,8 @@ def _check_exposures(camera, plan: PlanConfig, plan_file: Path) -> None:
     brackets = [("bracket", plan.bracket.exposures_s)]
     if plan.spheres.exposures_s is not None:
         brackets.append(("spheres", plan.spheres.exposures_s))
+    if plan.silhouettes is not None and plan.silhouettes.exposures_s is not None:
+        brackets.append(("silhouettes", plan.silhouettes.exposures_s))
     for table, exposures in brackets:
         for i, e in enumerate(exposures):
             got = camera.exposure_for(e)
@@ -142,7 +144,7 @@ def _capture(console, rig, rig_file, plan, plan_file, shots, out, configs) -> No
     handler = _session_log(out)
     try:
         with build_devices(rig, rig_file) as dev:
-            record_truth(dev, out / "truth", plan.turntable.resolved_deg())
+            record_truth(dev, out / "truth", plan.angles_deg())
             dev.camera.connect()
             _check_exposures(dev.camera, plan, plan_file)
             dev.turntable.connect()
@@ -292,7 +294,7 @@ def _hdr(cap: CaptureDir, capture_dir: Path, force: bool,
             return 1
         key = records[0].key
         return len(records[0].bracket_s) if records[0].bracket_s else len(
-            plan.exposures_s(key.part))
+            plan.exposures_s(key.part, key.angle))
 
     complete = {v: r for v, r in brackets.items()
                 if v.part != "sensor" and len(r) == wanted(r)}
