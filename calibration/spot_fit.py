@@ -23,9 +23,9 @@ chi-square where that exceeds one (a spot that does not look like the model is n
 more than its misfit allows).
 
 A spot whose spread (its standard deviation per axis, ``sqrt(s^2 + a^2 / 3)``) is below
-``UNRESOLVED_PX`` falls into one photosite: where in it the point lies
-is then not in the data, and the centre's covariance is at least that of a position uniform
-over a pixel (1/12 px^2 per axis). A spot with saturated photosites is flagged ``clipped``:
+``UNRESOLVED_PX`` falls into one photosite: where in it the point lies is then not in the
+data, and the centre's covariance is at least that of a position uniform over a pixel
+(1/12 px^2 per axis). A spot with saturated photosites is flagged ``clipped``:
 its wings still place it, with the wider covariance the fit gives.
 """
 
@@ -49,9 +49,8 @@ WIDTHS_AT = 5  # p: u, v, A, b, log a, then log s per channel
 class SpotFit:
     """Fitted spots: centres ``uv`` (B, 2) px, their covariances ``cov`` (B, 2, 2) px^2,
     spreads ``width`` (B,) px (the standard deviation per axis of the flat top blurred by the
-    channels' geometric mean width), energies ``energy`` (B,)
-    (image units x px^2), reduced chi-square ``chi2`` (B,), and the flags ``clipped`` and
-    ``unresolved`` (B,) bool."""
+    channels' geometric mean width), energies ``energy`` (B,) (image units x px^2), reduced
+    chi-square ``chi2`` (B,), and the flags ``clipped`` and ``unresolved`` (B,) bool."""
 
     uv: np.ndarray
     cov: np.ndarray
@@ -79,7 +78,7 @@ def _pixel_shares(offset: np.ndarray, s: np.ndarray,
     cdf = sign * ndtr(z)
     d_offset = cdf.sum(axis=0) / (2 * a)
     d_log_s = (sign * s * np.exp(-0.5 * z**2) / _SQRT2PI).sum(axis=0) / (2 * a)
-    d_a = cdf[0] + cdf[1] - cdf[2] - cdf[3]  # of the sum above, by a: the minus edges turn
+    d_a = cdf[0] + cdf[1] - cdf[2] - cdf[3]  # by a: the edges at -a enter with signs flipped
     return share, -d_offset, d_log_s, 0.5 * d_a - share
 
 
