@@ -24,7 +24,8 @@ def demo(
         help="the run's folder: the capture session in capture/, the configs it used in "
         "configs/, metrics.json and report.html")] = Path("runs/demo"),
     scale: Annotated[Scale, typer.Option(
-        help="quick: 1280x960, 4 angles x 4 LEDs; full: 2048x1536, 24 angles x 8 LEDs")
+        help="quick: 1280x960, 4 angles x 4 LEDs and 16 silhouette angles; full: 2048x1536, "
+             "24 angles x 8 LEDs")
     ] = Scale.quick,
     seed: Annotated[int, typer.Option(min=0, help="seed of every random choice of the "
                                       "simulator (noise, materials, jitter)")] = 0,
