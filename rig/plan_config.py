@@ -45,8 +45,9 @@ class Silhouettes(Angles):
     already turntable angles add nothing."""
 
     channels: list[Annotated[int, Field(ge=1, le=64)]] = Field(
-        min_length=1, description="SCPI channels lit one at a time at these angles; each one "
-        "of [lights].channels (two from different sides tell a cast shadow from the object)"
+        min_length=1, description="SCPI channels lit one at a time at these angles, each one "
+        "of [lights].channels; a pixel counts as plate where one of them shows it lit and "
+        "unchanged, so take several from different sides"
     )
 
     exposures_s: list[Annotated[float, Field(gt=0, le=3600)]] | None = Field(
