@@ -61,11 +61,6 @@ class SpotFit:
     unresolved: np.ndarray
 
 
-def _psi(z: np.ndarray) -> np.ndarray:
-    """The antiderivative of Phi: z Phi(z) + phi(z)."""
-    return z * ndtr(z) + np.exp(-0.5 * z**2) / _SQRT2PI
-
-
 def _pixel_shares(offset: np.ndarray, s: np.ndarray,
                   a: np.ndarray) -> tuple[np.ndarray, ...]:
     """The spot's share of each photosite (B, 2H+1) at ``offset`` (B, 2H+1) = pixel centre
@@ -74,10 +69,11 @@ def _pixel_shares(offset: np.ndarray, s: np.ndarray,
     edges = np.stack([offset + 0.5 + a, offset - 0.5 + a, offset + 0.5 - a, offset - 0.5 - a])
     sign = np.array([1.0, -1.0, -1.0, 1.0])[:, None, None]
     z = edges / s
-    share = (sign * s * _psi(z)).sum(axis=0) / (2 * a)
     cdf = sign * ndtr(z)
+    pdf = sign * np.exp(-0.5 * z**2) / _SQRT2PI
+    share = s * (z * cdf + pdf).sum(axis=0) / (2 * a)  # Psi(z) = z Phi(z) + phi(z)
     d_offset = cdf.sum(axis=0) / (2 * a)
-    d_log_s = (sign * s * np.exp(-0.5 * z**2) / _SQRT2PI).sum(axis=0) / (2 * a)
+    d_log_s = s * pdf.sum(axis=0) / (2 * a)
     d_a = cdf[0] + cdf[1] - cdf[2] - cdf[3]  # by a: the edges at -a enter with signs flipped
     return share, -d_offset, d_log_s, 0.5 * d_a - share
 
