@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from rig.plan import plan_shots
 from rig.plan_config import PlanConfig
 from rig.rig_config import RigConfig
 from rig.turntable import move_time_s
@@ -47,8 +48,8 @@ def move_s(rig: RigConfig, distance_deg: float) -> float:
 def estimate(rig: RigConfig, plan: PlanConfig, n_shots: int) -> Estimate:
     """The session of ``plan`` (``n_shots`` shots) on ``rig``: every part that turns the plate
     visits its angles (:meth:`PlanConfig.turntable_views`) forwards from 0, settling after
-    each move; every view exposes its bracket, downloads each frame and settles the light
-    once."""
+    each move; every view (part, angle, LED) exposes its bracket, downloads each frame and
+    settles the light once; the views' time is scaled to ``n_shots`` of the plan's shots."""
     tt = rig.turntable
 
     def one_pass(part: str) -> float:
@@ -57,9 +58,9 @@ def estimate(rig: RigConfig, plan: PlanConfig, n_shots: int) -> Estimate:
                    for a, b in zip([0.0, *angles], angles, strict=False))
 
     moves = sum(one_pass(p) for p in plan.parts if p not in STILL_PARTS)
-    exposures = plan.bracket.exposures_s
-    per_view = sum(exposures) + DOWNLOAD_S[rig.camera.backend] * len(exposures) + \
-        rig.light.settle_s
-    views = n_shots // max(1, len(exposures))
-    return Estimate(moves, views * per_view,
+    shots = plan_shots(plan)
+    views = {(s.key.part, s.key.angle, s.key.light) for s in shots}
+    views_s = sum(s.exposure_s for s in shots) + DOWNLOAD_S[rig.camera.backend] * len(shots) \
+        + rig.light.settle_s * len(views)
+    return Estimate(moves, views_s * n_shots / max(1, len(shots)),
                     n_shots * SHOT_BYTES[rig.camera.backend])

@@ -7,8 +7,10 @@ from __future__ import annotations
 from collections import defaultdict
 from pathlib import Path
 
+import pytest
+
 from rig.configfile import load_config
-from rig.estimate import estimate
+from rig.estimate import DOWNLOAD_S, estimate
 from rig.plan import plan_shots, plan_views
 from rig.plan_config import PlanConfig
 from rig.rig_config import RigConfig
@@ -74,6 +76,9 @@ def test_metered_views_and_the_estimate_visit_the_silhouette_angles(tmp_path: Pa
     without = estimate(rig, plain, len(plan_shots(plain)))
     # Two parts go round in 30-degree steps instead of 90: eight more moves and settles each.
     assert with_sil.moves_s > without.moves_s + 16 * rig.turntable.settle_s
+    # And 32 more views (8 angles x 2 LEDs x 2 parts), each of one 4 ms frame.
+    outline = 0.004 + DOWNLOAD_S["simulated"] + rig.light.settle_s
+    assert with_sil.views_s == pytest.approx(without.views_s + 32 * outline)
 
 
 def test_a_silhouette_led_the_plan_does_not_light_is_refused(cli, tmp_path: Path) -> None:
