@@ -13,14 +13,14 @@ integers), ``s`` the blur's width (px; on a raw mosaic one per colour, whose pho
 lens blurs to different widths), ``a`` the flat top's (one per spot: it is geometry), ``A``
 the energy, ``b`` the background. As ``a`` goes to 0 the share is the Gaussian's,
 ``Phi((x + 1/2 - u) / s) - Phi((x - 1/2 - u) / s)``. Without the flat top a Gaussian fitted
-to a disc larger than the blur misplaces it with its sub-pixel position (a 50 mm emitter's
-highlight without a lens: 0.05 px RMS against sigmas of 0.01-0.02 px;
-``tests/test_highlight_raytrace.py``). Every spot of an image is fitted at once by damped
-Gauss-Newton steps (numpy over spots and window pixels), each photosite weighted by its
-HDR variance; photosites saturated in every frame say only that the signal is above the
-clip, so they get no weight. The centre's covariance is the fit's, scaled by its reduced
-chi-square where that exceeds one (a spot that does not look like the model is not trusted
-more than its misfit allows).
+to a disc larger than the blur misplaces it with its sub-pixel position (a 70 mm emitter's
+highlight without a lens: 0.036 px RMS, twice its sigmas; 0.016 px and within them with the
+flat top; ``tests/test_highlight_raytrace.py``, decision 0023). Every spot of an image is
+fitted at once by damped Gauss-Newton steps (numpy over spots and window pixels), each
+photosite weighted by its HDR variance; photosites saturated in every frame say only that the
+signal is above the clip, so they get no weight. The centre's covariance is the fit's, scaled
+by its reduced chi-square where that exceeds one (a spot that does not look like the model is
+not trusted more than its misfit allows).
 
 A spot whose spread (its standard deviation per axis, ``sqrt(s^2 + a^2 / 3)``) is below
 ``UNRESOLVED_PX`` falls into one photosite: where in it the point lies is then not in the
