@@ -21,7 +21,7 @@ from reconstruct.rasterize import Rasterizer
 from reconstruct.raycast import intersect
 from reconstruct.shading import LightGeometry
 from reconstruct.shadow import ShadowMap
-from sim.optics import add_point, blur, blur_by_depth
+from sim.optics import add_point, blur_by_depth
 from sim.scene import Scene, Surface
 
 CACHED_VIEWS = 2
@@ -250,14 +250,9 @@ class SceneRenderer:
         ``values`` (N, 3): weighted sums per pixel through the PSF, each sample widened by
         its defocus where the lens has a focus distance."""
         cam = self.scene.camera
-        weighted = values * view.weight[:, None]
-        if view.defocus_px is not None:
-            return blur_by_depth(view.pixel, weighted, view.defocus_px,
-                                 (cam.height, cam.width), self.scene.psf_sigma_px)
-        n_pix = cam.width * cam.height
-        image = np.stack([np.bincount(view.pixel, weights=weighted[:, c], minlength=n_pix)
-                          for c in range(3)], axis=1)
-        return blur(image.reshape(cam.height, cam.width, 3), self.scene.psf_sigma_px)
+        defocus = np.zeros(len(view.pixel)) if view.defocus_px is None else view.defocus_px
+        return blur_by_depth(view.pixel, values * view.weight[:, None], defocus,
+                             (cam.height, cam.width), self.scene.psf_sigma_px)
 
     def unit_image(self, angle_deg: float, led: int, board_pose: int | None = None) -> np.ndarray:
         """Pixel radiance (height, width, 3) lit by LED ``led`` at 1 W/sr, highlights included
