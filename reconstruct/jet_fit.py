@@ -4,9 +4,12 @@ Reconstruction reads the shading normal of every lumitexel from its mesh; a high
 Lafortune lobe of exponent 60 moves by twice any normal error, and a scanner's triangles
 (marching cubes on its grid, noise along the normal) give normals off by tenths of a degree
 to tens of degrees. Around each vertex the surface is fitted as a height field over the
-vertex's tangent plane, ``z = c0 + c1 x + c2 y + c3 x^2 + c4 x y + c5 y^2``, by least squares
+vertex's tangent plane, a cubic ``z = c0 + c1 x + c2 y + ... + c9 y^3``, by least squares
 over its nearest vertices with Gaussian weights; the vertex moves to the fitted surface
 (``c0`` along the normal) and takes the fitted normal, and the fit is repeated from there.
+A quadric is not enough where the curvature changes: its slope absorbs the cubic terms
+(``<x^4> / <x^2>`` times them), which on the default gourd turned exact vertices' normals
+0.4 deg off (0.01 deg with the cubic, ``tests/test_jet_fit.py``).
 Neighbours whose normal turns more than 60 degrees away are left out, so the far side of a
 thin part does not pull the fit.
 """
@@ -17,10 +20,10 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
-NEIGHBOURS = 60
-RADIUS_EDGES = 1.6  # Gaussian radius in median edge lengths: 2.4 mm for a 1.5 mm scanner grid
+NEIGHBOURS = 100
+RADIUS_EDGES = 3.0  # Gaussian radius in median edge lengths: 4.5 mm for a 1.5 mm scanner grid
 SAME_SIDE_COS = 0.5
-CHUNK = 8192  # vertices fitted at once (NEIGHBOURS x 6 x 6 floats each)
+CHUNK = 4096  # vertices fitted at once (NEIGHBOURS x 10 x 10 floats each)
 
 
 def jet_smoothed(mesh: trimesh.Trimesh, rounds: int) -> trimesh.Trimesh:
@@ -58,8 +61,9 @@ def _fit(v: np.ndarray, n: np.ndarray, distance: np.ndarray, idx: np.ndarray,
     z = np.einsum("ckj,cj->ck", p, normal)
     w = np.exp(-((distance / radius) ** 2))
     w *= np.einsum("ckj,cj->ck", n[idx], normal) > SAME_SIDE_COS
-    a = np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], axis=-1)
-    ata = np.einsum("cki,ck,ckj->cij", a, w, a) + 1e-9 * np.eye(6)
+    a = np.stack([np.ones_like(x), x, y, x * x, x * y, y * y,
+                  x**3, x * x * y, x * y * y, y**3], axis=-1)
+    ata = np.einsum("cki,ck,ckj->cij", a, w, a) + 1e-9 * np.eye(a.shape[-1])
     atz = np.einsum("cki,ck,ck->ci", a, w, z)
     c = np.linalg.solve(ata, atz[..., None])[..., 0]
     local = np.stack([-c[:, 1] / radius, -c[:, 2] / radius, np.ones(len(c))], axis=1)

@@ -1,4 +1,11 @@
-"""The default object: a smooth three-lobed gourd whose lobes shadow each other."""
+"""The default object: a smooth three-lobed gourd whose lobes shadow each other.
+
+The gourd is a smooth surface, ``x = s D u r(u) + o`` over unit directions ``u`` with
+``r(u) = 1 + 0.32 sin(3 azimuth) (1 - u_z^2) - 0.12 cos(pi u_z)``, ``D = diag(1, 1, 1.35)``,
+``s`` scaling it to its height and ``o`` standing it on z = 0. Its mesh has its vertices on
+that surface and carries the surface's own normals there, so the renderer shades what the
+object is, not its facets; a finer tessellation of the same surface is what a scanner sees.
+"""
 
 from __future__ import annotations
 
@@ -9,23 +16,56 @@ import trimesh
 
 from rig.errors import ConfigError
 
+STRETCH_Z = 1.35
+LOBES, LOBE_DEPTH, WAIST = 3, 0.32, 0.12
+HALF_HEIGHT = STRETCH_Z * (1.0 + WAIST)  # at the poles, where r = 1 + WAIST
+
+
+def _radius(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """r (N,) at unit directions ``u`` (N, 3) and its gradient (N, 3) in the directions'
+    space (any extension off the sphere: only its tangential part is used)."""
+    x, y, z = u.T
+    rho = np.hypot(x, y)
+    safe = np.where(rho > 1e-12, rho, 1.0)
+    # On the sphere sin(3 az) (1 - z^2) = (3 x^2 y - y^3) / rho.
+    cubic = 3 * x * x * y - y**3
+    lobe = np.where(rho > 1e-12, cubic / safe, 0.0)
+    d_lobe_x = np.where(rho > 1e-12, 6 * x * y / safe - cubic * x / safe**3, 0.0)
+    d_lobe_y = np.where(rho > 1e-12, (3 * x * x - 3 * y * y) / safe - cubic * y / safe**3,
+                        0.0)
+    r = 1.0 + LOBE_DEPTH * lobe - WAIST * np.cos(np.pi * z)
+    grad = np.stack([LOBE_DEPTH * d_lobe_x, LOBE_DEPTH * d_lobe_y,
+                     WAIST * np.pi * np.sin(np.pi * z)], axis=1)
+    return r, grad
+
+
+def gourd_points(u: np.ndarray, height_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points (N, 3), metres, and unit outward normals (N, 3) of the gourd ``height_m`` tall
+    at unit directions ``u`` (N, 3)."""
+    u = np.asarray(u, dtype=np.float64)
+    r, grad = _radius(u)
+    scale = height_m / (2 * HALF_HEIGHT)
+    stretch = np.array([1.0, 1.0, STRETCH_Z])
+    points = u * r[:, None] * stretch * scale
+    points[:, 2] += HALF_HEIGHT * scale
+    # The surface is |y| = r(y / |y|) with y = u r: its gradient there is
+    # u - (I - u u^T) grad r / r, and x = D y turns normals by D^-1.
+    tangential = grad - np.einsum("ij,ij->i", grad, u)[:, None] * u
+    normal = (u - tangential / r[:, None]) / stretch
+    return points, normal / np.linalg.norm(normal, axis=1, keepdims=True)
+
 
 def procedural_object(height_m: float, subdivisions: int) -> trimesh.Trimesh:
     """A watertight, smooth, non-convex mesh standing on z = 0, ``height_m`` tall.
 
-    An icosphere (20 * 4**subdivisions faces) displaced radially into three lobes around the
-    z axis, with a waist, so concave grooves between the lobes receive cast shadows.
+    An icosphere (20 * 4**subdivisions faces) mapped onto the gourd, with the gourd's
+    normals as its vertex normals: three lobes around the z axis and a waist, so concave
+    grooves between the lobes receive cast shadows. Every subdivision level lies on the
+    same surface.
     """
     sphere = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0)
-    v = sphere.vertices
-    azimuth = np.arctan2(v[:, 1], v[:, 0])
-    sin2_polar = 1.0 - v[:, 2] ** 2
-    radius = 1.0 + 0.32 * np.sin(3 * azimuth) * sin2_polar - 0.12 * np.cos(np.pi * v[:, 2])
-    shaped = v * radius[:, None]
-    shaped[:, 2] *= 1.35
-    shaped *= height_m / np.ptp(shaped[:, 2])
-    shaped[:, 2] -= shaped[:, 2].min()
-    return trimesh.Trimesh(shaped, sphere.faces, process=False)
+    points, normals = gourd_points(np.asarray(sphere.vertices), height_m)
+    return trimesh.Trimesh(points, sphere.faces, vertex_normals=normals, process=False)
 
 
 def load_object(path: str, height_m: float, plate_diameter_m: float | None = None

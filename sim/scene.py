@@ -24,6 +24,7 @@ from sim.svbrdf import MaterialField
 
 PLATE_SEGMENTS = 180
 SPHERE_SUBDIVISIONS = 4
+SCAN_DETAIL = 2  # 0.4 mm edges on the default gourd, well under a scanner's 1.5 mm grid
 
 
 class Surface(IntEnum):
@@ -112,6 +113,16 @@ class Scene:
             return None
         return defocus_sigma_px(depth_m, cam.focus_distance_m, float(np.sqrt(cam.fx * cam.fy)),
                                 cam.f_number, cam.pixel_pitch_um)
+
+    def scanned_surface(self) -> trimesh.Trimesh:
+        """The object's surface as a scanner measures it (object frame, metres): for the
+        procedural gourd a tessellation SCAN_DETAIL subdivisions finer than the rendered mesh
+        of the same smooth surface (its facets would otherwise be scanned, their normals
+        degrees off the ones the images are shaded with); a loaded mesh's own facets."""
+        obj = self.config.object
+        if obj.mesh != "procedural":
+            return self.object_mesh
+        return procedural_object(obj.height_m, obj.subdivisions + SCAN_DETAIL)
 
     def led_intensity(self, current_a: float) -> float:
         """Radiant intensity in W/sr of an LED driven at ``current_a`` (linear in current)."""

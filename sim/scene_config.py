@@ -190,7 +190,8 @@ class SceneObject(StrictModel):
 
     mesh: str = Field("procedural", description="'procedural' or a mesh file trimesh reads")
     height_m: float = Field(0.1, gt=0, le=1, description="object height after scaling, m")
-    subdivisions: int = Field(4, ge=1, le=6, description="detail of the procedural mesh")
+    subdivisions: int = Field(5, ge=1, le=6, description="detail of the procedural mesh "
+                              "(20 * 4**subdivisions faces)")
     materials: list[Material] = Field(min_length=1, description="materials, one region each")
 
 

@@ -38,8 +38,8 @@ def _off_surface(v: np.ndarray) -> np.ndarray:
 def test_jets_take_out_the_noise_that_tilts_facet_normals() -> None:
     """On a 0.05 mm noisy ellipsoid (1 mm edges, curvature radii 7.5-60 mm) the facet-based
     vertex normals are off by 2.5 deg at the median (0.05 mm over 0.8 mm edges); the jets'
-    lie within a fifth of that (0.42 deg measured, 1.05 deg at the 99th percentile) and the
-    vertices move towards the surface (the noise's RMS shrinks to a quarter)."""
+    lie within a fifth of that (0.28 deg measured, 0.69 deg at the 99th percentile) and the
+    vertices move towards the surface (the noise's RMS shrinks to a fifth)."""
     mesh, _ = _noisy_ellipsoid(seed=3)
     before = _angles_deg(np.asarray(mesh.vertex_normals), _ellipsoid_normals(mesh.vertices))
     fitted = jet_smoothed(mesh, 3)
@@ -54,16 +54,16 @@ def test_jets_take_out_the_noise_that_tilts_facet_normals() -> None:
 
 
 def test_without_noise_the_fit_keeps_a_curved_surface_where_it_is() -> None:
-    """Exact vertices stay on the surface (quadrics follow its curvature) and their normals
-    come out within 0.15 deg at the median and 0.4 deg at the 99th percentile (0.09 and 0.29
-    measured: the quadric misses the change of curvature along the long axis); zero rounds
-    return the mesh as it is."""
+    """Exact vertices stay on the surface (within 0.01 mm; 4 um measured) and their normals
+    come out within 0.02 deg at the median and 0.06 deg at the 99th percentile (0.007 and
+    0.024 measured; a quadric's slope takes up the change of curvature along the long axis:
+    0.09 and 0.29); zero rounds return the mesh as it is."""
     sphere = trimesh.creation.icosphere(subdivisions=5)
     mesh = trimesh.Trimesh(np.asarray(sphere.vertices) * AXES, sphere.faces, process=False)
     fitted = jet_smoothed(mesh, 3)
-    assert np.abs(_off_surface(np.asarray(fitted.vertices))).max() < 2e-6
+    assert np.abs(_off_surface(np.asarray(fitted.vertices))).max() < 1e-5
     err = _angles_deg(np.asarray(fitted.vertex_normals), _ellipsoid_normals(fitted.vertices))
-    assert np.median(err) < 0.15 and np.percentile(err, 99) < 0.4
+    assert np.median(err) < 0.02 and np.percentile(err, 99) < 0.06
     assert jet_smoothed(mesh, 0) is mesh
 
 

@@ -106,7 +106,7 @@ def _scan(scene, path: Path, truth_path: Path, seed: int) -> dict:
     """The simulated scanner's scan of the scene's object at ``path`` (made once; a rerun
     reuses it) and its truth."""
     if not path.is_file() or not truth_path.is_file():
-        result = scan_object(scene.object_mesh, ScannerSettings(), seed)
+        result = scan_object(scene.scanned_surface(), ScannerSettings(), seed)
         path.parent.mkdir(parents=True, exist_ok=True)
         write_atomic(path, result.mesh.export(file_type="ply"))
         write_atomic(truth_path, json.dumps(result.truth(), indent=1).encode() + b"\n")

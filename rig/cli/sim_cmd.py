@@ -131,7 +131,7 @@ def scan(
     for path in (out, target):
         if path.exists():
             raise ConfigError(f"{path}: exists; lumirig sim scan writes new files only")
-    result = scan_object(_scene(scene_file).object_mesh,
+    result = scan_object(_scene(scene_file).scanned_surface(),
                          ScannerSettings(voxel_mm, noise_mm, underside_deg, strays), seed)
     out.parent.mkdir(parents=True, exist_ok=True)
     target.parent.mkdir(parents=True, exist_ok=True)
