@@ -1,7 +1,8 @@
 """The default object: a smooth three-lobed gourd whose lobes shadow each other.
 
 The gourd is a smooth surface, ``x = s D u r(u) + o`` over unit directions ``u`` with
-``r(u) = 1 + 0.32 sin(3 azimuth) (1 - u_z^2) - 0.12 cos(pi u_z)``, ``D = diag(1, 1, 1.35)``,
+``r(u) = 1 + 0.32 sin(3 azimuth) (1 - u_z^2)^(3/2) - 0.12 cos(pi u_z)``,
+``D = diag(1, 1, 1.35)``,
 ``s`` scaling it to its height and ``o`` standing it on z = 0. Its mesh has its vertices on
 that surface and carries the surface's own normals there, so the renderer shades what the
 object is, not its facets; a finer tessellation of the same surface is what a scanner sees.
@@ -25,14 +26,8 @@ def _radius(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """r (N,) at unit directions ``u`` (N, 3) and its gradient (N, 3) in the directions'
     space (any extension off the sphere: only its tangential part is used)."""
     x, y, z = u.T
-    rho = np.hypot(x, y)
-    safe = np.where(rho > 1e-12, rho, 1.0)
-    # On the sphere sin(3 az) (1 - z^2) = (3 x^2 y - y^3) / rho.
-    cubic = 3 * x * x * y - y**3
-    lobe = np.where(rho > 1e-12, cubic / safe, 0.0)
-    d_lobe_x = np.where(rho > 1e-12, 6 * x * y / safe - cubic * x / safe**3, 0.0)
-    d_lobe_y = np.where(rho > 1e-12, (3 * x * x - 3 * y * y) / safe - cubic * y / safe**3,
-                        0.0)
+    lobe = 3 * x * x * y - y**3
+    d_lobe_x, d_lobe_y = 6 * x * y, 3 * x * x - 3 * y * y
     r = 1.0 + LOBE_DEPTH * lobe - WAIST * np.cos(np.pi * z)
     grad = np.stack([LOBE_DEPTH * d_lobe_x, LOBE_DEPTH * d_lobe_y,
                      WAIST * np.pi * np.sin(np.pi * z)], axis=1)

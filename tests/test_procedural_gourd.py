@@ -44,7 +44,7 @@ def test_every_tessellation_lies_on_one_surface_of_the_given_height() -> None:
     """A coarse mesh's vertices are among a finer one's (the same points); each is exactly
     ``height_m`` tall on z = 0 and carries the closed-form normals; inside its faces the
     interpolated normals of the 1.5 mm mesh stay within 0.1 deg of the surface's (median;
-    0.04 measured, where facet normals are 0.6 deg off)."""
+    0.034 measured, where facet normals are 0.55 deg off)."""
     coarse, fine = procedural_object(HEIGHT, 3), procedural_object(HEIGHT, 5)
     assert np.allclose(fine.vertices[:len(coarse.vertices)], coarse.vertices, atol=1e-12)
     for mesh in (coarse, fine):
