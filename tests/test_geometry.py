@@ -41,6 +41,12 @@ def true_mesh(capture: Path) -> trimesh.Trimesh:
     return trimesh.load(capture / "truth" / "object.ply", process=False)
 
 
+@pytest.fixture(scope="module")
+def surface(scene) -> trimesh.Trimesh:
+    """The object's surface as the simulated scanner measures it (decision 0025)."""
+    return scene.scanned_surface()
+
+
 def _normal_error_deg(mesh: trimesh.Trimesh, true_mesh: trimesh.Trimesh) -> np.ndarray:
     """Angle (deg) between ``mesh``'s interpolated vertex normals and the true mesh's at the
     nearest of 10^6 points on the true surface (0.1 deg of it is that sampling), at 20 000
@@ -162,22 +168,22 @@ def test_a_simulated_scan_has_its_own_triangles_noise_holes_strays_and_units(tru
 
 @pytest.mark.parametrize(("seed", "units", "suffix"), [
     (0, "mm", ".stl"), pytest.param(5, "auto", ".ply", marks=pytest.mark.slow)])
-def test_a_scan_in_any_pose_is_registered_by_its_silhouettes(capture: Path, true_mesh,
+def test_a_scan_in_any_pose_is_registered_by_its_silhouettes(capture: Path, true_mesh, surface,
                                                              tmp_path: Path, seed: int,
                                                              units: str, suffix: str) -> None:
     """From a random scanner pose, with no hint: every view's IoU >= 0.98; with the units
     given the registered scan lies within 0.1 mm RMS of the true surface and the pose is within
     0.1 deg and 0.1 mm (at this scene's 0.5 mm per pixel, 0.1 deg moves the top by 0.2 px;
-    0.053 deg and 0.096 mm measured through the lens's blur, 0.13 deg and 0.32 mm before the
-    masks took their object reference about their own first border); each rotation
+    0.035 deg and 0.085 mm measured with the scanner on the smooth surface, decision 0025;
+    0.053 deg and 0.096 mm on the rendered mesh's facets); each rotation
     component and the translation within 3 of their reported standard deviations, which stay
     below 0.1 deg (0.03-0.04 deg, the scan's 0.05 mm accuracy included); with the units
     estimated within 0.15 mm and the scale within 0.3% and 3 sigma (+0.14% through the blur).
-    The registered scan's jets put it within 0.05 mm of the true surface (0.030 mm measured)
-    and its normals within 0.5 deg at the median (0.32 deg; the scanned facets' 1.8 deg, 26 deg
-    at the 99th percentile). An STL scan (every triangle with vertices of its own) registers
-    as a PLY does."""
-    scan = scan_object(true_mesh, ScannerSettings(), seed)
+    The registered scan's jets put it within 0.05 mm of the true surface (0.040 mm measured;
+    0.061 mm as scanned) and its normals within 0.5 deg at the median (0.27 deg; the scanned
+    facets' 1.8 deg, 26 deg at the 99th percentile). An STL scan (every triangle with
+    vertices of its own) registers as a PLY does."""
+    scan = scan_object(surface, ScannerSettings(), seed)
     path = tmp_path / f"scan{suffix}"
     scan.mesh.export(path)
     outputs = run(capture, path, units, tmp_path / "geometry")
@@ -187,10 +193,12 @@ def test_a_scan_in_any_pose_is_registered_by_its_silhouettes(capture: Path, true
     cleaned = trimesh.load(tmp_path / "geometry" / "registered.ply", process=False)
     raw = clean_scan(scan.mesh)[0]
     as_scanned = registered.pose.apply(np.asarray(raw.vertices))
-    err = registration_errors(registered.pose.matrix(), scan.truth(), as_scanned, true_mesh)
+    # Distances to the smooth surface the scanner measured: the rendered mesh's 3 mm facets
+    # lie up to 0.06 mm inside it.
+    err = registration_errors(registered.pose.matrix(), scan.truth(), as_scanned, surface)
     assert err["surface_rms_mm"] < (0.1 if units == "mm" else 0.15), err
     smooth = registration_errors(registered.pose.matrix(), scan.truth(),
-                                 np.asarray(cleaned.vertices), true_mesh)
+                                 np.asarray(cleaned.vertices), surface)
     assert smooth["surface_rms_mm"] < (0.05 if units == "mm" else 0.15), smooth
     facets = _normal_error_deg(trimesh.Trimesh(as_scanned, raw.faces, process=False),
                                true_mesh)
@@ -214,8 +222,8 @@ def test_a_scan_in_any_pose_is_registered_by_its_silhouettes(capture: Path, true
 
 
 @pytest.mark.slow
-def test_registration_sigmas_cover_the_errors_of_repeated_scans(capture: Path,
-                                                                true_mesh) -> None:
+def test_registration_sigmas_cover_the_errors_of_repeated_scans(capture: Path, true_mesh,
+                                                                surface) -> None:
     """Over five scans (noise, grid and pose drawn anew; units given) and two with the units
     estimated, every rotation component, the translation and the scale lie within 3 of their
     reported standard deviations, and the sigmas are not inflated beyond use: the RMS of the
@@ -235,7 +243,7 @@ def test_registration_sigmas_cover_the_errors_of_repeated_scans(capture: Path,
     z_rot, z_other = [], []
     for seed, units in ((1, "mm"), (2, "mm"), (3, "mm"), (4, "mm"), (6, "mm"), (7, None),
                         (8, None)):
-        scan = scan_object(true_mesh, ScannerSettings(), seed)
+        scan = scan_object(surface, ScannerSettings(), seed)
         smoothed = jet_smoothed(clean_scan(scan.mesh)[0], 3)
         reg = register(smoothed, hull, views, [m.mask for m in masks], camera,
                        0.001 if units else None)
@@ -291,7 +299,7 @@ def test_register_never_replaces_a_file_it_did_not_write(cli, capture: Path,
 
 
 def test_a_rerun_is_up_to_date_until_an_input_changes_and_one_run_holds_out(
-        cli, capture: Path, true_mesh, tmp_path: Path) -> None:
+        cli, capture: Path, surface, tmp_path: Path) -> None:
     """The same images, calibration, scan and settings: nothing redone, the same
     registration read back; another smoothing or a re-merged view redoes the stage; a second
     register while one holds OUT is refused naming it."""
@@ -300,7 +308,7 @@ def test_a_rerun_is_up_to_date_until_an_input_changes_and_one_run_holds_out(
     from rig.lock_file import directory_lock
 
     scan = tmp_path / "scan.ply"
-    scan_object(true_mesh, ScannerSettings(), 0).mesh.export(scan)
+    scan_object(surface, ScannerSettings(), 0).mesh.export(scan)
     out = tmp_path / "geometry"
     first = run(capture, scan, "mm", out)
     assert not first.up_to_date
@@ -338,14 +346,14 @@ def test_reconstruction_accepts_the_true_mesh(capture: Path, true_mesh) -> None:
 
 
 def test_a_scan_with_a_hole_facing_the_cameras_shows_its_inside_and_is_warned_of(
-        capture: Path, true_mesh, caplog) -> None:
+        capture: Path, surface, caplog) -> None:
     """A scan placed by the truth has its hole (underneath, where the scanner could not
     look) on the plate and shows no inside; with its top cut open as well its silhouettes
     still match, but every view looks into it: the mesh check warns."""
     from reconstruct.inputs import load_inputs
     from reconstruct.mesh_check import MAX_INSIDE, check_mesh
 
-    scan = scan_object(true_mesh, ScannerSettings(strays=0), 0)
+    scan = scan_object(surface, ScannerSettings(strays=0), 0)
     placed = scan.mesh.copy()
     placed.apply_transform(np.linalg.inv(scan.scanner_from_object))
     inputs = load_inputs(capture)
