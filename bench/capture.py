@@ -102,70 +102,92 @@ def resume_startup(tmp: Path, n: int = 1000) -> tuple[float, float]:
     return scan, full
 
 
-def hdr_bench() -> dict:
+def hdr_bench(tmp: Path, width: int = 2048, height: int = 1536) -> dict:
+    """One view's bracket at ``width`` x ``height``: four DNG files written by the simulated
+    camera's writer, then each step of ``lumirig hdr`` on them timed (median of 3) and the
+    merged image judged against the noise-free truth; MergeDebevec on the same frames."""
     import cv2
 
-    from rig.hdr import Frame, NoiseModel, demosaic, merge
+    from rig.exr import write_exr
+    from rig.hdr import NoiseModel, demosaic, merge, read_raw
+    from sim.dng import write_dng
     from sim.render import SceneRenderer
     from sim.sensor import SensorModel
     from tests.scenes import scene
 
-    sc = scene(camera={"width": 640, "height": 480, "fx": 1100.0, "fy": 1100.0})
+    f = 1100.0 * width / 640
+    sc = scene(camera={"width": width, "height": height, "fx": f, "fy": f})
     with SceneRenderer(sc) as renderer:
         radiance = renderer.radiance(20.0, {2: 0.5})
     sensor = SensorModel(sc.config.sensor)
     rng = np.random.default_rng(0)
-    h, w = radiance.shape[:2]
-    cfa = sensor.channel_map(h, w)
+    cfa = sensor.channel_map(height, width)
     exposures = [0.002, 0.008, 0.032, 0.128]
-    frames = []
+    paths = []
     for e in exposures:
-        dn = sensor.expose(radiance, e, 100, rng).astype(np.float64)
-        frames.append(Frame(dn, e, np.full((h, w), 512.0), float(sensor.white_level), cfa))
+        dn = sensor.expose(radiance, e, 100, rng)
+        paths.append(tmp / f"bracket_{e}.dng")
+        write_dng(paths[-1], dn.astype(np.uint16), black_level=sc.config.sensor.black_level,
+                  white_level=sensor.white_level, exposure_s=e, iso=100, camera_model="bench")
     gain = sensor.gain(100)
     noise = NoiseModel(gain, np.sqrt((sensor.config.read_noise_e * gain) ** 2 + 1 / 12))
-    truth_mosaic = sensor.mean_electrons(radiance, 1.0) * gain
-    truth = demosaic(truth_mosaic, cfa)
-    times = []
-    for _ in range(3):
-        t = time.perf_counter()
-        merged = merge(frames, noise)
-        rgb = demosaic(merged.rate, merged.cfa)
-        times.append(time.perf_counter() - t)
-    ours = statistics.median(times)
+
+    def timed(fn):
+        times, out = [], None
+        for _ in range(3):
+            t = time.perf_counter()
+            out = fn()
+            times.append(time.perf_counter() - t)
+        return statistics.median(times), out
+
+    steps = {}
+    steps["decode"], frames = timed(lambda: [read_raw(q, e) for q, e in
+                                             zip(paths, exposures, strict=True)])
+    steps["merge"], merged = timed(lambda: merge(frames, noise))
+    steps["demosaic"], rgb = timed(lambda: demosaic(merged.rate, merged.cfa))
+    channels = {"RGB": rgb, "valid_frames": merged.valid.astype(np.float32),
+                "saturated": merged.saturated.astype(np.float32),
+                "sigma": np.where(np.isfinite(merged.sigma), merged.sigma, -1.0)}
+    steps["EXR"], _ = timed(lambda: write_exr(tmp / "view.exr", channels, {"bench": 1}))
+    truth = demosaic(sensor.mean_electrons(radiance, 1.0) * gain, cfa)
     mask = (truth.min(axis=2) > 0) & ~cv2.dilate(merged.saturated.astype(np.uint8),
                                                  np.ones((3, 3))).astype(bool)
     err_ours = np.median(np.abs(rgb[mask] / truth[mask] - 1))
 
     eight = []
-    for f in frames:
-        lin = demosaic((f.mosaic - f.black) / (f.white - 512), cfa)
-        gamma = np.clip(lin, 0, 1) ** (1 / 2.2)
-        eight.append((gamma * 255).astype(np.uint8)[..., ::-1].copy())
+    for fr in frames:
+        lin = demosaic((fr.mosaic - fr.black) / (fr.white - fr.black), cfa)
+        eight.append((np.clip(lin, 0, 1) ** (1 / 2.2) * 255).astype(np.uint8)[..., ::-1].copy())
     t_exp = np.array(exposures, dtype=np.float32)
-    t = time.perf_counter()
     response = cv2.createCalibrateDebevec().process(eight, t_exp)
-    debevec = cv2.createMergeDebevec().process(eight, t_exp, response)[..., ::-1]
-    t_deb = time.perf_counter() - t
+    steps["MergeDebevec"], debevec = timed(
+        lambda: cv2.createMergeDebevec().process(eight, t_exp, response)[..., ::-1])
     scale = np.median(truth[mask] / np.maximum(debevec[mask], 1e-12))
     err_deb = np.median(np.abs(debevec[mask] * scale / truth[mask] - 1))
-    return {"mp": h * w / 1e6, "ours_s": ours, "debevec_s": t_deb, "err_ours": err_ours,
-            "err_debevec": err_deb}
+    return {"raw_mp": len(exposures) * height * width / 1e6, "steps": steps,
+            "err_ours": err_ours, "err_debevec": err_deb}
 
 
 def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         overhead, n = engine_overhead(Path(tmp))
         scan, full = resume_startup(Path(tmp))
-    r = hdr_bench()
+        r = hdr_bench(Path(tmp))
     print(f"engine overhead per shot beyond device time ({n} shots): {overhead * 1e3:.2f} ms "
           f"(goal < 20 ms: {'met' if overhead < 0.02 else 'not met'})")
     print(f"resume from a 1000-shot journal: scan {scan * 1e3:.0f} ms, scan + SHA-256 of every "
           f"file (600 kB each) {full * 1e3:.0f} ms (goal < 1 s: "
           f"{'met' if full < 1 else 'not met'})")
-    print(f"HDR merge (4 frames, {r['mp']:.2f} MP): lumirig {r['mp'] / r['ours_s']:.1f} MP/s, "
-          f"OpenCV MergeDebevec {r['mp'] / r['debevec_s']:.1f} MP/s "
-          f"(ratio {r['debevec_s'] / r['ours_s']:.2f}x)")
+    mp, st = r["raw_mp"], r["steps"]
+    print(f"HDR merge of one 2048x1536 view, 4 frames ({mp:.1f} MP of raw input), "
+          "MP/s of raw input (seconds):")
+    for name, seconds in st.items():
+        print(f"  {name:>13}: {mp / seconds:7.1f} MP/s ({seconds:.3f} s)")
+    compute = st["merge"] + st["demosaic"]
+    print(f"  merge + demosaic {mp / compute:.1f} MP/s (goal >= 30), "
+          f"{st['MergeDebevec'] / compute:.2f}x the speed of MergeDebevec (baseline, 8-bit "
+          f"input, no demosaic); the whole view {mp / (compute + st['decode'] + st['EXR']):.1f}"
+          " MP/s with decoding and writing")
     print(f"median relative error vs truth: lumirig {r['err_ours'] * 100:.2f}%, "
           f"MergeDebevec on 8-bit frames (best scale) {r['err_debevec'] * 100:.2f}%")
 

@@ -6,27 +6,17 @@ threads are all busy with the outer items, and waiting on the same pool would de
 
 from __future__ import annotations
 
-import os
 import threading
 from collections.abc import Callable, Iterable
 from concurrent.futures import ThreadPoolExecutor
 from typing import TypeVar
 
+from rig.cores import cores
+
 T = TypeVar("T")
 R = TypeVar("R")
 _POOL: ThreadPoolExecutor | None = None
 _PREFIX = "lumirig-pool"
-
-
-def cores() -> int:
-    """CPU cores this process may run on, or fewer where ``OMP_NUM_THREADS`` says so (a Dask
-    worker's share of the machine: ``lumirig reprocess`` sets it)."""
-    try:
-        n = max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not on Linux
-        n = max(1, os.cpu_count() or 1)
-    share = os.environ.get("OMP_NUM_THREADS", "")
-    return min(n, int(share)) if share.isdigit() and int(share) > 0 else n
 
 
 def thread_map(fn: Callable[[T], R], items: Iterable[T]) -> list[R]:

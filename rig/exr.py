@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from rig.atomic import commit, removing_on_failure, temp_path
+from rig.cores import cores
 from rig.errors import LumirigError
 
 METADATA_KEY = "lumirig"
@@ -34,12 +35,21 @@ def write_exr(path: Path, channels: dict[str, np.ndarray], metadata: dict[str, A
         METADATA_KEY: json.dumps(metadata, sort_keys=True),
     }
     data = {name: np.ascontiguousarray(a, dtype=np.float32) for name, a in channels.items()}
+    _pool(cores())  # ZIP compression of a 2048x1536 view: 0.78 s on one thread, 0.60 on two
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = temp_path(path).with_suffix(".exr")
     with removing_on_failure(tmp, path):
         OpenEXR.File(header, data).write(str(tmp))
         commit(tmp, path)
+
+
+def _pool(threads: int) -> None:
+    """Size OpenEXR's process-wide pool of threads that compress and decompress blocks."""
+    import OpenEXR
+
+    if OpenEXR.global_thread_count() != threads:
+        OpenEXR.set_global_thread_count(threads)
 
 
 def exr_intact(path: Path) -> bool:
@@ -125,6 +135,7 @@ def read_exr(path: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     if not path.is_file():
         raise LumirigError(f"{path}: no such EXR file")
     _check_intact(path)
+    _pool(cores())
     try:
         with OpenEXR.File(str(path)) as f:
             meta = f.header().get(METADATA_KEY)
@@ -164,8 +175,7 @@ def read_exr_rows(path: Path, names: list[str], first: int, last: int,
     if not path.is_file():
         raise LumirigError(f"{path}: no such EXR file")
     _check_intact(path)
-    if OpenEXR.global_thread_count() != threads:
-        OpenEXR.set_global_thread_count(threads)
+    _pool(threads)
     wanted = [c for n in names for c in (("R", "G", "B") if n == "RGB" else (n,))]
     f = OpenEXR.InputFile(str(path))
     try:

@@ -94,22 +94,32 @@ def measured_exposures(frames: list[Frame], noise: NoiseModel,
                        saturation_margin: float = 0.02) -> np.ndarray:
     """Exposure times (F,) s of the frames, relative to each other from the pixels, anchored
     to the nominal times' geometric mean (module docstring). A pair of frames without 100
-    photosites well exposed in both keeps its nominal ratio."""
-    nominal = np.array([f.exposure_s for f in frames], dtype=np.float64)
+    photosites well exposed in both keeps its nominal ratio. Photosites are selected on the
+    mean of a pair's rates, well inside both frames' range: a cut on one noisy frame alone
+    would bias the ratio at the cut."""
+    return _exposures(*_stacked(frames), noise, saturation_margin)
+
+
+def _stacked(frames: list[Frame]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The bracket as arrays: mosaics and black levels (F, H, W), white levels and nominal
+    times (F,)."""
+    return (np.stack([f.mosaic for f in frames]), np.stack([f.black for f in frames]),
+            np.array([f.white for f in frames], dtype=np.float64),
+            np.array([f.exposure_s for f in frames], dtype=np.float64))
+
+
+def _exposures(mosaic: np.ndarray, black: np.ndarray, white: np.ndarray, nominal: np.ndarray,
+               noise: NoiseModel, saturation_margin: float) -> np.ndarray:
+    from rig.hdr_kernel import well_exposed_sums
+
     log_t = np.log(nominal)
     order = np.argsort(nominal)
     floor = 50.0 * max(noise.read_noise_dn, 1.0)
     for a, b in pairwise(order):
-        sa, sb = frames[a].mosaic - frames[a].black, frames[b].mosaic - frames[b].black
-        limit_b = (frames[b].white - frames[b].black) * (1 - saturation_margin)
-        limit_a = (frames[a].white - frames[a].black) * (1 - saturation_margin)
-        # Selected on their mean, well inside both frames' range: a cut on one noisy frame
-        # alone would bias the ratio at the cut.
-        mean_rate = (sa / nominal[a] + sb / nominal[b]) / 2
-        both = (mean_rate * nominal[a] > floor) & (mean_rate * nominal[b] < 0.8 * limit_b) & (
-            mean_rate * nominal[a] < 0.8 * limit_a)
-        if both.sum() >= MIN_RATIO_PHOTOSITES:
-            log_t[b] = log_t[a] + np.log(sb[both].sum() / sa[both].sum())
+        sum_a, sum_b, count = well_exposed_sums(mosaic, black, int(a), int(b), nominal, white,
+                                                saturation_margin, floor)
+        if count >= MIN_RATIO_PHOTOSITES:
+            log_t[b] = log_t[a] + np.log(sum_b / sum_a)
         else:
             log_t[b] = log_t[a] + np.log(nominal[b] / nominal[a])
     log_t += np.log(nominal).mean() - log_t.mean()
@@ -122,42 +132,22 @@ def merge(frames: list[Frame], noise: NoiseModel, saturation_margin: float = 0.0
     nominal times, ``shutter_rel`` is the shutter's relative standard deviation. With
     ``measure`` False the frames' times are taken as exact (a camera that reports the time it
     really exposed)."""
-    g, r2 = noise.gain_dn_per_e, noise.read_noise_dn**2
-    signal = np.stack([f.mosaic - f.black for f in frames])
-    times = measured_exposures(frames, noise, saturation_margin) if measure else np.array(
-        [f.exposure_s for f in frames])
-    t = times[:, None, None]
-    limit = np.stack([(f.white - f.black) * (1 - saturation_margin) for f in frames])
-    ok = signal < limit
-    counts = np.where(ok, signal, 0.0).sum(axis=0)
-    time_sum = np.where(ok, t, 0.0).sum(axis=0)
-    saturated = ~ok.any(axis=0)
-    x0 = np.where(time_sum > 0, counts / np.maximum(time_sum, 1e-30), 0.0)
-    x0 = np.maximum(x0, 0.0)
-    w = np.where(ok, t**2 / (g * x0[None] * t + r2), 0.0)
-    wsum = w.sum(axis=0)
-    rate = np.where(wsum > 0, (w * signal / t).sum(axis=0) / np.maximum(wsum, 1e-300), 0.0)
-    # Everywhere saturated: the shortest frame's clipped rate is a lower bound, flagged.
-    shortest = int(np.argmin(t[:, 0, 0]))
-    rate = np.where(saturated, signal[shortest] / t[shortest], rate)
-    scale_rel = shutter_rel / np.sqrt(len(frames))
-    sigma = np.where(wsum > 0, np.sqrt(1.0 / np.maximum(wsum, 1e-300) + (rate * scale_rel)**2),
-                     np.inf)
-    return Merged(rate, sigma, ok.sum(axis=0), saturated, frames[0].cfa, t[:, 0, 0])
+    from rig.hdr_kernel import merge_photosites  # numba: compiled on first use
+
+    mosaic, black, white, nominal = _stacked(frames)
+    times = _exposures(mosaic, black, white, nominal, noise, saturation_margin) if measure \
+        else nominal
+    rate, sigma, valid, saturated = merge_photosites(
+        mosaic, black, times, white, saturation_margin, noise.gain_dn_per_e,
+        noise.read_noise_dn, shutter_rel / np.sqrt(len(frames)))
+    return Merged(rate, sigma, valid, saturated, frames[0].cfa, times)
 
 
 def demosaic(mosaic: np.ndarray, cfa: np.ndarray) -> np.ndarray:
     """Bilinear demosaic of a float mosaic (H, W) with channel map ``cfa`` to (H, W, 3)."""
-    from scipy.ndimage import convolve  # 0.6 s to import: the capture command never needs it
+    from rig.hdr_kernel import demosaic_bilinear
 
-    out = np.empty((*mosaic.shape, 3))
-    kernel = np.array([[0.25, 0.5, 0.25], [0.5, 1.0, 0.5], [0.25, 0.5, 0.25]])
-    for c in range(3):
-        mask = (cfa == c).astype(np.float64)
-        num = convolve(mosaic * mask, kernel, mode="mirror")
-        den = convolve(mask, kernel, mode="mirror")
-        out[..., c] = np.where(mask > 0, mosaic, num / den)
-    return out
+    return demosaic_bilinear(mosaic, cfa)
 
 
 def hdr_path(capture: CaptureDir, view: ViewKey) -> Path:
