@@ -5,9 +5,11 @@ Prints:
   downloads, which overlap the next move), on the simulated rig (goal < 20 ms);
 - the start-up time to resume from a 1000-shot journal, scan and full hash verification of its
   files (goal < 1 s);
-- HDR merge throughput in megapixels per second and its accuracy against the simulator's
-  noise-free truth; baseline (named, same run): OpenCV's MergeDebevec with a response
-  recovered by CalibrateDebevec on the same frames tone-mapped to 8 bit, as that API needs.
+- the HDR merge of one 2048x1536 view of four DNG frames, step by step (decoding, merge,
+  demosaic, EXR writing) in megapixels of raw input per second, and its accuracy against the
+  simulator's noise-free truth; baseline (named, same run): OpenCV's MergeDebevec with a
+  response recovered by CalibrateDebevec on the same frames tone-mapped to 8 bit, as that API
+  needs (goal of issue #26: merge and demosaic >= 30 MP/s).
 
 Run: .venv/bin/python bench/capture.py
 """

@@ -18,7 +18,7 @@ import trimesh
 from rig.errors import ConfigError
 
 STRETCH_Z = 1.35
-LOBES, LOBE_DEPTH, WAIST = 3, 0.32, 0.12
+LOBE_DEPTH, WAIST = 0.32, 0.12
 HALF_HEIGHT = STRETCH_Z * (1.0 + WAIST)  # at the poles, where r = 1 + WAIST
 
 
@@ -26,7 +26,7 @@ def _radius(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """r (N,) at unit directions ``u`` (N, 3) and its gradient (N, 3) in the directions'
     space (any extension off the sphere: only its tangential part is used)."""
     x, y, z = u.T
-    lobe = 3 * x * x * y - y**3
+    lobe = 3 * x * x * y - y**3  # sin(3 azimuth) rho^3, rho^2 = 1 - z^2 on the sphere
     d_lobe_x, d_lobe_y = 6 * x * y, 3 * x * x - 3 * y * y
     r = 1.0 + LOBE_DEPTH * lobe - WAIST * np.cos(np.pi * z)
     grad = np.stack([LOBE_DEPTH * d_lobe_x, LOBE_DEPTH * d_lobe_y,
