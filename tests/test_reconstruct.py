@@ -611,7 +611,8 @@ def test_the_report_pages_load_in_headless_chromium(reconstruction, capture: Pat
                "calibration": {key: 0.0 for key, _, _ in CALIBRATION_ROWS}}
     stages = [("reconstruction", f"L {reconstruction.summary['L']}", "-")]
     demo = write_demo_report(tmp_path, metrics, stages,
-                             [["reconstruct", "1.0", "this run", "1.0"]], calibration, out)
+                             [["reconstruct", "1.0", "900", "this run", "1.0"]], calibration,
+                             out)
     for page, tables in ((out / "report.html", ["errors"]),
                          (demo, ["stages", "timings", "calibration", "errors"])):
         got = load(page, tmp_path / f"{page.parent.name}.png")

@@ -81,10 +81,10 @@ The simulated rig is driven through the real drivers, capture engine, HDR merge,
 calibration and reconstruction; the simulator's truth is read by the evaluation alone.</p>
 <h2>Stages against the truth</h2>
 {_table(["stage", "result", "against truth"], [list(r) for r in stages], "stages")}
-<h2>Time per stage, s</h2>
-<p>Each stage's time when it last did its work; a stage found up to date by this run says so,
-with the seconds this run spent checking it.</p>
-{_table(["stage", "seconds", "when", "this run"], timings, "timings")}
+<h2>Time and memory per stage</h2>
+<p>Each stage's time and peak memory when it last did its work; a stage found up to date by
+this run says so, with the seconds this run spent checking it.</p>
+{_table(["stage", "seconds", "peak MB", "when", "this run"], timings, "timings")}
 <h2>Calibration</h2>
 {_table(["quantity", "value"], cal_rows, "calibration")}
 {''.join(plots)}

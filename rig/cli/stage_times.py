@@ -3,7 +3,10 @@
 A rerun finds most stages up to date and skips them in seconds; reporting those seconds as the
 stage's time (as the demo's report did: capture 13.2 s, total 15 s for a session that took 15
 minutes) says nothing. ``stage_times.json`` in the session folder keeps, per stage, the seconds
-of the run that did the work and when; a skipped stage keeps them and is marked up to date.
+of the run that did the work, when, and the peak memory it took; a skipped stage keeps them and
+is marked up to date. The peak is this process's resident high-water mark over the stage
+(Linux's ``VmHWM``, reset between stages through ``/proc/self/clear_refs``; elsewhere the
+process's peak so far); child processes (a reprocessing's Dask workers) are not in it.
 """
 
 from __future__ import annotations
@@ -17,6 +20,29 @@ from typing import Any
 from rig.atomic import write_atomic
 
 FILE = "stage_times.json"
+
+
+def peak_memory_mb() -> float:
+    """This process's peak resident memory (MB) since it started or since
+    :func:`reset_peak_memory`."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # kB on Linux
+
+
+def reset_peak_memory() -> bool:
+    """Start the peak afresh from the memory in use now; False where the system cannot."""
+    try:
+        Path("/proc/self/clear_refs").write_text("5")
+    except OSError:
+        return False
+    return True
 
 
 @dataclass
@@ -42,10 +68,13 @@ class StageTimes:
         return cls(path, stages)
 
     def record(self, stage: str, seconds: float, did_work: bool) -> None:
-        """Note that ``stage`` took ``seconds`` now; it did its work or was up to date."""
+        """Note that ``stage`` took ``seconds`` now, and the peak memory since the stage
+        before it; it did its work or was up to date."""
+        peak = peak_memory_mb()
+        reset_peak_memory()
         self.this_run[stage] = seconds
         if did_work or stage not in self.stages:
-            self.stages[stage] = {"seconds": seconds,
+            self.stages[stage] = {"seconds": seconds, "peak_memory_mb": round(peak, 1),
                                   "ran": datetime.now(UTC).isoformat(timespec="seconds")}
         if not did_work:
             self.skipped.append(stage)
@@ -57,19 +86,30 @@ class StageTimes:
 
     def metrics(self) -> dict[str, Any]:
         """``timings_s`` (each stage's seconds when it did its work, and their total),
-        ``timings_this_run_s`` and ``stages_up_to_date`` for ``metrics.json``."""
+        ``peak_memory_mb`` (each stage's peak then, and the largest; None for a record
+        written before peaks were kept), ``timings_this_run_s`` and ``stages_up_to_date``
+        for ``metrics.json``."""
         work = {k: float(self.stages[k]["seconds"]) for k in self.this_run}
+        peaks = {k: self.stages[k].get("peak_memory_mb") for k in self.this_run}
+        known = [v for v in peaks.values() if v is not None]
         return {"timings_s": {**work, "total": sum(work.values())},
+                "peak_memory_mb": {**peaks, "max": max(known) if known else None},
                 "timings_this_run_s": {**self.this_run, "total": sum(self.this_run.values())},
                 "stages_up_to_date": list(self.skipped)}
 
     def rows(self) -> list[list[str]]:
-        """Report rows: stage, seconds of its work, when it ran, seconds this run."""
+        """Report rows: stage, seconds of its work, its peak memory then (MB), when it ran,
+        seconds this run."""
         out = []
         for k, now in self.this_run.items():
             entry = self.stages[k]
             when = "this run" if k not in self.skipped else f"up to date (ran {entry['ran']})"
-            out.append([k, f"{entry['seconds']:.1f}", when, f"{now:.1f}"])
+            peak = entry.get("peak_memory_mb")
+            out.append([k, f"{entry['seconds']:.1f}", "-" if peak is None else f"{peak:.0f}",
+                        when, f"{now:.1f}"])
         work = sum(float(self.stages[k]["seconds"]) for k in self.this_run)
-        out.append(["total", f"{work:.1f}", "", f"{sum(self.this_run.values()):.1f}"])
+        peaks = [float(self.stages[k]["peak_memory_mb"]) for k in self.this_run
+                 if self.stages[k].get("peak_memory_mb") is not None]
+        out.append(["total", f"{work:.1f}", f"{max(peaks):.0f}" if peaks else "-", "",
+                    f"{sum(self.this_run.values()):.1f}"])
         return out
