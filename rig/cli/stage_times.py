@@ -107,9 +107,9 @@ class StageTimes:
             peak = entry.get("peak_memory_mb")
             out.append([k, f"{entry['seconds']:.1f}", "-" if peak is None else f"{peak:.0f}",
                         when, f"{now:.1f}"])
-        work = sum(float(self.stages[k]["seconds"]) for k in self.this_run)
-        peaks = [float(self.stages[k]["peak_memory_mb"]) for k in self.this_run
-                 if self.stages[k].get("peak_memory_mb") is not None]
-        out.append(["total", f"{work:.1f}", f"{max(peaks):.0f}" if peaks else "-", "",
-                    f"{sum(self.this_run.values()):.1f}"])
+        metrics = self.metrics()
+        peak = metrics["peak_memory_mb"]["max"]
+        out.append(["total", f"{metrics['timings_s']['total']:.1f}",
+                    "-" if peak is None else f"{peak:.0f}", "",
+                    f"{metrics['timings_this_run_s']['total']:.1f}"])
         return out
