@@ -3,8 +3,9 @@
 In numpy the merge took a dozen passes over the bracket with as many (F, H, W) temporaries:
 1.2 s for four 2048x1536 frames, the demosaic 0.6 s more (scipy's convolutions, six of
 them). Here each photosite is merged in one pass over its frames, each pixel demosaiced from
-its 3 x 3 neighbours, rows split between cores. The arithmetic is that of
-:func:`rig.hdr.merge` and :func:`rig.hdr.demosaic` term for term.
+its 3 x 3 neighbours, rows split between cores. The arithmetic is the array formulas' it
+replaced, term for term (``tests/test_hdr_kernel.py`` holds them side by side); the module
+docstring of :mod:`rig.hdr` gives the model.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ _KERNEL = np.array([[0.25, 0.5, 0.25], [0.5, 1.0, 0.5], [0.25, 0.5, 0.25]])
 
 
 def _threads() -> int:
+    """Threads for a kernel: this process's cores, within numba's pool."""
     return min(cores(), numba.config.NUMBA_NUM_THREADS)
 
 
