@@ -1,13 +1,23 @@
 """Principal function analysis (Lensch et al., 6): refine a cluster's basis BRDFs.
 
-Alternate until the error stops falling (or a basis BRDF's peak over the whole hemisphere
-would grow beyond ``PEAK_GROWTH`` times the initial basis's: samples do not hold a lobe where
-none looked): project the lumitexels onto the basis (weights ``t``), then fit every basis BRDF
-but the first (the cluster's own, which lumitexels with too
-few samples fall back to) at once by Levenberg-Marquardt with the weights held, the model of
-a sample being ``sum_k t_k f_k``. One Ceres cost per colour channel carries all the
+Alternate until the error stops falling: project the lumitexels onto the basis (weights
+``t``), then fit every basis BRDF but the first (the cluster's own, which lumitexels with
+too few samples fall back to) at once by Levenberg-Marquardt with the weights held, the
+model of a sample being ``sum_k t_k f_k``. One Ceres cost per colour channel carries all the
 samples, with one parameter block per basis BRDF it refits (the error's s must be 1: the
 channels are then independent).
+
+Samples do not hold a lobe where none looked. A BRDF whose refit would peak beyond
+``PEAK_GROWTH`` times the initial basis's peak is held at its values, and the others are
+refitted around it. Peaks are taken at the mirror and retro pairs too, where Lafortune
+lobes peak. Before, one such BRDF dropped the whole round, and the peak came from spread
+pairs alone, which read 0.37 for a basis that reaches 1.19.
+- In a quick demo that left the cluster fitted worst unrefined on every scanned mesh, and
+  held-out relighting there 1.37-1.54x the exact mesh's.
+- Holding only that BRDF but keeping the blind peak let a lobe of exponent 390 through:
+  grid peak 0.25, 2.06 at its mirror pair. 20 held-out samples came out 14 where the
+  truth is 0.17.
+(decision 0025)
 """
 
 from __future__ import annotations
@@ -58,10 +68,10 @@ class BasisChannelCost(pyceres.CostFunction):
 
 
 def refine_basis(basis: np.ndarray, samples: Samples, t: np.ndarray, metric: ErrorMetric,
-                 max_iterations: int = 10) -> np.ndarray:
+                 max_iterations: int = 10, held: np.ndarray | None = None) -> np.ndarray:
     """Basis BRDFs (B, P) refitted to ``samples`` with per-lumitexel weights ``t`` (n, B)
     held (``samples.owner`` indexes ``t``). The first, the cluster's own BRDF, stays: it is
-    what a lumitexel with too few samples falls back to."""
+    what a lumitexel with too few samples falls back to; so do those ``held`` (B,) marks."""
     size, p = basis.shape
     if size == 1:
         return basis.copy()
@@ -78,7 +88,10 @@ def refine_basis(basis: np.ndarray, samples: Samples, t: np.ndarray, metric: Err
         problem.add_residual_block(
             BasisChannelCost(samples, weights, c, lobes, per_sample, channel_blocks[0]), None,
             channel_blocks[1:])
-        for block in channel_blocks[1:]:
+        for k, block in enumerate(channel_blocks[1:], start=1):
+            if held is not None and held[k]:
+                problem.set_parameter_block_constant(block)
+                continue
             for i, j in enumerate(index):
                 if np.isfinite(lower[j]):
                     problem.set_parameter_lower_bound(block, i, float(lower[j]))
@@ -112,10 +125,23 @@ PEAK_GROWTH = 3.0
 
 
 def peak(basis: np.ndarray) -> float:
-    """The largest f_r cos(theta_i) (1/sr) of any basis BRDF over the fixed direction pairs:
-    refining a basis on samples may grow a lobe without bound where no sample looked."""
-    cos = direction_pairs(24, max_deg=85.0)
-    return float(max(reflectance(a, *cos).max() for a in basis))
+    """The largest f_r cos(theta_i) (1/sr) of any basis BRDF (B, P) over the fixed direction
+    pairs, mirror and retro pairs included: refining a basis on samples may grow a lobe
+    without bound where no sample looked."""
+    return float(max(peak_of(a) for a in basis))
+
+
+def peak_of(a: np.ndarray) -> float:
+    """The largest f_r cos(theta_i) (1/sr) of one BRDF ``a`` (P,): over spread pairs, and
+    over the mirror and retro pairs at every incidence up to 85 deg, where the lobes of
+    Lafortune BRDFs peak (a spread grid alone misses them: it read 0.25 for a lobe of
+    exponent 390 that reaches 2.06 at the mirror pair)."""
+    theta = np.radians(np.linspace(0.0, 85.0, 341))
+    c = np.cos(theta)
+    spread = reflectance(a, *direction_pairs(24, max_deg=85.0)).max()
+    mirror = reflectance(a, c, c, np.cos(2 * theta)).max()
+    retro = reflectance(a, c, c, np.ones_like(c)).max()
+    return float(max(spread, mirror, retro))
 
 
 def projection_error(basis: np.ndarray, samples: Samples, n: int, metric: ErrorMetric,
@@ -138,6 +164,23 @@ def _error(basis: np.ndarray, samples: Samples, t: np.ndarray, metric: ErrorMetr
     return float(metric.sample_errors(d).sum())
 
 
+def _refine_within(basis: np.ndarray, samples: Samples, t: np.ndarray, metric: ErrorMetric,
+                   ceiling: float) -> np.ndarray | None:
+    """The basis (B, P) refitted with every BRDF whose refit peaks above ``ceiling`` held
+    at its values, the others refitted again around them; None when all would be held."""
+    held = np.zeros(len(basis), dtype=bool)
+    held[0] = True
+    while True:
+        candidate = refine_basis(basis, samples, t, metric, held=held)
+        grown = np.array([not h and peak_of(a) > ceiling for a, h in zip(candidate, held,
+                                                                          strict=True)])
+        if not grown.any():
+            return candidate
+        held |= grown
+        if held.all():
+            return None
+
+
 def pfa(basis: np.ndarray, samples: Samples, n: int, metric: ErrorMetric,
         max_rounds: int = 5, min_gain: float = 1e-3, prior: float = 0.0) -> Refined:
     """Alternate projection and basis refinement on ``n`` lumitexels' ``samples`` until the
@@ -150,8 +193,8 @@ def pfa(basis: np.ndarray, samples: Samples, n: int, metric: ErrorMetric,
     rounds = 0
     while rounds < max_rounds:
         rounds += 1
-        candidate = refine_basis(basis, samples, t, metric)
-        if peak(candidate) > ceiling:  # a lobe grown huge where no sample looked
+        candidate = _refine_within(basis, samples, t, metric, ceiling)
+        if candidate is None:
             break
         t_new = project_samples(candidate, samples, n, metric, prior)
         err = _error(candidate, samples, t_new, metric)

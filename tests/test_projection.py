@@ -189,3 +189,44 @@ def test_a_basis_takes_the_bordering_clusters_before_the_similar_ones() -> None:
     np.testing.assert_array_equal(by_similarity[3], params[2])
     np.testing.assert_array_equal(by_border[3], params[1])
     np.testing.assert_array_equal(cluster_bases(params, 5, adjacency)[0][4], params[2])
+
+
+def test_the_peak_ceiling_sees_a_sharp_lobe_at_its_mirror_pair() -> None:
+    """A lobe of exponent 400 is 1 at its mirror pair (plus the diffuse term) where the spread
+    pairs alone read a fraction of it; the peak finds it to within the mirror grid's step."""
+    from reconstruct.directions import direction_pairs
+    from reconstruct.pfa import peak_of
+
+    sharp = np.array([0.1, 0.1, 0.1, -1.0, -1.0, -1.0, 1.0, 1.0, 1.0, 400.0, 400.0, 400.0])
+    spread = reflectance(sharp, *direction_pairs(24, max_deg=85.0)).max()
+    assert spread < 0.5
+    assert 1.0 < peak_of(sharp) <= 1.0 + 0.1 / np.pi + 1e-9
+
+
+def test_a_basis_brdf_that_grows_a_lobe_where_no_sample_looked_keeps_its_values(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """One BRDF's refit growing a lobe far past the ceiling costs the others nothing: it keeps
+    its values of the round before, the others are refitted around it and lower the error."""
+    import reconstruct.pfa as pfa_module
+
+    truth = cluster_bases(TRUE[None], 3)[0]
+    s = _lumitexel_samples(200, 12, 7)
+    weights = np.random.default_rng(8).uniform(0.2, 1, (200, 3))
+    model = np.stack([reflectance(a, s.cos_i, s.cos_o, s.cos_io) for a in truth])
+    clean = np.einsum("bsc,sb->sc", model, weights[s.owner])
+    s = Samples(s.cos_i, s.cos_o, s.cos_io, clean, 0.002 * clean + 1e-5, s.owner)
+    start = truth.copy()
+    start[1, 9:] *= 0.3  # the second BRDF's exponents far off; the third's right
+    real = pfa_module.refine_basis
+
+    def refine_then_grow(basis, samples, t, metric, held=None):
+        out = real(basis, samples, t, metric, held=held)
+        if held is None or not held[2]:
+            out[2, 6:9] = 3.0  # Cz of the last BRDF refitted: a lobe of 3^N at the normal
+        return out
+
+    monkeypatch.setattr(pfa_module, "refine_basis", refine_then_grow)
+    refined = pfa(start, s, 200, ErrorMetric(sigma_floor_rel=0.0), max_rounds=1)
+    assert np.array_equal(refined.basis[2], start[2])
+    assert not np.allclose(refined.basis[1], start[1])
+    assert refined.error_after < refined.error_before
