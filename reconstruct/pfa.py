@@ -16,7 +16,7 @@ pairs alone, which read 0.37 for a basis that reaches 1.19.
   held-out relighting there 1.37-1.54x the exact mesh's.
 - Holding only that BRDF but keeping the blind peak let a lobe of exponent 390 through:
   grid peak 0.25, 2.06 at its mirror pair. 20 held-out samples came out 14 where the
-  truth is 0.17.
+  noise-free radiance is 0.17.
 (decision 0025)
 """
 
