@@ -22,6 +22,7 @@ pairs alone, which read 0.37 for a basis that reaches 1.19.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -136,12 +137,16 @@ def peak_of(a: np.ndarray) -> float:
     over the mirror and retro pairs at every incidence up to 85 deg, where the lobes of
     Lafortune BRDFs peak (a spread grid alone misses them: it read 0.25 for a lobe of
     exponent 390 that reaches 2.06 at the mirror pair)."""
-    theta = np.radians(np.linspace(0.0, 85.0, 341))
-    c = np.cos(theta)
-    spread = reflectance(a, *direction_pairs(24, max_deg=85.0)).max()
-    mirror = reflectance(a, c, c, np.cos(2 * theta)).max()
-    retro = reflectance(a, c, c, np.ones_like(c)).max()
-    return float(max(spread, mirror, retro))
+    return float(max(reflectance(a, *cos).max() for cos in _peak_pairs()))
+
+
+@functools.cache
+def _peak_pairs() -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]:
+    """Cosines (cos_i, cos_o, cos_io) of the spread, mirror and retro pairs :func:`peak_of`
+    looks at, made once."""
+    c = np.cos(np.radians(np.linspace(0.0, 85.0, 341)))
+    mirror = 2 * c * c - 1  # cos(2 theta)
+    return direction_pairs(24, max_deg=85.0), (c, c, mirror), (c, c, np.ones_like(c))
 
 
 def projection_error(basis: np.ndarray, samples: Samples, n: int, metric: ErrorMetric,
