@@ -5,8 +5,9 @@ stage's time (as the demo's report did: capture 13.2 s, total 15 s for a session
 minutes) says nothing. ``stage_times.json`` in the session folder keeps, per stage, the seconds
 of the run that did the work, when, and the peak memory it took; a skipped stage keeps them and
 is marked up to date. The peak is this process's resident high-water mark over the stage
-(Linux's ``VmHWM``, reset between stages through ``/proc/self/clear_refs``; elsewhere the
-process's peak so far); child processes (a reprocessing's Dask workers) are not in it.
+(Linux's ``VmHWM``, reset between stages through ``/proc/self/clear_refs`` where the kernel
+honours it; elsewhere the process's peak so far); child processes (a reprocessing's Dask
+workers) are not in it.
 """
 
 from __future__ import annotations
@@ -22,27 +23,43 @@ from rig.atomic import write_atomic
 FILE = "stage_times.json"
 
 
+def _status_kb() -> dict[str, int]:
+    """``VmHWM`` and ``VmRSS`` (kB) from one read of ``/proc/self/status``; empty elsewhere."""
+    try:
+        lines = Path("/proc/self/status").read_text().splitlines()
+    except OSError:
+        return {}
+    out = {}
+    for line in lines:
+        key, _, value = line.partition(":")
+        if key in ("VmHWM", "VmRSS") and value.split():
+            out[key] = int(value.split()[0])
+    return out
+
+
 def peak_memory_mb() -> float:
     """This process's peak resident memory (MB) since it started or since
     :func:`reset_peak_memory`."""
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("VmHWM:"):
-                return int(line.split()[1]) / 1024
-    except (OSError, ValueError, IndexError):
-        pass
+    status = _status_kb()
+    if "VmHWM" in status:
+        return status["VmHWM"] / 1024
     import resource
 
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # kB on Linux
 
 
 def reset_peak_memory() -> bool:
-    """Start the peak afresh from the memory in use now; False where the system cannot."""
+    """Start the peak afresh from the memory in use now; False where the system cannot.
+
+    Some kernels (sandboxes among them) accept the write to ``clear_refs`` and keep the
+    high-water mark, so the reset counts only when the mark has come down to the memory in use.
+    """
     try:
         Path("/proc/self/clear_refs").write_text("5")
     except OSError:
         return False
-    return True
+    status = _status_kb()
+    return "VmHWM" in status and "VmRSS" in status and status["VmHWM"] <= status["VmRSS"] + 1024
 
 
 @dataclass
