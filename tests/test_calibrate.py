@@ -132,6 +132,40 @@ def test_the_journaled_angle_weighs_as_much_as_its_configured_sigma() -> None:
     assert free < 0.05
 
 
+def _plate_views(noise_px: float, astray: dict[tuple[int, int], float], seed: int = 0
+                 ) -> tuple[list[PlateView], object]:
+    """12 views of 40 plate corners each with ``noise_px`` scatter; ``astray`` moves corner
+    (view, index) that many pixels along u."""
+    plate = Target.of("plate", PlateTarget(squares_x=12, squares_y=12, square_m=0.025,
+                                           marker_m=0.019))
+    sc = scene(camera={"width": 1280, "height": 960, "fx": 2200.0, "fy": 2200.0})
+    rng = np.random.default_rng(seed)
+    views = []
+    for k, angle in enumerate(np.arange(0.0, 360.0, 30.0)):
+        T = sc.cam_from_world @ rot_z(np.radians(angle))
+        uv = sc.camera.project(transform(T, plate.corners))
+        inside = np.nonzero((uv > 5).all(axis=1) & (uv[:, 0] < 1275) & (uv[:, 1] < 955))[0]
+        pick = rng.choice(inside, 40, replace=False)
+        seen = uv[pick] + rng.normal(0, noise_px, (40, 2))
+        for (view, index), shift in astray.items():
+            if view == k:
+                seen[index, 0] += shift
+        views.append(PlateView(f"a{k}", angle, plate.corners[pick], seen))
+    return views, sc
+
+
+def test_the_outlier_cut_follows_the_noise_it_measures() -> None:
+    """Corners scattered 2 px (a blurred or distant plate) with none astray lose none, and the
+    2 px are read back; among corners scattered 0.05 px, two that are 1 px off (20 sigma,
+    inside any fixed pixel cut) are dropped and only they."""
+    views, sc = _plate_views(2.0, {})
+    sol = adjust(views, sc.camera.K, sc.camera.dist, angle_sigma_deg=0.05)
+    assert sol.outliers == 0 and abs(sol.sigma_px / 2.0 - 1) < 0.1
+    views, sc = _plate_views(0.05, {(2, 5): 1.0, (7, 30): -1.0})
+    sol = adjust(views, sc.camera.K, sc.camera.dist, angle_sigma_deg=0.05)
+    assert sol.outliers == 2 and abs(sol.sigma_px / 0.05 - 1) < 0.1
+
+
 def test_calibrating_a_simulated_capture_meets_the_truth(capture: Path) -> None:
     assert main(["calibrate", str(capture), "--config", _config(capture)]) == 0
     path = capture / "calibration" / "calibration.json"

@@ -5,7 +5,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from calibration.lights import HighlightObservation, calibrate_lights, mirror_points
+from calibration.lights import (
+    HighlightObservation,
+    _initial_light,
+    calibrate_lights,
+    mirror_points,
+)
 from calibration.projection import project
 
 K = np.array([[2200.0, 0, 640.0], [0, 2200.0, 480.0], [0, 0, 1]])
@@ -139,3 +144,20 @@ def test_pose_errors_shared_by_a_views_highlights_reach_the_led_covariance() -> 
     assert 0.5 < rms < 1.5, rms
     assert np.mean(err_with) < 0.2 * np.mean(err_without), (np.mean(err_with),
                                                               np.mean(err_without))
+
+
+def test_the_solves_start_is_where_the_mirrored_rays_meet() -> None:
+    """The light solve starts each LED where the camera rays, mirrored on their spheres,
+    meet (least squares): for exact highlights that is the LED itself. A ray mirrored the
+    wrong way round puts the start half a metre off, and a solve from there takes its
+    chances."""
+    cam_from_world = _cam_from_world()
+    poses = _poses(cam_from_world)
+    obs = _highlights(poses, cam_from_world, np.random.default_rng(0), noise_px=0.0)
+    sphere_of = np.tile(np.arange(len(SPHERES)), len(obs) // len(SPHERES))
+    for light, led in enumerate(LEDS):
+        mine = np.array([o.light == light for o in obs])
+        start = _initial_light([o for o, m in zip(obs, mine, strict=True) if m],
+                               sphere_of[mine], poses, K, DIST, SPHERES, RADIUS,
+                               np.linalg.inv(cam_from_world))
+        assert np.linalg.norm(start - led) < 1e-6, (light, start, led)
