@@ -12,6 +12,13 @@ A quadric is not enough where the curvature changes: its slope absorbs the cubic
 0.4 deg off (0.01 deg with the cubic, ``tests/test_jet_fit.py``).
 Neighbours whose normal turns more than 60 degrees away are left out, so the far side of a
 thin part does not pull the fit.
+
+The fit starts from each vertex's normal averaged over its mesh neighbourhood, not from its
+own: noise folds a scan's fan here and there (0.1% of its faces face inwards), and a vertex
+whose own normal points sideways or inwards would fit its height field over the wrong plane
+and keep the wrong normal through every round (two such vertices, 88 and 147 deg off, held
+a fifth of the held-out relighting error of a registered scan). Averaging along the mesh's
+edges outvotes a folded fan without reaching across a thin part.
 """
 
 from __future__ import annotations
@@ -23,6 +30,7 @@ from scipy.spatial import cKDTree
 NEIGHBOURS = 100
 RADIUS_EDGES = 3.0  # Gaussian radius in median edge lengths: 4.5 mm for a 1.5 mm scanner grid
 SAME_SIDE_COS = 0.5
+START_RINGS = 3  # edge rings the starting normals are averaged over
 CHUNK = 4096  # vertices fitted at once (NEIGHBOURS x 10 x 10 floats each)
 
 
@@ -34,7 +42,7 @@ def jet_smoothed(mesh: trimesh.Trimesh, rounds: int) -> trimesh.Trimesh:
     if rounds == 0:
         return mesh
     v = np.array(mesh.vertices, dtype=np.float64)
-    n = np.array(mesh.vertex_normals, dtype=np.float64)
+    n = starting_normals(mesh, START_RINGS)
     radius = RADIUS_EDGES * float(np.median(mesh.edges_unique_length))
     k = min(NEIGHBOURS, len(v))
     for _ in range(rounds):
@@ -47,6 +55,24 @@ def jet_smoothed(mesh: trimesh.Trimesh, rounds: int) -> trimesh.Trimesh:
             moved[sl] += shift
         v, n = moved, fitted
     return trimesh.Trimesh(v, np.array(mesh.faces), vertex_normals=n, process=False)
+
+
+def starting_normals(mesh: trimesh.Trimesh, rings: int) -> np.ndarray:
+    """Unit vertex normals (V, 3): the mesh's area-weighted vertex normals averaged with their
+    neighbours' along the edges, ``rings`` times over."""
+    import scipy.sparse
+
+    n = np.array(mesh.vertex_normals, dtype=np.float64)
+    edges = np.asarray(mesh.edges_unique)
+    size = len(n)
+    adjacency = scipy.sparse.coo_matrix(
+        (np.ones(2 * len(edges)), (edges.ravel(), edges[:, ::-1].ravel())),
+        shape=(size, size)).tocsr() + scipy.sparse.identity(size, format="csr")
+    for _ in range(rings):
+        n = adjacency @ n
+        length = np.linalg.norm(n, axis=1, keepdims=True)
+        n = np.where(length > 0, n / np.maximum(length, 1e-300), mesh.vertex_normals)
+    return n
 
 
 def _fit(v: np.ndarray, n: np.ndarray, distance: np.ndarray, idx: np.ndarray,

@@ -81,3 +81,23 @@ def test_the_far_side_of_a_thin_part_does_not_pull_the_fit() -> None:
     assert np.degrees(np.arccos(n[top, 2].min())) < 0.5
     assert np.abs(np.abs(v[top | bottom, 2]) - 0.0006).max() < 1e-6
     assert np.degrees(np.arccos(-n[bottom, 2].max())) < 0.5
+
+
+def test_a_vertex_whose_own_normal_points_inwards_is_fitted_like_its_neighbours() -> None:
+    """Noise folds a scan's fan here and there, leaving a vertex's own normal sideways or
+    inwards: here the fans of 20 vertices of the noisy ellipsoid are turned inside out. Their
+    fitted normals come out as good as the rest's (under 1.5 deg; a fit over the plane of the
+    vertex's own normal kept them 180 deg off)."""
+    mesh, _ = _noisy_ellipsoid(seed=5)
+    rng = np.random.default_rng(5)
+    folded = rng.choice(len(mesh.vertices), 20, replace=False)
+    faces = np.array(mesh.faces)
+    fan = np.isin(faces, folded).any(axis=1)
+    faces[fan] = faces[fan][:, ::-1]
+    turned = trimesh.Trimesh(mesh.vertices, faces, process=False)
+    own = _angles_deg(np.asarray(turned.vertex_normals)[folded],
+                      _ellipsoid_normals(turned.vertices[folded]))
+    assert own.min() > 90
+    fitted = jet_smoothed(turned, 3)
+    err = _angles_deg(np.asarray(fitted.vertex_normals), _ellipsoid_normals(fitted.vertices))
+    assert err[folded].max() < 1.5 and np.percentile(err, 99) < 1.5, err[folded]
