@@ -222,7 +222,7 @@ def image_samples(
     shadow = ShadowMap.render(scene.rasterizer, image.light_object_m, scene.centre,
                               scene.radius, shadow_px, config.shadow_bias_m)
     lit = np.zeros(len(idx), dtype=bool)
-    lit[near] = shadow.visibility(position[idx[near]], normal[idx[near]]) >= LIT
+    lit[near] = fully_lit(shadow, position[idx[near]], normal[idx[near]])
     keep = np.nonzero(lit)[0]
     if not len(keep):
         return _empty()
@@ -244,6 +244,13 @@ def image_samples(
         "value": (value[good] * factor).astype(np.float32),
         "sigma": (sig[good] * factor).astype(np.float32),
     }
+
+
+def fully_lit(shadow: ShadowMap, position: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """Whether the light reaches each point (S, 3) with normal (S, 3) over the whole of its
+    filtered shadow-map footprint (S,): a point in a penumbra texel, which may lie inside the
+    geometric shadow by up to a texel, gives no sample."""
+    return shadow.visibility(position, normal) >= LIT
 
 
 def _footprint_values(x0: np.ndarray, r0: np.ndarray, w: np.ndarray, cfa: np.ndarray,

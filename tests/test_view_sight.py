@@ -7,7 +7,8 @@ import numpy as np
 
 from reconstruct.camera import Camera
 from reconstruct.config import Lumitexels as LumitexelConfig
-from reconstruct.resample import view_sight
+from reconstruct.resample import fully_lit, view_sight
+from reconstruct.shadow import ShadowMap
 
 F, W, H, Z = 500.0, 200, 120, 0.5
 CAMERA = Camera(np.array([[F, 0, 100.0], [0, F, 60.0], [0, 0, 1]]), np.zeros(5), W, H)
@@ -53,3 +54,22 @@ def test_a_depth_step_within_the_surfaces_own_slope_is_not_an_occlusion() -> Non
     np.testing.assert_array_equal(sight.index, [0, 1])
     tight = LumitexelConfig(grazing_limit_deg=55.0)  # 60 deg from the view: beyond it
     assert len(view_sight(CAMERA, np.eye(4), depth, position, normal, tight).index) == 0
+
+
+def test_a_point_in_a_shadows_penumbra_texel_gives_no_sample() -> None:
+    """A light at the origin looking down +z at the plane z = 1; an occluder at z = 0.5
+    covers the map from u = 49.2 on (texel centres from column 50 are behind it). Points of
+    the plane from u = 46 to 51: none inside the geometric shadow is kept (those up to half a
+    texel in see the light over half their filtered footprint), and every one more than a
+    texel clear of the shadowed texels is kept."""
+    size, f, edge = 100, 100.0, 49.2
+    depth = np.ones((size, size), dtype=np.float32)
+    depth[:, int(np.ceil(edge)):] = 0.5
+    K = np.array([[f, 0.0, 50.0], [0.0, f, 50.0], [0.0, 0.0, 1.0]])
+    shadow = ShadowMap(depth, K, np.eye(4), 1.0 / f, 1e-4)
+    u = np.linspace(46.0, 51.0, 501)
+    position = np.c_[(u - 50.0) / f, np.full(len(u), 0.003), np.ones(len(u))]
+    normal = np.tile([0.0, 0.0, -1.0], (len(u), 1))
+    kept = fully_lit(shadow, position, normal)
+    assert not kept[u > edge].any(), u[kept].max()
+    assert kept[u <= np.ceil(edge) - 1.0].all()
