@@ -16,7 +16,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.ndimage import map_coordinates
 
 from calibration.config import Detection as DetectionConfig
 from calibration.images import DetectionImage
@@ -245,8 +244,24 @@ def _is_saddle(image: DetectionImage, uv: np.ndarray, plane: np.ndarray, h: np.n
     values = []
     for off in offsets:
         p = _apply(h, plane + off) - centre + uv
-        values.append(map_coordinates(image.gray, [p[:, 1], p[:, 0]], order=1, mode="nearest"))
+        values.append(bilinear(image.gray, p[:, 0], p[:, 1]))
     a1, a2, b1, b2 = values
     contrast = np.abs((a1 + a2) - (b1 + b2)) / 2
     alike = np.maximum(np.abs(a1 - a2), np.abs(b1 - b2))
     return (contrast > config.min_saddle_contrast) & (alike < 0.5 * contrast)
+
+
+def bilinear(gray: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``gray`` (H, W) at points (``x``, ``y``) (n,) px, pixel-centre coordinates, bilinear,
+    the border extended beyond the image (as scipy's ``map_coordinates(order=1,
+    mode="nearest")``, whose import alone costs `calibrate detect` 0.4 s)."""
+    h, w = gray.shape
+    x = np.clip(x, 0.0, w - 1.0)
+    y = np.clip(y, 0.0, h - 1.0)
+    x0 = np.minimum(np.floor(x).astype(np.intp), max(w - 2, 0))
+    y0 = np.minimum(np.floor(y).astype(np.intp), max(h - 2, 0))
+    fx, fy = x - x0, y - y0
+    x1, y1 = np.minimum(x0 + 1, w - 1), np.minimum(y0 + 1, h - 1)
+    top = gray[y0, x0] * (1 - fx) + gray[y0, x1] * fx
+    bottom = gray[y1, x0] * (1 - fx) + gray[y1, x1] * fx
+    return top * (1 - fy) + bottom * fy

@@ -285,3 +285,18 @@ def test_a_refined_corner_that_runs_off_beyond_its_window_is_dropped() -> None:
     refined = _refine(image, start, start.copy(), np.eye(3), target)
     np.testing.assert_allclose(refined[0], [60.5, 50.5], atol=0.05)
     assert np.isnan(refined[1]).all()
+
+
+def test_the_saddle_checks_bilinear_sampling_is_scipys() -> None:
+    """The board's saddle check samples the image bilinearly with the border extended, as
+    scipy's ``map_coordinates(order=1, mode="nearest")`` does, inside and outside the image."""
+    from scipy.ndimage import map_coordinates
+
+    from calibration.detect import bilinear
+
+    rng = np.random.default_rng(0)
+    gray = rng.random((37, 53)).astype(np.float32)
+    x, y = rng.uniform(-3, 56, 5000), rng.uniform(-3, 40, 5000)
+    x[:4], y[:4] = [0.0, 52.0, 52.0, 17.0], [0.0, 36.0, 3.0, 36.0]  # on the last row/column
+    expected = map_coordinates(gray, [y, x], order=1, mode="nearest")
+    np.testing.assert_allclose(bilinear(gray, x, y), expected, atol=1e-6)

@@ -27,7 +27,7 @@ class _RunByDefault(TyperGroup):
         return super().parse_args(ctx, args)
 
 
-app = typer.Typer(cls=_RunByDefault, no_args_is_help=True,
+app = typer.Typer(cls=_RunByDefault, no_args_is_help=True, rich_markup_mode=None,
                   help="Calibrate the rig from a capture (lumirig calibrate DIR), check a "
                        "calibration, detect targets in images.")
 

@@ -9,7 +9,7 @@ import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
@@ -17,19 +17,17 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from rig.atomic import is_disk_full
-from rig.capture_dir import CaptureDir
 from rig.cli.config_kinds import load_any
-from rig.cli.rig_factory import build_devices, camera_only, record_truth, scene_snapshot
-from rig.engine import Engine
 from rig.errors import CaptureDirError, ConfigError, DiskFullError
-from rig.estimate import estimate
 from rig.lock_file import directory_lock
-from rig.operator import ConsoleOperator
-from rig.plan import metered, plan_shots, plan_views, require_valid
-from rig.plan_config import PlanConfig
-from rig.rig_config import RigConfig
+
+if TYPE_CHECKING:  # the session's modules load when a session runs, not for `--help`
+    from rig.capture_dir import CaptureDir
+    from rig.plan_config import PlanConfig
 
 EV_TOLERANCE = 1 / 3 + 1e-6
+
+
 def _check_exposures(camera, plan: PlanConfig, plan_file: Path) -> None:
     brackets = [("bracket", plan.bracket.exposures_s)]
     if plan.spheres.exposures_s is not None:
@@ -78,6 +76,11 @@ def capture(
 ) -> None:
     """Run a capture session into OUT, or resume it: rerunning the same command continues
     from the first missing shot."""
+    from rig.capture_dir import CaptureDir
+    from rig.cli.rig_factory import camera_only, scene_snapshot
+    from rig.estimate import estimate
+    from rig.plan import plan_shots, require_valid
+
     console = Console(soft_wrap=True)
     if str(out) in ("", "."):
         raise ConfigError("--out: give the session its own directory (got the current one)")
@@ -137,6 +140,12 @@ def capture(
 
 def _capture(console, rig, rig_file, plan, plan_file, shots, out, configs) -> None:
     """The capture session proper, with the directory locked."""
+    from rig.capture_dir import CaptureDir
+    from rig.cli.rig_factory import build_devices, record_truth
+    from rig.engine import Engine
+    from rig.operator import ConsoleOperator
+    from rig.plan import metered, plan_views
+
     cap = CaptureDir.create(out, configs)
     if cap.rebound:
         console.print(f"{out}: no shot had been taken, so the session now uses the new "
@@ -267,6 +276,8 @@ def merge_capture(capture_dir: Path, force: bool = False,
     """Merge every complete bracket of ``capture_dir`` (the capture locked meanwhile);
     ``progress`` (optional) is called with (views done, views to do). A damaged raw stops its
     own view, not the others (see :attr:`Merged.failed`)."""
+    from rig.capture_dir import CaptureDir
+
     cap = CaptureDir.open(capture_dir)
     with directory_lock(capture_dir, "hdr"):
         try:
@@ -283,6 +294,9 @@ def _hdr(cap: CaptureDir, capture_dir: Path, force: bool,
          tick: Callable[[int, int], None]) -> Merged:
     """The merge proper, with the directory locked."""
     from rig.hdr import merge_view
+    from rig.plan import plan_shots
+    from rig.plan_config import PlanConfig
+    from rig.rig_config import RigConfig
 
     plan = cap.config("plan", PlanConfig)
     rig_cfg = cap.config("rig", RigConfig)

@@ -10,10 +10,10 @@ import typer
 from rich.console import Console
 
 from rig.cli.config_kinds import load_any
-from rig.cli.rig_factory import check_scene_mesh
 from rig.errors import ConfigError, LumirigError
 
-app = typer.Typer(help="Validate and inspect config files.", no_args_is_help=True)
+app = typer.Typer(help="Validate and inspect config files.", no_args_is_help=True,
+                  rich_markup_mode=None)
 
 
 def _referenced(kind: str, model, path: Path) -> list[str]:
@@ -26,6 +26,8 @@ def _referenced(kind: str, model, path: Path) -> list[str]:
         scene = path.parent / scene
     if not scene.is_file():
         return [f"{path}: simulation.scene: no such file {scene}"]
+    from rig.cli.rig_factory import check_scene_mesh
+
     try:
         _, scene_config = load_any(scene, expect="scene")
         check_scene_mesh(scene, scene_config)

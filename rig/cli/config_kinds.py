@@ -4,12 +4,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from pydantic import BaseModel
-
-from rig.configfile import read_toml, validate
 from rig.errors import ConfigError
+
+if TYPE_CHECKING:  # pydantic is imported when a config is read, not by `lumirig --help`
+    from pydantic import BaseModel
 
 
 def _rig() -> type[BaseModel]:
@@ -70,6 +70,8 @@ def detect_kind(path: Path, data: dict[str, Any]) -> str:
 
 def load_any(path: Path | str, expect: str | None = None) -> tuple[str, BaseModel]:
     """Load a config file of any kind (or of kind ``expect``); returns (kind, model)."""
+    from rig.configfile import read_toml, validate
+
     path = Path(path)
     data = read_toml(path)
     kind = detect_kind(path, data)

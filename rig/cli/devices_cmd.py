@@ -13,10 +13,10 @@ from rich.console import Console
 from rich.table import Table
 
 from rig.cli.config_kinds import load_any
-from rig.cli.rig_factory import build_devices
 from rig.errors import LumirigError
 
-app = typer.Typer(help="Check the rig's devices.", no_args_is_help=True)
+app = typer.Typer(help="Check the rig's devices.", no_args_is_help=True,
+                  rich_markup_mode=None)
 
 
 class DevicesFailed(LumirigError):
@@ -33,6 +33,8 @@ def check(
 ) -> None:
     """Connect to the turntable, the light and the camera; exit 0 only if all answer as
     configured."""
+    from rig.cli.rig_factory import build_devices
+
     _, rig = load_any(rig_file, expect="rig")
     table = Table(title=f"devices of {rig.name}")
     for col in ("device", "port", "identity", "state", "result"):
@@ -72,6 +74,7 @@ def configure(
 ) -> None:
     """Show the GRBL settings the rig config asks for (turntable.firmware) against the
     firmware's; with --write, write those that differ. Exit 0 only if all match at the end."""
+    from rig.cli.rig_factory import build_devices
     from rig.grbl_settings import SETTING_NAMES
 
     _, rig = load_any(rig_file, expect="rig")

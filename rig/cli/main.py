@@ -11,7 +11,6 @@ import typer
 from rich.console import Console
 from rich.text import Text
 
-from rig import __version__
 from rig.cli import (
     calibrate_cmd,
     capture_cmd,
@@ -32,6 +31,7 @@ app = typer.Typer(
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     add_completion=False,
+    rich_markup_mode=None,  # plain help: typer's rich help costs 0.17 s of imports
 )
 app.add_typer(config_cmd.app, name="config")
 app.add_typer(sim_cmd.app, name="sim")
@@ -50,6 +50,8 @@ EXIT_BAD_INPUT = 2
 
 def _version(value: bool) -> None:
     if value:
+        from rig import __version__
+
         print(f"lumirig {__version__}")
         raise typer.Exit()
 

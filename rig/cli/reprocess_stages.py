@@ -8,11 +8,13 @@ import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from calibration.config import CalibrationConfig
-from reconstruct.config import ReconstructConfig
 from rig.errors import LumirigError
+
+if TYPE_CHECKING:
+    from calibration.config import CalibrationConfig
+    from reconstruct.config import ReconstructConfig
 
 STAGES = ("hdr", "calibrate", "reconstruct")
 

@@ -8,16 +8,14 @@ import math
 from pathlib import Path
 from typing import Annotated
 
-import numpy as np
 import typer
 from rich.console import Console
 
-from rig import __version__
 from rig.cli.config_kinds import load_any
 from rig.cli.entry import stop_answered
 from rig.errors import ConfigError
 
-app = typer.Typer(help="The simulated rig.", no_args_is_help=True)
+app = typer.Typer(help="The simulated rig.", no_args_is_help=True, rich_markup_mode=None)
 
 
 def _scene(path: Path):
@@ -43,6 +41,9 @@ def render(
     ] = None,
 ) -> None:
     """Render one shot of SCENE_FILE as a raw DNG."""
+    import numpy as np
+
+    from rig import __version__
     from rig.exr import write_exr
     from sim.render import SceneRenderer
     from sim.shot import take_shot
