@@ -358,6 +358,23 @@ def test_a_rerun_redoes_exactly_the_steps_whose_inputs_changed(capture: Path, re
     assert run(other, capture, mesh, out=out).redone == []
 
 
+def test_an_hdr_image_rewritten_in_place_redoes_the_resampling(capture: Path, reconstruction,
+                                                               tmp_path: Path) -> None:
+    """An HDR image merged again (`lumirig hdr --force` with a new noise model) may keep its
+    size; its new time alone must redo the resampling and what follows, in a copy of the
+    capture whose files keep their times."""
+    copy = tmp_path / "capture"
+    shutil.copytree(capture, copy, ignore=shutil.ignore_patterns("raw", "reconstruction"))
+    out = tmp_path / "out"
+    shutil.copytree(reconstruction.lumitexels.parent, out)
+    mesh = copy / "truth" / "object.ply"
+    assert run(CONFIG, copy, mesh, out=out).redone == []
+    image = sorted((copy / "hdr").rglob("*.exr"))[3]
+    stat = image.stat()
+    os.utime(image, ns=(stat.st_atime_ns, stat.st_mtime_ns + 1_000_000_000))
+    assert run(CONFIG, copy, mesh, out=out).redone[0] == "resampling"
+
+
 def test_rendering_a_captured_view_matches_the_capture(cli, capture: Path,
                                                      reconstruction) -> None:
     out = reconstruction.lumitexels.parent
