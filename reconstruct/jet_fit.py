@@ -16,9 +16,9 @@ thin part does not pull the fit.
 The fit starts from each vertex's normal averaged over its mesh neighbourhood, not from its
 own: noise folds a scan's fan here and there (0.1% of its faces face inwards), and a vertex
 whose own normal points sideways or inwards would fit its height field over the wrong plane
-and keep the wrong normal through every round (two such vertices, 88 and 147 deg off, held
-a fifth of the held-out relighting error of a registered scan). Averaging along the mesh's
-edges outvotes a folded fan without reaching across a thin part.
+and keep the wrong normal through every round (two such vertices of a registered scan, 88
+and 147 deg off, gave its worst held-out lumitexels, 6x the exact mesh's worst). Averaging
+along the mesh's edges outvotes a folded fan without reaching across a thin part.
 """
 
 from __future__ import annotations
