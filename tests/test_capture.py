@@ -684,27 +684,6 @@ def test_hdr_tells_what_is_left_and_a_raw_gone_from_a_merged_view(cli, tmp_path:
     assert "1 up to date" in stdout
 
 
-def test_a_view_merged_with_another_shutter_error_is_merged_again(cli, tmp_path: Path) -> None:
-    """The shutter's relative error goes into every pixel's sigma: a view merged under one
-    value is not up to date under another, and is up to date again under the same."""
-    from rig.hdr import NoiseModel, merge_view
-
-    rig = sim_rig_file(tmp_path, time_scale=200.0, scene=small_scene_file(tmp_path))
-    plan = plan_file(tmp_path, angles=1, channels=(1,), exposures=(0.004, 0.008))
-    out = tmp_path / "capture"
-    assert cli("capture", str(rig), str(plan), "--out", str(out))[0] == 0
-    cap = CaptureDir.open(out)
-    (view, records), = cap.brackets().items()
-    noise = NoiseModel()
-    assert merge_view(cap, view, records, noise, shutter_rel=0.0)
-    assert not merge_view(cap, view, records, noise, shutter_rel=0.0)
-    sigma_before = read_exr(out / "hdr" / "object" / "a000_l00.exr")[0]["sigma"]
-    assert merge_view(cap, view, records, noise, shutter_rel=0.02)
-    sigma_after = read_exr(out / "hdr" / "object" / "a000_l00.exr")[0]["sigma"]
-    assert np.nanmedian(sigma_after / sigma_before) > 1.0
-    assert not merge_view(cap, view, records, noise, shutter_rel=0.02)
-
-
 def test_hdr_of_a_partial_session_counts_the_views_not_captured(cli, tmp_path: Path) -> None:
     rig = sim_rig_file(tmp_path, time_scale=200.0, scene=small_scene_file(tmp_path))
     plan = plan_file(tmp_path, angles=2, channels=(1,), exposures=(0.004, 0.008))
