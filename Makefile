@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed
 SYS_PKGS := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libopengl0 chromium
 export PYOPENGL_PLATFORM := egl
 
-.PHONY: test test-slow demo lint venv system-deps bench wheel-check clean mutate
+.PHONY: test test-slow demo lint venv system-deps bench wheel-check clean mutate listed-bugs
 
 system-deps:
 	@missing=$$(for p in $(SYS_PKGS); do dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q 'install ok installed' || echo $$p; done); \
@@ -46,6 +46,10 @@ test-slow: venv
 mutate: venv
 	@[ -x $(BIN)/cosmic-ray ] || $(BIN)/pip install -q -e '.[mutation]'
 	.ci/mutate $(MODULE) $(TESTS)
+
+# Issue #28's listed bugs, each applied alone, against the tests that catch it (docs/mutation.md)
+listed-bugs: venv
+	.ci/listed-bugs $(BUGS)
 
 demo: venv
 	$(BIN)/lumirig demo
