@@ -25,7 +25,7 @@ import numpy as np
 
 from reconstruct.brdf_error import ErrorMetric
 from reconstruct.chunk_map import ChunkMap, InProcess
-from reconstruct.fit import Fit, bounds, fit_brdf, parameter_covariance
+from reconstruct.fit import Fit, bounds, fit_brdf, scaled_covariance
 from reconstruct.lafortune import n_params
 from reconstruct.lafortune_compiled import combination, error_sums
 from reconstruct.lumitexels import Lumitexels, Samples
@@ -155,7 +155,7 @@ def _fit(samples: Samples, n: int, members: np.ndarray, metric: ErrorMetric,
                    max_iterations=settings.max_iterations, tolerance=1e-8, covariance=False)
     if not covariance:
         return fit
-    cov = parameter_covariance(sub, metric, fit.params, settings.lobes) * fit.reduced_chi2
+    cov = scaled_covariance(sub, metric, fit.params, settings.lobes, fit.reduced_chi2)
     return dataclasses.replace(fit, covariance=cov)
 
 
@@ -183,7 +183,7 @@ def split_cluster(samples: Samples, n: int, members: np.ndarray, fit: Fit,
     mask = np.zeros(n, dtype=bool)
     mask[members] = True
     sub = samples.take(mask[samples.owner])
-    cov = parameter_covariance(sub, metric, fit.params, settings.lobes) * fit.reduced_chi2
+    cov = scaled_covariance(sub, metric, fit.params, settings.lobes, fit.reduced_chi2)
     a1, a2, lam = _split_start(fit, cov, len(members), settings.tau, settings.lobes)
     params = np.stack([a1, a2])
     labels = None

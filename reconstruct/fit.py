@@ -232,8 +232,7 @@ def fit_brdf(samples: Samples, metric: ErrorMetric, lobes: int = 1,
         a[index] = block
     chi2 = 2.0 * summary.final_cost
     dof = max(3 * len(samples) - p, 1)
-    cov = parameter_covariance(samples, metric, a, lobes) * (chi2 / dof) if covariance \
-        else None
+    cov = scaled_covariance(samples, metric, a, lobes, chi2 / dof) if covariance else None
     converged = summary.termination_type == pyceres.TerminationType.CONVERGENCE
     return Fit(a, cov, chi2, dof, int(summary.num_successful_steps), converged)
 
@@ -241,18 +240,38 @@ def fit_brdf(samples: Samples, metric: ErrorMetric, lobes: int = 1,
 def parameter_covariance(samples: Samples, metric: ErrorMetric, a: np.ndarray,
                          lobes: int) -> np.ndarray:
     """(J^T J)^-1 (P, P) of the weighted residuals at ``a``, unscaled; zero rows and
-    columns for parameters at a bound or without influence on any sample."""
+    columns for parameters at a bound, without influence on any sample, or whose derivatives
+    overflow (a lobe grown far past what its samples show: ``|C|^n`` beyond 1e300 where no
+    sample looked).
+
+    The columns of J are scaled to unit size before the product, so that J^T J neither
+    overflows nor loses the small parameters beside the large."""
     p = len(a)
     lower, upper = bounds(lobes)
     jac = np.empty((len(samples), 3, p))
-    MixedCost(samples, metric, lobes).evaluate(a, jac)
+    with np.errstate(over="ignore", invalid="ignore"):
+        MixedCost(samples, metric, lobes).evaluate(a, jac)
     jac = jac.reshape(-1, p)
-    jtj = jac.T @ jac
-    free = (a > lower + 1e-12) & (a < upper - 1e-12) & (np.diag(jtj) > 0)
+    finite = np.isfinite(jac).all(axis=0)
+    size = np.zeros(p)
+    size[finite] = np.abs(jac[:, finite]).max(axis=0, initial=0.0)
+    free = (a > lower + 1e-12) & (a < upper - 1e-12) & finite & (size > 0)
     cov = np.zeros((p, p))
     if free.any():
-        cov[np.ix_(free, free)] = np.linalg.pinv(jtj[np.ix_(free, free)])
+        scaled = jac[:, free] / size[free]
+        inner = np.linalg.pinv(scaled.T @ scaled)
+        cov[np.ix_(free, free)] = inner / np.outer(size[free], size[free])
     return cov
+
+
+def scaled_covariance(samples: Samples, metric: ErrorMetric, a: np.ndarray, lobes: int,
+                      reduced_chi2: float) -> np.ndarray:
+    """The parameter covariance (P, P) at ``a``, :func:`parameter_covariance` scaled by the
+    fit's chi2/dof; zero when that is not finite (a fit whose residuals overflowed says
+    nothing about its parameters' spread)."""
+    if not np.isfinite(reduced_chi2):
+        return np.zeros((len(a), len(a)))
+    return parameter_covariance(samples, metric, a, lobes) * reduced_chi2
 
 
 def bounds(lobes: int) -> tuple[np.ndarray, np.ndarray]:

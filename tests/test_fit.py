@@ -133,3 +133,29 @@ def test_a_bound_holds_and_an_unfittable_set_is_refused() -> None:
     assert len(at_bound) and np.all(fit.covariance[at_bound] == 0)
     with pytest.raises(ValueError, match="cannot determine"):
         fit_brdf(s.take(np.arange(len(s)) < 3), ErrorMetric())
+
+
+def test_the_covariance_of_a_lobe_grown_past_its_samples_is_finite() -> None:
+    """A BRDF whose green lobe is |C_xy| = 20 at exponent 300 (what LM left of a cluster on a
+    visual hull's wrong normals) overflows at the grazing samples: the lobe's parameters,
+    whose derivatives overflow, get zero rows, the others a covariance, and nothing raises
+    (it was an SVD that did not converge). For an ordinary BRDF the column scaling changes
+    nothing."""
+    from reconstruct.fit import MixedCost, parameter_covariance
+
+    s, _ = samples_of(TRUE, 3000, 4, noise_rel=0.02)
+    metric = ErrorMetric()
+    plain = parameter_covariance(s, metric, TRUE, 1)
+    jac = np.empty((len(s), 3, len(TRUE)))
+    MixedCost(s, metric, 1).evaluate(TRUE, jac)
+    j = jac.reshape(-1, len(TRUE))
+    np.testing.assert_allclose(plain, np.linalg.pinv(j.T @ j), rtol=1e-6,
+                               atol=1e-9 * np.abs(plain).max())
+    grown = TRUE.copy()
+    grown[4], grown[10] = -20.0, 300.0  # green C_xy and exponent
+    with np.errstate(over="ignore", invalid="ignore"):
+        cov = parameter_covariance(s, metric, grown, 1)
+    assert np.isfinite(cov).all()
+    lobe = [4, 7, 10]
+    assert (cov[lobe] == 0).all() and (cov[:, lobe] == 0).all()
+    assert (np.diag(cov)[[0, 1, 2, 3, 5, 6, 8, 9, 11]] > 0).all()
