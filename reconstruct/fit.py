@@ -242,21 +242,26 @@ def parameter_covariance(samples: Samples, metric: ErrorMetric, a: np.ndarray,
     """(J^T J)^-1 (P, P) of the weighted residuals at ``a``, unscaled; zero rows and
     columns for parameters at a bound, without influence on any sample, or whose derivatives
     overflow (a lobe grown far past what its samples show: ``|C|^n`` beyond 1e300 where no
-    sample looked).
-
-    The columns of J are scaled to unit size before the product, so that J^T J neither
-    overflows nor loses the small parameters beside the large."""
+    sample looked). When J^T J overflows, the finite columns of J are scaled to unit size
+    before the product."""
     p = len(a)
     lower, upper = bounds(lobes)
     jac = np.empty((len(samples), 3, p))
     with np.errstate(over="ignore", invalid="ignore"):
         MixedCost(samples, metric, lobes).evaluate(a, jac)
-    jac = jac.reshape(-1, p)
+        jac = jac.reshape(-1, p)
+        jtj = jac.T @ jac
+    bounded = (a > lower + 1e-12) & (a < upper - 1e-12)
+    cov = np.zeros((p, p))
+    if np.isfinite(jtj).all():
+        free = bounded & (np.diag(jtj) > 0)
+        if free.any():
+            cov[np.ix_(free, free)] = np.linalg.pinv(jtj[np.ix_(free, free)])
+        return cov
     finite = np.isfinite(jac).all(axis=0)
     size = np.zeros(p)
     size[finite] = np.abs(jac[:, finite]).max(axis=0, initial=0.0)
-    free = (a > lower + 1e-12) & (a < upper - 1e-12) & finite & (size > 0)
-    cov = np.zeros((p, p))
+    free = bounded & finite & (size > 0)
     if free.any():
         scaled = jac[:, free] / size[free]
         inner = np.linalg.pinv(scaled.T @ scaled)

@@ -139,8 +139,7 @@ def test_the_covariance_of_a_lobe_grown_past_its_samples_is_finite() -> None:
     """A BRDF whose green lobe is |C_xy| = 20 at exponent 300 (what LM left of a cluster on a
     visual hull's wrong normals) overflows at the grazing samples: the lobe's parameters,
     whose derivatives overflow, get zero rows, the others a covariance, and nothing raises
-    (it was an SVD that did not converge). For an ordinary BRDF the column scaling changes
-    nothing."""
+    (it was an SVD that did not converge). An ordinary BRDF's is the plain pinv(J^T J)."""
     from reconstruct.fit import MixedCost, parameter_covariance
 
     s, _ = samples_of(TRUE, 3000, 4, noise_rel=0.02)
