@@ -102,10 +102,12 @@ def test_turntable_adjustment_recovers_synthetic_rig_within_its_uncertainty() ->
     assert 0.45 < (z < 1).mean() < 0.72, "near 68% within one sigma"
 
 
-def test_the_journaled_angle_weighs_as_much_as_its_configured_sigma() -> None:
-    """One view journaled 0.2 deg off its true angle: a turntable trusted to 0.0005 deg holds
-    the view there (its angle's sigma no larger than the prior's), one trusted to 0.5 deg
-    lets the plate's corners put it where it is."""
+def _plate_views(noise_px: float, astray: dict[tuple[int, int], float] | None = None,
+                 journaled_off_deg: dict[int, float] | None = None
+                 ) -> tuple[list[PlateView], object]:
+    """12 views (every 30 deg) of 40 plate corners each with ``noise_px`` scatter; ``astray``
+    moves corner (view, index) that many pixels along u, ``journaled_off_deg`` journals
+    view k's angle that far off."""
     plate = Target.of("plate", PlateTarget(squares_x=12, squares_y=12, square_m=0.025,
                                            marker_m=0.019))
     sc = scene(camera={"width": 1280, "height": 960, "fx": 2200.0, "fy": 2200.0})
@@ -116,8 +118,20 @@ def test_the_journaled_angle_weighs_as_much_as_its_configured_sigma() -> None:
         uv = sc.camera.project(transform(T, plate.corners))
         inside = np.nonzero((uv > 5).all(axis=1) & (uv[:, 0] < 1275) & (uv[:, 1] < 955))[0]
         pick = rng.choice(inside, 40, replace=False)
-        views.append(PlateView(f"a{k}", angle + (0.2 if k == 3 else 0.0), plate.corners[pick],
-                               uv[pick] + rng.normal(0, 0.15, (40, 2))))
+        seen = uv[pick] + rng.normal(0, noise_px, (40, 2))
+        for (view, index), shift in (astray or {}).items():
+            if view == k:
+                seen[index, 0] += shift
+        journaled = angle + (journaled_off_deg or {}).get(k, 0.0)
+        views.append(PlateView(f"a{k}", journaled, plate.corners[pick], seen))
+    return views, sc
+
+
+def test_the_journaled_angle_weighs_as_much_as_its_configured_sigma() -> None:
+    """One view journaled 0.2 deg off its true angle: a turntable trusted to 0.0005 deg holds
+    the view there (its angle's sigma no larger than the prior's), one trusted to 0.5 deg
+    lets the plate's corners put it where it is."""
+    views, sc = _plate_views(0.15, journaled_off_deg={3: 0.2})
     true = (sc.cam_from_world @ rot_z(np.radians(90.0)))[:3, :3]
 
     def off_deg(angle_sigma_deg: float) -> tuple[float, float]:
@@ -132,33 +146,11 @@ def test_the_journaled_angle_weighs_as_much_as_its_configured_sigma() -> None:
     assert free < 0.05
 
 
-def _plate_views(noise_px: float, astray: dict[tuple[int, int], float], seed: int = 0
-                 ) -> tuple[list[PlateView], object]:
-    """12 views of 40 plate corners each with ``noise_px`` scatter; ``astray`` moves corner
-    (view, index) that many pixels along u."""
-    plate = Target.of("plate", PlateTarget(squares_x=12, squares_y=12, square_m=0.025,
-                                           marker_m=0.019))
-    sc = scene(camera={"width": 1280, "height": 960, "fx": 2200.0, "fy": 2200.0})
-    rng = np.random.default_rng(seed)
-    views = []
-    for k, angle in enumerate(np.arange(0.0, 360.0, 30.0)):
-        T = sc.cam_from_world @ rot_z(np.radians(angle))
-        uv = sc.camera.project(transform(T, plate.corners))
-        inside = np.nonzero((uv > 5).all(axis=1) & (uv[:, 0] < 1275) & (uv[:, 1] < 955))[0]
-        pick = rng.choice(inside, 40, replace=False)
-        seen = uv[pick] + rng.normal(0, noise_px, (40, 2))
-        for (view, index), shift in astray.items():
-            if view == k:
-                seen[index, 0] += shift
-        views.append(PlateView(f"a{k}", angle, plate.corners[pick], seen))
-    return views, sc
-
-
 def test_the_outlier_cut_follows_the_noise_it_measures() -> None:
     """Corners scattered 2 px (a blurred or distant plate) with none astray lose none, and the
     2 px are read back; among corners scattered 0.05 px, two that are 1 px off (20 sigma,
     inside any fixed pixel cut) are dropped and only they."""
-    views, sc = _plate_views(2.0, {})
+    views, sc = _plate_views(2.0)
     sol = adjust(views, sc.camera.K, sc.camera.dist, angle_sigma_deg=0.05)
     assert sol.outliers == 0 and abs(sol.sigma_px / 2.0 - 1) < 0.1
     views, sc = _plate_views(0.05, {(2, 5): 1.0, (7, 30): -1.0})
