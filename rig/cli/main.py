@@ -11,6 +11,7 @@ import typer
 from rich.console import Console
 from rich.text import Text
 
+from rig import __version__
 from rig.cli import (
     calibrate_cmd,
     capture_cmd,
@@ -50,8 +51,6 @@ EXIT_BAD_INPUT = 2
 
 def _version(value: bool) -> None:
     if value:
-        from rig import __version__
-
         print(f"lumirig {__version__}")
         raise typer.Exit()
 
