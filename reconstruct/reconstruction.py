@@ -466,6 +466,11 @@ def _cluster(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
     fits = refit_on_sample(state.fits, lumitexels, metric, settings, rng,
                            config.clustering.refit_lumitexels)
     params = np.stack([f.params for f in fits])
+    from reconstruct.lobe_peak import unphysical_clusters, unphysical_line
+
+    unphysical = unphysical_line(params)
+    if unphysical is not None:
+        log.warning("reconstruct: %s", unphysical)
     labels, errors = assign_all(params, lumitexels, metric, progress, chunks)
     one_rms = rms_under(state.first.params[None], np.where(labels >= 0, 0, -1), lumitexels,
                         metric)
@@ -486,6 +491,7 @@ def _cluster(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
         "unassigned": int((labels < 0).sum()),
         "faces_covered": lumitexels.meta.get("faces_covered"),
         "mesh_check": lumitexels.meta.get("mesh_check"),
+        "unphysical_clusters": unphysical_clusters(params), "unphysical_remark": unphysical,
     }
     clusters = []
     for c, fit in enumerate(fits):

@@ -211,6 +211,7 @@ def test_clusters_match_the_materials(capture: Path, reconstruction) -> None:
     assert max(errors["brdf_err_rel"]) <= 0.05, errors
     s = reconstruction.summary
     assert s["materials_found"] == 3 and s["materials_remark"] is None
+    assert s["unphysical_clusters"] == [] and s["unphysical_remark"] is None
     assert s["c_rms"] < 0.25 * s["one_rms"]
     assert s["unassigned"] == (lt.counts == 0).sum() < 0.01 * len(lt)
     np.testing.assert_array_equal(labels < 0, lt.counts == 0)

@@ -84,6 +84,8 @@ def reconstruct(
     line = misfit_line(outputs.summary.get("fit_by_light") or {})
     if line is not None and "projection" not in outputs.redone:
         console.print(f"warning: {line}")  # logged already when the projection ran
+    if s.get("unphysical_remark") and "clustering" not in outputs.redone:
+        console.print(f"warning: {s['unphysical_remark']}")  # logged when clustering ran
 
 
 def _materials(text: str) -> int | str:

@@ -1,0 +1,33 @@
+"""A fitted BRDF whose lobe peaks far beyond what energy conservation allows is named."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from reconstruct.lobe_peak import peak_log10, unphysical_clusters, unphysical_line
+from tests.test_fit import TRUE
+
+
+def test_physical_lobes_pass_and_a_grown_one_is_named_with_its_peak() -> None:
+    """The test BRDF (|C| 0.9, n 20-30) and a near-mirror (|C| 1, n 5000) peak at or below
+    1/sr; a lobe grown to |C| = 2e5 at n = 95 (what LM made of a visual hull's bridged
+    grooves) peaks at 1e504, a figure the logs keep finite where the value overflows."""
+    mirror = TRUE.copy()
+    mirror[3:9], mirror[9:12] = [-1.0] * 3 + [1.0] * 3, 5000.0
+    grown = TRUE.copy()
+    grown[4], grown[10] = -2e5, 95.0
+    params = np.stack([TRUE, mirror, grown])
+    peaks = peak_log10(params)
+    assert peaks[0] < 0 and abs(peaks[1]) < 1e-12
+    assert abs(peaks[2] - 95 * np.log10(2e5)) < 1e-9 and np.isfinite(peaks[2])
+    assert unphysical_line(params[:2]) is None and unphysical_clusters(params[:2]) == []
+    line = unphysical_line(params)
+    assert unphysical_clusters(params) == [2]
+    assert line.startswith("the BRDF of cluster 2 is not physical (cluster 2's lobe peaks at "
+                           "1e504/sr") and "visual hull" in line
+
+
+def test_the_highest_of_two_lobes_counts() -> None:
+    second = np.r_[TRUE, [0.3] * 3, [3.0] * 3, [40.0] * 3]  # a retro lobe, 3^40 = 1e19
+    assert abs(peak_log10(second[None])[0] - 40 * np.log10(3.0)) < 1e-9
+    assert unphysical_clusters(second[None]) == [0]
