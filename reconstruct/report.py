@@ -159,7 +159,7 @@ def body(out: Path, doc: dict[str, Any]) -> str:
     return f"""<p>lumirig {html.escape(doc['software']['lumirig'])}; {summary.get('L')}
 lumitexels on {summary.get('T')} triangles from {summary.get('V')} views; {summary.get('C')}
 clusters, {summary.get('B')} BRDFs per basis; {summary.get('texels_unknown')} texels no view
-saw.</p>
+saw.</p>{_unphysical(summary.get("unphysical_remark"))}
 <h2>Error table (after Lensch et al.)</h2>
 <table id="errors"><tr><th>model</th>{''.join(f'<th>{h}</th>' for h in HEADERS)}</tr>{rows}
 </table><p>RMS of f_r cos(theta_i) in 1/sr here; the seed's rows in its own units. P-RMS /
@@ -191,6 +191,12 @@ def _material_count(count: dict[str, Any] | None) -> str:
             f"sample channel.</p><table id=\"materials\"><tr><th>clusters</th>"
             f"<th>residual (noise variances, mean)</th><th>median</th><th>P-RMS (rel)</th>"
             f"<th>explained better</th><th>new material</th></tr>{rows}</table>")
+
+
+def _unphysical(remark: str | None) -> str:
+    """The warning on clusters whose BRDF is not physical, above the figures it spoils."""
+    return "" if not remark else f'<p id="unphysical"><strong>warning: {html.escape(remark)}' \
+        "</strong></p>"
 
 
 def _fit_by_light(check: dict[str, Any] | None) -> str:

@@ -31,3 +31,11 @@ def test_the_highest_of_two_lobes_counts() -> None:
     second = np.r_[TRUE, [0.3] * 3, [3.0] * 3, [40.0] * 3]  # a retro lobe, 3^40 = 1e19
     assert abs(peak_log10(second[None])[0] - 40 * np.log10(3.0)) < 1e-9
     assert unphysical_clusters(second[None]) == [0]
+
+
+def test_the_report_shows_the_warning_above_the_figures() -> None:
+    from reconstruct.report import _unphysical
+
+    assert _unphysical(None) == ""
+    shown = _unphysical(unphysical_line(np.stack([TRUE, np.r_[TRUE[:3], [-1.5] * 6, [100.0] * 3]])))
+    assert shown.startswith('<p id="unphysical"><strong>warning: the BRDF of cluster 1')
