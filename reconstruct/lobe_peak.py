@@ -31,23 +31,19 @@ def peak_log10(params: np.ndarray) -> np.ndarray:
     return out
 
 
-def unphysical_line(params: np.ndarray) -> str | None:
-    """One line naming the clusters (rows of ``params`` (K, P)) whose BRDF peaks beyond
-    ``10^PEAK_LIMIT_LOG10`` 1/sr, and what it means; None when every one is physical."""
+def unphysical(params: np.ndarray) -> tuple[list[int], str | None]:
+    """The clusters (rows of ``params`` (K, P)) whose BRDF peaks beyond
+    ``10^PEAK_LIMIT_LOG10`` 1/sr, and one line naming them and what it means (None when
+    every one is physical)."""
     peaks = peak_log10(params)
-    bad = np.nonzero(peaks > PEAK_LIMIT_LOG10)[0]
-    if not len(bad):
-        return None
-    worst = int(bad[np.argmax(peaks[bad])])
-    names = ", ".join(str(int(k)) for k in bad)
-    return (f"the BRDF of cluster{'s' if len(bad) > 1 else ''} {names} is not physical "
-            f"(cluster {worst}'s lobe peaks at 1e{peaks[worst]:.0f}/sr; an energy-conserving "
-            "lobe peaks below 1e3): its samples ask for highlights where the mesh's normals "
-            "allow none, and the figures that use it are no measurement (they overflow where "
-            "a sample looks near grazing). Is the mesh a visual hull across concavities, or "
-            "registered wrong?")
-
-
-def unphysical_clusters(params: np.ndarray) -> list[int]:
-    """Indices of the rows of ``params`` (K, P) that :func:`unphysical_line` names."""
-    return [int(k) for k in np.nonzero(peak_log10(params) > PEAK_LIMIT_LOG10)[0]]
+    bad = [int(k) for k in np.nonzero(peaks > PEAK_LIMIT_LOG10)[0]]
+    if not bad:
+        return [], None
+    worst = max(bad, key=lambda k: peaks[k])
+    names = ", ".join(str(k) for k in bad)
+    return bad, (f"the BRDF of cluster{'s' if len(bad) > 1 else ''} {names} is not physical "
+                 f"(cluster {worst}'s lobe peaks at 1e{peaks[worst]:.0f}/sr; an "
+                 "energy-conserving lobe peaks below 1e3): its samples ask for highlights "
+                 "where the mesh's normals allow none, and the figures that use it are no "
+                 "measurement (they overflow where a sample looks near grazing). Is the mesh "
+                 "a visual hull across concavities, or registered wrong?")

@@ -466,11 +466,11 @@ def _cluster(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
     fits = refit_on_sample(state.fits, lumitexels, metric, settings, rng,
                            config.clustering.refit_lumitexels)
     params = np.stack([f.params for f in fits])
-    from reconstruct.lobe_peak import unphysical_clusters, unphysical_line
+    from reconstruct.lobe_peak import unphysical
 
-    unphysical = unphysical_line(params)
-    if unphysical is not None:
-        log.warning("reconstruct: %s", unphysical)
+    unphysical_clusters, unphysical_remark = unphysical(params)
+    if unphysical_remark is not None:
+        log.warning("reconstruct: %s", unphysical_remark)
     labels, errors = assign_all(params, lumitexels, metric, progress, chunks)
     one_rms = rms_under(state.first.params[None], np.where(labels >= 0, 0, -1), lumitexels,
                         metric)
@@ -491,7 +491,7 @@ def _cluster(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
         "unassigned": int((labels < 0).sum()),
         "faces_covered": lumitexels.meta.get("faces_covered"),
         "mesh_check": lumitexels.meta.get("mesh_check"),
-        "unphysical_clusters": unphysical_clusters(params), "unphysical_remark": unphysical,
+        "unphysical_clusters": unphysical_clusters, "unphysical_remark": unphysical_remark,
     }
     clusters = []
     for c, fit in enumerate(fits):

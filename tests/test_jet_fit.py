@@ -86,8 +86,9 @@ def test_the_far_side_of_a_thin_part_does_not_pull_the_fit() -> None:
 def test_a_vertex_whose_own_normal_points_inwards_is_fitted_like_its_neighbours() -> None:
     """Noise folds a scan's fan here and there, leaving a vertex's own normal sideways or
     inwards: here the fans of 20 vertices of the noisy ellipsoid are turned inside out. Their
-    fitted normals come out as good as the rest's (under 1.5 deg; a fit over the plane of the
-    vertex's own normal kept them 180 deg off)."""
+    fitted normals come out as good as the rest's (under 1 deg, 0.70 measured, the rest's
+    99th percentile 0.73; a fit over the plane of the vertex's own normal kept them 175-179
+    deg off)."""
     mesh, _ = _noisy_ellipsoid(seed=5)
     rng = np.random.default_rng(5)
     folded = rng.choice(len(mesh.vertices), 20, replace=False)
@@ -100,4 +101,4 @@ def test_a_vertex_whose_own_normal_points_inwards_is_fitted_like_its_neighbours(
     assert own.min() > 90
     fitted = jet_smoothed(turned, 3)
     err = _angles_deg(np.asarray(fitted.vertex_normals), _ellipsoid_normals(fitted.vertices))
-    assert err[folded].max() < 1.5 and np.percentile(err, 99) < 1.5, err[folded]
+    assert err[folded].max() < 1.0 and np.percentile(err, 99) < 1.0, err[folded]

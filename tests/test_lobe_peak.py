@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from reconstruct.lobe_peak import peak_log10, unphysical_clusters, unphysical_line
+from reconstruct.lobe_peak import peak_log10, unphysical
 from tests.test_fit import TRUE
 
 
@@ -20,9 +20,9 @@ def test_physical_lobes_pass_and_a_grown_one_is_named_with_its_peak() -> None:
     peaks = peak_log10(params)
     assert peaks[0] < 0 and abs(peaks[1]) < 1e-12
     assert abs(peaks[2] - 95 * np.log10(2e5)) < 1e-9 and np.isfinite(peaks[2])
-    assert unphysical_line(params[:2]) is None and unphysical_clusters(params[:2]) == []
-    line = unphysical_line(params)
-    assert unphysical_clusters(params) == [2]
+    assert unphysical(params[:2]) == ([], None)
+    bad, line = unphysical(params)
+    assert bad == [2]
     assert line.startswith("the BRDF of cluster 2 is not physical (cluster 2's lobe peaks at "
                            "1e504/sr") and "visual hull" in line
 
@@ -30,12 +30,13 @@ def test_physical_lobes_pass_and_a_grown_one_is_named_with_its_peak() -> None:
 def test_the_highest_of_two_lobes_counts() -> None:
     second = np.r_[TRUE, [0.3] * 3, [3.0] * 3, [40.0] * 3]  # a retro lobe, 3^40 = 1e19
     assert abs(peak_log10(second[None])[0] - 40 * np.log10(3.0)) < 1e-9
-    assert unphysical_clusters(second[None]) == [0]
+    assert unphysical(second[None])[0] == [0]
 
 
 def test_the_report_shows_the_warning_above_the_figures() -> None:
     from reconstruct.report import _unphysical
 
     assert _unphysical(None) == ""
-    shown = _unphysical(unphysical_line(np.stack([TRUE, np.r_[TRUE[:3], [-1.5] * 6, [100.0] * 3]])))
+    grown = np.r_[TRUE[:3], [-1.5] * 6, [100.0] * 3]  # 1.5^100 = 4e17
+    shown = _unphysical(unphysical(np.stack([TRUE, grown]))[1])
     assert shown.startswith('<p id="unphysical"><strong>warning: the BRDF of cluster 1')

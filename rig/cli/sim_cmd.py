@@ -11,6 +11,7 @@ from typing import Annotated
 import typer
 from rich.console import Console
 
+from rig import __version__
 from rig.cli.config_kinds import load_any
 from rig.cli.entry import stop_answered
 from rig.errors import ConfigError
@@ -43,7 +44,6 @@ def render(
     """Render one shot of SCENE_FILE as a raw DNG."""
     import numpy as np
 
-    from rig import __version__
     from rig.exr import write_exr
     from sim.render import SceneRenderer
     from sim.shot import take_shot
