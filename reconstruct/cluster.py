@@ -28,6 +28,7 @@ from reconstruct.chunk_map import ChunkMap, InProcess
 from reconstruct.fit import Fit, bounds, fit_brdf, scaled_covariance
 from reconstruct.lafortune import n_params
 from reconstruct.lafortune_compiled import combination, error_sums
+from reconstruct.lobe_peak import PEAK_BOUND_LOG10, peak_log10
 from reconstruct.lumitexels import Lumitexels, Samples
 from reconstruct.threads import thread_map
 
@@ -173,7 +174,21 @@ def _split_start(fit: Fit, covariance: np.ndarray, members: int, tau: float,
     reach = np.max(np.abs(step) / (np.abs(fit.params) + 0.1)) / STEP_REACH
     step = step / max(1.0, float(reach) if np.isfinite(reach) else 1.0)
     lower, upper = bounds(lobes)
-    return np.clip(fit.params + step, lower, upper), np.clip(fit.params - step, lower, upper), lam
+
+    def starts(t: float) -> np.ndarray:
+        return np.clip(fit.params + np.outer([t, -t], step), lower, upper)
+
+    # Both starts inside the lobe-peak bound that fitting holds (a start past it would spend
+    # LM's steps on the penalty): the step is shortened by bisection where it must be.
+    if peak_log10(starts(1.0)).max() > PEAK_BOUND_LOG10:
+        inside, outside = 0.0, 1.0
+        for _ in range(30):
+            mid = 0.5 * (inside + outside)
+            inside, outside = (mid, outside) if peak_log10(starts(mid)).max() <= \
+                PEAK_BOUND_LOG10 else (inside, mid)
+        step = step * inside
+    a1, a2 = starts(1.0)
+    return a1, a2, lam
 
 
 def split_cluster(samples: Samples, n: int, members: np.ndarray, fit: Fit,

@@ -4,7 +4,9 @@ One cost function carries every residual of the samples at once (3 per sample: t
 difference divided by the sample's standard deviation and mixed into intensity and colour as
 in :mod:`reconstruct.brdf_error`), with its analytic Jacobian, so no Python runs per sample.
 The bounds keep the BRDF physical: non-negative diffuse albedo, exponents between
-``EXPONENT_FLOOR`` and ``EXPONENT_CEILING``.
+``EXPONENT_FLOOR`` and ``EXPONENT_CEILING``, and every lobe's peak ``max(|C_xy|, |C_z|)^n``
+below :data:`reconstruct.lobe_peak.PEAK_BOUND_LOG10` (a stiff penalty, :class:`LobePeakCost`:
+Ceres bounds only single parameters).
 """
 
 from __future__ import annotations
@@ -17,9 +19,11 @@ import pyceres
 from reconstruct.brdf_error import ErrorMetric
 from reconstruct.lafortune import EXPONENT_FLOOR, n_params, reflectance, reflectance_jacobian
 from reconstruct.lafortune_compiled import channel_model
+from reconstruct.lobe_peak import PEAK_BOUND_LOG10
 from reconstruct.lumitexels import Samples
 
 EXPONENT_CEILING = 5000.0
+PEAK_STIFFNESS = 100.0  # per sqrt(sample): a peak 1% past the bound costs as much as the data
 INITIAL_SAMPLES = 20000
 INITIAL_EXPONENTS = (1.5, 3.0, 6.0, 12.0, 25.0, 50.0, 100.0, 200.0, 500.0)
 
@@ -124,6 +128,56 @@ class MixedCost(pyceres.CostFunction):
         return True
 
 
+class LobePeakCost(pyceres.CostFunction):
+    """Residuals (2 per lobe coefficient pair) that hold each lobe's peak below the bound:
+    ``k max(0, n ln|C| - ln B)`` for ``C`` its ``C_xy`` and its ``C_z``, zero (with zero
+    derivatives) inside the bound. ``pairs`` (Q, 2): the positions of each ``C`` and its
+    exponent ``n`` in the parameter block (P,); ``stiffness`` k."""
+
+    def __init__(self, pairs: np.ndarray, size: int, stiffness: float) -> None:
+        super().__init__()
+        self.pairs, self.size, self.stiffness = np.asarray(pairs), size, stiffness
+        self.log_bound = PEAK_BOUND_LOG10 * np.log(10.0)
+        self.set_num_residuals(len(self.pairs))
+        self.set_parameter_block_sizes([size])
+
+    def evaluate(self, b: np.ndarray, jac: np.ndarray | None) -> np.ndarray:
+        """Residuals (Q,) at block ``b`` (P,); fills ``jac`` (Q, P) when given."""
+        c, n = np.abs(b[self.pairs[:, 0]]), b[self.pairs[:, 1]]
+        with np.errstate(divide="ignore"):
+            log_c = np.log(c)
+        over = np.where(c > 0, n * log_c - self.log_bound, -np.inf)
+        active = over > 0
+        r = self.stiffness * np.where(active, over, 0.0)
+        if jac is not None:
+            jac[:] = 0.0
+            rows = np.nonzero(active)[0]
+            jac[rows, self.pairs[rows, 0]] = self.stiffness * n[rows] / b[self.pairs[rows, 0]]
+            jac[rows, self.pairs[rows, 1]] = self.stiffness * log_c[rows]
+        return r
+
+    def Evaluate(self, parameters, residuals, jacobians) -> bool:  # noqa: N802 (pyceres API)
+        jac = None
+        if jacobians is not None and jacobians[0] is not None:
+            jac = jacobians[0].reshape(len(self.pairs), self.size)
+        residuals[:] = self.evaluate(np.asarray(parameters[0]), jac)
+        return True
+
+
+def peak_pairs(index: np.ndarray, lobes: int) -> np.ndarray:
+    """The (C, n) position pairs (Q, 2) within a block whose parameters sit at positions
+    ``index`` of the full vector: every lobe's C_xy and C_z of each channel in the block,
+    each with its exponent."""
+    where = {int(j): i for i, j in enumerate(index)}
+    pairs = []
+    for k in range(lobes):
+        o = 3 + 9 * k
+        for c in range(3):
+            if o + 6 + c in where:
+                pairs += [(where[o + c], where[o + 6 + c]), (where[o + 3 + c], where[o + 6 + c])]
+    return np.array(pairs, dtype=np.int64).reshape(-1, 2)
+
+
 def channel_indices(lobes: int, channel: int) -> np.ndarray:
     """Positions in a parameter vector of one channel's block: rho_d, then Cxy, Cz, N of
     each lobe."""
@@ -210,8 +264,12 @@ def fit_brdf(samples: Samples, metric: ErrorMetric, lobes: int = 1,
     else:
         blocks = [(np.arange(p), a.copy())]
         costs = [MixedCost(samples, metric, lobes)]
-    for cost, (index, block) in zip(costs, blocks, strict=True):
+    stiffness = PEAK_STIFFNESS * np.sqrt(len(samples))
+    peaks = [LobePeakCost(peak_pairs(index, lobes), len(index), stiffness)
+             for index, _ in blocks]
+    for cost, peak, (index, block) in zip(costs, peaks, blocks, strict=True):
         problem.add_residual_block(cost, None, [block])
+        problem.add_residual_block(peak, None, [block])
         for i, j in enumerate(index):
             if np.isfinite(lower[j]):
                 problem.set_parameter_lower_bound(block, i, float(lower[j]))
@@ -230,7 +288,9 @@ def fit_brdf(samples: Samples, metric: ErrorMetric, lobes: int = 1,
     pyceres.solve(options, problem, summary)
     for index, block in blocks:
         a[index] = block
-    chi2 = 2.0 * summary.final_cost
+    penalty = sum(float((peak.evaluate(block, None) ** 2).sum())
+                  for peak, (_, block) in zip(peaks, blocks, strict=True))
+    chi2 = max(2.0 * summary.final_cost - penalty, 0.0)
     dof = max(3 * len(samples) - p, 1)
     cov = scaled_covariance(samples, metric, a, lobes, chi2 / dof) if covariance else None
     converged = summary.termination_type == pyceres.TerminationType.CONVERGENCE

@@ -51,3 +51,23 @@ def test_a_settled_fraction_ends_the_rounds_sooner_with_the_same_clusters() -> N
         np.add.at(table, (state.labels, material), 1)
         purity = table.max(axis=1).sum() / len(lt)
         assert purity > 0.97
+
+
+def test_split_starts_keep_the_lobe_peak_within_the_bound_fitting_holds() -> None:
+    """A covariance whose main axis runs along C_z (a direction the samples hardly fix)
+    would throw one start's lobe to 1.9^25 = 1e7/sr; both starts stay within the bound of
+    1e3/sr, on either side of the fit along the same axis, as far out as the bound lets."""
+    from reconstruct.cluster import _split_start
+    from reconstruct.fit import Fit
+    from reconstruct.lobe_peak import PEAK_BOUND_LOG10, peak_log10
+
+    axis = np.zeros(len(TRUE))
+    axis[6] = 1.0
+    covariance = np.outer(axis, axis) + 1e-8 * np.eye(len(TRUE))
+    fit = Fit(TRUE, covariance, 1.0, 1, 1, True)
+    a1, a2, _ = _split_start(fit, covariance, members=100, tau=0.1, lobes=1)
+    assert peak_log10(np.stack([a1, a2])).max() <= PEAK_BOUND_LOG10 + 1e-6
+    assert peak_log10(np.stack([a1, a2])).max() >= PEAK_BOUND_LOG10 - 1e-3
+    step = a1 - TRUE
+    np.testing.assert_allclose(a2 - TRUE, -step, atol=1e-12)
+    assert abs(step[6]) > 0.4 and np.abs(np.delete(step, 6)).max() < 1e-3  # 1.32^25 = 1e3

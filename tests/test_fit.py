@@ -158,3 +158,21 @@ def test_the_covariance_of_a_lobe_grown_past_its_samples_is_finite() -> None:
     lobe = [4, 7, 10]
     assert (cov[lobe] == 0).all() and (cov[:, lobe] == 0).all()
     assert (np.diag(cov)[[0, 1, 2, 3, 5, 6, 8, 9, 11]] > 0).all()
+
+
+@pytest.mark.parametrize("metric", [ErrorMetric(), ErrorMetric(intensity_weight=0.5)],
+                         ids=["per-channel", "mixed"])
+def test_a_lobe_the_samples_push_past_the_physical_peak_stops_at_the_bound(metric) -> None:
+    """Samples of a lobe peaking at 1e5/sr (|C| 1.2, n 63: no energy-conserving BRDF) are
+    fitted with the lobe held at the bound of 1e3/sr (within 1%), and chi2 counts the
+    samples' residuals alone."""
+    from reconstruct.lobe_peak import PEAK_BOUND_LOG10, peak_log10
+
+    grown = TRUE.copy()
+    grown[3:9], grown[9:12] = [-1.2] * 3 + [1.2] * 3, 63.0
+    s, _ = samples_of(grown, 4000, 7, noise_rel=0.01)
+    fit = fit_brdf(s, metric, start=TRUE)
+    assert abs(peak_log10(fit.params[None])[0] - PEAK_BOUND_LOG10) < np.log10(1.01)
+    w = metric.weights(s)
+    d = metric.mix((reflectance(fit.params, s.cos_i, s.cos_o, s.cos_io) - s.value) * w)
+    assert fit.chi2 == pytest.approx((d**2).sum(), rel=1e-6)

@@ -1,4 +1,5 @@
-"""A fitted BRDF whose lobe peaks far beyond what energy conservation allows is named."""
+"""A fitted BRDF whose lobe peaks at the bound fitting holds (beyond what energy conservation
+allows) is named."""
 
 from __future__ import annotations
 
@@ -10,8 +11,9 @@ from tests.test_fit import TRUE
 
 def test_physical_lobes_pass_and_a_grown_one_is_named_with_its_peak() -> None:
     """The test BRDF (|C| 0.9, n 20-30) and a near-mirror (|C| 1, n 5000) peak at or below
-    1/sr; a lobe grown to |C| = 2e5 at n = 95 (what LM made of a visual hull's bridged
-    grooves) peaks at 1e504, a figure the logs keep finite where the value overflows."""
+    1/sr; a lobe grown to |C| = 2e5 at n = 95 (what unbounded LM made of a visual hull's
+    bridged grooves) peaks at 1e504, a figure the logs keep finite where the value
+    overflows; one held at the bound (1e3/sr) is named too, one at a third of it is not."""
     mirror = TRUE.copy()
     mirror[3:9], mirror[9:12] = [-1.0] * 3 + [1.0] * 3, 5000.0
     grown = TRUE.copy()
@@ -24,7 +26,12 @@ def test_physical_lobes_pass_and_a_grown_one_is_named_with_its_peak() -> None:
     bad, line = unphysical(params)
     assert bad == [2]
     assert line.startswith("the BRDF of cluster 2 is not physical (cluster 2's lobe peaks at "
-                           "1e504/sr") and "visual hull" in line
+                           "1e504/sr, held at the bound of 1e3/sr") and "visual hull" in line
+    held, third = TRUE.copy(), TRUE.copy()
+    held[4], held[10] = -1.2, 3.0 / np.log10(1.2)  # 1.2^37.9 = 1e3
+    third[4], third[10] = -1.2, np.log10(1e3 / 3) / np.log10(1.2)
+    bad, line = unphysical(np.stack([TRUE, third, held]))
+    assert bad == [2] and "lobe peaks at 1000/sr" in line
 
 
 def test_the_highest_of_two_lobes_counts() -> None:
