@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # bench/reconstruct.py would shadow the reconstruct package
 SIZES = [(640, 480, 1100.0), (2048, 1536, 3520.0)]
 GOALS = {"cached_shot_640": 0.1, "gbuffer_2048": 0.5, "peak_gb_2048": 2.0}
 

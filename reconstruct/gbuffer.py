@@ -14,10 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from reconstruct.camera import Camera, transform
+from reconstruct.gbuffer_kernel import trace_rays
 from reconstruct.rasterize import Part, Rasterizer
-from reconstruct.raycast import intersect, vertex_neighbours
-
-_NEIGHBOURS = [(dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1) if (dy, dx) != (0, 0)]
+from reconstruct.raycast import vertex_neighbours
 
 
 @dataclass(frozen=True)
@@ -183,40 +182,6 @@ def _id_edges(ids: np.ndarray) -> np.ndarray:
     return lo != hi
 
 
-def _take_closer(todo, valid, alt, t2, bary2, ok2, t_best, face, t, bary, ok) -> None:
-    """Adopt, in place, the hits (``ok2``) of rays ``todo[valid]`` on faces ``alt[valid]``
-    that are nearer than their best so far."""
-    closer = ok2 & (t2 < t_best[valid])
-    sel = valid[closer]
-    rays = todo[sel]
-    face[rays], t[rays], bary[rays] = alt[sel], t2[closer], bary2[closer]
-    ok[rays] = True
-    t_best[sel] = t2[closer]
-
-
-def _search_neighbours(
-    origin: np.ndarray, dirs: np.ndarray, mesh: WorldMesh, face: np.ndarray,
-    t: np.ndarray, bary: np.ndarray, ok: np.ndarray,
-) -> None:
-    """For rays still without a hit, try the faces around their candidate (in place)."""
-    miss = np.nonzero(~ok & (face >= 0))[0]
-    for slot in range(mesh.neighbours.shape[1]):
-        if len(miss) == 0:
-            return
-        alt = mesh.neighbours[face[miss], slot]
-        valid = alt >= 0
-        cand, alt = miss[valid], alt[valid]
-        t2, bary2, ok2 = intersect(origin, dirs[cand], mesh.triangles, alt)
-        hit = cand[ok2]
-        if len(hit):
-            prev = ok[hit]
-            closer = ~prev | (t2[ok2] < t[hit])
-            hit = hit[closer]
-            face[hit] = alt[ok2][closer]
-            t[hit], bary[hit], ok[hit] = t2[ok2][closer], bary2[ok2][closer], True
-        miss = miss[~ok[miss]]
-
-
 def render_gbuffer(
     rays: SampleRays,
     rasterizer: Rasterizer,
@@ -236,60 +201,16 @@ def render_gbuffer(
     surface = np.where(id_image >= 0, mesh.component[np.maximum(id_image, 0)], -1)
     edge = _id_edges(surface).ravel()
     world_from_cam = np.linalg.inv(cam_from_world)
-    origin = world_from_cam[:3, 3]
-    out: dict[str, list[np.ndarray]] = {k: [] for k in ("index", "face", "t", "bary")}
+    parts: list[tuple[np.ndarray, ...]] = []
     for start in range(0, len(rays.texel), chunk):
-        texel = rays.texel[start : start + chunk]
-        index = np.nonzero(near_face[texel])[0]
-        face = ids[texel[index]]
-        dirs = rays.dirs[start + index].astype(np.float64) @ world_from_cam[:3, :3].T
-        t, bary, ok = intersect(origin, dirs, mesh.triangles, np.maximum(face, 0))
-        ok &= face >= 0
         # Where the id image changes within a texel's 3x3 neighbourhood, or the own face
         # missed, every neighbouring face is tried and the nearest hit wins: the texel's id
         # was rasterized at its centre, not at the sample, and at an occlusion edge the first
-        # face that the ray happens to pass through may lie behind the one it sees.
-        todo = np.nonzero(~ok | edge[texel[index]])[0]
-        t_best = np.where(ok[todo], t[todo], np.inf)
-        row0, col0 = np.divmod(texel[index[todo]], width)
-        seen = [face[todo]]
-        for dy, dx in _NEIGHBOURS:
-            row = np.clip(row0 + dy, 0, height - 1)
-            col = np.clip(col0 + dx, 0, width - 1)
-            alt = ids[row * width + col]
-            seen.append(alt)
-            valid = np.nonzero(alt >= 0)[0]
-            t2, bary2, ok2 = intersect(origin, dirs[todo[valid]], mesh.triangles, alt[valid])
-            _take_closer(todo, valid, alt, t2, bary2, ok2, t_best, face, t, bary, ok)
-        # The face a grazing ray meets may be shown by no texel: try the mesh neighbours of
-        # the faces around it that belong to another surface than its hit so far.
-        own = np.where(ok[todo], mesh.component[face[todo]], -1)
-        for around in seen:
-            has = np.nonzero((around >= 0) & (mesh.component[np.maximum(around, 0)] != own))[0]
-            for slot in range(mesh.neighbours.shape[1]):
-                alt = np.full(len(todo), -1)
-                alt[has] = mesh.neighbours[around[has], slot]
-                valid = has[alt[has] >= 0]
-                if len(valid) == 0:
-                    break
-                t2, bary2, ok2 = intersect(origin, dirs[todo[valid]], mesh.triangles,
-                                           alt[valid])
-                _take_closer(todo, valid, alt, t2, bary2, ok2, t_best, face, t, bary, ok)
-        _search_neighbours(origin, dirs, mesh, face, t, bary, ok)
-        out["index"].append((start + index[ok]).astype(np.int32))
-        out["face"].append(face[ok].astype(np.int32))
-        out["t"].append(t[ok])
-        out["bary"].append(bary[ok].astype(np.float32))
-    index = np.concatenate(out["index"])
-    face = np.concatenate(out["face"])
-    bary = np.concatenate(out["bary"])
-    t = np.concatenate(out["t"])
-    point = np.empty((len(index), 3))
-    normal = np.empty((len(index), 3), dtype=np.float32)
-    for start in range(0, len(index), chunk):
-        sl = slice(start, start + chunk)
-        dirs_world = rays.dirs[index[sl]].astype(np.float64) @ world_from_cam[:3, :3].T
-        point[sl] = origin + t[sl, None] * dirs_world
-        n = np.einsum("sk,skj->sj", bary[sl], mesh.corner_normals[face[sl]])
-        normal[sl] = n / np.linalg.norm(n, axis=1, keepdims=True)
-    return GBuffer(index, face, bary, point, normal, t.astype(np.float32))
+        # face that the ray happens to pass through may lie behind the one it sees
+        # (reconstruct.gbuffer_kernel).
+        ok, *hits = trace_rays(rays.texel[start: start + chunk],
+                               rays.dirs[start: start + chunk], world_from_cam, ids, width,
+                               height, near_face, edge, mesh.triangles, mesh.component,
+                               mesh.neighbours, mesh.corner_normals)
+        parts.append(((start + np.flatnonzero(ok)).astype(np.int32), *hits))
+    return GBuffer(*(np.concatenate(column) for column in zip(*parts, strict=True)))

@@ -47,3 +47,29 @@ def test_the_report_shows_the_warning_above_the_figures() -> None:
     grown = np.r_[TRUE[:3], [-1.5] * 6, [100.0] * 3]  # 1.5^100 = 4e17
     shown = _unphysical(unphysical(np.stack([TRUE, grown]))[1])
     assert shown.startswith('<p id="unphysical"><strong>warning: the BRDF of cluster 1')
+
+
+def test_each_lobe_and_channel_is_read_from_its_own_place() -> None:
+    """Two lobes whose coefficients differ per channel: the peak is the second lobe's green
+    C_z to its green exponent, found only where each parameter is read from its own slot."""
+    two = np.r_[[0.5, 0.3, 0.2], [-0.9, -0.8, -0.7], [0.6, 0.5, 0.4], [20.0, 30.0, 40.0],
+                [0.2, 0.3, 0.4], [1.1, 2.5, 1.3], [7.0, 11.0, 9.0]]
+    expected = max(20 * np.log10(0.9), 30 * np.log10(0.8), 40 * np.log10(0.7),
+                   7 * np.log10(1.1), 11 * np.log10(2.5), 9 * np.log10(1.3))
+    assert abs(peak_log10(two[None])[0] - expected) < 1e-12
+    assert abs(expected - 11 * np.log10(2.5)) < 1e-12
+
+
+def test_two_clusters_at_the_bound_are_named_together_and_half_the_bound_is_not() -> None:
+    def at(peak: float) -> np.ndarray:
+        a = TRUE.copy()
+        a[4], a[10] = -1.2, np.log10(peak) / np.log10(1.2)
+        return a
+
+    bad, line = unphysical(np.stack([TRUE, at(1e3), at(2.4e4), at(500.0)]))
+    assert bad == [1, 2]
+    assert line.startswith("the BRDF of clusters 1, 2 is not physical (cluster 2's lobe peaks "
+                           "at 1e4/sr")
+    bad, line = unphysical(np.stack([TRUE, at(9e3)]))
+    assert line.startswith("the BRDF of cluster 1 is not physical (cluster 1's lobe peaks at "
+                           "9000/sr")

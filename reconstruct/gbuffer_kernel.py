@@ -1,0 +1,147 @@
+"""The G-buffer's per-ray search, compiled: which face each supersample ray sees, and where.
+
+One pass per ray, no temporaries, split over the cores (numba, nogil). The search is the one
+:func:`reconstruct.gbuffer.render_gbuffer` documents: the face the id image shows at the ray's
+texel; where that misses or the texel lies on an occlusion edge, the faces of the 8 texels
+around it, nearest hit first; then the mesh neighbours of those faces that belong to another
+surface; last, for a ray still without a hit, the mesh neighbours of its own face. The
+intersection is :func:`reconstruct.raycast.intersect`'s Moeller-Trumbore, term for term.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numba
+import numpy as np
+
+from reconstruct.raycast import EDGE_TOLERANCE
+from reconstruct.threads import cores, thread_map
+
+_DY = np.array([-1, -1, -1, 0, 0, 1, 1, 1], dtype=np.int64)
+_DX = np.array([-1, 0, 1, -1, 1, -1, 0, 1], dtype=np.int64)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _hit(o: np.ndarray, d: np.ndarray, triangles: np.ndarray, f: int,
+         out: np.ndarray) -> bool:
+    """Intersect the ray ``o + t d`` with face ``f``; ``out`` gets (t, b0, b1, b2)."""
+    a = triangles[f, 0]
+    e10, e11, e12 = triangles[f, 1, 0] - a[0], triangles[f, 1, 1] - a[1], triangles[f, 1, 2] - a[2]
+    e20, e21, e22 = triangles[f, 2, 0] - a[0], triangles[f, 2, 1] - a[1], triangles[f, 2, 2] - a[2]
+    p0 = d[1] * e22 - d[2] * e21
+    p1 = d[2] * e20 - d[0] * e22
+    p2 = d[0] * e21 - d[1] * e20
+    det = e10 * p0 + e11 * p1 + e12 * p2
+    safe = 1e-300 if abs(det) < 1e-300 else det
+    s0, s1, s2 = o[0] - a[0], o[1] - a[1], o[2] - a[2]
+    b1 = (s0 * p0 + s1 * p1 + s2 * p2) / safe
+    q0 = s1 * e12 - s2 * e11
+    q1 = s2 * e10 - s0 * e12
+    q2 = s0 * e11 - s1 * e10
+    b2 = (d[0] * q0 + d[1] * q1 + d[2] * q2) / safe
+    t = (e20 * q0 + e21 * q1 + e22 * q2) / safe
+    b0 = 1.0 - b1 - b2
+    out[0], out[1], out[2], out[3] = t, b0, b1, b2
+    return abs(det) > 1e-300 and min(b0, b1, b2) >= -EDGE_TOLERANCE and t > 0
+
+
+@numba.njit(cache=True, nogil=True)
+def _trace(lo: int, hi: int, texel: np.ndarray, dirs: np.ndarray, rot: np.ndarray,
+           origin: np.ndarray, ids: np.ndarray, width: int, height: int,
+           near_face: np.ndarray, edge: np.ndarray, triangles: np.ndarray,
+           component: np.ndarray, neighbours: np.ndarray, corner_normals: np.ndarray,
+           ok: np.ndarray, face: np.ndarray, t: np.ndarray, bary: np.ndarray,
+           point: np.ndarray, normal: np.ndarray) -> None:
+    """Rays ``lo:hi``: into ``ok`` and the hit's fields (see :func:`trace_rays`)."""
+    d = np.empty(3)
+    cand = np.empty(4)
+    seen = np.empty(9, dtype=np.int64)
+    for i in range(lo, hi):
+        ok[i] = False
+        tx = texel[i]
+        if not near_face[tx]:
+            continue
+        for j in range(3):
+            d[j] = dirs[i, 0] * rot[j, 0] + dirs[i, 1] * rot[j, 1] + dirs[i, 2] * rot[j, 2]
+        own_face = ids[tx]
+        f = own_face
+        hit = own_face >= 0 and _hit(origin, d, triangles, max(own_face, 0), cand)
+        best = np.inf
+        tt, c0, c1, c2 = 0.0, 0.0, 0.0, 0.0
+        if hit:
+            best, tt, c0, c1, c2 = cand[0], cand[0], cand[1], cand[2], cand[3]
+        if not hit or edge[tx]:
+            row0, col0 = tx // width, tx % width
+            seen[0] = own_face
+            for k in range(8):
+                row = min(max(row0 + _DY[k], 0), height - 1)
+                col = min(max(col0 + _DX[k], 0), width - 1)
+                alt = ids[row * width + col]
+                seen[k + 1] = alt
+                if alt >= 0 and _hit(origin, d, triangles, alt, cand) and cand[0] < best:
+                    f, hit = alt, True
+                    best, tt, c0, c1, c2 = cand[0], cand[0], cand[1], cand[2], cand[3]
+            # The face a grazing ray meets may be shown by no texel: the mesh neighbours of
+            # the faces around it that belong to another surface than its hit so far.
+            own = component[f] if hit else -1
+            for k in range(9):
+                around = seen[k]
+                if around < 0 or component[around] == own:
+                    continue
+                for slot in range(neighbours.shape[1]):
+                    alt = neighbours[around, slot]
+                    if alt >= 0 and _hit(origin, d, triangles, alt, cand) and cand[0] < best:
+                        f, hit = alt, True
+                        best, tt, c0, c1, c2 = cand[0], cand[0], cand[1], cand[2], cand[3]
+        if not hit and f >= 0:
+            for slot in range(neighbours.shape[1]):
+                alt = neighbours[f, slot]
+                if alt >= 0 and _hit(origin, d, triangles, alt, cand):
+                    f, hit = alt, True
+                    tt, c0, c1, c2 = cand[0], cand[1], cand[2], cand[3]
+                    break
+        if not hit:
+            continue
+        ok[i], face[i], t[i] = True, f, tt
+        bary[i, 0], bary[i, 1], bary[i, 2] = c0, c1, c2
+        norm = 0.0
+        for j in range(3):
+            point[i, j] = origin[j] + tt * d[j]
+            cand[j] = (np.float64(bary[i, 0]) * corner_normals[f, 0, j]
+                       + np.float64(bary[i, 1]) * corner_normals[f, 1, j]
+                       + np.float64(bary[i, 2]) * corner_normals[f, 2, j])
+            norm += cand[j] * cand[j]
+        norm = np.sqrt(norm)
+        for j in range(3):
+            normal[i, j] = cand[j] / norm
+
+
+def trace_rays(texel: np.ndarray, dirs: np.ndarray, world_from_cam: np.ndarray,
+               ids: np.ndarray, width: int, height: int, near_face: np.ndarray,
+               edge: np.ndarray, triangles: np.ndarray, component: np.ndarray,
+               neighbours: np.ndarray, corner_normals: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The hits of rays (n,) through id-image texels ``texel`` (n,) along camera-frame
+    ``dirs`` (n, 3) (z = 1), the camera at ``world_from_cam`` (4, 4): ``ok`` (n,) whether
+    it hits, and for those rays (H of them) ``face`` (H,) int32, ``bary`` (H, 3) float32,
+    ``point`` (H, 3) world metres, ``normal`` (H, 3) float32 unit, interpolated from
+    ``corner_normals`` (F, 3, 3), and ``depth`` (H,) float32 camera z. ``ids`` the flat id
+    image (width * height,), -1 background; ``near_face`` and ``edge`` per texel;
+    ``triangles`` (F, 3, 3) world corners, ``component`` (F,) surface of each face,
+    ``neighbours`` (F, K) faces sharing a vertex, -1 padded."""
+    n = len(texel)
+    ok = np.zeros(n, dtype=np.bool_)
+    face = np.empty(n, dtype=np.int32)
+    t = np.empty(n)
+    bary = np.empty((n, 3), dtype=np.float32)
+    point = np.empty((n, 3))
+    normal = np.empty((n, 3), dtype=np.float32)
+    rot = np.ascontiguousarray(world_from_cam[:3, :3], dtype=np.float64)
+    origin = np.ascontiguousarray(world_from_cam[:3, 3], dtype=np.float64)
+    args = (texel, dirs, rot, origin, ids, width, height, near_face, edge, triangles,
+            component, neighbours, corner_normals, ok, face, t, bary, point, normal)
+    parts = cores() if n >= 100_000 else 1
+    cuts = np.linspace(0, n, parts + 1).astype(np.int64)
+    thread_map(lambda r: _trace(int(r[0]), int(r[1]), *args),
+               list(itertools.pairwise(cuts)))
+    return ok, face[ok], bary[ok], point[ok], normal[ok], t[ok].astype(np.float32)

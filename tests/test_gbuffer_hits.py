@@ -1,0 +1,51 @@
+"""Every G-buffer hit is the nearest face along its ray: the compiled search against all faces."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from reconstruct.gbuffer import SampleRays, render_gbuffer
+from reconstruct.raycast import intersect
+from tests.test_gbuffer_crop import _scene
+
+
+def _nearest(origin: np.ndarray, dirs: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray,
+                                                                                   np.ndarray]:
+    """Brute force: the nearest face (n,) of each ray over every face (-1: none) and its t."""
+    face, best = np.full(len(dirs), -1), np.full(len(dirs), np.inf)
+    for f in range(len(triangles)):
+        t, _, ok = intersect(origin, dirs, triangles, np.full(len(dirs), f))
+        closer = ok & (t < best)
+        face[closer], best[closer] = f, t[closer]
+    return face, best
+
+
+def test_each_hit_is_the_nearest_face_along_its_ray_and_no_hit_is_missed() -> None:
+    """On a sphere partly hidden by another (occlusion edges, grazing rays at both rims),
+    rays drawn at random and rays at the id image's edges: the G-buffer's face is the
+    nearest face along the ray (its depth to 1e-12), its point lies on the ray at that depth,
+    its normal is unit; a ray the brute force sees hitting is in the G-buffer."""
+    scene, camera, pose = _scene()
+    rays = SampleRays.build(camera, 2)
+    gb = render_gbuffer(rays, scene.rasterizer, scene.world, pose,
+                        [np.eye(4)] * len(scene.parts))
+    world_from_cam = np.linalg.inv(pose)
+    origin = world_from_cam[:3, 3]
+    rng = np.random.default_rng(0)
+    hit_of = np.full(len(rays.texel), -1)
+    hit_of[gb.index] = np.arange(len(gb.index))
+    # Rays whose pixel has hits and misses among its four samples sit on a silhouette.
+    pixel_hits = np.bincount(rays.pixel[gb.index], minlength=camera.width * camera.height)
+    rim = np.flatnonzero((pixel_hits[rays.pixel] > 0) & (pixel_hits[rays.pixel] < 4))
+    chosen = np.unique(np.r_[rng.choice(len(rays.texel), 600, replace=False),
+                             rng.choice(rim, 600, replace=False)])
+    dirs = rays.dirs[chosen].astype(np.float64) @ world_from_cam[:3, :3].T
+    face, t = _nearest(origin, dirs, scene.world.triangles)
+    seen = hit_of[chosen] >= 0
+    assert (face >= 0).sum() > 300 and (seen & (face < 0)).sum() == 0
+    np.testing.assert_array_equal(seen, face >= 0)
+    at = hit_of[chosen][seen]
+    np.testing.assert_array_equal(gb.face[at], face[seen])
+    np.testing.assert_allclose(gb.depth[at], t[seen], rtol=1e-6)  # float32 depth
+    np.testing.assert_allclose(gb.point[at], origin + t[seen, None] * dirs[seen], atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(gb.normal[at], axis=1), 1.0, atol=1e-6)
