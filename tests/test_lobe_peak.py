@@ -50,14 +50,17 @@ def test_the_report_shows_the_warning_above_the_figures() -> None:
 
 
 def test_each_lobe_and_channel_is_read_from_its_own_place() -> None:
-    """Two lobes whose coefficients differ per channel: the peak is the second lobe's green
-    C_z to its green exponent, found only where each parameter is read from its own slot."""
+    """Two lobes whose coefficients differ per channel: the peak is the second lobe's blue
+    C_z to its blue exponent, the last triple of the vector, which a window shifted by one
+    slot would miss."""
     two = np.r_[[0.5, 0.3, 0.2], [-0.9, -0.8, -0.7], [0.6, 0.5, 0.4], [20.0, 30.0, 40.0],
-                [0.2, 0.3, 0.4], [1.1, 2.5, 1.3], [7.0, 11.0, 9.0]]
-    expected = max(20 * np.log10(0.9), 30 * np.log10(0.8), 40 * np.log10(0.7),
-                   7 * np.log10(1.1), 11 * np.log10(2.5), 9 * np.log10(1.3))
+                [0.2, 0.3, 0.4], [1.1, 1.3, 2.5], [7.0, 9.0, 11.0]]
+    expected = 11 * np.log10(2.5)
     assert abs(peak_log10(two[None])[0] - expected) < 1e-12
-    assert abs(expected - 11 * np.log10(2.5)) < 1e-12
+    shifted = max((two[o + 6: o + 9] * np.log10(np.maximum(np.abs(two[o: o + 3]),
+                                                           np.abs(two[o + 3: o + 6])))).max()
+                  for o in (2, 11))
+    assert shifted < expected - 0.3
 
 
 def test_two_clusters_at_the_bound_are_named_together_and_half_the_bound_is_not() -> None:
