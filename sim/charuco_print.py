@@ -10,12 +10,44 @@ bottom-right, bottom-left of the marker image); chessboard corner ids are OpenCV
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import cv2
+import numba
 import numpy as np
 
+from reconstruct.threads import cores, thread_map
+
 CELLS = 8  # a 36h11 marker is 6x6 data bits inside a one-cell black border
+
+
+@numba.njit(cache=True, nogil=True)
+def _albedo(lo: int, hi: int, uv: np.ndarray, flip_y: float, origin: np.ndarray,
+            square: float, marker_m: float, marker_of_square: np.ndarray,
+            anchors: np.ndarray, bits: np.ndarray, paper: float, ink: float,
+            out: np.ndarray) -> None:
+    """Albedo of points ``lo:hi`` into ``out``: paper outside the board and on a marker's
+    white bits, ink on black squares and black bits. ``anchors`` (T, 2) each marker's
+    top-left corner in the board frame."""
+    ny, nx = marker_of_square.shape
+    cell = marker_m / CELLS
+    for i in range(lo, hi):
+        bx = uv[i, 0] + origin[0]
+        by = uv[i, 1] * flip_y + origin[1]
+        sx, sy = int(np.floor(bx / square)), int(np.floor(by / square))
+        if sx < 0 or sx >= nx or sy < 0 or sy >= ny:
+            out[i] = paper
+            continue
+        m = marker_of_square[sy, sx]
+        if m < 0:
+            out[i] = ink
+            continue
+        lx, ly = bx - anchors[m, 0], by - anchors[m, 1]
+        col = min(max(int(lx / cell), 0), CELLS - 1)
+        row = min(max(int(ly / cell), 0), CELLS - 1)
+        inside = lx >= 0 and ly >= 0 and lx < marker_m and ly < marker_m
+        out[i] = ink if inside and not bits[m, row, col] else paper
 
 
 def opencv_board(squares: tuple[int, int], square_m: float, marker_m: float,
@@ -85,23 +117,15 @@ class CharucoPrint:
 
     def albedo(self, uv: np.ndarray) -> np.ndarray:
         """Diffuse albedo (S,) of the print at surface points ``uv`` (S, 2) in metres."""
-        nx, ny = self.squares
-        b = self.to_board(uv)
-        sq = np.floor(b / self.square_m).astype(np.int64)
-        inside = (sq[:, 0] >= 0) & (sq[:, 0] < nx) & (sq[:, 1] >= 0) & (sq[:, 1] < ny)
-        out = np.full(len(uv), self.paper_albedo)
-        idx = np.nonzero(inside)[0]
-        marker = self.marker_of_square[sq[idx, 1], sq[idx, 0]]
-        out[idx[marker < 0]] = self.ink_albedo
-        with_marker = idx[marker >= 0]
-        m = marker[marker >= 0]
-        local = b[with_marker] - self.to_board(self.marker_corners[m, 0])
-        cell = self.marker_m / CELLS
-        in_marker = (local >= 0).all(axis=1) & (local < self.marker_m).all(axis=1)
-        col = np.clip((local[:, 0] / cell).astype(np.int64), 0, CELLS - 1)
-        row = np.clip((local[:, 1] / cell).astype(np.int64), 0, CELLS - 1)
-        white = self.bits[m, row, col]
-        out[with_marker] = np.where(in_marker & ~white, self.ink_albedo, self.paper_albedo)
+        uv = np.ascontiguousarray(uv, dtype=np.float64)
+        out = np.empty(len(uv))
+        anchors = np.ascontiguousarray(self.to_board(self.marker_corners[:, 0]))
+        args = (uv, float(self.flip_y), self.origin.astype(np.float64), float(self.square_m),
+                float(self.marker_m), self.marker_of_square, anchors, self.bits,
+                float(self.paper_albedo), float(self.ink_albedo), out)
+        parts = cores() if len(uv) >= 200_000 else 1
+        cuts = np.linspace(0, len(uv), parts + 1).astype(np.int64)
+        thread_map(lambda r: _albedo(int(r[0]), int(r[1]), *args), list(itertools.pairwise(cuts)))
         return out
 
     def corners_on(self, radius_m: float) -> np.ndarray:
