@@ -10,14 +10,13 @@ intersection is :func:`reconstruct.raycast.intersect`'s Moeller-Trumbore, term f
 
 from __future__ import annotations
 
-import itertools
-
 import numba
 import numpy as np
 
 from reconstruct.raycast import EDGE_TOLERANCE
-from reconstruct.threads import cores, thread_map
+from reconstruct.threads import core_ranges, thread_map
 
+PARALLEL_MIN = 100_000  # rays below which one thread is faster
 _DY = np.array([-1, -1, -1, 0, 0, 1, 1, 1], dtype=np.int64)
 _DX = np.array([-1, 0, 1, -1, 1, -1, 0, 1], dtype=np.int64)
 
@@ -140,8 +139,5 @@ def trace_rays(texel: np.ndarray, dirs: np.ndarray, world_from_cam: np.ndarray,
     origin = np.ascontiguousarray(world_from_cam[:3, 3], dtype=np.float64)
     args = (texel, dirs, rot, origin, ids, width, height, near_face, edge, triangles,
             component, neighbours, corner_normals, ok, face, t, bary, point, normal)
-    parts = cores() if n >= 100_000 else 1
-    cuts = np.linspace(0, n, parts + 1).astype(np.int64)
-    thread_map(lambda r: _trace(int(r[0]), int(r[1]), *args),
-               list(itertools.pairwise(cuts)))
+    thread_map(lambda r: _trace(r[0], r[1], *args), core_ranges(n, PARALLEL_MIN))
     return ok, face[ok], bary[ok], point[ok], normal[ok], t[ok].astype(np.float32)

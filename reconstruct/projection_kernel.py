@@ -5,8 +5,6 @@ whole sample set). Threads take ranges of lumitexels."""
 
 from __future__ import annotations
 
-import itertools
-
 import numba
 import numpy as np
 
@@ -14,7 +12,7 @@ from reconstruct.brdf_error import ErrorMetric
 from reconstruct.lafortune_compiled import channel_value, mixed_error, sample_weight
 from reconstruct.lumitexels import Samples
 from reconstruct.nnls import nnls_one
-from reconstruct.threads import cores, thread_map
+from reconstruct.threads import core_ranges, thread_map
 
 PARALLEL_MIN = 5_000  # lumitexels below which one thread is faster
 
@@ -127,11 +125,6 @@ def _rows_range(rows: np.ndarray, targets: np.ndarray, offsets: np.ndarray, prio
         out[p] = t
 
 
-def _lumitexel_ranges(n: int) -> list[tuple[int, int]]:
-    cuts = np.linspace(0, n, (cores() if n >= PARALLEL_MIN else 1) + 1).astype(int)
-    return [(int(lo), int(hi)) for lo, hi in itertools.pairwise(cuts)]
-
-
 def project_rows(rows: np.ndarray, targets: np.ndarray, offsets: np.ndarray,
                  prior: float = 0.0, tolerance: float = 1e-10) -> np.ndarray:
     """The same solve as :func:`project_lumitexels` from design rows given ready: ``rows``
@@ -144,7 +137,7 @@ def project_rows(rows: np.ndarray, targets: np.ndarray, offsets: np.ndarray,
     n, size = len(offsets) - 1, rows.shape[1]
     out = np.zeros((n, size))
     thread_map(lambda r: _rows_range(rows, targets, offsets, float(prior), float(tolerance),
-                                     3 * size + 10, r[0], r[1], out), _lumitexel_ranges(n))
+                                     3 * size + 10, r[0], r[1], out), core_ranges(n, PARALLEL_MIN))
     return out
 
 
@@ -177,4 +170,4 @@ def project_lumitexels(bases: np.ndarray, label: np.ndarray, samples: Samples,
                        3 * size + 10, r[0], r[1], out, sums)
         return sums
 
-    return out, np.sum(thread_map(run, _lumitexel_ranges(n)), axis=0)
+    return out, np.sum(thread_map(run, core_ranges(n, PARALLEL_MIN)), axis=0)

@@ -6,10 +6,13 @@ threads are all busy with the outer items, and waiting on the same pool would de
 
 from __future__ import annotations
 
+import itertools
 import threading
 from collections.abc import Callable, Iterable
 from concurrent.futures import ThreadPoolExecutor
 from typing import TypeVar
+
+import numpy as np
 
 from rig.cores import cores
 
@@ -28,3 +31,11 @@ def thread_map(fn: Callable[[T], R], items: Iterable[T]) -> list[R]:
     if _POOL is None:
         _POOL = ThreadPoolExecutor(max_workers=cores(), thread_name_prefix=_PREFIX)
     return list(_POOL.map(fn, items))
+
+
+def core_ranges(n: int, minimum: int) -> list[tuple[int, int]]:
+    """``range(n)`` cut into one contiguous ``(lo, hi)`` piece per core for
+    :func:`thread_map`, or into one piece when ``n`` is below ``minimum`` (too little work to
+    share)."""
+    cuts = np.linspace(0, n, (cores() if n >= minimum else 1) + 1).astype(np.int64)
+    return [(int(lo), int(hi)) for lo, hi in itertools.pairwise(cuts)]

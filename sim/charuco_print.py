@@ -10,15 +10,15 @@ bottom-right, bottom-left of the marker image); chessboard corner ids are OpenCV
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
 
 import cv2
 import numba
 import numpy as np
 
-from reconstruct.threads import cores, thread_map
+from reconstruct.threads import core_ranges, thread_map
 
+PARALLEL_MIN = 200_000  # points below which one thread is faster
 CELLS = 8  # a 36h11 marker is 6x6 data bits inside a one-cell black border
 
 
@@ -123,9 +123,7 @@ class CharucoPrint:
         args = (uv, float(self.flip_y), self.origin.astype(np.float64), float(self.square_m),
                 float(self.marker_m), self.marker_of_square, anchors, self.bits,
                 float(self.paper_albedo), float(self.ink_albedo), out)
-        parts = cores() if len(uv) >= 200_000 else 1
-        cuts = np.linspace(0, len(uv), parts + 1).astype(np.int64)
-        thread_map(lambda r: _albedo(int(r[0]), int(r[1]), *args), list(itertools.pairwise(cuts)))
+        thread_map(lambda r: _albedo(r[0], r[1], *args), core_ranges(len(uv), PARALLEL_MIN))
         return out
 
     def corners_on(self, radius_m: float) -> np.ndarray:
