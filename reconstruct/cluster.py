@@ -180,15 +180,15 @@ def _split_start(fit: Fit, covariance: np.ndarray, members: int, tau: float,
 
     # Both starts inside the lobe-peak bound that fitting holds (a start past it would spend
     # LM's steps on the penalty): the step is shortened by bisection where it must be.
-    if peak_log10(starts(1.0)).max() > PEAK_BOUND_LOG10:
+    pair = starts(1.0)
+    if peak_log10(pair).max() > PEAK_BOUND_LOG10:
         inside, outside = 0.0, 1.0
         for _ in range(30):
             mid = 0.5 * (inside + outside)
             inside, outside = (mid, outside) if peak_log10(starts(mid)).max() <= \
                 PEAK_BOUND_LOG10 else (inside, mid)
-        step = step * inside
-    a1, a2 = starts(1.0)
-    return a1, a2, lam
+        pair = starts(inside)
+    return pair[0], pair[1], lam
 
 
 def split_cluster(samples: Samples, n: int, members: np.ndarray, fit: Fit,

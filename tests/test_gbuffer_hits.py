@@ -23,7 +23,8 @@ def _nearest(origin: np.ndarray, dirs: np.ndarray, triangles: np.ndarray) -> tup
 def test_each_hit_is_the_nearest_face_along_its_ray_and_no_hit_is_missed() -> None:
     """On a sphere partly hidden by another (occlusion edges, grazing rays at both rims),
     rays drawn at random and rays at the id image's edges: the G-buffer's face is the
-    nearest face along the ray (its depth to 1e-12), its point lies on the ray at that depth,
+    nearest face along the ray (its float32 depth to 1.2e-7, one float32 step; 5.9e-8
+    measured), its point lies on the ray at that depth (1e-14 m; 3e-16 measured),
     its normal is unit; a ray the brute force sees hitting is in the G-buffer."""
     scene, camera, pose = _scene()
     rays = SampleRays.build(camera, 2)
@@ -46,6 +47,6 @@ def test_each_hit_is_the_nearest_face_along_its_ray_and_no_hit_is_missed() -> No
     np.testing.assert_array_equal(seen, face >= 0)
     at = hit_of[chosen][seen]
     np.testing.assert_array_equal(gb.face[at], face[seen])
-    np.testing.assert_allclose(gb.depth[at], t[seen], rtol=1e-6)  # float32 depth
-    np.testing.assert_allclose(gb.point[at], origin + t[seen, None] * dirs[seen], atol=1e-12)
+    np.testing.assert_allclose(gb.depth[at], t[seen], rtol=1.2e-7)
+    np.testing.assert_allclose(gb.point[at], origin + t[seen, None] * dirs[seen], atol=1e-14)
     np.testing.assert_allclose(np.linalg.norm(gb.normal[at], axis=1), 1.0, atol=1e-6)
