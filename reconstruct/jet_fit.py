@@ -23,38 +23,65 @@ along the mesh's edges outvotes a folded fan without reaching across a thin part
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
-NEIGHBOURS = 100
-RADIUS_EDGES = 3.0  # Gaussian radius in median edge lengths: 4.5 mm for a 1.5 mm scanner grid
+from reconstruct.jet_kernel import fit_jets
+from rig.cores import cores
+
+RADIUS_EDGES = 3.0  # least Gaussian radius, in median edge lengths
+RADIUS_SIZE = 0.115  # least Gaussian radius, in radii of the sphere of equal area (gourd: 4.6 mm)
+REACH = 1.75  # neighbours are taken out to this many radii (weight exp(-3.1) = 0.05)
+MIN_NEIGHBOURS = 30
 SAME_SIDE_COS = 0.5
 START_RINGS = 3  # edge rings the starting normals are averaged over
-CHUNK = 4096  # vertices fitted at once (NEIGHBOURS x 10 x 10 floats each)
+CHUNK_NEIGHBOURS = 1 << 22  # neighbour rows queried at once (16 bytes each)
 
 
 def jet_smoothed(mesh: trimesh.Trimesh, rounds: int) -> trimesh.Trimesh:
     """``mesh`` (V vertices, metres or any unit) after ``rounds`` of jet fitting: vertices
     (V, 3) moved onto their fitted surface and unit vertex normals (V, 3) those of the fit,
     carried by the returned mesh (and by a PLY written from it). ``rounds`` 0 returns the
-    mesh itself."""
+    mesh itself. The Gaussian's radius is :func:`jet_radius`'s, the neighbours those within
+    ``REACH`` radii at the mesh's vertex density."""
     if rounds == 0:
         return mesh
     v = np.array(mesh.vertices, dtype=np.float64)
     n = starting_normals(mesh, START_RINGS)
-    radius = RADIUS_EDGES * float(np.median(mesh.edges_unique_length))
-    k = min(NEIGHBOURS, len(v))
+    radius = jet_radius(mesh)
+    k = neighbour_count(mesh, radius)
+    rows = max(1, CHUNK_NEIGHBOURS // k)
     for _ in range(rounds):
-        distance, idx = cKDTree(v).query(v, k)
+        tree = cKDTree(v)
         moved, fitted = v.copy(), n.copy()
-        for lo in range(0, len(v), CHUNK):
-            sl = slice(lo, lo + CHUNK)
-            shift, fitted[sl] = _fit(v, n, distance[sl], idx[sl], np.arange(len(v))[sl],
-                                     radius)
-            moved[sl] += shift
+        for lo in range(0, len(v), rows):
+            at = np.arange(lo, min(lo + rows, len(v)))
+            distance, idx = tree.query(v[at], k, workers=cores())
+            shift, fitted[at] = fit_jets(v, n, distance.reshape(len(at), k),
+                                         idx.reshape(len(at), k), at, radius, SAME_SIDE_COS)
+            moved[at] += shift[:, None] * n[at]
         v, n = moved, fitted
     return trimesh.Trimesh(v, np.array(mesh.faces), vertex_normals=n, process=False)
+
+
+def jet_radius(mesh: trimesh.Trimesh) -> float:
+    """The jets' Gaussian radius (the mesh's unit): ``RADIUS_EDGES`` median edge lengths, or
+    ``RADIUS_SIZE`` of the radius of the sphere with the mesh's area where that is larger.
+    A scanner's noise per vertex does not shrink with its grid: a finer scan needs as wide a
+    fit, in object terms, to average it out, and the object's size is known in any unit."""
+    edges = RADIUS_EDGES * float(np.median(mesh.edges_unique_length))
+    return max(edges, RADIUS_SIZE * math.sqrt(float(mesh.area) / (4.0 * math.pi)))
+
+
+def neighbour_count(mesh: trimesh.Trimesh, radius: float) -> int:
+    """How many nearest vertices lie within ``REACH`` radii on a surface of the mesh's
+    vertex density (vertices per area), at least ``MIN_NEIGHBOURS``, at most all."""
+    density = len(mesh.vertices) / max(float(mesh.area), 1e-300)
+    wanted = math.ceil(math.pi * (REACH * radius) ** 2 * density)
+    return int(min(len(mesh.vertices), max(MIN_NEIGHBOURS, wanted)))
 
 
 def starting_normals(mesh: trimesh.Trimesh, rings: int) -> np.ndarray:
@@ -73,34 +100,3 @@ def starting_normals(mesh: trimesh.Trimesh, rings: int) -> np.ndarray:
         length = np.linalg.norm(n, axis=1, keepdims=True)
         n = np.where(length > 0, n / np.maximum(length, 1e-300), mesh.vertex_normals)
     return n
-
-
-def _fit(v: np.ndarray, n: np.ndarray, distance: np.ndarray, idx: np.ndarray,
-         at: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
-    """For vertices ``at`` (c,) with neighbours ``idx`` (c, k) at ``distance`` (c, k): the
-    move onto the fitted surface (c, 3) and the fitted unit normal (c, 3)."""
-    normal = n[at]
-    t, b = _tangents(normal)
-    p = v[idx] - v[at][:, None, :]
-    x = np.einsum("ckj,cj->ck", p, t) / radius
-    y = np.einsum("ckj,cj->ck", p, b) / radius
-    z = np.einsum("ckj,cj->ck", p, normal)
-    w = np.exp(-((distance / radius) ** 2))
-    w *= np.einsum("ckj,cj->ck", n[idx], normal) > SAME_SIDE_COS
-    a = np.stack([np.ones_like(x), x, y, x * x, x * y, y * y,
-                  x**3, x * x * y, x * y * y, y**3], axis=-1)
-    ata = np.einsum("cki,ck,ckj->cij", a, w, a) + 1e-9 * np.eye(a.shape[-1])
-    atz = np.einsum("cki,ck,ck->ci", a, w, z)
-    c = np.linalg.solve(ata, atz[..., None])[..., 0]
-    local = np.stack([-c[:, 1] / radius, -c[:, 2] / radius, np.ones(len(c))], axis=1)
-    local /= np.linalg.norm(local, axis=1, keepdims=True)
-    fitted = local[:, :1] * t + local[:, 1:2] * b + local[:, 2:] * normal
-    return c[:, :1] * normal, fitted
-
-
-def _tangents(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Two unit tangents (c, 3) orthogonal to each other and to ``normal`` (c, 3)."""
-    ref = np.where(np.abs(normal[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
-    t = np.cross(normal, ref)
-    t /= np.linalg.norm(t, axis=1, keepdims=True)
-    return t, np.cross(normal, t)

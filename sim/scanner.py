@@ -28,7 +28,7 @@ class ScannerSettings:
     ``strays`` how many stray triangles float near the object, ``offset_mm`` how far the scan's
     origin may lie from the object (its frame is the scanner's own)."""
 
-    voxel_mm: float = 1.5
+    voxel_mm: float = 0.5
     noise_mm: float = 0.05
     underside_deg: float = 30.0
     strays: int = 5

@@ -21,6 +21,8 @@ from sim.surface_distance import SurfaceDistance
 from sim.virtual_rig import load_scene
 from tests.geometry_scene import capture_gourd
 
+GRID_MM = 1.5  # a coarser scanner grid than the default 0.5 mm: a ninth of the faces
+
 
 @pytest.fixture(scope="module")
 def capture(tmp_path_factory) -> Path:
@@ -150,7 +152,7 @@ def test_the_visual_hull_holds_the_object_and_is_watertight(cli, capture: Path, 
 
 
 def test_a_simulated_scan_has_its_own_triangles_noise_holes_strays_and_units(true_mesh) -> None:
-    settings = ScannerSettings(noise_mm=0.05, underside_deg=50.0, strays=4)
+    settings = ScannerSettings(GRID_MM, noise_mm=0.05, underside_deg=50.0, strays=4)
     scan = scan_object(true_mesh, settings, seed=2)
     back = np.linalg.inv(scan.scanner_from_object)
     v = np.asarray(scan.mesh.vertices) @ back[:3, :3].T + back[:3, 3]
@@ -183,7 +185,7 @@ def test_a_scan_in_any_pose_is_registered_by_its_silhouettes(capture: Path, true
     0.061 mm as scanned) and its normals within 0.5 deg at the median (0.27 deg; the scanned
     facets' 1.8 deg, 26 deg at the 99th percentile). An STL scan (every triangle with
     vertices of its own) registers as a PLY does."""
-    scan = scan_object(surface, ScannerSettings(), seed)
+    scan = scan_object(surface, ScannerSettings(GRID_MM), seed)
     path = tmp_path / f"scan{suffix}"
     scan.mesh.export(path)
     outputs = run(capture, path, units, tmp_path / "geometry")
@@ -243,7 +245,7 @@ def test_registration_sigmas_cover_the_errors_of_repeated_scans(capture: Path, t
     z_rot, z_other = [], []
     for seed, units in ((1, "mm"), (2, "mm"), (3, "mm"), (4, "mm"), (6, "mm"), (7, None),
                         (8, None)):
-        scan = scan_object(surface, ScannerSettings(), seed)
+        scan = scan_object(surface, ScannerSettings(GRID_MM), seed)
         smoothed = jet_smoothed(clean_scan(scan.mesh)[0], 3)
         reg = register(smoothed, hull, views, [m.mask for m in masks], camera,
                        0.001 if units else None)
@@ -308,7 +310,7 @@ def test_a_rerun_is_up_to_date_until_an_input_changes_and_one_run_holds_out(
     from rig.lock_file import directory_lock
 
     scan = tmp_path / "scan.ply"
-    scan_object(surface, ScannerSettings(), 0).mesh.export(scan)
+    scan_object(surface, ScannerSettings(GRID_MM), 0).mesh.export(scan)
     out = tmp_path / "geometry"
     first = run(capture, scan, "mm", out)
     assert not first.up_to_date
@@ -353,7 +355,7 @@ def test_a_scan_with_a_hole_facing_the_cameras_shows_its_inside_and_is_warned_of
     from reconstruct.inputs import load_inputs
     from reconstruct.mesh_check import MAX_INSIDE, check_mesh
 
-    scan = scan_object(surface, ScannerSettings(strays=0), 0)
+    scan = scan_object(surface, ScannerSettings(GRID_MM, strays=0), 0)
     placed = scan.mesh.copy()
     placed.apply_transform(np.linalg.inv(scan.scanner_from_object))
     inputs = load_inputs(capture)

@@ -115,7 +115,7 @@ def scan(
     noise_mm: Annotated[float, typer.Option(min=0.0, max=5.0,
                                             help="noise along the normal, mm")] = 0.05,
     voxel_mm: Annotated[float, typer.Option(min=0.2, max=20.0,
-                                            help="the scanner's grid, mm")] = 1.5,
+                                            help="the scanner's grid, mm")] = 0.5,
     underside_deg: Annotated[float, typer.Option(
         min=0.0, max=90.0, help="faces within this angle of facing straight down are "
         "missing (0: none)")] = 30.0,
@@ -132,10 +132,13 @@ def scan(
     for path in (out, target):
         if path.exists():
             raise ConfigError(f"{path}: exists; lumirig sim scan writes new files only")
+    for folder in (out.parent, target.parent):
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except (FileExistsError, NotADirectoryError) as exc:
+            raise ConfigError(f"{folder}: cannot be made a folder: {exc}") from exc
     result = scan_object(_scene(scene_file).scanned_surface(),
                          ScannerSettings(voxel_mm, noise_mm, underside_deg, strays), seed)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    target.parent.mkdir(parents=True, exist_ok=True)
     write_atomic(out, result.mesh.export(file_type="ply"))
     write_atomic(target, json.dumps(result.truth(), indent=1).encode() + b"\n")
     Console(soft_wrap=True).print(f"wrote {out} ({len(result.mesh.faces)} faces, mm, scanner "
