@@ -118,7 +118,7 @@ class ReconstructConfig(StrictModel):
 
     name: str = Field(description="name written into every output")
     seed: int = Field(0, ge=0, description="seed of random subset choices")
-    texture_size: int = Field(512, ge=16, le=8192, description="texture map edge, px")
+    texture_size: int = Field(1024, ge=16, le=8192, description="texture map edge, px")
     lumitexels: Lumitexels = Field(default_factory=Lumitexels)
     fitting: Fitting = Field(default_factory=Fitting)
     clustering: Clustering = Field(default_factory=Clustering)

@@ -365,15 +365,14 @@ def _textures(config: ReconstructConfig, mesh, lumitexels: Lumitexels, pj_path: 
 
     projection = np.load(pj_path)
     bases = np.array(json.loads(bs_path.read_text())["bases"])
-    atlas = Atlas.of(mesh)
+    atlas = Atlas.of(mesh, config.texture_size)
     grid = texels(mesh, atlas, config.texture_size)
     maps = texture_maps(grid, nearest_lumitexel(lumitexels.position, grid.point),
                         projection["labels"], projection["weights"], bases)
-    unknown_faces = np.setdiff1d(np.arange(len(mesh.faces)),
-                                 np.unique(grid.face[maps["known"].ravel()[grid.index] > 0]))
+    unseen_faces = nearest_lumitexel(lumitexels.position, np.asarray(mesh.triangles_center)) < 0
     summary = {"texture_size": config.texture_size, "texels_on_mesh": len(grid.index),
                "texels_unknown": int(maps["unknown_on_mesh"].sum()),
-               "faces_unknown": len(unknown_faces)}
+               "faces_unknown": int(unseen_faces.sum())}
     channels: dict[str, np.ndarray] = {"cluster": maps["cluster"], "known": maps["known"]}
     for k in range(maps["weights"].shape[2]):
         channels[f"weight{k}"] = maps["weights"][:, :, k]

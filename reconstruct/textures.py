@@ -21,6 +21,7 @@ from reconstruct.picture import srgb8
 from reconstruct.rasterize import Part, Rasterizer
 
 GAP = 3.0
+FILL = 0.5  # share of the map the charts take before their borders and packing
 GUTTER_TEXELS = 2
 UNKNOWN_RGB = (1.0, 0.0, 1.0)
 
@@ -36,12 +37,20 @@ class Atlas:
     uv: np.ndarray
 
     @classmethod
-    def of(cls, mesh: trimesh.Trimesh) -> Atlas:
-        """Charts and packing by xatlas."""
+    def of(cls, mesh: trimesh.Trimesh, size: int) -> Atlas:
+        """Charts and packing by xatlas, scaled for a ``size`` x ``size`` map: the charts
+        take ``FILL`` of its texels. Left to itself xatlas scales by the mesh's unit (1024
+        texels per metre here) and keeps a texel's border around every chart at that scale:
+        on a 0.5 mm scan's 10 000 charts the borders took four fifths of the map."""
         import xatlas
 
-        vmapping, faces, uv = xatlas.parametrize(np.asarray(mesh.vertices, dtype=np.float32),
-                                                 np.asarray(mesh.faces, dtype=np.uint32))
+        atlas = xatlas.Atlas()
+        atlas.add_mesh(np.asarray(mesh.vertices, dtype=np.float32),
+                       np.asarray(mesh.faces, dtype=np.uint32))
+        pack = xatlas.PackOptions()
+        pack.texels_per_unit = float(np.sqrt(FILL * size**2 / max(float(mesh.area), 1e-300)))
+        atlas.generate(pack_options=pack)
+        vmapping, faces, uv = atlas[0]
         return cls(vmapping.astype(np.int64), faces.astype(np.int64), uv.astype(np.float64))
 
 

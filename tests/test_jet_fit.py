@@ -102,3 +102,34 @@ def test_a_vertex_whose_own_normal_points_inwards_is_fitted_like_its_neighbours(
     fitted = jet_smoothed(turned, 3)
     err = _angles_deg(np.asarray(fitted.vertex_normals), _ellipsoid_normals(fitted.vertices))
     assert err[folded].max() < 1.0 and np.percentile(err, 99) < 1.0, err[folded]
+
+
+def test_the_fit_is_the_same_in_any_unit_and_as_wide_on_a_finer_scan() -> None:
+    """A scan in millimetres is smoothed exactly as the same scan in metres (``--units auto``
+    fits before the scale is known); a tessellation twice as fine gets a Gaussian as wide
+    on the object (not half as wide in edge lengths) over four times the neighbours, and
+    so averages more noise away (0.05 mm per vertex at both: median normal error 0.27 deg at
+    0.8 mm edges, 0.13 at 0.4 mm)."""
+    from reconstruct.jet_fit import jet_radius, neighbour_count
+
+    mesh, _ = _noisy_ellipsoid(seed=7)
+    in_mm = trimesh.Trimesh(np.asarray(mesh.vertices) * 1000.0, mesh.faces, process=False)
+    metres, millimetres = jet_smoothed(mesh, 2), jet_smoothed(in_mm, 2)
+    assert np.allclose(np.asarray(millimetres.vertices) / 1000.0, metres.vertices,
+                       atol=1e-12, rtol=0)
+    assert np.allclose(millimetres.vertex_normals, metres.vertex_normals, atol=1e-9)
+
+    fine_sphere = trimesh.creation.icosphere(subdivisions=6)
+    fine_v = np.asarray(fine_sphere.vertices) * AXES
+    fine_v += _ellipsoid_normals(fine_v) * np.random.default_rng(7).normal(
+        0, NOISE, (len(fine_v), 1))
+    fine = trimesh.Trimesh(fine_v, fine_sphere.faces, process=False)
+    assert jet_radius(fine) >= 0.99 * jet_radius(mesh)
+    k_coarse, k_fine = (neighbour_count(m, jet_radius(m)) for m in (mesh, fine))
+    assert 3.5 < k_fine / k_coarse < 4.5
+    errors = []
+    for m in (mesh, fine):
+        fitted = jet_smoothed(m, 3)
+        errors.append(np.median(_angles_deg(np.asarray(fitted.vertex_normals),
+                                            _ellipsoid_normals(fitted.vertices))))
+    assert errors[1] < 0.7 * errors[0], errors

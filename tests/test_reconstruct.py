@@ -286,7 +286,7 @@ def test_texture_maps_show_the_materials_and_mark_what_no_view_saw(capture: Path
     size = CONFIG.texture_size
     assert channels["cluster"].shape == (size, size) and meta["stamp"]["texture_size"] == size
     mesh = trimesh.load(capture / "truth" / "object.ply", process=False)
-    grid = texels(mesh, Atlas.of(mesh), size)
+    grid = texels(mesh, Atlas.of(mesh, size), size)
     on = np.zeros(size * size, dtype=bool)
     on[grid.index] = True
     np.testing.assert_array_equal(channels["cluster"].ravel() >= 0, on & (
@@ -305,6 +305,8 @@ def test_texture_maps_show_the_materials_and_mark_what_no_view_saw(capture: Path
     low = grid.point[:, 2] < 0.001
     assert low.any() and not known[low].any()
     assert reconstruction.summary["texels_unknown"] == (~known).sum() > 0
+    bottom = (np.asarray(mesh.triangles_center)[:, 2] < 0.001).sum()
+    assert bottom <= reconstruction.summary["faces_unknown"] < 0.2 * len(mesh.faces), bottom
     scene = trimesh.load(out / "object.glb")
     textured = next(iter(scene.geometry.values()))
     assert len(textured.faces) == len(mesh.faces)
