@@ -24,7 +24,7 @@ from sim.svbrdf import MaterialField
 
 PLATE_SEGMENTS = 180
 SPHERE_SUBDIVISIONS = 4
-SCAN_DETAIL = 2  # 0.4 mm edges on the default gourd, well under a scanner's 1.5 mm grid
+SCAN_DETAIL = 2  # 0.4 mm edges on the default gourd: a few um of sag, far under the scan's noise
 
 
 class Surface(IntEnum):
