@@ -367,9 +367,11 @@ def _textures(config: ReconstructConfig, mesh, lumitexels: Lumitexels, pj_path: 
     bases = np.array(json.loads(bs_path.read_text())["bases"])
     atlas = Atlas.of(mesh, config.texture_size)
     grid = texels(mesh, atlas, config.texture_size)
-    maps = texture_maps(grid, nearest_lumitexel(lumitexels.position, grid.point),
-                        projection["labels"], projection["weights"], bases)
-    unseen_faces = nearest_lumitexel(lumitexels.position, np.asarray(mesh.triangles_center)) < 0
+    nearest = nearest_lumitexel(lumitexels.position,
+                                np.vstack([grid.point, np.asarray(mesh.triangles_center)]))
+    maps = texture_maps(grid, nearest[:len(grid.point)], projection["labels"],
+                        projection["weights"], bases)
+    unseen_faces = nearest[len(grid.point):] < 0
     summary = {"texture_size": config.texture_size, "texels_on_mesh": len(grid.index),
                "texels_unknown": int(maps["unknown_on_mesh"].sum()),
                "faces_unknown": int(unseen_faces.sum())}
