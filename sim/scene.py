@@ -18,6 +18,7 @@ import trimesh
 from reconstruct.camera import Camera, look_at, rot_z
 from reconstruct.rasterize import Part
 from sim.charuco_print import CharucoPrint, plate_print
+from sim.figurine import figurine
 from sim.procedural_mesh import load_object, procedural_object
 from sim.scene_config import SceneConfig
 from sim.svbrdf import MaterialField
@@ -118,11 +119,14 @@ class Scene:
         """The object's surface as a scanner measures it (object frame, metres): for the
         procedural gourd a tessellation SCAN_DETAIL subdivisions finer than the rendered mesh
         of the same smooth surface (its facets would otherwise be scanned, their normals
-        degrees off the ones the images are shaded with); a loaded mesh's own facets."""
+        degrees off the ones the images are shaded with), for a figurine one with edges
+        half as long; a loaded mesh's own facets."""
         obj = self.config.object
-        if obj.mesh != "procedural":
-            return self.object_mesh
-        return procedural_object(obj.height_m, obj.subdivisions + SCAN_DETAIL)
+        if obj.mesh == "procedural":
+            return procedural_object(obj.height_m, obj.subdivisions + SCAN_DETAIL)
+        if obj.procedural:
+            return figurine(obj.mesh, obj.height_m, 4 * len(self.object_mesh.faces))
+        return self.object_mesh
 
     def led_intensity(self, current_a: float) -> float:
         """Radiant intensity in W/sr of an LED driven at ``current_a`` (linear in current)."""
@@ -243,6 +247,8 @@ def build_scene(config: SceneConfig, base: Path | None = None) -> Scene:
     obj_cfg = config.object
     if obj_cfg.mesh == "procedural":
         obj = procedural_object(obj_cfg.height_m, obj_cfg.subdivisions)
+    elif obj_cfg.procedural:
+        obj = figurine(obj_cfg.mesh, obj_cfg.height_m, obj_cfg.triangles)
     else:
         path = Path(obj_cfg.mesh)
         if not path.is_absolute() and base is not None:
@@ -292,7 +298,8 @@ def build_scene(config: SceneConfig, base: Path | None = None) -> Scene:
         sphere_centres=np.asarray(centres).reshape(-1, 3),
         sphere_radii=np.asarray(radii),
         pattern=plate_print(config.plate),
-        field=MaterialField.random(obj_cfg.materials, obj.vertices, config.seed),
+        field=MaterialField.random(obj_cfg.materials, np.asarray(obj.vertices), config.seed,
+                                   obj_cfg.layers, np.asarray(obj.faces)),
         board=board,
         board_poses=board_poses,
     )

@@ -185,14 +185,57 @@ class Material(StrictModel):
         return self
 
 
+class Layer(StrictModel):
+    """One material region painted over the object (sim/svbrdf.py gives the fields)."""
+
+    material: int = Field(ge=1, description="index of the material painted")
+    pattern: Literal["patches", "stripes", "spots", "cap"] = Field(
+        description="patches: blobs of a smooth random field; stripes: parallel bands; spots: "
+        "round islands around points of the surface; cap: everything beyond a plane")
+    area: float = Field(gt=0, lt=1, description="share of the surface the pattern covers "
+                        "(before later layers paint over it)")
+    count: int = Field(3, ge=1, le=64, description="number of spots (spots only)")
+    wavelength_m: float = Field(0.03, gt=0, le=1, description="stripe period, m (stripes only)")
+    direction: Vec3 | None = Field(None, description="normal of the stripes or of the cap's "
+                                   "plane (object frame); None: a seeded random direction")
+
+
+FIGURINES = ("bird", "angels", "bust")
+
+
 class SceneObject(StrictModel):
     """The object on the plate: a mesh and its materials."""
 
-    mesh: str = Field("procedural", description="'procedural' or a mesh file trimesh reads")
+    mesh: str = Field("procedural", description="'procedural' (the gourd), a figurine after "
+                      "the seed's objects ('bird', 'angels', 'bust') or a mesh file trimesh "
+                      "reads")
     height_m: float = Field(0.1, gt=0, le=1, description="object height after scaling, m")
-    subdivisions: int = Field(5, ge=1, le=6, description="detail of the procedural mesh "
+    subdivisions: int = Field(5, ge=1, le=6, description="detail of the procedural gourd "
                               "(20 * 4**subdivisions faces)")
+    triangles: int | None = Field(None, ge=500, le=2_000_000, description="a figurine's "
+                                  "triangle count, within 4%; None: the seed's")
     materials: list[Material] = Field(min_length=1, description="materials, one region each")
+    layers: list[Layer] = Field([], description="material regions painted over material 0 "
+                                "in order; none: M bands of similar area (sim/svbrdf.py)")
+
+    @property
+    def procedural(self) -> bool:
+        """Whether the simulator makes the mesh itself (no mesh file)."""
+        return self.mesh == "procedural" or self.mesh in FIGURINES
+
+    @model_validator(mode="after")
+    def _layers_paint_materials(self) -> SceneObject:
+        count = len(self.materials)
+        for k, layer in enumerate(self.layers):
+            if layer.material >= count:
+                raise ValueError(f"layers[{k}].material is {layer.material}: there are "
+                                 f"{count} materials (0 to {count - 1})")
+        if self.layers:
+            missing = sorted(set(range(1, count)) - {layer.material for layer in self.layers})
+            if missing:
+                raise ValueError(f"materials {missing} are in no layer: with layers, material 0 "
+                                 "is the ground and every other one needs a layer")
+        return self
 
 
 class Sensor(StrictModel):

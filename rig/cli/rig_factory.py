@@ -46,7 +46,7 @@ def scene_snapshot(rig: RigConfig, config_path: Path) -> dict[str, Any] | None:
     path = scene_path(rig, config_path)
     scene = load_config(path, SceneConfig)
     snapshot: dict[str, Any] = {"file": str(path), "config": scene.model_dump(mode="json")}
-    if scene.object.mesh != "procedural":
+    if not scene.object.procedural:
         mesh = Path(scene.object.mesh)
         mesh = mesh if mesh.is_absolute() else path.parent / mesh
         snapshot["mesh_sha256"] = sha256_file(mesh) if mesh.is_file() else None
@@ -67,7 +67,7 @@ def record_truth(devices: Devices, folder: Path, angles_deg: list[float]) -> Non
 def check_scene_mesh(scene_file: Path, scene: Any) -> None:
     """Load a scene's object mesh file as the simulator will (a ConfigError naming the file
     and what is wrong with it); nothing for the procedural object."""
-    if scene.object.mesh == "procedural":
+    if scene.object.procedural:
         return
     from sim.procedural_mesh import load_object
 
