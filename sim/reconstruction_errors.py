@@ -75,7 +75,7 @@ def lumitexel_brdf_errors(positions: np.ndarray, labels: np.ndarray, weights: np
     """Each lumitexel's own reconstructed BRDF (its weights over its cluster's basis)
     against the truth at its position: the relative L1 distance of f_r cos over
     :func:`direction_pairs`, for ``count`` lumitexels drawn at random; median and 90th
-    percentile."""
+    percentile, and the median over each true material's lumitexels among them."""
     cos = direction_pairs(20)
     known = np.nonzero(labels >= 0)[0]
     pick = np.random.default_rng(seed).choice(known, min(count, len(known)), replace=False)
@@ -88,5 +88,7 @@ def lumitexel_brdf_errors(positions: np.ndarray, labels: np.ndarray, weights: np
         fit_f = sum(w * reflectance(a, *cos) for w, a in zip(weights[i], bases[labels[i]],
                                                              strict=True))
         errors[n] = np.abs(fit_f - true_f).sum() / true_f.sum()
+    per_material = [float(np.median(errors[region == m])) if (region == m).any() else None
+                    for m in range(len(field.materials))]
     return {"lumitexels": len(pick), "median": float(np.median(errors)),
-            "p90": float(np.percentile(errors, 90))}
+            "p90": float(np.percentile(errors, 90)), "per_material_median": per_material}

@@ -19,6 +19,15 @@ class Scale(StrEnum):
     full = "full"
 
 
+class DemoScene(StrEnum):
+    """Which object a demo session captures: the gourd, or a figurine after the seed's."""
+
+    default = "default"
+    bird = "bird"
+    angels = "angels"
+    bust = "bust"
+
+
 def demo(
     out: Annotated[Path, typer.Option(
         help="the run's folder: the capture session in capture/, the configs it used in "
@@ -29,6 +38,10 @@ def demo(
     ] = Scale.quick,
     seed: Annotated[int, typer.Option(min=0, help="seed of every random choice of the "
                                       "simulator (noise, materials, jitter)")] = 0,
+    scene: Annotated[DemoScene, typer.Option(
+        help="default: the two-material gourd; bird, angels, bust: the seed's objects with their "
+             "view counts, materials and clusters (configs/scene, session and reconstruct of "
+             "that name), and the seed's table beside ours")] = DemoScene.default,
     configs: Annotated[Path, typer.Option(help="folder of configs to use")] = CONFIGS,
 ) -> None:
     """Run a whole simulated session: capture on the virtual rig through the real drivers,
@@ -36,4 +49,4 @@ def demo(
     write metrics.json and report.html. A rerun reuses every stage whose inputs are unchanged."""
     from rig.cli.demo_run import run_demo
 
-    run_demo(out, scale, seed, configs)
+    run_demo(out, scale, seed, configs, scene)

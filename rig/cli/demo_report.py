@@ -14,6 +14,7 @@ from typing import Any
 
 from reconstruct.report import STYLE, body
 from rig.atomic import write_atomic
+from rig.cli.seed_table import HEADER, table_rows, truth_rows
 
 CALIBRATION_ROWS = [
     ("reprojection_rms_px", "reprojection RMS, px", "{:.3f}"),
@@ -55,14 +56,50 @@ def _geometry(folder: Path | None) -> str:
             + "".join(_png(p, p.stem.replace("_", "/")) for p in shots))
 
 
+def _seed_table(out: Path, metrics: dict[str, Any], families: list[str] | None,
+                reconstruction: Path) -> str:
+    """The seed's table with our row, the truth columns, the material maps and the first
+    held-out view beside its relit rendering."""
+    table = metrics.get("seed_table")
+    if table is None or families is None:
+        return ""
+    truth = table["truth"]
+    lines = [f"adjusted Rand index {truth['cluster_ari']:.4f} against the "
+             f"{truth['materials_true']} true materials"]
+    if truth["heldout_vs_floor"] is not None:
+        lines.append(f"held-out relighting RMS {truth['heldout_rms']:.5f} (1/sr scale of the "
+                     f"images), {truth['heldout_vs_floor']:.2f}x the noise floor")
+    lines.append(f"each lumitexel's BRDF: median {truth['lumitexel_brdf_err_median'] * 100:.2f}%"
+                 f", 90th percentile {truth['lumitexel_brdf_err_p90'] * 100:.2f}% off the truth")
+    pictures = []
+    maps = table.get("material_map")
+    if maps and (out / maps["file"]).is_file():
+        pictures.append(_png(out / maps["file"], f"{maps['view']}: true materials | recovered "
+                             f"(clusters mapped to materials) | differing pixels; "
+                             f"{maps['agree'] * 100:.1f}% agree"))
+    compares = sorted((Path(reconstruction) / "renders").glob("*_compare.png"))[:1]
+    pictures += [_png(p, f"{p.stem.removesuffix('_compare')}: captured | relit | error")
+                 for p in compares]
+    return f"""<h2>The seed's table</h2>
+<p>The seed's RMS values are in its images' units and lumirig's in 1/sr: compare the ratios
+between columns, not the values. T of lumirig's row counts the registered scan it
+reconstructed on; the simulated object has {table['lumirig']['object_triangles']} triangles.</p>
+{_table(HEADER, table_rows(table), "seed-table")}
+<p>{'; '.join(html.escape(x) for x in lines)}.</p>
+{_table(["material", "model", "cluster BRDF error", "lumitexels' BRDF error (median)"],
+        truth_rows(table, families), "truth-table")}
+{''.join(pictures)}"""
+
+
 def write_demo_report(out: Path, metrics: dict[str, Any], stages: list[tuple[str, str, str]],
                       timings: list[list[str]], calibration: Path, reconstruction: Path,
-                      geometry: Path | None = None) -> Path:
+                      geometry: Path | None = None, families: list[str] | None = None) -> Path:
     """Write ``out/report.html`` from the demo's ``metrics`` (as in ``metrics.json``), its
     ``stages`` rows (stage, result, against truth), the ``timings`` rows
     (:meth:`rig.cli.stage_times.StageTimes.rows`), the ``calibration.json`` it calibrated,
-    the reconstruction folder (its ``report.json`` and pictures) and the geometry folder (its
-    overlay pictures: mask border green, registered scan's silhouette magenta)."""
+    the reconstruction folder (its ``report.json`` and pictures), the geometry folder (its
+    overlay pictures: mask border green, registered scan's silhouette magenta) and the true
+    materials' ``families`` (for the seed's table, when ``metrics`` has one)."""
     cal = json.loads(Path(calibration).read_text())
     plots = [_png(Path(calibration).parent / name, name.removesuffix(".png").replace("_", " "))
              for name in cal.get("plots", []) if (Path(calibration).parent / name).is_file()]
@@ -75,10 +112,12 @@ def write_demo_report(out: Path, metrics: dict[str, Any], stages: list[tuple[str
 <html lang="en"><head><meta charset="utf-8"><title>lumirig demo</title>
 <style>{STYLE} #stages td,td:first-child{{text-align:left}}</style></head><body>
 <h1>lumirig demo: a simulated session end to end</h1>
-<p>lumirig {html.escape(metrics['software']['lumirig'])}; scale
+<p>lumirig {html.escape(metrics['software']['lumirig'])}; scene
+{html.escape(str(metrics.get('scene', 'default')))}, scale
 {html.escape(str(metrics['scale']))}, seed {metrics['seed']}; on {html.escape(machine())}.
 The simulated rig is driven through the real drivers, capture engine, HDR merge,
 calibration and reconstruction; the simulator's truth is read by the evaluation alone.</p>
+{_seed_table(Path(out), metrics, families, Path(reconstruction))}
 <h2>Stages against the truth</h2>
 {_table(["stage", "result", "against truth"], [list(r) for r in stages], "stages")}
 <h2>Time and memory per stage</h2>

@@ -19,21 +19,25 @@ from calibration import calibrate
 from reconstruct import geometry, reconstruction
 from reconstruct.lumitexels import Lumitexels
 from reconstruct.relight import predict
+from reconstruct.relit_views import Relightable
 from rig import __version__
 from rig.atomic import write_atomic
 from rig.capture_dir import CaptureDir
 from rig.cli import capture_cmd
 from rig.cli.config_kinds import load_any
-from rig.cli.demo_cmd import Scale
+from rig.cli.demo_cmd import DemoScene, Scale
 from rig.cli.demo_report import write_demo_report
+from rig.cli.seed_table import seed_table
 from rig.cli.stage_times import StageTimes
 from rig.errors import ConfigError
 from rig.exr import read_exr
 from sim.calibration_errors import calibration_errors, calibration_z_scores
+from sim.material_map import write_material_maps
 from sim.reconstruction_errors import cluster_errors, lumitexel_brdf_errors
 from sim.registration_errors import registration_errors
 from sim.relight_errors import relight_errors
 from sim.scanner import ScannerSettings, scan_object
+from sim.scene_config import FIGURINES
 from sim.truth import material_field
 from sim.virtual_rig import load_scene
 
@@ -67,11 +71,14 @@ def _replace(text: str, pattern: str, value: str, where: Path) -> str:
     return new
 
 
-def demo_configs(configs: Path, into: Path, scale: Scale, seed: int) -> tuple[Path, Path]:
-    """The rig config (and for the full scale the scene) of this demo run, written into
-    ``into`` from the shipped ones with the seed and the scene size set; rewritten only when
-    their content changes, so a rerun resumes the same session. Returns (rig, plan)."""
-    rig_src, scene_src = configs / "rig" / "sim.toml", configs / "scene" / "default.toml"
+def demo_configs(configs: Path, into: Path, scale: Scale, seed: int,
+                 scene_name: DemoScene = DemoScene.default) -> tuple[Path, Path]:
+    """The rig config and the scene of this demo run, written into ``into`` from the shipped
+    ones with the seed and (full scale) the image size set; rewritten only when their content
+    changes, so a rerun resumes the same session. The plan is the scale's for the default
+    scene and the scene's own (``session/NAME.toml``) for a figurine. Returns (rig, plan)."""
+    rig_src = configs / "rig" / "sim.toml"
+    scene_src = configs / "scene" / f"{scene_name.value}.toml"
     scene_text = scene_src.read_text()
     if scale is Scale.full:
         w, h = FULL_SIZE
@@ -87,7 +94,8 @@ def demo_configs(configs: Path, into: Path, scale: Scale, seed: int) -> tuple[Pa
     into.mkdir(parents=True, exist_ok=True)
     scene = into / "scene.toml"
     mesh = re.search(r'^mesh = "([^"]+)"$', scene_text, flags=re.MULTILINE)
-    if mesh and mesh.group(1) != "procedural" and not Path(mesh.group(1)).is_absolute():
+    if mesh and mesh.group(1) not in ("procedural", *FIGURINES) and \
+            not Path(mesh.group(1)).is_absolute():
         scene_text = _replace(scene_text, r'^mesh = "[^"]+"$',
                               f'mesh = "{(scene_src.parent / mesh.group(1)).resolve()}"',
                               scene_src)
@@ -98,8 +106,9 @@ def demo_configs(configs: Path, into: Path, scale: Scale, seed: int) -> tuple[Pa
     for path, text in ((scene, scene_text), (rig, rig_text)):
         if not path.is_file() or path.read_text() != text:
             write_atomic(path, text.encode())
-    plan = configs / "session" / ("quick.toml" if scale is Scale.quick else "full.toml")
-    return rig, plan
+    if scene_name is not DemoScene.default:
+        return rig, configs / "session" / f"{scene_name.value}.toml"
+    return rig, configs / "session" / ("quick.toml" if scale is Scale.quick else "full.toml")
 
 
 def _scan(scene, path: Path, truth_path: Path, seed: int) -> dict:
@@ -120,14 +129,15 @@ def _shots(capture_dir: Path) -> int:
     return len(CaptureDir.open(capture_dir).shots())
 
 
-def run_demo(out: Path, scale: Scale, seed: int, configs: Path) -> None:
+def run_demo(out: Path, scale: Scale, seed: int, configs: Path,
+             scene_name: DemoScene = DemoScene.default) -> None:
     """The whole simulated session into ``out`` (see :func:`rig.cli.demo_cmd.demo`)."""
     console = Console(soft_wrap=True)
     files = sorted(configs.glob("**/*.toml"))
     for path in files:
         load_any(path)
     console.print(f"[green]ok[/] {len(files)} configs valid")
-    rig_file, plan_file = demo_configs(configs, out / "configs", scale, seed)
+    rig_file, plan_file = demo_configs(configs, out / "configs", scale, seed, scene_name)
     capture_dir = out / "capture"
     times = StageTimes.load(out)
     start = time.monotonic()
@@ -150,7 +160,9 @@ def run_demo(out: Path, scale: Scale, seed: int, configs: Path) -> None:
         geo = geometry.run(capture_dir, out / "scan" / "scan.ply", "mm")
     times.record("register", time.monotonic() - start, not geo.up_to_date)
     start = time.monotonic()
-    _, rec_config = load_any(configs / "reconstruct" / "default.toml", expect="reconstruct")
+    rec_file = configs / "reconstruct" / f"{scene_name.value}.toml"
+    _, rec_config = load_any(rec_file if rec_file.is_file() else
+                             configs / "reconstruct" / "default.toml", expect="reconstruct")
     with console.status("reconstructing (resampling, fitting, clustering, projection)"):
         rec = reconstruction.run(rec_config, capture_dir, geo.mesh)
     times.record("reconstruct", time.monotonic() - start, bool(rec.redone))
@@ -284,10 +296,21 @@ def run_demo(out: Path, scale: Scale, seed: int, configs: Path) -> None:
             "noise_floor_rms": None if relit is None else relit["noise_floor_rms"],
             "cluster_ari": rec_err["ari"], "brdf_err_rel": rec_err["brdf_err_rel"],
             "brdf_err_lumitexel_median": own["median"], "brdf_err_lumitexel_p90": own["p90"],
+            "brdf_err_lumitexel_by_material": own["per_material_median"],
             "details": summary,
         },
     }
+    metrics["scene"] = scene_name.value
+    metrics["seed_table"] = seed_table(scene_name.value, metrics["reconstruction"],
+                                       len(scene.object_mesh.faces))
+    source = Relightable.load(rec.bases.parent)
+    view = source.inputs.views[0][0]
+    metrics["seed_table"]["material_map"] = {
+        "view": view, "file": "material_maps.png",
+        "agree": write_material_maps(source, view, np.asarray(rec_err["mapping"]),
+                                     material_field(truth), out / "material_maps.png")}
     write_atomic(out / "metrics.json", json.dumps(metrics, indent=1).encode() + b"\n")
     report = write_demo_report(out, metrics, table.rows, times.rows(), calibrated.calibration,
-                               rec.bases.parent, geo.out)
+                               rec.bases.parent, geo.out,
+                               [m["family"] for m in truth["materials"]["materials"]])
     console.print(f"metrics: {out / 'metrics.json'}; report: {report}")
