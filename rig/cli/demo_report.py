@@ -56,12 +56,11 @@ def _geometry(folder: Path | None) -> str:
             + "".join(_png(p, p.stem.replace("_", "/")) for p in shots))
 
 
-def _seed_table(out: Path, metrics: dict[str, Any], families: list[str] | None,
-                reconstruction: Path) -> str:
+def _seed_table(out: Path, metrics: dict[str, Any], reconstruction: Path) -> str:
     """The seed's table with our row, the truth columns, the material maps and the first
     held-out view beside its relit rendering."""
     table = metrics.get("seed_table")
-    if table is None or families is None:
+    if table is None:
         return ""
     truth = table["truth"]
     lines = [f"adjusted Rand index {truth['cluster_ari']:.4f} against the "
@@ -87,19 +86,18 @@ reconstructed on; the simulated object has {table['lumirig']['object_triangles']
 {_table(HEADER, table_rows(table), "seed-table")}
 <p>{'; '.join(html.escape(x) for x in lines)}.</p>
 {_table(["material", "model", "cluster BRDF error", "lumitexels' BRDF error (median)"],
-        truth_rows(table, families), "truth-table")}
+        truth_rows(table), "truth-table")}
 {''.join(pictures)}"""
 
 
 def write_demo_report(out: Path, metrics: dict[str, Any], stages: list[tuple[str, str, str]],
                       timings: list[list[str]], calibration: Path, reconstruction: Path,
-                      geometry: Path | None = None, families: list[str] | None = None) -> Path:
+                      geometry: Path | None = None) -> Path:
     """Write ``out/report.html`` from the demo's ``metrics`` (as in ``metrics.json``), its
     ``stages`` rows (stage, result, against truth), the ``timings`` rows
     (:meth:`rig.cli.stage_times.StageTimes.rows`), the ``calibration.json`` it calibrated,
-    the reconstruction folder (its ``report.json`` and pictures), the geometry folder (its
-    overlay pictures: mask border green, registered scan's silhouette magenta) and the true
-    materials' ``families`` (for the seed's table, when ``metrics`` has one)."""
+    the reconstruction folder (its ``report.json`` and pictures) and the geometry folder (its
+    overlay pictures: mask border green, registered scan's silhouette magenta)."""
     cal = json.loads(Path(calibration).read_text())
     plots = [_png(Path(calibration).parent / name, name.removesuffix(".png").replace("_", " "))
              for name in cal.get("plots", []) if (Path(calibration).parent / name).is_file()]
@@ -117,7 +115,7 @@ def write_demo_report(out: Path, metrics: dict[str, Any], stages: list[tuple[str
 {html.escape(str(metrics['scale']))}, seed {metrics['seed']}; on {html.escape(machine())}.
 The simulated rig is driven through the real drivers, capture engine, HDR merge,
 calibration and reconstruction; the simulator's truth is read by the evaluation alone.</p>
-{_seed_table(Path(out), metrics, families, Path(reconstruction))}
+{_seed_table(Path(out), metrics, Path(reconstruction))}
 <h2>Stages against the truth</h2>
 {_table(["stage", "result", "against truth"], [list(r) for r in stages], "stages")}
 <h2>Time and memory per stage</h2>

@@ -302,7 +302,8 @@ def run_demo(out: Path, scale: Scale, seed: int, configs: Path,
     }
     metrics["scene"] = scene_name.value
     metrics["seed_table"] = seed_table(scene_name.value, metrics["reconstruction"],
-                                       len(scene.object_mesh.faces))
+                                       len(scene.object_mesh.faces),
+                                       [m["family"] for m in truth["materials"]["materials"]])
     source = Relightable.load(rec.bases.parent)
     view = source.inputs.views[0][0]
     metrics["seed_table"]["material_map"] = {
@@ -311,6 +312,5 @@ def run_demo(out: Path, scale: Scale, seed: int, configs: Path,
                                      material_field(truth), out / "material_maps.png")}
     write_atomic(out / "metrics.json", json.dumps(metrics, indent=1).encode() + b"\n")
     report = write_demo_report(out, metrics, table.rows, times.rows(), calibrated.calibration,
-                               rec.bases.parent, geo.out,
-                               [m["family"] for m in truth["materials"]["materials"]])
+                               rec.bases.parent, geo.out)
     console.print(f"metrics: {out / 'metrics.json'}; report: {report}")

@@ -22,13 +22,14 @@ def _ordered(row: dict[str, Any]) -> bool:
     return bool(row["one_rms"] > row["c_rms"] > row["p_rms"] >= row["f_rms"])
 
 
-def seed_table(scene: str, reconstruction: dict[str, Any], object_triangles: int
-               ) -> dict[str, Any]:
+def seed_table(scene: str, reconstruction: dict[str, Any], object_triangles: int,
+               families: list[str]) -> dict[str, Any]:
     """The table of ``metrics.json``: the seed's row for ``scene`` (None for a scene the seed
     did not have), lumirig's row from the demo's ``reconstruction`` metrics (T the triangles
     of the mesh reconstructed on; ``object_triangles`` those of the simulated object) and the
-    truth columns. The seed's RMS values are in its images' units, lumirig's in 1/sr: compare
-    their ratios, not their values."""
+    truth columns, with the true materials' ``families`` (their BRDF models). The seed's RMS
+    values are in its images' units, lumirig's in 1/sr: compare their ratios, not their
+    values."""
     ours = {k: reconstruction[k] for k in COLUMNS}
     seed = SEED_ROWS.get(scene)
     rec = reconstruction
@@ -38,6 +39,7 @@ def seed_table(scene: str, reconstruction: dict[str, Any], object_triangles: int
         "lumirig": {**ours, "ordered": _ordered(ours), "object_triangles": object_triangles},
         "truth": {
             "materials_true": rec["materials_true"],
+            "families": families,
             "cluster_ari": rec["cluster_ari"],
             "material_brdf_err_rel": rec["brdf_err_rel"],
             "lumitexel_brdf_err_median_by_material": rec.get("brdf_err_lumitexel_by_material"),
@@ -64,10 +66,11 @@ def table_rows(table: dict[str, Any]) -> list[list[str]]:
     return [*rows, _row(f"lumirig: {table['scene']}", table["lumirig"])]
 
 
-def truth_rows(table: dict[str, Any], families: list[str]) -> list[list[str]]:
-    """One row per true material (``families``: its BRDF model): its cluster BRDF's error and
-    the median of its lumitexels' own BRDF errors, percent."""
+def truth_rows(table: dict[str, Any]) -> list[list[str]]:
+    """One row per true material: its BRDF model, its cluster BRDF's error and the median of
+    its lumitexels' own BRDF errors, percent."""
     truth = table["truth"]
+    families = truth["families"]
     by_material = truth["lumitexel_brdf_err_median_by_material"] or [None] * len(families)
 
     def pct(x: float | None) -> str:
