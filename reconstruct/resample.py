@@ -185,7 +185,8 @@ def view_sight(camera: Camera, cam_from_object: np.ndarray, depth: np.ndarray,
     uv = camera.project(p_cam)
     x0, y0, w, inside = _footprint(uv, camera.width, camera.height)
     z = p_cam[:, 2]
-    slope = np.sqrt(1 - cos_o[idx] ** 2) / cos_o[idx]
+    # A head-on normal's cosine can round a hair above 1.
+    slope = np.sqrt(np.maximum(1 - cos_o[idx] ** 2, 0.0)) / cos_o[idx]
     slope_px = np.sqrt(2) * z / camera.K[0, 0] * slope  # depth change over one pixel, m
     # The footprint's pixels and their neighbours must all show this surface: a pixel
     # integrates its whole area, so one beside an occlusion edge or the silhouette mixes in

@@ -37,6 +37,21 @@ def test_a_lumitexel_is_seen_only_where_its_footprint_and_ring_clear_an_occluder
     np.testing.assert_allclose(sight.w.sum(axis=1), 1.0)
 
 
+def test_a_lumitexel_seen_head_on_is_seen_whatever_its_cosine_rounds_to() -> None:
+    """Unit normals straight at the camera whose cosine with the view ray rounds to a few
+    ulps above 1 (as computed normals do) are seen like those a few ulps below, without a
+    NaN depth slope or a warning."""
+    import warnings
+
+    depth = np.full((H, W), Z, dtype=np.float32)
+    position, normal = _on_plane(np.array([100.0, 100.0, 100.0]), v=60.0)
+    normal = normal * np.array([1.0 + 4e-16, 1.0, 1.0 - 4e-16])[:, None]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sight = view_sight(CAMERA, np.eye(4), depth, position, normal, LumitexelConfig())
+    np.testing.assert_array_equal(sight.index, [0, 1, 2])
+
+
 def test_a_depth_step_within_the_surfaces_own_slope_is_not_an_occlusion() -> None:
     # A plane tilted 60 deg about the image's x axis: its depth changes by about
     # sqrt(3) Z / F per pixel row, which the test allows for (plus the ring's reach).
