@@ -30,6 +30,15 @@ def test_a_rerun_keeps_the_time_of_the_run_that_did_the_work(tmp_path: Path) -> 
     assert redone.metrics()["timings_s"]["capture"] == 500.0 and redone.rows()[0][3] == "this run"
 
 
+def test_a_run_that_dies_after_a_stage_keeps_that_stage_s_time(tmp_path: Path) -> None:
+    """The full-scale demo that stopped in HDR on a full disk lost its 31 minutes of capture:
+    the record was written only when the whole demo ended."""
+    StageTimes.load(tmp_path).record("capture", 1860.0, did_work=True)
+    rerun = StageTimes.load(tmp_path)
+    rerun.record("capture", 52.7, did_work=False)
+    assert rerun.metrics()["timings_s"]["capture"] == 1860.0
+
+
 def test_an_unreadable_record_starts_afresh(tmp_path: Path) -> None:
     (tmp_path / FILE).write_text("{not json")
     times = StageTimes.load(tmp_path)

@@ -166,7 +166,6 @@ def run_demo(out: Path, scale: Scale, seed: int, configs: Path,
     with console.status("reconstructing (resampling, fitting, clustering, projection)"):
         rec = reconstruction.run(rec_config, capture_dir, geo.mesh)
     times.record("reconstruct", time.monotonic() - start, bool(rec.redone))
-    times.save()
 
     cap = CaptureDir.open(capture_dir)
     truth = json.loads((capture_dir / "truth" / "truth.json").read_text())

@@ -86,7 +86,8 @@ class StageTimes:
 
     def record(self, stage: str, seconds: float, did_work: bool) -> None:
         """Note that ``stage`` took ``seconds`` now, and the peak memory since the stage
-        before it; it did its work or was up to date."""
+        before it; it did its work or was up to date. The record is written at once: a run
+        that dies in a later stage keeps the times of the stages it finished."""
         peak = peak_memory_mb()
         reset_peak_memory()
         self.this_run[stage] = seconds
@@ -95,6 +96,7 @@ class StageTimes:
                                   "ran": datetime.now(UTC).isoformat(timespec="seconds")}
         if not did_work:
             self.skipped.append(stage)
+        self.save()
 
     def save(self) -> None:
         """Write the record atomically."""
