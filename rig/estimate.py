@@ -10,7 +10,13 @@ from rig.plan_config import PlanConfig
 from rig.rig_config import RigConfig
 from rig.turntable import move_time_s
 
-SHOT_BYTES = {"simulated": 2 * 640 * 480 + 16384, "gphoto2": 30 * 1024**2}
+RAW_HEADER_BYTES = 16384
+GPHOTO2_SHOT_BYTES = 30 * 1024**2  # a 20-MP body's lossless raw
+GPHOTO2_PIXELS = 20_000_000
+SIMULATED_PIXELS = 640 * 480  # the scene camera's default
+# A view's EXR: RGB, saturated, sigma and valid_frames in float32 (24 bytes a pixel), ZIP
+# compressed; 14-15 bytes a pixel measured on the quick and full demos' views.
+EXR_BYTES_PER_PX = 16
 DOWNLOAD_S = {"simulated": 0.3, "gphoto2": 1.5}
 RAMP_S = 0.5
 STILL_PARTS = ("intrinsics", "sensor")
@@ -19,11 +25,13 @@ STILL_PARTS = ("intrinsics", "sensor")
 @dataclass(frozen=True)
 class Estimate:
     """Seconds of turntable moves (with settling) and of views (exposures, downloads, light
-    settling), and the bytes of the raw files."""
+    settling), the bytes of the raw files and of the HDR images ``lumirig hdr`` makes of
+    them."""
 
     moves_s: float
     views_s: float
     bytes: int
+    hdr_bytes: int = 0
 
     @property
     def seconds(self) -> float:
@@ -45,11 +53,15 @@ def move_s(rig: RigConfig, distance_deg: float) -> float:
     return move_time_s(distance_deg, rate, accel)
 
 
-def estimate(rig: RigConfig, plan: PlanConfig, n_shots: int) -> Estimate:
+def estimate(rig: RigConfig, plan: PlanConfig, n_shots: int, pixels: int | None = None
+             ) -> Estimate:
     """The session of ``plan`` (``n_shots`` shots) on ``rig``: every part that turns the plate
     visits its angles (:meth:`PlanConfig.turntable_views`) forwards from 0, settling after
     each move; every view (part, angle, LED) exposes its bracket, downloads each frame and
-    settles the light once; the views' time is scaled to ``n_shots`` of the plan's shots."""
+    settles the light once, and becomes one EXR; the views' time and bytes are scaled to
+    ``n_shots`` of the plan's shots. ``pixels``: the camera's (the simulated scene's width
+    times height; None: :data:`SIMULATED_PIXELS` or, for a real camera,
+    :data:`GPHOTO2_PIXELS`)."""
     tt = rig.turntable
 
     def one_pass(part: str) -> float:
@@ -62,5 +74,12 @@ def estimate(rig: RigConfig, plan: PlanConfig, n_shots: int) -> Estimate:
     views = {(s.key.part, s.key.angle, s.key.light) for s in shots}
     views_s = sum(s.exposure_s for s in shots) + DOWNLOAD_S[rig.camera.backend] * len(shots) \
         + rig.light.settle_s * len(views)
-    return Estimate(moves, views_s * n_shots / max(1, len(shots)),
-                    n_shots * SHOT_BYTES[rig.camera.backend])
+    share = n_shots / max(1, len(shots))
+    if rig.camera.backend == "simulated":
+        pixels = pixels or SIMULATED_PIXELS
+        shot_bytes = 2 * pixels + RAW_HEADER_BYTES  # 16-bit CFA samples
+    else:
+        pixels = pixels or GPHOTO2_PIXELS
+        shot_bytes = GPHOTO2_SHOT_BYTES
+    return Estimate(moves, views_s * share, n_shots * shot_bytes,
+                    int(len(views) * share * pixels * EXR_BYTES_PER_PX))

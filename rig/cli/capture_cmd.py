@@ -90,11 +90,14 @@ def capture(
     _, plan = load_any(plan_file, expect="plan")
     require_valid(plan, rig, str(plan_file))
     shots = plan_shots(plan)
-    cost = estimate(rig, plan, len(shots))
     configs = {"rig": rig.model_dump(mode="json"), "plan": plan.model_dump(mode="json")}
     scene = scene_snapshot(rig, rig_file)
+    pixels = None
     if scene is not None:
         configs["scene"] = scene
+        camera = scene["config"]["camera"]
+        pixels = camera["width"] * camera["height"]
+    cost = estimate(rig, plan, len(shots), pixels)
     if dry_run:
         table = Table(title=f"dry run: {plan.name} on {rig.name}")
         table.add_column("item")
@@ -103,7 +106,9 @@ def capture(
         table.add_row("views (angle x LED)", str(len(shots) // len(plan.bracket.exposures_s)))
         table.add_row("estimated duration", f"{cost.seconds / 60:.1f} min (moves "
                       f"{cost.moves_s / 60:.1f} min)")
-        table.add_row("disk space", f"{cost.bytes / 1024**2:.0f} MiB")
+        table.add_row("disk space", f"{_mib(cost.bytes)} raw, then {_mib(cost.hdr_bytes)} of "
+                      f"HDR images (lumirig hdr); {_mib(shutil.disk_usage(_existing(out)).free)} "
+                      "free")
         with camera_only(rig, rig_file) as camera:  # a dry run touches no port
             if camera is not None:
                 _check_exposures(camera, plan, plan_file)
@@ -124,8 +129,8 @@ def capture(
     out.mkdir(parents=True, exist_ok=True)
     free = shutil.disk_usage(out).free
     if free < cost.bytes:
-        raise ConfigError(f"{out}: the session needs about {cost.bytes / 1024**2:.0f} MiB, only "
-                          f"{free / 1024**2:.0f} MiB are free")
+        raise ConfigError(f"{out}: the session needs about {_mib(cost.bytes)} (and its HDR "
+                          f"images {_mib(cost.hdr_bytes)} more), only {_mib(free)} are free")
     with directory_lock(out, "capture"):
         try:
             _capture(console, rig, rig_file, plan, plan_file, shots, out, configs)
@@ -199,6 +204,19 @@ def _capture(console, rig, rig_file, plan, plan_file, shots, out, configs) -> No
         more = f"; and {len(engine.retaken) - 5} more" if len(engine.retaken) > 5 else ""
         console.print(f"{_count(len(engine.retaken), 'shot')} taken again: {shown}{more} "
                       "(details in log/session.log)")
+
+
+def _mib(n: int) -> str:
+    """Bytes as MiB below 10 GiB, else GiB."""
+    return f"{n / 1024**2:.0f} MiB" if n < 10 * 1024**3 else f"{n / 1024**3:.1f} GiB"
+
+
+def _existing(path: Path) -> Path:
+    """``path`` or the nearest folder above it that exists (where its files would go)."""
+    path = Path(path).absolute()
+    while not path.exists() and path != path.parent:
+        path = path.parent
+    return path
 
 
 def _count(n: int, noun: str) -> str:
