@@ -5,7 +5,17 @@ and LEDs. Under one LED a pixel that differs from its empty image is object or t
 cast shadow; a shadow only darkens and moves with the LED, the object changes a pixel under
 every LED. So a pixel is background when some LED shows it as the lit, unchanged plate and
 no LED shows it brighter than the plate; otherwise it is object when any LED changed it. The
-largest connected region, holes filled, is the object.
+largest connected region is the object, its holes filled but for those that show the plate: a
+hole none of whose pixels (under 1%) any LED shows brighter than the plate, and that shows the
+plate lit and unchanged under 1.5 LEDs on average or covers ``HOLE_SHARE`` of the object,
+stays open (the plate between a figurine's legs or wings). The holes filled are the object's
+own pixels that one LED happens to show as bright as the plate beside them.
+
+Where no LED lights a pixel of that region (under every LED it holds at most ``DARK_SHARE``
+of the lit empty plate's radiance, noise allowed), the images cannot tell a plate in the
+object's shadow under every LED (between a figurine's legs, under its body) from an object
+surface no LED lights: such pixels are ``unknown``. They stay in the mask (a visual hull
+must not carve them away) and are left out wherever a silhouette is judged against it.
 
 Along the border, where a pixel holds both, the mask takes the pixels the object covers by
 at least half: the object's share of a mixed pixel is the projection of its change
@@ -34,6 +44,10 @@ BAND_PX = 2  # the border band in which coverage is estimated
 PASSES = 2  # border estimates: about the changed region, then about the first's mask
 RIDGE = 0.05  # pulls the plane's slope towards none where few pixels hold it
 WINDOW_PX = 7  # where a border pixel's object and plate references are taken
+HOLE_SHARE = 0.001  # a hole of this share of the object's area, never brighter, is the plate
+HOLE_QUIET = 1.5  # ... as is a smaller one the plate shows through under this many LEDs
+UNKNOWN_GREY = 128  # an unknown pixel in a saved mask (object 255, background 0)
+DARK_SHARE = 0.03  # at most this share of the lit plate's radiance: no LED lights the pixel
 
 
 @dataclass(frozen=True)
@@ -41,13 +55,15 @@ class ViewMask:
     """The object's mask of one object view: ``mask`` (H, W) bool, ``coverage`` (H, W) float32
     in [0, 1] (the object's estimated share of each border pixel; 0 or 1 elsewhere) and its
     standard deviation ``coverage_sigma`` (H, W) float32 (0 off the border), the lights
-    compared and the fraction of the frame that is object."""
+    compared, the fraction of the frame that is object, and ``unknown`` (H, W) bool: the
+    pixels of the mask no LED lights (module docstring)."""
 
     mask: np.ndarray
     coverage: np.ndarray
     coverage_sigma: np.ndarray
     lights: list[int]
     area_frac: float
+    unknown: np.ndarray
 
 
 def _image(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -77,7 +93,7 @@ def hdr_pairs(capture_dir: Path) -> dict[int, list[tuple[int, Path, Path]]]:
 def view_mask(pairs: list[tuple[int, Path, Path]]) -> ViewMask:
     """The object's mask from one angle's (light, object EXR, empty EXR) pairs."""
     obs, emp, variances, unchanged_lit = [], [], [], []
-    brighter = background = changed_any = None
+    brighter = background = changed_any = unlit = lit_any = None
     for _, obj_path, empty_path in pairs:
         o, so = _image(obj_path)
         e, se = _image(empty_path)
@@ -90,17 +106,23 @@ def view_mask(pairs: list[tuple[int, Path, Path]]) -> ViewMask:
         lit = e.sum(axis=2) / (np.sqrt(3) * se) > LIT_SIGMA
         up = changed & ((o - e).sum(axis=2) > 0)
         quiet = ~changed & lit
+        dark = ~lit | (o.max(axis=2) <= DARK_SHARE * e.max(axis=2)
+                       + CHANGED_SIGMA * np.nan_to_num(so, posinf=0.0))
         if brighter is None:
             brighter, background, changed_any = up, quiet.copy(), changed
+            unlit, lit_any = dark, lit.copy()
         else:
             brighter |= up
             background |= quiet
             changed_any |= changed
+            unlit &= dark
+            lit_any |= lit
         obs.append(o.astype(np.float32))
         emp.append(e.astype(np.float32))
         variances.append(np.nan_to_num(var, nan=np.inf, posinf=np.inf).astype(np.float32))
         unchanged_lit.append(quiet)
-    mask = _largest_region(changed_any & ~(background & ~brighter))
+    mask, plate = _largest_region(changed_any & ~(background & ~brighter), None, brighter,
+                                  np.sum(unchanged_lit, axis=0))
     coverage = mask.astype(np.float32)
     sigma = np.zeros(mask.shape, np.float32)
     rows, cols = np.nonzero(mask)
@@ -112,17 +134,39 @@ def view_mask(pairs: list[tuple[int, Path, Path]]) -> ViewMask:
                   for arrays in (obs, emp, variances, unchanged_lit)]
         for _ in range(PASSES):
             coverage[box], sigma[box] = _border_coverage(mask[box], *stacks)
-            mask = _largest_region(coverage >= 0.5)
-    return ViewMask(mask, coverage, sigma, [p[0] for p in pairs], float(mask.mean()))
+            mask, _ = _largest_region(coverage >= 0.5, plate)
+    return ViewMask(mask, coverage, sigma, [p[0] for p in pairs], float(mask.mean()),
+                    mask & unlit & lit_any)
 
 
-def _largest_region(mask: np.ndarray) -> np.ndarray:
+def _largest_region(mask: np.ndarray, plate: np.ndarray | None = None,
+                    brighter: np.ndarray | None = None, quiet_count: np.ndarray | None = None
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """The largest connected region of ``mask`` (H, W) with its holes filled but for those
+    that show the plate, and those holes (H, W) bool. A hole shows the plate where it meets
+    ``plate`` (holes judged before), or by the module docstring's rule with ``brighter``
+    (H, W: some LED shows a pixel brighter than the plate) and ``quiet_count`` (H, W: under
+    how many LEDs it shows the lit plate unchanged)."""
     labels, n = ndimage.label(mask)
     if n == 0:
-        return mask
+        return mask, np.zeros_like(mask)
     sizes = np.bincount(labels.ravel())
     sizes[0] = 0
-    return ndimage.binary_fill_holes(labels == sizes.argmax())
+    region = labels == sizes.argmax()
+    filled = ndimage.binary_fill_holes(region)
+    holes, count = ndimage.label(filled & ~region)
+    if count == 0:
+        return filled, np.zeros_like(mask)
+    index = np.arange(1, count + 1)
+    if plate is not None:
+        shows = ndimage.maximum(plate, holes, index).astype(bool)
+    else:
+        size = np.bincount(holes.ravel(), minlength=count + 1)[1:]
+        bright = ndimage.mean(brighter, holes, index)
+        quiet = ndimage.mean(quiet_count, holes, index)
+        shows = (bright < 0.01) & ((quiet >= HOLE_QUIET) | (size >= HOLE_SHARE * filled.sum()))
+    open_holes = np.r_[False, shows][holes]
+    return filled & ~open_holes, open_holes
 
 
 def _border_coverage(mask: np.ndarray, obj: np.ndarray, emp: np.ndarray, var: np.ndarray,

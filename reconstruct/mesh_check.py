@@ -26,9 +26,13 @@ MIN_IOU = 0.95  # a mesh whose silhouette overlaps a view's mask less than this 
 MAX_INSIDE = ACCEPT_INSIDE  # a mesh showing its inside in more of a silhouette is warned of
 
 
-def _saved_masks(capture_dir: Path, names: set[str]) -> dict[str, np.ndarray]:
-    """The masks ``lumirig register`` left in ``DIR/geometry`` for this capture, by view."""
+def _saved_masks(capture_dir: Path, names: set[str]
+                 ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The masks ``lumirig register`` left in ``DIR/geometry`` for this capture, by view:
+    (mask, unknown pixels)."""
     import cv2
+
+    from reconstruct.masks import UNKNOWN_GREY
 
     doc_path = capture_dir / "geometry" / "masks.json"
     if not doc_path.is_file():
@@ -44,12 +48,14 @@ def _saved_masks(capture_dir: Path, names: set[str]) -> dict[str, np.ndarray]:
     for name, entry in views.items():
         image = cv2.imread(str(capture_dir / "geometry" / entry["file"]), cv2.IMREAD_GRAYSCALE)
         if name in names and image is not None:
-            out[name] = image > 127
+            out[name] = (image > 127, image == UNKNOWN_GREY)
     return out
 
 
-def view_masks(capture_dir: Path, views: list[tuple[str, np.ndarray]]) -> dict[str, np.ndarray]:
-    """The object's mask (H, W) bool of every calibrated object view that has one."""
+def view_masks(capture_dir: Path, views: list[tuple[str, np.ndarray]]
+               ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The object's mask (H, W) bool of every calibrated object view that has one, with its
+    unknown pixels (H, W) bool (:mod:`reconstruct.masks`)."""
     from reconstruct.masks import hdr_pairs, view_mask
 
     names = {name for name, _ in views}
@@ -62,7 +68,8 @@ def view_masks(capture_dir: Path, views: list[tuple[str, np.ndarray]]) -> dict[s
     for angle, pairs in hdr_pairs(capture_dir).items():
         name = f"object/a{angle:03d}"
         if name in names:
-            out[name] = view_mask(pairs).mask
+            vm = view_mask(pairs)
+            out[name] = (vm.mask, vm.unknown)
     return out
 
 
@@ -77,9 +84,10 @@ def check_mesh(mesh: trimesh.Trimesh, mesh_path: Path, capture_dir: Path, camera
                     "the images", capture_dir)
         return {"checked": False, "why": "the capture has no empty part (no object masks)"}
     posed = [(name, pose) for name, pose in views if name in masks]
-    sil_views = [SilhouetteView(name, pose, MaskField.of(masks[name])) for name, pose in posed]
+    sil_views = [SilhouetteView(name, pose, MaskField.of(masks[name][0], None, masks[name][1]))
+                 for name, pose in posed]
     agree = agreement(MeshSilhouettes(camera, mesh), sil_views,
-                      Pose(1.0, np.eye(3), np.zeros(3)), [masks[n] for n, _ in posed])
+                      Pose(1.0, np.eye(3), np.zeros(3)), [masks[n][0] for n, _ in posed])
     worst = min(agree, key=lambda a: a.iou)
     if worst.iou < MIN_IOU:
         raise LumirigError(

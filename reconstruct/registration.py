@@ -425,17 +425,20 @@ def _score(points: np.ndarray, small: list[tuple[SilhouetteView, np.ndarray]],
 
 def agreement(silhouettes: MeshSilhouettes, views: list[SilhouetteView], pose: Pose,
               masks: list[np.ndarray]) -> list[ViewAgreement]:
-    """Per view, the registered silhouette against the mask."""
+    """Per view, the registered silhouette against the mask, over the pixels and outline
+    points whose side the images tell (``MaskField.unknown`` left out)."""
     out = []
     for view, mask in zip(views, masks, strict=True):
         faces = silhouettes.first_faces(view.cam_from_object, pose.matrix())
         drawn = faces >= 0
-        iou = float((drawn & mask).sum() / max((drawn | mask).sum(), 1))
+        known = True if view.field.unknown is None else ~view.field.unknown
+        iou = float((drawn & mask & known).sum() / max(((drawn | mask) & known).sum(), 1))
         pts, _ = silhouettes.contour_points(view.cam_from_object, pose.matrix())
         cam_from_scan = view.cam_from_object @ pose.matrix()
         pc = transform(cam_from_scan, pts)
-        d, _, ok = view.field.sample(silhouettes.camera.project(pc))
-        ok &= silhouettes.camera.in_domain(pc)
+        uv = silhouettes.camera.project(pc)
+        d, _, ok = view.field.sample(uv)
+        ok &= silhouettes.camera.in_domain(pc) & view.field.known(uv)
         d = np.abs(d[ok]) if ok.any() else np.array([np.inf])
         inside = silhouettes.inside_seen(view.cam_from_object, pose.matrix(), faces)
         out.append(ViewAgreement(view.name, iou, float(d.mean()), float(d.max()),

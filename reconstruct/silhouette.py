@@ -18,37 +18,54 @@ from reconstruct.gbuffer import SampleRays
 from reconstruct.outline import MeshOutline
 from reconstruct.rasterize import Part, Rasterizer
 
+UNKNOWN_REACH_PX = 2  # about unknown pixels, where a border may still be theirs
+UNKNOWN_SIGMA_PX = 1000.0  # a border nothing places: its outline points weigh nothing
+
 
 @dataclass(frozen=True)
 class MaskField:
     """A mask's signed distance (H, W) float32 in pixels: negative inside, positive outside,
-    zero on the border between a pixel of each (pixel centres at integers); and how far its
+    zero on the border between a pixel of each (pixel centres at integers); how far its
     border may be off at each pixel, ``border_sigma`` (H, W) float32 px (0 where nothing
-    says it is worse than the pixel grid)."""
+    says it is worse than the pixel grid); and ``unknown`` (H, W) bool, the pixels whose
+    side the images cannot tell (:mod:`reconstruct.masks`), or None."""
 
     sdf: np.ndarray
     border_sigma: np.ndarray
+    unknown: np.ndarray | None = None
 
     @classmethod
-    def of(cls, mask: np.ndarray, coverage_sigma: np.ndarray | None = None) -> MaskField:
+    def of(cls, mask: np.ndarray, coverage_sigma: np.ndarray | None = None,
+           unknown: np.ndarray | None = None) -> MaskField:
         """The field of a boolean mask (H, W); ``coverage_sigma`` (H, W) the standard
         deviation of its border pixels' coverage, which moves the border by as many pixels,
-        taken over each pixel's neighbours since a border point lies between pixels."""
+        taken over each pixel's neighbours since a border point lies between pixels;
+        ``unknown`` (H, W) bool pixels of the mask that may as well be background: a border
+        there, and UNKNOWN_REACH_PX about them, is not placed at all (``UNKNOWN_SIGMA_PX``)."""
         outside = ndimage.distance_transform_edt(~mask)
         inside = ndimage.distance_transform_edt(mask)
         sdf = np.where(mask, 0.5 - inside, outside - 0.5).astype(np.float32)
         sigma = (np.zeros(mask.shape, np.float32) if coverage_sigma is None else
                  ndimage.maximum_filter(coverage_sigma.astype(np.float32), 3))
-        return cls(sdf, sigma)
+        if unknown is not None and unknown.any():
+            near = ndimage.binary_dilation(unknown, iterations=UNKNOWN_REACH_PX)
+            sigma = np.where(near, np.float32(UNKNOWN_SIGMA_PX), sigma)
+        else:
+            unknown = None
+        return cls(sdf, sigma, unknown)
+
+    def known(self, uv: np.ndarray) -> np.ndarray:
+        """Which pixel positions (N, 2) lie where the mask's border is known (N,) bool: off
+        the unknown pixels and their reach."""
+        if self.unknown is None:
+            return np.ones(len(uv), dtype=bool)
+        return self.border_sigma[_pixel(uv, self.sdf.shape)] < UNKNOWN_SIGMA_PX
 
     def border_weight(self, uv: np.ndarray, floor_px: float) -> np.ndarray:
         """Weights (N,) for residuals at pixel positions (N, 2): ``floor_px`` over the border's
         standard deviation there, that of the pixel grid (``floor_px``) and ``border_sigma``
         together; 1 where the border is as good as the grid, and off the image."""
-        h, w = self.sdf.shape
-        col = np.clip(np.rint(uv[:, 0]).astype(np.int64), 0, w - 1)
-        row = np.clip(np.rint(uv[:, 1]).astype(np.int64), 0, h - 1)
-        return floor_px / np.hypot(floor_px, self.border_sigma[row, col])
+        return floor_px / np.hypot(floor_px, self.border_sigma[_pixel(uv, self.sdf.shape)])
 
     def sample(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Bilinear value (N,) and gradient (N, 2) at pixel positions (N, 2), and which of
@@ -65,6 +82,14 @@ class MaskField:
         gu = (f10 - f00) * (1 - fy) + (f11 - f01) * fy
         gv = (f01 - f00) * (1 - fx) + (f11 - f10) * fx
         return (np.where(ok, value, 0.0), np.where(ok[:, None], np.c_[gu, gv], 0.0), ok)
+
+
+def _pixel(uv: np.ndarray, shape: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, cols) of the pixels nearest positions (N, 2), clipped to an image of ``shape``."""
+    h, w = shape[:2]
+    col = np.clip(np.rint(uv[:, 0]).astype(np.int64), 0, w - 1)
+    row = np.clip(np.rint(uv[:, 1]).astype(np.int64), 0, h - 1)
+    return row, col
 
 
 class MeshSilhouettes:
