@@ -8,7 +8,8 @@ reconstructs the object three times with the same capture, calibration and confi
 Prints, per mesh, its volume IoU with the true object and the share of the object inside
 it (closed meshes only), the reconstruction's C-RMS, P-RMS, F-RMS (1/sr), its held-out
 relighting error against the noise-free radiance, the adjusted Rand index of the clusters
-and the worst material's BRDF error, each as a value and as a ratio to the baseline's.
+and the worst material's BRDF error, each as a value and as a ratio to the baseline's. The
+reconstruct config is the demo's scene's (``configs/reconstruct/NAME.toml``) or the default.
 
 Run: .venv/bin/python bench/mesh_sources.py DEMO_OUT [--points 200000]
 """
@@ -50,9 +51,22 @@ def volume_overlap(mesh: trimesh.Trimesh, true_mesh: trimesh.Trimesh, points: in
             float((inside & inside_true).sum() / inside_true.sum()))
 
 
-def figures(capture: Path, mesh_path: Path, out: Path, truth: dict) -> dict[str, float]:
-    """Reconstruct ``capture`` on ``mesh_path`` into ``out`` and judge it against the truth."""
-    _, config = load_any(ROOT / "configs" / "reconstruct" / "default.toml", expect="reconstruct")
+def reconstruct_config(demo: Path) -> Path:
+    """The reconstruct config the demo in ``demo`` used: its scene's own (``lumirig demo
+    --scene``), else the default."""
+    try:
+        scene = json.loads((demo / "metrics.json").read_text()).get("scene", "default")
+    except (OSError, ValueError):
+        scene = "default"
+    path = ROOT / "configs" / "reconstruct" / f"{scene}.toml"
+    return path if path.is_file() else ROOT / "configs" / "reconstruct" / "default.toml"
+
+
+def figures(capture: Path, mesh_path: Path, out: Path, truth: dict, config_path: Path
+            ) -> dict[str, float]:
+    """Reconstruct ``capture`` on ``mesh_path`` into ``out`` with the config at
+    ``config_path`` and judge it against the truth."""
+    _, config = load_any(config_path, expect="reconstruct")
     rec = reconstruction.run(config, capture, mesh_path, out=out)
     s = rec.summary
     positions = np.load(rec.lumitexels)["position"]
@@ -91,7 +105,8 @@ def main() -> None:
             mesh = trimesh.load(path, process=False)
             volume = (f"{'-':>8} {'-':>7}" if not mesh.is_watertight else  # an open scan
                       "{:>8.3f} {:>7.3f}".format(*volume_overlap(mesh, true_mesh, args.points)))
-            row = figures(capture, path, Path(tmp) / str(n), truth)
+            row = figures(capture, path, Path(tmp) / str(n), truth,
+                          reconstruct_config(args.demo))
             base = base or row
             cells = [f"{row[k]:.4f} ({row[k] / base[k]:.2f}x)" if k in row else "-"
                      for k in keys]

@@ -11,7 +11,9 @@ A quadric is not enough where the curvature changes: its slope absorbs the cubic
 (``<x^4> / <x^2>`` times them), which on the default gourd turned exact vertices' normals
 0.4 deg off (0.01 deg with the cubic, ``tests/test_jet_fit.py``).
 Neighbours whose normal turns more than 60 degrees away are left out, so the far side of a
-thin part does not pull the fit.
+thin part does not pull the fit. The Gaussian is as wide as the object's size asks for its
+noise, except where the cubic cannot follow the surface over it (a figurine's grooves and
+rims): a fit that leaves its neighbours well off the cubic narrows there for the next round.
 
 The fit starts from each vertex's normal averaged over its mesh neighbourhood, not from its
 own: noise folds a scan's fan here and there (0.1% of its faces face inwards), and a vertex
@@ -34,6 +36,8 @@ from rig.cores import cores
 
 RADIUS_EDGES = 3.0  # least Gaussian radius, in median edge lengths
 RADIUS_SIZE = 0.115  # least Gaussian radius, in radii of the sphere of equal area (gourd: 4.6 mm)
+MISFIT = 1.5  # a fit leaving its neighbours this many times the median residual off is too wide
+SHRINK = 0.6  # ... and the next one at that vertex is this much narrower
 REACH = 1.75  # neighbours are taken out to this many radii (weight exp(-3.1) = 0.05)
 MIN_NEIGHBOURS = 30
 SAME_SIDE_COS = 0.5
@@ -41,29 +45,42 @@ START_RINGS = 3  # edge rings the starting normals are averaged over
 CHUNK_NEIGHBOURS = 1 << 22  # neighbour rows queried at once (16 bytes each)
 
 
-def jet_smoothed(mesh: trimesh.Trimesh, rounds: int) -> trimesh.Trimesh:
+def jet_smoothed(mesh: trimesh.Trimesh, rounds: int, misfit: float | None = None
+                 ) -> trimesh.Trimesh:
     """``mesh`` (V vertices, metres or any unit) after ``rounds`` of jet fitting: vertices
     (V, 3) moved onto their fitted surface and unit vertex normals (V, 3) those of the fit,
     carried by the returned mesh (and by a PLY written from it). ``rounds`` 0 returns the
-    mesh itself. The Gaussian's radius is :func:`jet_radius`'s, the neighbours those within
-    ``REACH`` radii at the mesh's vertex density."""
+    mesh itself. The Gaussian's radius starts as :func:`jet_radius`'s; where a fit leaves its
+    neighbours more than ``misfit`` (default ``MISFIT``) times the median vertex's residual
+    off the cubic (a groove, a rim, a crease narrower than the fit: the cubic cannot follow
+    it, while noise is the same everywhere), that vertex's radius shrinks by ``SHRINK`` for
+    the next fit, down to ``RADIUS_EDGES`` median edges. A first fit, which moves nothing,
+    judges the starting radius. The neighbours are those within ``REACH`` of the starting
+    radius at the mesh's vertex density."""
     if rounds == 0:
         return mesh
+    misfit = MISFIT if misfit is None else misfit
     v = np.array(mesh.vertices, dtype=np.float64)
     n = starting_normals(mesh, START_RINGS)
     radius = jet_radius(mesh)
+    least = min(radius, RADIUS_EDGES * float(np.median(mesh.edges_unique_length)))
+    radii = np.full(len(v), radius)
     k = neighbour_count(mesh, radius)
     rows = max(1, CHUNK_NEIGHBOURS // k)
-    for _ in range(rounds):
+    for step in range(rounds + 1):
         tree = cKDTree(v)
-        moved, fitted = v.copy(), n.copy()
+        moved, fitted, residual = v.copy(), n.copy(), np.empty(len(v))
         for lo in range(0, len(v), rows):
             at = np.arange(lo, min(lo + rows, len(v)))
             distance, idx = tree.query(v[at], k, workers=cores())
-            shift, fitted[at] = fit_jets(v, n, distance.reshape(len(at), k),
-                                         idx.reshape(len(at), k), at, radius, SAME_SIDE_COS)
+            shift, fitted[at], residual[at] = fit_jets(
+                v, n, distance.reshape(len(at), k), idx.reshape(len(at), k), at, radii[at],
+                SAME_SIDE_COS)
             moved[at] += shift[:, None] * n[at]
-        v, n = moved, fitted
+        if step > 0:
+            v, n = moved, fitted
+        poor = residual > misfit * float(np.median(residual))
+        radii = np.where(poor, np.maximum(radii * SHRINK, least), radii)
     return trimesh.Trimesh(v, np.array(mesh.faces), vertex_normals=n, process=False)
 
 

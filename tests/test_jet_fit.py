@@ -133,3 +133,34 @@ def test_the_fit_is_the_same_in_any_unit_and_as_wide_on_a_finer_scan() -> None:
         errors.append(np.median(_angles_deg(np.asarray(fitted.vertex_normals),
                                             _ellipsoid_normals(fitted.vertices))))
     assert errors[1] < 0.7 * errors[0], errors
+
+
+def test_a_groove_narrower_than_the_fit_is_fitted_narrower() -> None:
+    """A 3 mm wide, 1.5 mm deep Gaussian groove across a 0.05 mm noisy 100 mm plate (0.5 mm
+    grid), like the blend between a figurine's wing and body: fitted at the object-sized
+    radius (3.3 mm) its normals are 4.2 deg off at the median; where the fit leaves its
+    neighbours MISFIT times the median residual off, the radius shrinks, and the groove's
+    normals are at least 40% better (2.0 deg measured) while the plate's stay as they were.
+    (A 3 mm torus, which a cubic follows, keeps the object-sized radius: 0.31 deg either way.)"""
+    step, half, width, depth = 0.0005, 0.05, 0.003, 0.0015
+    x = np.arange(-half, half + step / 2, step)
+    gx, gy = np.meshgrid(x, x, indexing="ij")
+    slope = depth * 2 * gx / width**2 * np.exp(-((gx / width) ** 2))
+    normals = np.stack([-slope, np.zeros_like(slope), np.ones_like(slope)], axis=-1)
+    normals = (normals / np.linalg.norm(normals, axis=-1, keepdims=True)).reshape(-1, 3)
+    v = np.stack([gx, gy, -depth * np.exp(-((gx / width) ** 2))], axis=-1).reshape(-1, 3)
+    m = len(x)
+    corner = (np.arange(m - 1)[:, None] * m + np.arange(m - 1)[None, :]).ravel()
+    faces = np.r_[np.c_[corner, corner + m, corner + 1],
+                  np.c_[corner + 1, corner + m, corner + m + 1]]
+    noisy = v + normals * np.random.default_rng(2).normal(0, NOISE, (len(v), 1))
+    mesh = trimesh.Trimesh(noisy, faces, process=False)
+    inner = (np.abs(v[:, 0]) < 0.03) & (np.abs(v[:, 1]) < 0.03)
+    groove = inner & (np.abs(v[:, 0]) < 2 * width)
+    plate = inner & ~groove
+    errors = {}
+    for misfit in (None, np.inf):
+        angles = _angles_deg(jet_smoothed(mesh, 3, misfit).vertex_normals, normals)
+        errors[misfit] = (np.median(angles[groove]), np.median(angles[plate]))
+    assert errors[None][0] < 0.6 * errors[np.inf][0]
+    assert errors[None][1] < 1.1 * errors[np.inf][1]
