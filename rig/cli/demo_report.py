@@ -66,8 +66,8 @@ def _seed_table(out: Path, metrics: dict[str, Any], reconstruction: Path) -> str
     lines = [f"adjusted Rand index {truth['cluster_ari']:.4f} against the "
              f"{truth['materials_true']} true materials"]
     if truth["heldout_vs_floor"] is not None:
-        lines.append(f"held-out relighting RMS {truth['heldout_rms']:.5f} (1/sr scale of the "
-                     f"images), {truth['heldout_vs_floor']:.2f}x the noise floor")
+        lines.append(f"held-out relighting RMS {truth['heldout_rms']:.5f} against the "
+                     f"noise-free radiance, {truth['heldout_vs_floor']:.2f}x the noise floor")
     lines.append(f"each lumitexel's BRDF: median {truth['lumitexel_brdf_err_median'] * 100:.2f}%"
                  f", 90th percentile {truth['lumitexel_brdf_err_p90'] * 100:.2f}% off the truth")
     pictures = []
