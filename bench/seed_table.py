@@ -61,7 +61,8 @@ def acceptance(metrics: dict) -> list[tuple[str, bool, str]]:
          " > ".join(f"{rec[k]:.4f}" for k in ("one_rms", "c_rms", "p_rms", "f_rms"))),
         ("Lafortune materials within 3% (median of their lumitexels)",
          bool(lafortune) and max(lafortune) <= 0.03,
-         ", ".join("-" if e is None else f"{e * 100:.2f}%" for e in errors)),
+         ", ".join(f"{family} " + ("-" if e is None else f"{e * 100:.2f}%")
+                   for e, family in zip(errors, truth["families"], strict=True))),
         ("held-out relighting <= 1.5x the noise floor", ratio is not None and ratio <= 1.5,
          "-" if ratio is None else f"{ratio:.2f}x"),
     ]
