@@ -15,7 +15,7 @@ from reconstruct.inputs import Inputs, load_inputs
 from reconstruct.picture import png_bytes, srgb8
 from reconstruct.provenance import check_inputs, recorded_capture, recorded_mesh
 from reconstruct.reconstruction import BASES, LUMITEXELS, PROJECTION, load_mesh
-from reconstruct.rendering import Reconstruction, render
+from reconstruct.rendering import Reconstruction, render, surface_hits
 from reconstruct.resample import ObjectScene
 from rig import __version__
 from rig.atomic import write_atomic
@@ -70,6 +70,12 @@ class Relightable:
                              np.array(json.loads((out / BASES).read_text())["bases"]))
         return cls(out, inputs, ObjectScene(load_mesh(mesh), inputs.occluders),
                    SampleRays.build(inputs.camera, 1), rec)
+
+    def surface_hits(self, view: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The mesh behind every pixel of calibrated view ``view`` (``object/aAAA``): flat
+        pixel indices (N,), surface points (N, 3) and normals (N, 3), object frame
+        (:func:`reconstruct.rendering.surface_hits`)."""
+        return surface_hits(self.scene, self.rays, dict(self.inputs.views)[view])
 
 
 def render_angle(source: Relightable, angle_deg: float, light: int) -> Rendered:

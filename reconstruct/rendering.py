@@ -30,6 +30,12 @@ class Reconstruction:
     weights: np.ndarray
     bases: np.ndarray
 
+    def nearest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """For surface points (N, 3): the nearest lumitexel (N,; -1 where none is near) and
+        its cluster (N,; -1 there)."""
+        nearest = nearest_lumitexel(self.positions, points)
+        return nearest, np.where(nearest >= 0, self.labels[np.maximum(nearest, 0)], -1)
+
 
 @dataclass(frozen=True)
 class Rendering:
@@ -41,6 +47,18 @@ class Rendering:
     on_object: np.ndarray
 
 
+def surface_hits(scene: ObjectScene, rays: SampleRays, cam_from_object: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where the object's mesh lies behind the pixel-centre ``rays`` of a camera at
+    ``cam_from_object`` (4, 4), occluders in front of it: the flat pixel index (N,) of every
+    hit, its surface point (N, 3) and shading normal (N, 3), object frame."""
+    gb = render_gbuffer(rays, scene.rasterizer, scene.world, cam_from_object,
+                        [np.eye(4)] * len(scene.parts))
+    on = gb.face < scene.n_faces
+    point, normal = scene.surface(gb.face[on], gb.bary[on])
+    return rays.pixel[gb.index[on]], point, normal
+
+
 def render(scene: ObjectScene, rays: SampleRays, rec: Reconstruction,
            cam_from_object: np.ndarray, light_object_m: np.ndarray, scale: np.ndarray,
            shadow_px: int = 2048, shadow_bias_m: float = 0.0005) -> Rendering:
@@ -48,11 +66,7 @@ def render(scene: ObjectScene, rays: SampleRays, rec: Reconstruction,
     of a camera at ``cam_from_object`` (4, 4), lit by an LED at ``light_object_m`` (3,) with
     radiometric scale ``scale`` (3,)."""
     camera = rays.camera
-    gb = render_gbuffer(rays, scene.rasterizer, scene.world, cam_from_object,
-                        [np.eye(4)] * len(scene.parts))
-    on = gb.face < scene.n_faces
-    pixel = rays.pixel[gb.index[on]]
-    point, normal = scene.surface(gb.face[on], gb.bary[on])
+    pixel, point, normal = surface_hits(scene, rays, cam_from_object)
     eye = -cam_from_object[:3, :3].T @ cam_from_object[:3, 3]
     to_eye = eye - point
     to_eye /= np.linalg.norm(to_eye, axis=1, keepdims=True)
@@ -66,8 +80,7 @@ def render(scene: ObjectScene, rays: SampleRays, rec: Reconstruction,
     shadow = ShadowMap.render(scene.rasterizer, light_object_m, scene.centre, scene.radius,
                               shadow_px, shadow_bias_m)
     visible = np.where(lit, shadow.visibility(point, normal), 0.0)
-    nearest = nearest_lumitexel(rec.positions, point)
-    label = np.where(nearest >= 0, rec.labels[np.maximum(nearest, 0)], -1)
+    nearest, label = rec.nearest(point)
     value = np.zeros((len(point), 3))
     for j in np.unique(label[label >= 0]):
         rows = np.nonzero((label == j) & (visible > 0))[0]

@@ -31,7 +31,7 @@ class Estimate:
     moves_s: float
     views_s: float
     bytes: int
-    hdr_bytes: int = 0
+    hdr_bytes: int
 
     @property
     def seconds(self) -> float:

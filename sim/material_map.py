@@ -12,9 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from reconstruct.gbuffer import render_gbuffer
 from reconstruct.picture import png_bytes
-from reconstruct.textures import nearest_lumitexel
 from rig.atomic import write_atomic
 from sim.svbrdf import MaterialField
 
@@ -28,18 +26,12 @@ def material_maps(source, view: str, mapping: np.ndarray, field: MaterialField
     of a loaded reconstruction ``source`` (:class:`reconstruct.relit_views.Relightable`),
     with each cluster's material ``mapping`` (C,); and the share of the view's object pixels
     whose two materials agree."""
-    pose = dict(source.inputs.views)[view]
-    scene, rays = source.scene, source.rays
-    gb = render_gbuffer(rays, scene.rasterizer, scene.world, pose, [np.eye(4)] * len(scene.parts))
-    on = gb.face < scene.n_faces
-    pixel = rays.pixel[gb.index[on]]
-    point, _ = scene.surface(gb.face[on], gb.bary[on])
-    nearest = nearest_lumitexel(source.rec.positions, point)
-    label = np.where(nearest >= 0, source.rec.labels[np.maximum(nearest, 0)], -1)
+    pixel, point, _ = source.surface_hits(view)
+    _, label = source.rec.nearest(point)
     known = label >= 0
     recovered = np.where(known, np.asarray(mapping)[np.maximum(label, 0)], -1)
     true = field.region(point)
-    h, w = rays.camera.height, rays.camera.width
+    h, w = source.rays.camera.height, source.rays.camera.width
     maps = []
     for values in (true, recovered):
         image = np.zeros((h * w, 3), dtype=np.uint8)

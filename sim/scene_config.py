@@ -201,6 +201,7 @@ class Layer(StrictModel):
 
 
 FIGURINES = ("bird", "angels", "bust")
+PROCEDURAL = ("procedural", *FIGURINES)  # object.mesh values the simulator makes itself
 
 
 class SceneObject(StrictModel):
@@ -221,7 +222,7 @@ class SceneObject(StrictModel):
     @property
     def procedural(self) -> bool:
         """Whether the simulator makes the mesh itself (no mesh file)."""
-        return self.mesh == "procedural" or self.mesh in FIGURINES
+        return self.mesh in PROCEDURAL
 
     @model_validator(mode="after")
     def _layers_paint_materials(self) -> SceneObject:

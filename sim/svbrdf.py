@@ -21,7 +21,7 @@ with ``v`` the material's ``variation``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -101,8 +101,8 @@ class PaintedLayer:
         else:
             kwargs["direction"] = direction
         shape = cls(layer.material, layer.pattern, 0.0, **kwargs)
-        return cls(layer.material, layer.pattern,
-                   _weighted_quantile(shape.value(points), weights, 1.0 - layer.area), **kwargs)
+        return replace(shape, threshold=_weighted_quantile(shape.value(points), weights,
+                                                           1.0 - layer.area))
 
     def to_json(self) -> dict:
         """JSON form: ``material``, ``pattern``, ``threshold`` and the pattern's own keys

@@ -37,7 +37,7 @@ from sim.reconstruction_errors import cluster_errors, lumitexel_brdf_errors
 from sim.registration_errors import registration_errors
 from sim.relight_errors import relight_errors
 from sim.scanner import ScannerSettings, scan_object
-from sim.scene_config import FIGURINES
+from sim.scene_config import PROCEDURAL
 from sim.truth import material_field
 from sim.virtual_rig import load_scene
 
@@ -94,8 +94,7 @@ def demo_configs(configs: Path, into: Path, scale: Scale, seed: int,
     into.mkdir(parents=True, exist_ok=True)
     scene = into / "scene.toml"
     mesh = re.search(r'^mesh = "([^"]+)"$', scene_text, flags=re.MULTILINE)
-    if mesh and mesh.group(1) not in ("procedural", *FIGURINES) and \
-            not Path(mesh.group(1)).is_absolute():
+    if mesh and mesh.group(1) not in PROCEDURAL and not Path(mesh.group(1)).is_absolute():
         scene_text = _replace(scene_text, r'^mesh = "[^"]+"$',
                               f'mesh = "{(scene_src.parent / mesh.group(1)).resolve()}"',
                               scene_src)
