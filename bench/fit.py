@@ -165,7 +165,7 @@ def bird(n_lumitexels: int) -> None:
     fits = refit_on_sample(state.fits, lt, metric, settings, rng, 20000)
     times["refit"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    labels, _ = assign_all(np.stack([f.params for f in fits]), lt, metric)
+    labels, _, _ = assign_all(np.stack([f.params for f in fits]), lt, metric)
     times["assignment"] = time.perf_counter() - t0
     total = sum(times.values())
     from sim.reconstruction_errors import adjusted_rand_index

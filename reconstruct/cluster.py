@@ -5,7 +5,8 @@ highlight. Repeatedly take the cluster with the largest summed error, split its 
 at ``a +- tau * sigma * e`` (``e`` the covariance's principal axis, see below), and iterate:
 assign each of its lumitexels to the better of the two, refit both, until no lumitexel moves.
 Then every subset lumitexel moves to its best cluster and the clusters are refitted, until
-stable. At 2M - 1 clusters, every lumitexel of the object is assigned to its best cluster.
+stable. At 2M - 1 clusters, every lumitexel of the object goes to its cluster by
+:mod:`reconstruct.assignment` (by the BRDFs' shapes, and by its neighbours where undecided).
 
 The step: the seed writes ``tau * lambda * e`` with ``lambda`` the covariance's largest
 eigenvalue. An eigenvalue is a variance (units of a parameter squared) and shrinks as
@@ -23,6 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from reconstruct.assignment import Assignment, LevelSums, assign, level_sums
 from reconstruct.brdf_error import ErrorMetric
 from reconstruct.chunk_map import ChunkMap, InProcess
 from reconstruct.fit import Fit, bounds, fit_brdf, scaled_covariance
@@ -61,36 +63,38 @@ def error_matrix(params: np.ndarray, samples: Samples, n: int,
 
 
 def assign_all(params: np.ndarray, lumitexels: Lumitexels, metric: ErrorMetric,
-               progress=None, chunks: ChunkMap | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Best cluster (L,) of every lumitexel (-1 without samples) and its error (L,), in
-    chunks of about ``CHUNK_SAMPLES`` samples (run by ``chunks``, by default in this
-    process)."""
+               progress=None, chunks: ChunkMap | None = None
+               ) -> tuple[np.ndarray, np.ndarray, Assignment]:
+    """Cluster (L,) of every lumitexel (-1 without samples) by
+    :func:`reconstruct.assignment.assign`, its error E_f(L) (L,) under its cluster's BRDF
+    (NaN without samples) and the assignment's details (over the lumitexels with samples);
+    the sums come in chunks of about ``CHUNK_SAMPLES`` samples (run by ``chunks``, by default
+    in this process)."""
     tick = progress or (lambda *a: None)
     run = chunks or InProcess()
     n = len(lumitexels)
+    pieces = sample_chunks(lumitexels)
+    work = ((lumitexels.samples(sel), len(sel)) for sel in pieces)
+    results = run(_sums_piece, (params, metric), work, len(pieces),
+                  lambda d, t: tick("assignment", d, t))
+    sums = LevelSums(*(np.concatenate([getattr(r, f) for r in results]) if results else
+                       np.zeros((0, len(params))) for f in ("mm", "mr", "rr")))
+    has = np.nonzero(lumitexels.counts > 0)[0]
+    counts = lumitexels.counts[has]
+    picked = LevelSums(sums.mm[has], sums.mr[has], sums.rr[has])
+    result = assign(picked, counts, lumitexels.position[has])
     labels = np.full(n, -1, dtype=np.int32)
     errors = np.full(n, np.nan)
-    pieces = sample_chunks(lumitexels)
-    work = ((lumitexels.samples(sel), lumitexels.counts[sel]) for sel in pieces)
-    results = run(_assign_piece, (params, metric), work, len(pieces),
-                  lambda d, t: tick("assignment", d, t))
-    for sel, (label, error) in zip(pieces, results, strict=True):
-        labels[sel], errors[sel] = label, error
-    return labels, errors
+    labels[has] = result.labels
+    errors[has] = picked.chi2(1.0)[np.arange(len(has)), result.labels] / counts
+    return labels, errors, result
 
 
-def _assign_piece(shared: tuple[np.ndarray, ErrorMetric],
-                  item: tuple[Samples, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """Best cluster (n,) and its error (n,) of one chunk of n lumitexels (their samples and
-    sample counts (n,)); -1 and NaN where a lumitexel has no sample."""
+def _sums_piece(shared: tuple[np.ndarray, ErrorMetric], item: tuple[Samples, int]) -> LevelSums:
+    """:class:`LevelSums` of one chunk of n lumitexels (their samples and n)."""
     params, metric = shared
-    samples, counts = item
-    e = error_matrix(params, samples, len(counts), metric)
-    has = counts > 0
-    label = np.full(len(counts), -1, dtype=np.int32)
-    error = np.full(len(counts), np.nan)
-    label[has], error[has] = e[has].argmin(axis=1), e[has].min(axis=1)
-    return label, error
+    samples, n = item
+    return level_sums(params, samples, n, metric)
 
 
 def choose_subset(lumitexels: Lumitexels, fraction: float, min_samples: int,

@@ -472,7 +472,7 @@ def _cluster(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
     unphysical_clusters, unphysical_remark = unphysical(params)
     if unphysical_remark is not None:
         log.warning("reconstruct: %s", unphysical_remark)
-    labels, errors = assign_all(params, lumitexels, metric, progress, chunks)
+    labels, errors, assigned = assign_all(params, lumitexels, metric, progress, chunks)
     one_rms = rms_under(state.first.params[None], np.where(labels >= 0, 0, -1), lumitexels,
                         metric)
     c_rms = rms_under(params, labels, lumitexels, metric)
@@ -490,6 +490,8 @@ def _cluster(config: ReconstructConfig, lumitexels: Lumitexels, cl_path: Path,
         "c_rms": c_rms[0], "c_rms_rel": c_rms[1],
         "subset": len(subset),
         "unassigned": int((labels < 0).sum()),
+        "assignment": {"decided": float(assigned.decided.mean()) if len(assigned.decided)
+                       else None, "brightness_spread": assigned.spread.tolist()},
         "faces_covered": lumitexels.meta.get("faces_covered"),
         "mesh_check": lumitexels.meta.get("mesh_check"),
         "unphysical_clusters": unphysical_clusters, "unphysical_remark": unphysical_remark,

@@ -45,7 +45,11 @@ def test_a_settled_fraction_ends_the_rounds_sooner_with_the_same_clusters() -> N
     early = cluster(lt, np.arange(len(lt)), metric, ClusterSettings(clusters=3, settled=0.02))
     rounds = [sum(h["rounds"] for h in state.history) for state in (exact, early)]
     assert rounds[1] < rounds[0]
-    assert np.mean(early.labels == exact.labels) > 0.98
+    # The same clusters, whatever their order (which split came first may differ by a
+    # rounding between machines).
+    same = np.zeros((3, 3), dtype=np.int64)
+    np.add.at(same, (early.labels, exact.labels), 1)
+    assert same.max(axis=1).sum() / len(lt) > 0.98
     for state in (exact, early):  # both find the two materials among their three clusters
         table = np.zeros((3, 2), dtype=np.int64)
         np.add.at(table, (state.labels, material), 1)

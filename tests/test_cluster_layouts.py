@@ -63,7 +63,7 @@ def _clustered(name: str, materials: list[Material], layers: list[Layer], given:
     state, count = count_and_cluster(lumitexels, subset, metric,
                                      ClusterSettings(clusters=2 * m - 1), given, CountRule())
     params = np.stack([f.params for f in state.fits])
-    labels, _ = assign_all(params, lumitexels, metric)
+    labels, _, _ = assign_all(params, lumitexels, metric)
     truth = field.region(positions)
     table = np.zeros((len(params), len(materials)), dtype=np.int64)
     np.add.at(table, (labels, truth), 1)
