@@ -22,7 +22,7 @@ import trimesh
 from calibration import result
 from reconstruct.camera import Camera
 from reconstruct.jet_fit import jet_smoothed
-from reconstruct.masks import UNKNOWN_GREY, ViewMask, hdr_pairs, view_mask
+from reconstruct.masks import UNKNOWN_GREY, UNSEEN_GREY, ViewMask, hdr_pairs, view_mask
 from reconstruct.mesh_check import MIN_IOU
 from reconstruct.reconstruction import load_mesh
 from reconstruct.registration import (
@@ -95,7 +95,7 @@ def object_views(capture_dir: Path, cal: dict[str, Any]) -> tuple[list[Silhouett
             continue
         vm = view_mask(pairs)
         views.append(SilhouetteView(name, poses[name],
-                                    MaskField.of(vm.mask, vm.coverage_sigma, vm.unknown)))
+                                    MaskField.of(vm.mask, vm.coverage_sigma, vm.undecided)))
         masks.append(vm)
     if len(views) < MIN_VIEWS:
         raise LumirigError(f"{capture_dir}: {len(views)} object views have a mask and a pose; "
@@ -249,13 +249,15 @@ def _write_masks(out: Path, views: list[SilhouetteView], masks: list[ViewMask]
     summary = {}
     for view, vm in zip(views, masks, strict=True):
         name = view.name.replace("/", "_")
-        grey = np.where(vm.unknown, UNKNOWN_GREY, vm.mask.astype(np.uint8) * 255)
+        grey = np.where(vm.unknown, UNKNOWN_GREY,
+                        np.where(vm.unseen, UNSEEN_GREY, vm.mask.astype(np.uint8) * 255))
         ok, png = cv2.imencode(".png", grey.astype(np.uint8))
         assert ok
         write_atomic(out / "masks" / f"{name}.png", png.tobytes())
         summary[view.name] = {"file": f"masks/{name}.png", "lights": vm.lights,
                               "area_frac": vm.area_frac,
-                              "unknown_frac": float(vm.unknown.mean())}
+                              "unknown_frac": float(vm.unknown.mean()),
+                              "unseen_frac": float(vm.unseen.mean())}
     return summary
 
 

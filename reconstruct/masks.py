@@ -16,6 +16,10 @@ of the lit empty plate's radiance, noise allowed), the images cannot tell a plat
 object's shadow under every LED (between a figurine's legs, under its body) from an object
 surface no LED lights: such pixels are ``unknown``. They stay in the mask (a visual hull
 must not carve them away) and are left out wherever a silhouette is judged against it.
+Outside the mask, where no LED shows the plate lit (beyond the plate's edge, against the dark
+room, as a tall object's top is seen), an unchanged pixel does not show that nothing is there:
+an object part no LED lights looks the same. Such pixels are ``unseen``: background for the
+visual hull (it carves them), left out where a silhouette is judged, as the unknown ones are.
 
 Along the border, where a pixel holds both, the mask takes the pixels the object covers by
 at least half: the object's share of a mixed pixel is the projection of its change
@@ -47,6 +51,7 @@ WINDOW_PX = 7  # where a border pixel's object and plate references are taken
 HOLE_SHARE = 0.001  # a hole of this share of the object's area, never brighter, is the plate
 HOLE_QUIET = 1.5  # ... as is a smaller one the plate shows through under this many LEDs
 UNKNOWN_GREY = 128  # an unknown pixel in a saved mask (object 255, background 0)
+UNSEEN_GREY = 64  # ... and an unseen one
 DARK_SHARE = 0.03  # at most this share of the lit plate's radiance: no LED lights the pixel
 
 
@@ -55,8 +60,9 @@ class ViewMask:
     """The object's mask of one object view: ``mask`` (H, W) bool, ``coverage`` (H, W) float32
     in [0, 1] (the object's estimated share of each border pixel; 0 or 1 elsewhere) and its
     standard deviation ``coverage_sigma`` (H, W) float32 (0 off the border), the lights
-    compared, the fraction of the frame that is object, and ``unknown`` (H, W) bool: the
-    pixels of the mask no LED lights (module docstring)."""
+    compared, the fraction of the frame that is object, ``unknown`` (H, W) bool: the
+    pixels of the mask no LED lights, and ``unseen`` (H, W) bool: the pixels outside it where
+    no LED shows the lit plate (module docstring)."""
 
     mask: np.ndarray
     coverage: np.ndarray
@@ -64,6 +70,12 @@ class ViewMask:
     lights: list[int]
     area_frac: float
     unknown: np.ndarray
+    unseen: np.ndarray
+
+    @property
+    def undecided(self) -> np.ndarray:
+        """(H, W) bool pixels whose side the images cannot tell: unknown or unseen."""
+        return self.unknown | self.unseen
 
 
 def _image(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -136,7 +148,7 @@ def view_mask(pairs: list[tuple[int, Path, Path]]) -> ViewMask:
             coverage[box], sigma[box] = _border_coverage(mask[box], *stacks)
             mask, _ = _largest_region(coverage >= 0.5, plate)
     return ViewMask(mask, coverage, sigma, [p[0] for p in pairs], float(mask.mean()),
-                    mask & unlit & lit_any)
+                    mask & unlit & lit_any, ~mask & ~lit_any)
 
 
 def _largest_region(mask: np.ndarray, plate: np.ndarray | None = None,

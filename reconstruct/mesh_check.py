@@ -29,10 +29,10 @@ MAX_INSIDE = ACCEPT_INSIDE  # a mesh showing its inside in more of a silhouette 
 def _saved_masks(capture_dir: Path, names: set[str]
                  ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """The masks ``lumirig register`` left in ``DIR/geometry`` for this capture, by view:
-    (mask, unknown pixels)."""
+    (mask, pixels whose side the images cannot tell)."""
     import cv2
 
-    from reconstruct.masks import UNKNOWN_GREY
+    from reconstruct.masks import UNKNOWN_GREY, UNSEEN_GREY
 
     doc_path = capture_dir / "geometry" / "masks.json"
     if not doc_path.is_file():
@@ -48,14 +48,14 @@ def _saved_masks(capture_dir: Path, names: set[str]
     for name, entry in views.items():
         image = cv2.imread(str(capture_dir / "geometry" / entry["file"]), cv2.IMREAD_GRAYSCALE)
         if name in names and image is not None:
-            out[name] = (image > 127, image == UNKNOWN_GREY)
+            out[name] = (image > 127, (image == UNKNOWN_GREY) | (image == UNSEEN_GREY))
     return out
 
 
 def view_masks(capture_dir: Path, views: list[tuple[str, np.ndarray]]
                ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """The object's mask (H, W) bool of every calibrated object view that has one, with its
-    unknown pixels (H, W) bool (:mod:`reconstruct.masks`)."""
+    undecided pixels (H, W) bool (unknown or unseen: :mod:`reconstruct.masks`)."""
     from reconstruct.masks import hdr_pairs, view_mask
 
     names = {name for name, _ in views}
@@ -69,7 +69,7 @@ def view_masks(capture_dir: Path, views: list[tuple[str, np.ndarray]]
         name = f"object/a{angle:03d}"
         if name in names:
             vm = view_mask(pairs)
-            out[name] = (vm.mask, vm.unknown)
+            out[name] = (vm.mask, vm.undecided)
     return out
 
 

@@ -55,7 +55,9 @@ def test_a_lobe_unseen_is_not_mistaken_for_another_material_by_its_level() -> No
     assert adjusted_rand_index(plain, region) < 0.8
     assert adjusted_rand_index(result.labels, region) > 0.95
     assert 0.3 < result.decided.mean() < 0.95
-    np.testing.assert_allclose(np.median(result.factor), 1.0, atol=0.02)
+    right = result.labels == region  # each one's factor is its own brightness
+    assert np.median(np.abs(result.factor[right] - level[right])) < 0.01
+    assert 0.02 < result.spread[0] < 0.1
 
 
 def test_materials_that_differ_in_level_alone_stay_apart() -> None:
