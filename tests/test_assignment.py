@@ -101,3 +101,17 @@ def test_only_undecided_lumitexels_follow_their_neighbours() -> None:
     assert (result.labels[region == 0] == 0).mean() > 0.99
     assert result.decided[lit] and result.labels[lit] == 1
     assert not result.decided[unlit] and result.labels[unlit] == 0
+
+
+def test_scatter_the_noise_model_does_not_explain_widens_the_doubt() -> None:
+    # Samples 15% off their BRDF at random while their sigma says 1% (a misfit the model
+    # lacks): counted in the lumitexel's own reduced chi-square the spurious differences
+    # decide fewer lumitexels, and those follow their neighbours.
+    p = _grid()
+    region = (p[:, 0] > 0.03).astype(int)
+    s = _plate([BROAD, SHARP], region, np.ones(len(p)), 8, 3)
+    s.value[:] *= 1.0 + 0.15 * np.random.default_rng(4).normal(size=(len(s.value), 1))
+    result = assign(level_sums(np.stack([BROAD, SHARP]), s, len(p), ErrorMetric()),
+                    np.full(len(p), 8), p)
+    assert (result.labels == region).mean() > 0.98
+    assert result.decided.mean() < 0.9
