@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from reconstruct.assignment import assign, level_sums
+from reconstruct.assignment import LevelSums, assign, level_sums
 from reconstruct.brdf_error import ErrorMetric
 from reconstruct.lafortune import reflectance
 from reconstruct.lumitexels import Samples
@@ -69,8 +69,8 @@ def test_materials_that_differ_in_level_alone_stay_apart() -> None:
     s = _plate([BROAD, bright], region, level, 6, 1)
     result = assign(level_sums(np.stack([BROAD, bright]), s, len(p), ErrorMetric()),
                     np.full(len(p), 6), p)
-    assert adjusted_rand_index(result.labels, region) > 0.99
-    assert (result.spread < 0.1).all()
+    assert adjusted_rand_index(result.labels, region) > 0.999
+    assert result.decided.all() and (result.spread < 0.1).all()
 
 
 def _pair(theta_i: float, phi_i: float, theta_o: float, phi_o: float) -> np.ndarray:
@@ -115,3 +115,46 @@ def test_scatter_the_noise_model_does_not_explain_widens_the_doubt() -> None:
                     np.full(len(p), 8), p)
     assert (result.labels == region).mean() > 0.98
     assert result.decided.mean() < 0.9
+
+
+def test_a_factor_few_samples_hold_is_pulled_to_one_by_its_clusters_spread() -> None:
+    # 100 well-measured lumitexels a factor exp(+-0.1) off their cluster's BRDF set its spread
+    # (1.4826 x 0.1); one whose samples weigh as much as that prior (free factor 2) lands
+    # halfway, at the posterior mean; each lumitexel's reduced chi-square is 1.
+    n, dof = 101, 3 * 10 - 1
+    factor = np.exp(np.where(np.arange(n) % 2 == 0, 0.1, -0.1))
+    sigma = 1.4826 * 0.1
+    mm = np.full(n, 1e6)
+    mm[-1] = 1.0 / sigma**2
+    factor[-1] = 2.0
+    mr = mm * factor
+    sums = LevelSums(mm[:, None], mr[:, None], (mr**2 / mm + dof)[:, None])
+    result = assign(sums, np.full(n, 10), np.zeros((n, 3)))
+    np.testing.assert_allclose(result.spread, [sigma], rtol=1e-9)
+    np.testing.assert_allclose(result.factor[-1], 1.5, rtol=1e-6)
+    pull = 1.0 / sigma**2
+    np.testing.assert_allclose(result.factor, (mr + pull) / (mm + pull), rtol=1e-9)
+
+
+def test_neighbours_cannot_give_a_cluster_the_samples_rule_out() -> None:
+    # A lone broad-lobe lumitexel, all samples far from its mirror directions (undecided
+    # between the broad and the sharp lobe), amid a green material its colour rules out:
+    # it keeps a cluster of its own albedo.
+    green = BROAD.copy()
+    green[:3] = [0.1, 0.45, 0.15]
+    p = _grid()
+    region = np.full(len(p), 2)
+    lone = SIDE * 30 + 30
+    region[lone] = 0
+    s = _plate([BROAD, SHARP, green], region, np.ones(len(p)), 8, 5)
+    rows = np.nonzero(s.owner == lone)[0]
+    pairs = [_pair(0.5, 0.0, 0.5, 0.1 * k) for k in range(8)]
+    u, v = np.array([q[0] for q in pairs]), np.array([q[1] for q in pairs])
+    s.cos_i[rows], s.cos_o[rows] = u[:, 2], v[:, 2]
+    s.cos_io[rows] = np.einsum("ij,ij->i", u, v)
+    s.value[rows] = reflectance(BROAD, s.cos_i[rows], s.cos_o[rows], s.cos_io[rows])
+    s.sigma[rows] = NOISE * s.value[rows] + 1e-4
+    result = assign(level_sums(np.stack([BROAD, SHARP, green]), s, len(p), ErrorMetric()),
+                    np.full(len(p), 8), p)
+    assert not result.decided[lone] and result.labels[lone] in (0, 1)
+    assert (result.labels[region == 2] == 2).mean() > 0.99
