@@ -8,7 +8,10 @@ Board corners are found by OpenCV's ChArUco interpolation from the detected mark
 with ``cornerSubPix`` on the float image with a window that stays clear of the markers (from
 the board's local scale), and kept only where the image shows a chessboard saddle there: the
 two diagonal pairs of squares around the corner alike within a pair and unlike across, which
-rejects corners hidden by the object, cut by the plate's edge or lost in a shadow.
+rejects corners hidden by the object, cut by the plate's edge or lost in a shadow. OpenCV
+drops every corner of a view when one marker fails its board check (a tag the object cuts,
+decoded with its corners astray: the bust's view at 45 deg, seed 1); the view is then tried
+again without the tags the board's homography does not place within ``TAG_PLACED_PX``.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from calibration.targets import Target
 APRILTAG_ORDER = [1, 0, 3, 2]  # OpenCV corner k of AprilTag corner i: apriltag[i] = cv[ORDER[i]]
 SUBPIX_CRITERIA = (3, 100, 1e-4)  # cv2.TERM_CRITERIA_EPS | COUNT, iterations, epsilon (px)
 EDGE_MATCH_PX = 3.0  # an edge-refined tag is the same tag when its centre lies this close
+TAG_PLACED_PX = 3.0  # a tag whose corner lies farther from the board's homography is dropped
 
 
 @dataclass(frozen=True)
@@ -145,17 +149,19 @@ def detect_board(image: DetectionImage, tags: Tags, target: Target,
     if mine.sum() < config.min_tags_per_view:
         return BoardCorners.empty(target.name)
     detector = cv2.aruco.CharucoDetector(target.board())
-    marker_corners = [c.reshape(1, 4, 2).astype(np.float32) for c in tags.corners[mine]]
-    marker_ids = tags.ids[mine].reshape(-1, 1).astype(np.int32)
-    corners, ids, _, _ = detector.detectBoard(image.gray8, markerCorners=marker_corners,
-                                              markerIds=marker_ids)
-    if ids is None or len(ids) == 0:
+    homography = _board_homography(tags, mine, target)
+    corners, ids = _interpolated(detector, image, tags, mine)
+    if (ids is None or len(ids) == 0) and homography is not None:
+        # OpenCV drops every corner of a view when one marker fails its check (a tag the
+        # object cuts, decoded with a corner off): try again without the tags the board's
+        # homography does not place.
+        placed = mine & _placed(tags, target, homography)
+        if config.min_tags_per_view <= placed.sum() < mine.sum():
+            corners, ids = _interpolated(detector, image, tags, placed)
+    if ids is None or len(ids) == 0 or homography is None:
         return BoardCorners.empty(target.name)
     ids = ids.ravel().astype(np.int64)
     uv = corners.reshape(-1, 2).astype(np.float64)
-    homography = _board_homography(tags, mine, target)
-    if homography is None:
-        return BoardCorners.empty(target.name)
     uv = _refine(image, uv, target.corners[ids, :2], homography, target)
     finite = np.isfinite(uv).all(axis=1)
     uv, ids = uv[finite], ids[finite]
@@ -202,6 +208,28 @@ def _board_homography(tags: Tags, mine: np.ndarray, target: Target) -> np.ndarra
     pixels = tags.corners[mine].reshape(-1, 2)
     h, _ = cv2.findHomography(plane, pixels, cv2.RANSAC, 3.0)
     return h
+
+
+def _interpolated(detector, image: DetectionImage, tags: Tags, use: np.ndarray):
+    """OpenCV's ChArUco corners (N, 1, 2) and ids (N, 1), or None, from the tags ``use``."""
+    marker_corners = [c.reshape(1, 4, 2).astype(np.float32) for c in tags.corners[use]]
+    marker_ids = tags.ids[use].reshape(-1, 1).astype(np.int32)
+    corners, ids, _, _ = detector.detectBoard(image.gray8, markerCorners=marker_corners,
+                                              markerIds=marker_ids)
+    return corners, ids
+
+
+def _placed(tags: Tags, target: Target, h: np.ndarray) -> np.ndarray:
+    """Which tags (T,) of ``target`` have every corner within ``TAG_PLACED_PX`` of where the
+    homography ``h`` puts it (tags of other targets: False)."""
+    index = {int(i): k for k, i in enumerate(target.marker_ids)}
+    out = np.zeros(len(tags.ids), bool)
+    for t, i in enumerate(tags.ids):
+        if int(i) in index:
+            plane = target.marker_corners[index[int(i)], :, :2]
+            out[t] = np.linalg.norm(_apply(h, plane) - tags.corners[t], axis=1).max() \
+                <= TAG_PLACED_PX
+    return out
 
 
 def _apply(h: np.ndarray, xy: np.ndarray) -> np.ndarray:

@@ -83,6 +83,28 @@ def test_every_view_of_a_full_turn_with_every_led_shows_24_plate_corners() -> No
     _check_views(np.arange(0.0, 360.0, 15.0), range(1, 9))
 
 
+def test_a_tag_decoded_with_its_corners_astray_does_not_lose_the_view() -> None:
+    """OpenCV's ChArUco interpolation drops every corner of a view when one marker fails its
+    check (a tag the object cuts, decoded with its corners out of order); the detector tries
+    again without the tags the board's homography does not place (the view keeps all but the
+    corners that tag locates)."""
+    from calibration.detect import Tags, detect_board
+
+    scene = _default_scene()
+    plate = _plate()
+    with SceneRenderer(scene) as renderer:
+        image = from_linear(renderer.radiance(0.0, {0: 0.5}))
+    tags = detect_tags(image, Detection())
+    corners = tags.corners.copy()
+    k = int(np.nonzero(tags.ids == 63)[0][0])
+    corners[k] = corners[k][[1, 0, 2, 3]]
+    every = detect_board(image, tags, plate, Detection())
+    found = detect_board(image, Tags(tags.ids, corners), plate, Detection())
+    assert len(found.ids) >= len(every.ids) - 4  # but the corners that tag locates
+    truth = scene.camera.project(transform(scene.cam_from_world, plate.corners[found.ids]))
+    assert np.linalg.norm(found.uv - truth, axis=1).max() < 0.6
+
+
 def test_tag_corners_come_in_the_apriltag_reference_order(tmp_path: Path) -> None:
     dictionary = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11)
     pages = []
