@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from reconstruct.brdf_error import ErrorMetric
-from reconstruct.lafortune import reflectance
+from reconstruct.lafortune_compiled import level_sum_arrays
 from reconstruct.lumitexels import Samples
 
 SPREAD_ROUNDS = 3
@@ -57,17 +57,8 @@ class LevelSums:
 
 def level_sums(params: np.ndarray, samples: Samples, n: int, metric: ErrorMetric) -> LevelSums:
     """:class:`LevelSums` of ``n`` lumitexels (``samples.owner`` in ``range(n)``) under the
-    BRDFs ``params`` (C, P)."""
-    w = metric.weights(samples)
-    r = metric.mix(w * samples.value)
-    out = [np.empty((n, len(params))) for _ in range(3)]
-    rr = np.bincount(samples.owner, (r * r).sum(axis=1), n)
-    for j, a in enumerate(params):
-        m = metric.mix(w * reflectance(a, samples.cos_i, samples.cos_o, samples.cos_io))
-        out[0][:, j] = np.bincount(samples.owner, (m * m).sum(axis=1), n)
-        out[1][:, j] = np.bincount(samples.owner, (m * r).sum(axis=1), n)
-        out[2][:, j] = rr
-    return LevelSums(*out)
+    BRDFs ``params`` (C, P), in one compiled pass over the samples."""
+    return LevelSums(*level_sum_arrays(params, samples, n, metric))
 
 
 def cluster_spreads(factors: np.ndarray, labels: np.ndarray, clusters: int) -> np.ndarray:

@@ -65,6 +65,52 @@ def _errors(params: np.ndarray, cos_i: np.ndarray, cos_o: np.ndarray, cos_io: np
             out[owner[s], j] += mixed_error(d[0], d[1], d[2], intensity_weight)
 
 
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _level_sums(params: np.ndarray, cos_i: np.ndarray, cos_o: np.ndarray, cos_io: np.ndarray,
+                value: np.ndarray, sigma: np.ndarray, owner: np.ndarray, floor: float,
+                intensity_weight: float, lo: int, hi: int, mm: np.ndarray, mr: np.ndarray,
+                rr: np.ndarray) -> None:
+    mix = np.sqrt(intensity_weight) - 1.0
+    m, r = np.empty(3), np.empty(3)
+    for s in range(lo, hi):
+        zz = cos_i[s] * cos_o[s]
+        xy = cos_io[s] - zz
+        o = owner[s]
+        for c in range(3):
+            r[c] = value[s, c] * sample_weight(sigma[s, c], value[s, c], floor)
+        grey = mix * (r[0] + r[1] + r[2]) / 3.0
+        own = 0.0
+        for c in range(3):
+            r[c] += grey
+            own += r[c] * r[c]
+        for j in range(params.shape[0]):
+            for c in range(3):
+                m[c] = channel_value(params[j], c, zz, xy) * cos_i[s] \
+                    * sample_weight(sigma[s, c], value[s, c], floor)
+            grey = mix * (m[0] + m[1] + m[2]) / 3.0
+            for c in range(3):
+                m[c] += grey
+                mm[o, j] += m[c] * m[c]
+                mr[o, j] += m[c] * r[c]
+            rr[o, j] += own
+
+
+def level_sum_arrays(params: np.ndarray, samples: Samples, n: int, metric: ErrorMetric
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per lumitexel (``samples.owner`` in ``range(n)``) and BRDF ``params`` (C, P), the sums
+    |m|^2, m.r and |r|^2 (n, C) of the predictions m and samples r, both divided by the
+    samples' standard deviations and mixed as in fitting (``reconstruct.assignment``)."""
+    params = np.ascontiguousarray(np.atleast_2d(params), dtype=np.float64)
+    owner = np.ascontiguousarray(samples.owner, dtype=np.int64)
+    arrays = [np.ascontiguousarray(x, dtype=np.float64) for x in
+              (samples.cos_i, samples.cos_o, samples.cos_io, samples.value, samples.sigma)]
+    out = [np.zeros((n, len(params))) for _ in range(3)]
+    thread_map(lambda r: _level_sums(params, *arrays, owner, float(metric.sigma_floor_rel),
+                                     float(metric.intensity_weight), r[0], r[1], *out),
+               sample_ranges(owner))
+    return out[0], out[1], out[2]
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def combined_value(bases: np.ndarray, weights: np.ndarray, j: int, o: int, c: int,
                    zz: float, xy: float) -> float:

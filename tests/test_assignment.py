@@ -158,3 +158,24 @@ def test_neighbours_cannot_give_a_cluster_the_samples_rule_out() -> None:
                     np.full(len(p), 8), p)
     assert not result.decided[lone] and result.labels[lone] in (0, 1)
     assert (result.labels[region == 2] == 2).mean() > 0.99
+
+
+def test_level_sums_are_those_of_the_weighted_mixed_residuals() -> None:
+    # The compiled sums against the plain formula: m and r divided by the samples' sigma
+    # (with the metric's floor) and mixed, for a metric that trusts intensity less.
+    p = _grid()[:200]
+    region = (p[:, 0] > 0.02).astype(int)
+    s = _plate([BROAD, SHARP], region, np.ones(len(p)), 5, 6)
+    metric = ErrorMetric(intensity_weight=0.3, sigma_floor_rel=0.02)
+    sums = level_sums(np.stack([BROAD, SHARP]), s, len(p), metric)
+    w = metric.weights(s)
+    r = metric.mix(w * s.value)
+    for j, a in enumerate((BROAD, SHARP)):
+        m = metric.mix(w * reflectance(a, s.cos_i, s.cos_o, s.cos_io))
+        for got, want in ((sums.mm, m * m), (sums.mr, m * r), (sums.rr, r * r)):
+            np.testing.assert_allclose(got[:, j], np.bincount(s.owner, want.sum(axis=1),
+                                                              len(p)), rtol=1e-10)
+    chi2 = sums.chi2(1.0)[:, 0]
+    direct = np.bincount(s.owner, metric.sample_errors(
+        w * (reflectance(BROAD, s.cos_i, s.cos_o, s.cos_io) - s.value)), len(p))
+    np.testing.assert_allclose(chi2, direct, rtol=1e-8, atol=1e-9)
