@@ -158,7 +158,9 @@ def _run(config: ReconstructConfig, capture_dir: Path, mesh_path: Path, out: Pat
         from reconstruct.provenance import recorded_paths
         from reconstruct.resample import resample
 
-        mesh_check = check_mesh(mesh, Path(mesh_path), capture_dir, inputs.camera, inputs.views)
+        cal_path = Path(calibration_path or capture_dir / "calibration" / "calibration.json")
+        mesh_check = check_mesh(mesh, Path(mesh_path), capture_dir, inputs.camera, inputs.views,
+                                cal_path)
         t0 = time.perf_counter()
         lumitexels, heldout = resample(mesh, inputs, config.lumitexels, progress, chunks)
         extra = {"stamp": stamp, **recorded_paths(capture_dir, mesh_path),

@@ -314,6 +314,17 @@ def test_a_rerun_is_up_to_date_until_an_input_changes_and_one_run_holds_out(
     out = tmp_path / "geometry"
     first = run(capture, scan, "mm", out)
     assert not first.up_to_date
+    # What registration.json records for its mesh is what the mesh check would measure.
+    from reconstruct.inputs import load_inputs
+    from reconstruct.mesh_check import check_mesh
+
+    inputs = load_inputs(capture)
+    measured = check_mesh(trimesh.load(first.mesh, process=False), first.mesh, capture,
+                          inputs.camera, inputs.views, capture / "calibration" / "calibration.json")
+    assert measured["source"] == "measured"
+    recorded = json.loads((out / "registration.json").read_text())["views"]
+    np.testing.assert_allclose([v["iou"] for v in measured["views"]],
+                               [v["iou"] for v in recorded], atol=2e-3)
     written = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()}
     again = run(capture, scan, "mm", out)
     assert again.up_to_date and again.mesh == first.mesh
@@ -343,7 +354,8 @@ def test_reconstruction_accepts_the_true_mesh(capture: Path, true_mesh) -> None:
     from reconstruct.mesh_check import check_mesh
 
     inputs = load_inputs(capture)
-    check = check_mesh(true_mesh, Path("object.ply"), capture, inputs.camera, inputs.views)
+    check = check_mesh(true_mesh, Path("object.ply"), capture, inputs.camera, inputs.views,
+                       capture / "calibration" / "calibration.json")
     assert check["checked"] and check["iou_min"] >= 0.98 and len(check["views"]) == 6
 
 
@@ -359,14 +371,16 @@ def test_a_scan_with_a_hole_facing_the_cameras_shows_its_inside_and_is_warned_of
     placed = scan.mesh.copy()
     placed.apply_transform(np.linalg.inv(scan.scanner_from_object))
     inputs = load_inputs(capture)
-    upright = check_mesh(placed, Path("upright.ply"), capture, inputs.camera, inputs.views)
+    cal = capture / "calibration" / "calibration.json"
+    upright = check_mesh(placed, Path("upright.ply"), capture, inputs.camera, inputs.views, cal)
     assert upright["inside_share_max"] <= MAX_INSIDE
     top = (placed.face_normals[:, 2] > np.cos(np.radians(30))) & (
         placed.triangles_center[:, 2] > placed.bounds[:, 2].mean())
     assert top.sum() > 50
     placed.update_faces(~top)
     with caplog.at_level("WARNING", logger="lumirig.reconstruct"):
-        opened = check_mesh(placed, Path("opened.ply"), capture, inputs.camera, inputs.views)
+        opened = check_mesh(placed, Path("opened.ply"), capture, inputs.camera, inputs.views,
+                            cal)
     assert opened["iou_min"] >= 0.95  # the silhouettes cannot tell
     assert opened["inside_share_max"] > 10 * MAX_INSIDE
     assert "opened.ply shows its inside through a hole" in caplog.text
@@ -391,3 +405,41 @@ def test_reconstruction_refuses_a_mesh_that_does_not_match_the_images(
     assert code == 2 and len(err.strip().splitlines()) == 1
     assert "does not match the images: in object/a" in err and "IoU" in err
     assert not (tmp_path / "rec" / "lumitexels.npz").exists()
+
+
+def test_the_mesh_register_wrote_is_checked_by_its_record_and_any_other_measured(
+        tmp_path: Path) -> None:
+    """``registration.json``'s figures stand for the mesh check when the mesh is the one it
+    wrote and the calibration the one its masks were stamped with; a changed mesh or
+    calibration is measured again (here: nothing to measure against), and a record below the
+    bar is refused as a measurement would be."""
+    from reconstruct.mesh_check import MIN_IOU, check_mesh
+    from rig.atomic import sha256_file
+    from rig.errors import LumirigError
+
+    mesh, cal = tmp_path / "registered.ply", tmp_path / "calibration.json"
+    mesh.write_bytes(b"ply")
+    cal.write_text("{}")
+    stamp = {"calibration_sha256": sha256_file(cal)}
+    view = {"name": "object/a000", "iou": 0.99, "contour_mean_px": 0.3, "contour_max_px": 1.0,
+            "inside_share": 0.0}
+    geometry = tmp_path / "geometry"
+    geometry.mkdir()
+
+    def write(iou: float) -> None:
+        (geometry / "registration.json").write_text(json.dumps(
+            {"written_by": "lumirig register", "stamp": stamp, "views": [{**view, "iou": iou}],
+             "registered_sha256": sha256_file(mesh)}))
+        (geometry / "masks.json").write_text(json.dumps({"stamp": stamp}))
+
+    write(0.99)
+    check = check_mesh(None, mesh, tmp_path, None, [], cal)
+    assert check["source"] == "registration.json" and check["iou_min"] == 0.99
+    cal.write_text('{"moved": true}')
+    assert not check_mesh(None, mesh, tmp_path, None, [], cal)["checked"]
+    cal.write_text("{}")
+    mesh.write_bytes(b"ply, edited")
+    assert not check_mesh(None, mesh, tmp_path, None, [], cal)["checked"]
+    write(MIN_IOU - 0.01)
+    with pytest.raises(LumirigError, match="does not match the images: in object/a000"):
+        check_mesh(None, mesh, tmp_path, None, [], cal)
