@@ -56,7 +56,7 @@ demo: venv
 
 # Benchmarks that judge a demo's output (their usage names DEMO_OUT) run with DEMO=DIR.
 bench: venv
-	@for b in bench/*.py; do \
+	@for b in bench/[!_]*.py; do \
 	  args=""; \
 	  if grep -q DEMO_OUT $$b; then \
 	    if [ -z "$(DEMO)" ]; then echo "== $$b: skipped (give DEMO=a lumirig demo's --out)"; continue; fi; \

@@ -11,7 +11,6 @@ Run: .venv/bin/python bench/assignment.py DEMO_OUT
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -22,6 +21,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from _demo_out import demo_folders
+
 from reconstruct.cluster import assign_all, error_matrix, sample_chunks
 from reconstruct.config import ReconstructConfig
 from reconstruct.lumitexels import Lumitexels
@@ -31,11 +32,7 @@ from sim.truth import material_field
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("demo_out", type=Path)
-    args = parser.parse_args()
-    capture = args.demo_out / "capture"
-    rec = capture / "reconstruction"
+    demo, capture, rec = demo_folders(__doc__.splitlines()[0])
     lumitexels = Lumitexels.load(rec / "lumitexels.npz")
     doc = json.loads((rec / "clusters.json").read_text())
     params = np.array([c["params"] for c in doc["clusters"]])
@@ -56,7 +53,7 @@ def main() -> None:
     labels, _, assigned = assign_all(params, lumitexels, metric)
     ours = time.perf_counter() - start
 
-    print(f"{args.demo_out}: {len(lumitexels)} lumitexels, {len(params)} clusters")
+    print(f"{demo}: {len(lumitexels)} lumitexels, {len(params)} clusters")
     for name, lab, seconds in (("plain least error (baseline)", plain, baseline),
                                ("shape and neighbours", labels, ours)):
         e = cluster_errors(params, lab, lumitexels.position, field)

@@ -18,7 +18,6 @@ Run: .venv/bin/python bench/heldout_oracle.py DEMO_OUT
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import sys
@@ -29,9 +28,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from _demo_out import demo_folders
+
 from reconstruct.lumitexels import Lumitexels, local_frames
 from reconstruct.relight import predict
-from sim.figurine import FIGURINES, figurine_field
+from sim.figurine import FIGURINES, figurine_normals
 from sim.relight_errors import noise_free_samples
 from sim.truth import material_field
 
@@ -40,11 +41,7 @@ def true_normals(capture: Path, truth: dict, positions: np.ndarray) -> np.ndarra
     """The true surface's unit normal (N, 3) nearest each of ``positions`` (N, 3)."""
     obj = truth["scene"]["object"]
     if obj.get("mesh") in FIGURINES:
-        f = figurine_field(obj["mesh"], float(obj["height_m"]))
-        eps = 1e-5
-        g = np.stack([(f(positions + s) - f(positions - s)) / (2 * eps)
-                      for s in np.eye(3) * eps], axis=-1)
-        return g / np.linalg.norm(g, axis=1, keepdims=True)
+        return figurine_normals(obj["mesh"], float(obj["height_m"]), positions)
     import trimesh
 
     mesh = trimesh.load(capture / "truth" / "object.ply", process=False)
@@ -78,11 +75,7 @@ def true_prediction(held: Lumitexels, known: np.ndarray, field) -> np.ndarray:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("demo_out", type=Path)
-    args = parser.parse_args()
-    capture = args.demo_out / "capture"
-    rec = capture / "reconstruction"
+    demo, capture, rec = demo_folders(__doc__.splitlines()[0])
     truth = json.loads((capture / "truth" / "truth.json").read_text())
     held = Lumitexels.load(rec / "heldout.npz")
     projection = np.load(rec / "projection.npz")
@@ -97,7 +90,7 @@ def main() -> None:
     rows["true BRDF and normal"] = true_prediction(turned(held, normals), known, field)
     ok = np.isfinite(reference).all(axis=1)
     floor = None
-    print(f"{args.demo_out}: {int(ok.sum())} held-out samples")
+    print(f"{demo}: {int(ok.sum())} held-out samples")
     print(f"{'prediction':34s} {'RMS 1/sr':>9s} {'/ floor':>8s} {'worst 1%':>9s}")
     for name, values in rows.items():
         square = ((values[ok] - reference[ok]) ** 2).sum(axis=1)

@@ -254,3 +254,11 @@ def figurine_field(name: str, height_m: float) -> Field:
     """``F`` in metres-scaled form: zero on the figurine ``height_m`` tall, positive outside."""
     f = design(name)
     return lambda p: f(np.asarray(p, dtype=np.float64) / height_m) * height_m
+
+
+def figurine_normals(name: str, height_m: float, points: np.ndarray) -> np.ndarray:
+    """Unit normals (N, 3) of the figurine ``height_m`` tall (``grad F``) at ``points`` (N, 3),
+    metres: the true surface's, for points on or near it."""
+    g = _gradient(figurine_field(name, height_m), np.asarray(points, dtype=np.float64),
+                  height_m * 1e-4)
+    return g / np.linalg.norm(g, axis=1, keepdims=True)

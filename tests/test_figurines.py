@@ -94,3 +94,12 @@ def test_a_scene_with_a_material_in_no_layer_or_a_layer_of_none_is_refused(tmp_p
     data["object"]["layers"][0]["material"] = 3
     with pytest.raises(ConfigError, match=r"layers\[0\]\.material is 3"):
         validate(SceneConfig, data, "bird.toml")
+
+
+def test_figurine_normals_are_the_meshes_vertex_normals() -> None:
+    from sim.figurine import figurine_normals
+
+    mesh = figurine("bird", HEIGHT, 4000)
+    n = figurine_normals("bird", HEIGHT, np.asarray(mesh.vertices))
+    cos = np.einsum("ij,ij->i", n, np.asarray(mesh.vertex_normals))
+    assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 0.1
