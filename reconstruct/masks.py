@@ -112,13 +112,15 @@ def view_mask(pairs: list[tuple[int, Path, Path]]) -> ViewMask:
         if o.shape != e.shape:
             raise LumirigError(f"{obj_path}: {o.shape[1]}x{o.shape[0]} px, but its empty view "
                                f"{empty_path} is {e.shape[1]}x{e.shape[0]}")
-        var = so**2 + se**2 + (RELATIVE_NOISE * e).max(axis=2) ** 2
-        z = np.nan_to_num(np.abs(o - e).max(axis=2) / np.sqrt(var), nan=0.0)
+        d = o - e
+        e_max = _channels(np.maximum, e)
+        var = so**2 + se**2 + (RELATIVE_NOISE * e_max) ** 2
+        z = np.nan_to_num(_channels(np.maximum, np.abs(d)) / np.sqrt(var), nan=0.0)
         changed = z > CHANGED_SIGMA
-        lit = e.sum(axis=2) / (np.sqrt(3) * se) > LIT_SIGMA
-        up = changed & ((o - e).sum(axis=2) > 0)
+        lit = _channels(np.add, e) / (np.sqrt(3) * se) > LIT_SIGMA
+        up = changed & (_channels(np.add, d) > 0)
         quiet = ~changed & lit
-        dark = ~lit | (o.max(axis=2) <= DARK_SHARE * e.max(axis=2)
+        dark = ~lit | (_channels(np.maximum, o) <= DARK_SHARE * e_max
                        + CHANGED_SIGMA * np.nan_to_num(so, posinf=0.0))
         if brighter is None:
             brighter, background, changed_any = up, quiet.copy(), changed
@@ -149,6 +151,13 @@ def view_mask(pairs: list[tuple[int, Path, Path]]) -> ViewMask:
             mask, _ = _largest_region(coverage >= 0.5, plate)
     return ViewMask(mask, coverage, sigma, [p[0] for p in pairs], float(mask.mean()),
                     mask & unlit & lit_any, ~mask & ~lit_any)
+
+
+def _channels(op: np.ufunc, image: np.ndarray) -> np.ndarray:
+    """``op`` of an image's (H, W, 3) three channels (H, W), as ``op.reduce`` over the last
+    axis gives it: numpy reduces a length-3 axis several times slower than it combines the
+    three planes."""
+    return op(op(image[..., 0], image[..., 1]), image[..., 2])
 
 
 def _largest_region(mask: np.ndarray, plate: np.ndarray | None = None,

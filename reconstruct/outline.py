@@ -6,7 +6,8 @@ parts of them that no other face covers: a fold or a far contour behind the mesh
 inside the silhouette. Each candidate edge is sampled at a few points; a point belongs to the
 outline when no projected face but the edge's own two covers it. The test
 runs in the undistorted image plane (``x/z``, ``y/z``), where the mesh's edges stay
-straight, over a grid of cells that lists the faces whose box overlaps each.
+straight, over a grid of cells that lists the faces whose box overlaps each
+(:mod:`reconstruct.outline_kernel`).
 
 A contour taken from smoothed vertex normals instead (one point on each edge it crosses)
 lies inside the outline by the chord's sag: on the simulator's 3 mm facets that grew a
@@ -19,8 +20,10 @@ import numpy as np
 import trimesh
 from trimesh.grouping import group_rows
 
+from reconstruct.outline_kernel import covered, signed_areas
+
 SAMPLES = np.array([1 / 6, 1 / 2, 5 / 6])  # where along a candidate edge its points lie
-CELLS = 64  # the coverage grid's cells per side over the candidates' box
+CELLS = 128  # the coverage grid's cells per side over the candidates' box
 
 
 class MeshOutline:
@@ -45,9 +48,7 @@ class MeshOutline:
         pc = self.vertices @ cam_from_mesh[:3, :3].T + cam_from_mesh[:3, 3]
         ahead = pc[:, 2] > 0
         xy = pc[:, :2] / np.where(ahead, pc[:, 2], 1.0)[:, None]
-        tri = xy[self.faces]
-        area = ((tri[:, 1, 0] - tri[:, 0, 0]) * (tri[:, 2, 1] - tri[:, 0, 1])
-                - (tri[:, 1, 1] - tri[:, 0, 1]) * (tri[:, 2, 0] - tri[:, 0, 0]))
+        area = signed_areas(xy, self.faces)
         one, two = self.beside[:, 0], self.beside[:, 1]
         turn_one = np.sign(area[one])
         turn_two = np.where(two >= 0, np.sign(area[np.maximum(two, 0)]), -turn_one)
@@ -59,53 +60,8 @@ class MeshOutline:
         of = np.repeat(np.arange(len(edge)), len(SAMPLES))
         t = np.tile(SAMPLES, len(edge))
         probe = (1 - t[:, None]) * xy[a[of]] + t[:, None] * xy[b[of]]
-        free = ~_covered(probe, tri, area, one[of], two[of])
+        free = ~covered(probe, xy, self.faces, area, one[of], two[of], CELLS)
         e, t = of[free], t[free, None]
         normals = (1 - t) * self.normals[a[e]] + t * self.normals[b[e]]
         normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
         return (1 - t) * self.vertices[a[e]] + t * self.vertices[b[e]], normals
-
-
-def _covered(probe: np.ndarray, tri: np.ndarray, area: np.ndarray, own_one: np.ndarray,
-             own_two: np.ndarray) -> np.ndarray:
-    """Whether each probe point (P, 2) lies in a projected face (``tri`` (F, 3, 2), signed
-    areas (F,)) other than the two beside its edge (P,) each."""
-    lo = probe.min(axis=0) - 1e-9
-    size = (probe.max(axis=0) + 1e-9 - lo) / CELLS
-    first = np.floor((tri.min(axis=1) - lo) / size).astype(np.int64)
-    last = np.floor((tri.max(axis=1) - lo) / size).astype(np.int64)
-    near = np.nonzero((area != 0) & np.all(last >= 0, 1) & np.all(first < CELLS, 1))[0]
-    first = np.clip(first[near], 0, CELLS - 1)
-    last = np.clip(last[near], 0, CELLS - 1)
-    cell_face, cell = _cells(first, last)
-    order = np.argsort(cell, kind="stable")
-    listed = near[cell_face[order]]
-    starts = np.searchsorted(cell[order], np.arange(CELLS * CELLS + 1))
-    at = np.clip(np.floor((probe - lo) / size).astype(np.int64), 0, CELLS - 1)
-    where = at[:, 0] * CELLS + at[:, 1]
-    count = starts[where + 1] - starts[where]
-    p = np.repeat(np.arange(len(probe)), count)
-    f = listed[np.repeat(starts[where], count) + _ramp(count)]
-    corner, q, turn = tri[f], probe[p], np.sign(area[f])
-    inside = (f != own_one[p]) & (f != own_two[p])
-    for i, j in ((0, 1), (1, 2), (2, 0)):
-        u, v = corner[:, i], corner[:, j]
-        inside &= turn * ((v[:, 0] - u[:, 0]) * (q[:, 1] - u[:, 1])
-                          - (v[:, 1] - u[:, 1]) * (q[:, 0] - u[:, 0])) >= 0
-    covered = np.zeros(len(probe), bool)
-    covered[p[inside]] = True
-    return covered
-
-
-def _cells(first: np.ndarray, last: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """For boxes of cells ``first``..``last`` (F, 2) each: every (box, cell index) pair."""
-    nx, ny = last[:, 0] - first[:, 0] + 1, last[:, 1] - first[:, 1] + 1
-    count = nx * ny
-    box = np.repeat(np.arange(len(first)), count)
-    k = _ramp(count)
-    return box, (first[box, 0] + k % nx[box]) * CELLS + first[box, 1] + k // nx[box]
-
-
-def _ramp(count: np.ndarray) -> np.ndarray:
-    """0, 1, ..., count[0]-1, 0, 1, ..., count[1]-1, ... (sum(count),)."""
-    return np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)

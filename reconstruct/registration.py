@@ -26,6 +26,7 @@ from scipy.spatial.transform import Rotation
 
 from reconstruct.camera import Camera, transform
 from reconstruct.silhouette import MeshSilhouettes
+from reconstruct.threads import thread_map
 from reconstruct.visual_hull import SilhouetteView
 from rig.errors import LumirigError
 
@@ -202,13 +203,12 @@ def _outline(silhouettes: MeshSilhouettes, views: list[SilhouetteView],
              pose: Pose) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Outline points (N, 3, scan frame) of every view at ``pose``, the scan's normals there
     (N, 3) and their view (N,)."""
-    points, normals, owner = [], [], []
-    for k, view in enumerate(views):
-        p, n = silhouettes.contour_points(view.cam_from_object, pose.matrix())
-        points.append(p)
-        normals.append(n)
-        owner.append(np.full(len(p), k))
-    return np.concatenate(points), np.concatenate(normals), np.concatenate(owner)
+    matrix = pose.matrix()
+    found = thread_map(lambda view: silhouettes.contour_points(view.cam_from_object, matrix),
+                       views)
+    owner = [np.full(len(p), k) for k, (p, _) in enumerate(found)]
+    return (np.concatenate([p for p, _ in found]), np.concatenate([n for _, n in found]),
+            np.concatenate(owner))
 
 
 def _round_cost(silhouettes: MeshSilhouettes, views: list[SilhouetteView], camera: Camera,

@@ -41,15 +41,20 @@ class Atlas:
         """Charts and packing by xatlas, scaled for a ``size`` x ``size`` map: the charts
         take ``FILL`` of its texels. Left to itself xatlas scales by the mesh's unit (1024
         texels per metre here) and keeps a texel's border around every chart at that scale:
-        on a 0.5 mm scan's 10 000 charts the borders took four fifths of the map."""
+        on a 0.5 mm scan's 10 000 charts the borders took four fifths of the map. The charts
+        are grown once, without xatlas's refining iteration: on the angels' 319 357 faces
+        that halves its 33 s, for 12 666 charts against 12 603 and the same 82% of the
+        atlas used (decision 0031)."""
         import xatlas
 
         atlas = xatlas.Atlas()
         atlas.add_mesh(np.asarray(mesh.vertices, dtype=np.float32),
                        np.asarray(mesh.faces, dtype=np.uint32))
+        charts = xatlas.ChartOptions()
+        charts.max_iterations = 0
         pack = xatlas.PackOptions()
         pack.texels_per_unit = float(np.sqrt(FILL * size**2 / max(float(mesh.area), 1e-300)))
-        atlas.generate(pack_options=pack)
+        atlas.generate(chart_options=charts, pack_options=pack)
         vmapping, faces, uv = atlas[0]
         return cls(vmapping.astype(np.int64), faces.astype(np.int64), uv.astype(np.float64))
 

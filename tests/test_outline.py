@@ -124,3 +124,40 @@ def test_an_open_rim_is_outline_where_nothing_covers_it() -> None:
     points, _ = MeshOutline(cup).points(CAMERA)
     on_rim = np.abs((points - [0, 0, 0.5]) @ [np.cos(0.4), 0, -np.sin(0.4)]) < 1e-9
     assert on_rim.sum() > 10 and (~on_rim).sum() > 10
+
+
+def test_the_compiled_coverage_is_the_test_of_every_face() -> None:
+    """Probes among 3000 random triangles of both orientations (some degenerate), each with
+    two faces of its own left out: the grid's answer, at any cell count, is that of testing
+    every face with the edge functions."""
+    from reconstruct.outline_kernel import covered, signed_areas
+
+    rng = np.random.default_rng(3)
+    centre = rng.uniform(-1, 1, (3000, 1, 2))
+    corners = (centre + rng.normal(0, 0.03, (3000, 3, 2))).reshape(-1, 2)
+    faces = rng.permutation(len(corners)).reshape(-1, 3)  # each face its own three vertices
+    xy = np.empty_like(corners)
+    xy[faces.ravel()] = corners
+    xy[faces[::7, 1]] = xy[faces[::7, 0]]  # area 0: covers nothing
+    area = signed_areas(xy, faces)
+    tri = xy[faces]
+    want_area = ((tri[:, 1, 0] - tri[:, 0, 0]) * (tri[:, 2, 1] - tri[:, 0, 1])
+                 - (tri[:, 1, 1] - tri[:, 0, 1]) * (tri[:, 2, 0] - tri[:, 0, 0]))
+    np.testing.assert_array_equal(area, want_area)
+    assert (area > 0).any() and (area < 0).any() and (area == 0).any()
+    probe = rng.uniform(-0.8, 0.8, (4000, 2))
+    own = rng.integers(-1, len(faces), (4000, 2))
+    inside = np.ones((len(probe), len(faces)), dtype=bool)
+    for i, j in ((0, 1), (1, 2), (2, 0)):
+        u, v = tri[None, :, i], tri[None, :, j]
+        q = probe[:, None]
+        inside &= np.sign(area) * ((v[..., 0] - u[..., 0]) * (q[..., 1] - u[..., 1])
+                                   - (v[..., 1] - u[..., 1]) * (q[..., 0] - u[..., 0])) >= 0
+    inside &= area != 0
+    rows, cols = np.repeat(np.arange(len(probe)), 2), own.ravel()
+    inside[rows[cols >= 0], cols[cols >= 0]] = False  # -1: no face of its own on that side
+    want = inside.any(axis=1)
+    assert 0.1 < want.mean() < 0.9
+    for cells in (1, 7, 64, 300):
+        np.testing.assert_array_equal(covered(probe, xy, faces, area, own[:, 0], own[:, 1],
+                                              cells), want)
