@@ -185,3 +185,38 @@ def test_the_projection_error_is_the_chi_square_or_the_plain_error_of_the_best_w
     assert projection_error(basis, s, 200, METRIC, False, 0.5) == \
         pytest.approx(_plain_error(basis, s, shrunk), rel=1e-9)
     assert _plain_error(basis, s, shrunk) > plain
+
+
+def test_a_refinement_that_raises_the_error_is_not_kept(monkeypatch: pytest.MonkeyPatch
+                                                        ) -> None:
+    """A round whose refit comes out worse than the basis it started from (here every
+    exponent halved) ends PFA with that basis and its error, not the worse one."""
+    import reconstruct.pfa as pfa_module
+
+    truth = cluster_bases(TRUE[None], 3)[0]
+    s, _ = _combined(truth, 200, 12, 9, noise_rel=0.01)
+
+    def worse(basis, samples, t, metric, held=None):
+        out = basis.copy()
+        out[1:, 9:] *= 0.5
+        return out
+
+    monkeypatch.setattr(pfa_module, "refine_basis", worse)
+    result = pfa(truth, s, 200, METRIC, max_rounds=3)
+    np.testing.assert_array_equal(result.basis, truth)
+    assert result.rounds == 1
+    assert result.error_after == result.error_before
+
+
+def test_a_basis_of_two_lobe_brdfs_refits_both_lobes() -> None:
+    """Two-lobe BRDFs (a sharp lobe and a broad one): the refit of the second basis BRDF,
+    started with both lobes' exponents off, returns to the truth's."""
+    two = np.r_[TRUE, -0.4, -0.4, -0.4, 0.6, 0.6, 0.6, 4.0, 4.0, 4.0]
+    truth = cluster_bases(two[None], 2)[0]
+    s, t = _combined(truth, 300, 12, 10)
+    start = truth.copy()
+    start[1, [9, 10, 11, 18, 19, 20]] *= 0.8
+    refined = refine_basis(start, s, t, METRIC, max_iterations=40)
+    np.testing.assert_array_equal(refined[0], start[0])
+    np.testing.assert_allclose(refined[1, [9, 10, 11, 18, 19, 20]],
+                               truth[1, [9, 10, 11, 18, 19, 20]], rtol=0.02)
