@@ -2,8 +2,8 @@
 
 The faces are listed by the cells of a grid over the probes' box that their boxes overlap
 (a counting sort, two passes over the faces); each probe then tests the faces of its own
-cell and stops at the first that covers it. The arithmetic is that of the edge functions in
-:mod:`reconstruct.outline`, term for term, so the answer is the same to the bit.
+cell and stops at the first that covers it. The edge functions are those of the numpy test
+this replaces, term for term, so the outlines are the same to the bit (decision 0031).
 """
 
 from __future__ import annotations
