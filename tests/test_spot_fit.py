@@ -152,14 +152,14 @@ def test_a_spot_whose_noise_is_understated_gets_sigmas_from_its_misfit() -> None
     images, truth = _spots(200, 0.6, 2000.0, 1.5, seed=9)
     stated = [(noisy, variance / 9.0, usable) for noisy, variance, usable in images]
     uv, cov, fit = _fit_all(stated)
-    assert 7.0 < np.median(fit.chi2) < 11.0, np.median(fit.chi2)
+    assert 8.0 < np.median(fit.chi2) < 10.0, np.median(fit.chi2)  # 9.1 measured
     z = _z(uv - truth, cov)
     assert 0.8 < z.std() < 1.2, z.std()
 
 
 def test_a_spot_at_the_images_edge_and_no_spot_at_all() -> None:
-    """A spot next to the bottom right corner is fitted in a window shifted inward, where
-    it is; no peaks give empty results of the documented shapes."""
+    """Spots next to the bottom right corner and on the top left one are fitted in windows
+    shifted inward, where they are; no peaks give empty results of the documented shapes."""
     rng = np.random.default_rng(10)
     h, w = 20, 21
     uv = np.array([w - 1.3, h - 1.2])
@@ -172,6 +172,14 @@ def test_a_spot_at_the_images_edge_and_no_spot_at_all() -> None:
     err = fit.uv[0] - uv
     assert np.all(np.abs(err) < 4 * np.sqrt(np.diag(fit.cov[0]))), (err, fit.cov[0])
     assert np.all(np.abs(err) < 0.1)
+    corner = np.array([0.3, 0.2])  # and one on the top left corner's photosite
+    img = np.zeros((h, w, 3))
+    add_point(img, corner, np.full(3, 3000.0), np.full(3, 0.5))
+    clean = img[..., 0] + 2.0
+    noisy = clean + rng.normal(size=clean.shape) * np.sqrt(0.25 * (1.0 + clean))
+    fit = fit_spots(noisy, 0.25 * (1.0 + clean), np.ones_like(noisy, bool),
+                    np.array([[0, 0]]))
+    assert np.all(np.abs(fit.uv[0] - corner) < 0.1), fit.uv[0]
     none = fit_spots(noisy, variance, np.ones_like(noisy, bool), np.zeros((0, 2), int))
     assert none.uv.shape == (0, 2) and none.cov.shape == (0, 2, 2)
     assert none.width.shape == none.energy.shape == none.chi2.shape == (0,)
