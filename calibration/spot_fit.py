@@ -24,9 +24,13 @@ not trusted more than its misfit allows).
 
 A spot whose spread (its standard deviation per axis, ``sqrt(s^2 + a^2 / 3)``) is below
 ``UNRESOLVED_PX`` falls into one photosite: where in it the point lies is then not in the
-data, and the centre's covariance is at least that of a position uniform over a pixel
-(1/12 px^2 per axis). A spot with saturated photosites is flagged ``clipped``:
-its wings still place it, with the wider covariance the fit gives.
+data, and the centre's covariance is that of a position uniform over a pixel (1/12 px^2 per
+axis) plus the fit's. Where the fit's own variance exceeds the pixel's, the fit is
+degenerate (its width at the floor, nothing in the data moves with the centre inside the
+photosite) and its covariance says only how ill-conditioned it is: 17 px^2 at the median
+for points with no blur, whose errors lie within half a pixel; the pixel's alone is kept.
+A spot with saturated photosites is flagged ``clipped``: its wings still place it, with the
+wider covariance the fit gives.
 """
 
 from __future__ import annotations
@@ -191,6 +195,8 @@ def _result(p: np.ndarray, jac: np.ndarray, weight: np.ndarray, cost: np.ndarray
     cov = np.linalg.pinv(normal)[:, :2, :2] * np.maximum(chi2, 1.0)[:, None, None]
     width = np.sqrt(np.exp(2 * p[:, WIDTHS_AT:].mean(axis=1)) + np.exp(2 * p[:, 4]) / 3)
     unresolved = width < UNRESOLVED_PX
-    cov = cov + unresolved[:, None, None] * np.eye(2) / 12.0
+    pixel = np.eye(2) / 12.0
+    degenerate = unresolved & (np.diagonal(cov, axis1=1, axis2=2).max(axis=1) > 1.0 / 12.0)
+    cov = np.where(degenerate[:, None, None], pixel, cov + unresolved[:, None, None] * pixel)
     return SpotFit(p[:, :2].copy(), cov, width, p[:, 2].copy(), chi2,
                    ~usable.all(axis=1), unresolved)

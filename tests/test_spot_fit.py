@@ -78,13 +78,17 @@ def test_a_clipped_spot_is_placed_by_its_wings_with_a_wider_sigma() -> None:
 
 
 def test_a_spot_inside_one_photosite_is_flagged_and_not_trusted_beyond_the_pixel() -> None:
-    """A point with no blur lands in one photosite: flagged unresolved, its covariance at
-    least a pixel's uniform 1/12 px^2, which covers its error (z spread at most 1.2)."""
+    """A point with no blur lands in one photosite: flagged unresolved, its covariance a
+    pixel's uniform 1/12 px^2 at least, and no more than the fit adds where it is not
+    degenerate: its z-scores spread near 1 (0.31 when the degenerate fit's 17 px^2 was
+    kept)."""
     images, truth = _spots(200, 0.0, 2000.0, 0.5, seed=5)
     uv, cov, fit = _fit_all(images)
     assert fit.unresolved.mean() > 0.95 and (fit.width < UNRESOLVED_PX).mean() > 0.95
-    assert (cov[:, 0, 0] >= 1 / 12).all()
-    assert _z(uv - truth, cov).std() < 1.2
+    assert (cov[:, 0, 0] >= 1 / 12).all() and (cov[:, 1, 1] >= 1 / 12).all()
+    assert (cov[:, 0, 0] <= 2 / 12 + 1e-12).all()
+    z = _z(uv - truth, cov)
+    assert 0.8 < z.std() < 1.2, z.std()
 
 
 def test_the_models_jacobian_is_its_derivative_for_one_width_and_a_mosaics_three() -> None:
