@@ -196,7 +196,7 @@ def _result(p: np.ndarray, jac: np.ndarray, weight: np.ndarray, cost: np.ndarray
     width = np.sqrt(np.exp(2 * p[:, WIDTHS_AT:].mean(axis=1)) + np.exp(2 * p[:, 4]) / 3)
     unresolved = width < UNRESOLVED_PX
     pixel = np.eye(2) / 12.0
-    degenerate = unresolved & (np.diagonal(cov, axis1=1, axis2=2).max(axis=1) > 1.0 / 12.0)
+    degenerate = unresolved & (np.diagonal(cov, axis1=1, axis2=2).max(axis=1) > pixel[0, 0])
     cov = np.where(degenerate[:, None, None], pixel, cov + unresolved[:, None, None] * pixel)
     return SpotFit(p[:, :2].copy(), cov, width, p[:, 2].copy(), chi2,
                    ~usable.all(axis=1), unresolved)

@@ -46,7 +46,7 @@ def test_a_basis_of_one_brdf_stays_and_one_of_two_refits_its_second() -> None:
     np.testing.assert_array_equal(refine_basis(start[:1], s, t[:, :1], METRIC), start[:1])
     refined = refine_basis(start, s, t, METRIC)
     np.testing.assert_array_equal(refined[0], start[0])
-    np.testing.assert_allclose(refined[1, 9:], truth[1, 9:], rtol=0.02)
+    np.testing.assert_allclose(refined[1, 9:], truth[1, 9:], rtol=1e-6)  # noise-free: 2e-10
 
 
 def test_a_refitted_basis_brdf_keeps_a_diffuse_albedo_of_zero_or_more() -> None:
@@ -219,4 +219,4 @@ def test_a_basis_of_two_lobe_brdfs_refits_both_lobes() -> None:
     refined = refine_basis(start, s, t, METRIC, max_iterations=40)
     np.testing.assert_array_equal(refined[0], start[0])
     np.testing.assert_allclose(refined[1, [9, 10, 11, 18, 19, 20]],
-                               truth[1, [9, 10, 11, 18, 19, 20]], rtol=0.02)
+                               truth[1, [9, 10, 11, 18, 19, 20]], rtol=1e-6)  # 1e-10

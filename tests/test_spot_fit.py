@@ -122,7 +122,7 @@ def test_the_models_jacobian_is_its_derivative_for_one_width_and_a_mosaics_three
 def test_a_mosaics_spot_is_placed_and_its_colours_widths_fitted_each() -> None:
     """A Bayer mosaic (R G / G B) of a spot whose colours the lens blurs to 0.8, 0.6 and
     0.45 px: the centre within its sigmas, and the spread that of the widths' geometric mean
-    (with a flat top near zero), not of one width for all."""
+    (with a flat top near zero; 0.14% off measured), not of one width for all."""
     rng = np.random.default_rng(8)
     sigmas = np.array([0.8, 0.6, 0.45])
     rows, cols = np.mgrid[0:SIZE, 0:SIZE]
@@ -147,7 +147,7 @@ def test_a_mosaics_spot_is_placed_and_its_colours_widths_fitted_each() -> None:
     z = _z(uv - np.array(truth), fit.cov)
     assert 0.8 < z.std() < 1.2 and abs(z.mean()) < 4 / np.sqrt(len(z)), (z.std(), z.mean())
     mean_width = np.exp(np.log(sigmas).mean())
-    assert abs(np.median(fit.width) / mean_width - 1) < 0.03, (np.median(fit.width), mean_width)
+    assert abs(np.median(fit.width) / mean_width - 1) < 0.015, (np.median(fit.width), mean_width)
 
 
 def test_a_spot_whose_noise_is_understated_gets_sigmas_from_its_misfit() -> None:
