@@ -11,7 +11,6 @@ reconstruction should use: the registered scan, or the hull when there is none.
 
 from __future__ import annotations
 
-import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -231,10 +230,9 @@ def _run(capture_dir: Path, cal_path: Path, cal: dict[str, Any], camera: Camera,
             vertex_normals=np.asarray(smoothed.vertex_normals) @ registration.pose.R.T,
             process=False)
         mesh_path = out / "registered.ply"
-        ply = registered.export(file_type="ply")
-        write_atomic(mesh_path, ply)
+        digest = write_atomic(mesh_path, registered.export(file_type="ply"))
         doc = {**_registration_doc(registration, scan_path, units, strays, len(scan.faces)),
-               "registered_sha256": hashlib.sha256(ply).hexdigest()}
+               "registered_sha256": digest}
         write_atomic(out / "registration.json", json.dumps(
             {**doc, "stamp": stamp}, indent=1).encode() + b"\n")
         shown = smoothed
