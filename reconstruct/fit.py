@@ -223,12 +223,13 @@ def _nonneg_pair(x1: np.ndarray, x2: np.ndarray, y: np.ndarray,
     a12 = w2.T @ (x1 * x2)
     b1, b2 = (w2 * y).T @ x1, (w2 * y).T @ x2
     det = a11 * a22 - a12**2
-    safe = np.where(np.abs(det) > 1e-300, det, 1.0)
-    t1 = np.where(np.abs(det) > 1e-300, (a22 * b1 - a12 * b2) / safe, 0.0)
-    t2 = np.where(np.abs(det) > 1e-300, (a11 * b2 - a12 * b1) / safe, 0.0)
+    singular = np.abs(det) <= 1e-300
+    safe = np.where(singular, 1.0, det)
+    t1 = np.where(singular, 0.0, (a22 * b1 - a12 * b2) / safe)
+    t2 = np.where(singular, 0.0, (a11 * b2 - a12 * b1) / safe)
     only1 = np.maximum(b1 / np.maximum(a11, 1e-300), 0.0)
     only2 = np.maximum(b2 / np.maximum(a22, 1e-300), 0.0)
-    bad = (t1 < 0) | (t2 < 0)
+    bad = singular | (t1 < 0) | (t2 < 0)
     err_only1 = (w2 * y**2).sum(0) - only1 * b1
     err_only2 = (w2 * y**2).sum(0) - only2 * b2
     use1 = bad & (err_only1 <= err_only2)
