@@ -69,7 +69,7 @@ class BasisChannelCost(pyceres.CostFunction):
 
 
 def refine_basis(basis: np.ndarray, samples: Samples, t: np.ndarray, metric: ErrorMetric,
-                 max_iterations: int = 20, held: np.ndarray | None = None) -> np.ndarray:
+                 max_iterations: int = 10, held: np.ndarray | None = None) -> np.ndarray:
     """Basis BRDFs (B, P) refitted to ``samples`` with per-lumitexel weights ``t`` (n, B)
     held (``samples.owner`` indexes ``t``). The first, the cluster's own BRDF, stays: it is
     what a lumitexel with too few samples falls back to; so do those ``held`` (B,) marks."""
@@ -105,9 +105,9 @@ def refine_basis(basis: np.ndarray, samples: Samples, t: np.ndarray, metric: Err
     options.function_tolerance = 1e-8
     options.num_threads = 1
     # Ceres follows each step of a bounded problem by a projected line search that takes
-    # the Jacobian at every trial, three an iteration where LM needs one; a step is projected
-    # onto the bounds without it. Twice the iterations without it refine further in 60% of
-    # the time, and a BRDF that runs off is held by the peak ceiling (decision 0031).
+    # the Jacobian at every trial, several an iteration where LM needs one; a step is
+    # projected onto the bounds without it. Ten iterations: more fit the samples closer and
+    # the BRDFs away from the surface's own where no sample looked (decision 0031).
     options.max_num_line_search_step_size_iterations = 0
     options.logging_type = pyceres.LoggingType.SILENT  # a rejected trial step is no news
     summary = pyceres.SolverSummary()
