@@ -284,6 +284,10 @@ def fit_brdf(samples: Samples, metric: ErrorMetric, lobes: int = 1,
     options.function_tolerance = tolerance
     options.parameter_tolerance = tolerance
     options.gradient_tolerance = tolerance * 1e-2
+    # The projected line search Ceres runs after each step of a bounded problem keeps LM off
+    # the peak penalty's wall from far starts; with quadratic interpolation its trials cost
+    # a residual each, with the default cubic one a Jacobian each (decision 0032).
+    options.line_search_interpolation_type = pyceres.LineSearchInterpolationType.QUADRATIC
     options.num_threads = 1
     summary = pyceres.SolverSummary()
     pyceres.solve(options, problem, summary)
