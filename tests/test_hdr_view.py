@@ -4,6 +4,7 @@ says about them, when a view is up to date, and raw files that are damaged or go
 from __future__ import annotations
 
 import logging
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -53,7 +54,7 @@ def _capture(root: Path, seed: int = 0) -> tuple[CaptureDir, list[ShotRecord]]:
 
 
 @pytest.fixture
-def capture(tmp_path: Path) -> tuple[CaptureDir, list[ShotRecord]]:
+def capture(tmp_path: Path) -> Iterator[tuple[CaptureDir, list[ShotRecord]]]:
     cap, records = _capture(tmp_path / "capture")
     yield cap, records
     cap.close()
