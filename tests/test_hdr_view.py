@@ -169,3 +169,26 @@ def test_a_raw_file_is_read_with_its_own_levels_and_mosaic(capture) -> None:
     lit = frame.mosaic[10:, 10:] - BLACK
     np.testing.assert_allclose(lit.mean(), (_rates()[10:, 10:] * 0.04).clip(
         max=WHITE - BLACK).mean(), rtol=0.01)
+
+
+def test_a_frame_pair_with_too_few_well_exposed_photosites_keeps_its_nominal_ratio() -> None:
+    """The first frame of a dim bracket sits below the ratio's floor (50 x the read noise)
+    everywhere, so its ratio to the second stays nominal; the second pair's is measured (the
+    third frame's shutter ran 0.3% long); the times keep the nominal geometric mean."""
+    from rig.hdr import Frame, measured_exposures
+
+    rng = np.random.default_rng(3)
+    nominal = np.array([0.001, 0.004, 0.016])
+    actual = nominal * [1.0, 1.0, 1.003]
+    frames = []
+    for t_nom, t in zip(nominal, actual, strict=True):
+        signal = np.full((200, 200), 5e4 * t)  # 50, 200 and 802 DN
+        dn = BLACK + signal + rng.normal(size=signal.shape) * np.sqrt(0.5 * signal + 4.0)
+        frames.append(Frame(dn, float(t_nom), np.full((200, 200), float(BLACK)), float(WHITE),
+                            np.tile([[0, 1], [1, 2]], (100, 100))))
+    times = measured_exposures(frames, NOISE)
+    assert times[1] / times[0] == pytest.approx(4.0, rel=1e-12)
+    # Shot noise leaves the measured ratio 2.8e-4 (1 sigma) from the true one.
+    assert times[2] / times[1] == pytest.approx(4.0 * 1.003, rel=1.5e-3)
+    assert np.exp(np.log(times).mean()) == pytest.approx(np.exp(np.log(nominal).mean()),
+                                                         rel=1e-12)
