@@ -109,8 +109,9 @@ def test_a_view_is_merged_again_exactly_when_what_it_was_merged_from_changed(cap
     assert merge_view(cap, VIEW, records, NoiseModel(0.6, 3.0), force=True)
     assert merge_view(cap, VIEW, records, NoiseModel(0.6, 3.0), shutter_rel=0.004)
     assert not merge_view(cap, VIEW, records, NoiseModel(0.6, 3.0), shutter_rel=0.004)
+    assert merge_view(cap, VIEW, records, NoiseModel(0.6, 3.0), shutter_rel=0.002)  # smaller
     other = [records[0], records[1], records[1]]  # another set of raws for the view
-    assert merge_view(cap, VIEW, other, NoiseModel(0.6, 3.0), shutter_rel=0.004)
+    assert merge_view(cap, VIEW, other, NoiseModel(0.6, 3.0), shutter_rel=0.002)
 
 
 def test_a_merged_file_cut_short_is_merged_again(capture, caplog) -> None:
