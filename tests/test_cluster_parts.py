@@ -28,12 +28,9 @@ from reconstruct.lafortune import reflectance
 from reconstruct.lumitexels import Lumitexels
 from tests.test_cluster import OTHER, _two_materials
 from tests.test_fit import TRUE, directions
+from tests.test_fit_parts import _model
 
 METRIC = ErrorMetric()
-
-
-def _model(a: np.ndarray, s) -> np.ndarray:
-    return reflectance(a, s.cos_i, s.cos_o, s.cos_io)
 
 
 def _per_lumitexel(values: np.ndarray, owner: np.ndarray, n: int) -> np.ndarray:

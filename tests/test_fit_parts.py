@@ -126,15 +126,11 @@ def test_each_channels_cost_has_its_own_block_and_exact_jacobian() -> None:
         block = a[index].copy()
         jac = np.empty((len(s), len(index)))
         r = cost.evaluate(block, jac)
-        full = a.copy()
         np.testing.assert_allclose(
-            r, w[:, c] * (_model(full, s)[:, c] - s.value[:, c]), rtol=1e-12, atol=1e-14)
-
-        def residuals(b, c=c, index=index, cost=cost):
-            return cost.evaluate(b, None)
-
-        np.testing.assert_allclose(jac, central_differences(residuals, block, len(s)),
-                                   rtol=1e-5, atol=1e-6 * np.abs(jac).max())
+            r, w[:, c] * (_model(a, s)[:, c] - s.value[:, c]), rtol=1e-12, atol=1e-14)
+        numeric = central_differences(lambda b, cost=cost: cost.evaluate(b, None), block,
+                                      len(s))
+        np.testing.assert_allclose(jac, numeric, rtol=1e-5, atol=1e-6 * np.abs(jac).max())
 
 
 def _model(a: np.ndarray, s) -> np.ndarray:

@@ -74,7 +74,8 @@ def test_a_merged_view_holds_the_rates_within_their_sigma_and_says_how_it_was_ma
     clipped = np.zeros((H, W), dtype=bool)
     clipped[:6, :8] = True
     z = (measured - rate)[~clipped] / sigma[~clipped]
-    assert 0.85 < z.std() < 1.15 and abs(z.mean()) < 0.1
+    # ~3000 photosites: the spread's own standard error is 1.3%, the mean's 0.018.
+    assert 0.93 < z.std() < 1.07 and abs(z.mean()) < 0.09
     # Frames used: those below the white level less the margin, counted per photosite.
     limit = (1 - 0.02) * (WHITE - BLACK)
     want = sum((rate * t + 4 * np.sqrt(NOISE.gain_dn_per_e * rate * t) < limit).astype(int)
@@ -169,7 +170,7 @@ def test_a_raw_file_is_read_with_its_own_levels_and_mosaic(capture) -> None:
     np.testing.assert_array_equal(frame.cfa, np.tile([[0, 1], [1, 2]], (H // 2, W // 2)))
     lit = frame.mosaic[10:, 10:] - BLACK
     np.testing.assert_allclose(lit.mean(), (_rates()[10:, 10:] * 0.04).clip(
-        max=WHITE - BLACK).mean(), rtol=0.01)
+        max=WHITE - BLACK).mean(), rtol=2e-3)  # shot noise leaves 3e-4 at most over seeds
 
 
 def test_a_frame_pair_with_too_few_well_exposed_photosites_keeps_its_nominal_ratio() -> None:
