@@ -31,6 +31,7 @@ from reconstruct.fit import Fit, bounds, fit_brdf, scaled_covariance
 from reconstruct.lafortune import n_params
 from reconstruct.lafortune_compiled import combination, error_sums
 from reconstruct.lobe_peak import PEAK_BOUND_LOG10, peak_log10
+from reconstruct.lobe_revival import revival_start
 from reconstruct.lumitexels import Lumitexels, Samples
 from reconstruct.threads import thread_map
 
@@ -146,7 +147,8 @@ def _fit(samples: Samples, n: int, members: np.ndarray, metric: ErrorMetric,
     """The BRDF of the lumitexels ``members`` (None when their samples are too few). LM runs
     on at most ``settings.max_samples`` of their samples, drawn at random (a million samples
     pin a dozen parameters no better than a few hundred thousand, at five times the cost);
-    the covariance comes from all of them."""
+    the covariance comes from all of them. A lobe the fit leaves dead is restarted
+    (:mod:`reconstruct.lobe_revival`)."""
     mask = np.zeros(n, dtype=bool)
     mask[members] = True
     sub = samples.take(mask[samples.owner])
@@ -158,6 +160,14 @@ def _fit(samples: Samples, n: int, members: np.ndarray, metric: ErrorMetric,
         drawn = sub.take(np.sort(rng.choice(len(sub), settings.max_samples, replace=False)))
     fit = fit_brdf(drawn, metric, settings.lobes, start=start,
                    max_iterations=settings.max_iterations, tolerance=1e-8, covariance=False)
+    again = revival_start(fit, drawn, metric)
+    if again is not None:
+        retry = fit_brdf(drawn, metric, settings.lobes, start=again,
+                         max_iterations=settings.max_iterations, tolerance=1e-8,
+                         covariance=False)
+        log.debug("reconstruct: dead lobe restarted, chi2 %.6g -> %.6g", fit.chi2, retry.chi2)
+        if retry.chi2 < fit.chi2:
+            fit = retry
     if not covariance:
         return fit
     cov = scaled_covariance(sub, metric, fit.params, settings.lobes, fit.reduced_chi2)

@@ -70,6 +70,11 @@ def test_the_error_matrix_is_each_lumitexels_mean_weighted_error_under_each_brdf
     # A lumitexel without samples has no error (and no division by zero).
     e = error_matrix(params, s, len(lt) + 2, METRIC)
     assert e.shape == (42, 3) and (e[40:] == 0).all()
+    # A lumitexel of one sample: its error is that sample's.
+    one = s.take(s.owner == 0).take(slice(0, 1))
+    e = error_matrix(params, one, 1, METRIC)
+    per = METRIC.sample_errors((_model(TRUE, one) - one.value) * METRIC.weights(one))
+    assert e[0, 0] == pytest.approx(per[0], rel=1e-9)
 
 
 def test_the_subset_is_half_highlights_and_half_drawn_from_the_eligible() -> None:
@@ -90,6 +95,14 @@ def test_the_subset_is_half_highlights_and_half_drawn_from_the_eligible() -> Non
     assert len(choose_subset(lt, 0.9, 5, rng, minimum=10, maximum=60)) == 60
     np.testing.assert_array_equal(choose_subset(lt, 0.9, 5, rng, minimum=10, maximum=1000),
                                   np.arange(300))
+    # A lumitexel with exactly the minimum count is eligible.
+    assert len(choose_subset(lt, 0.9, 8, rng, minimum=10, maximum=1000)) == 300
+    # Lumitexels of one sample each: the highlight half is still the best of them.
+    single = _with_counts(np.ones(400, dtype=np.int64), 30)
+    s1 = single.samples()
+    top1 = np.argsort(-(2 * s1.cos_i * s1.cos_o - s1.cos_io), kind="stable")[:20]
+    chosen1 = choose_subset(single, 0.1, 1, rng, minimum=10, maximum=1000)
+    assert len(chosen1) == 40 and set(top1) <= set(chosen1)
 
 
 def test_chunks_are_consecutive_ranges_of_about_the_chunk_size(monkeypatch) -> None:

@@ -1,0 +1,59 @@
+"""Dead lobes: a lobe of one channel whose base ``C_xy (u.v - uz vz) + C_z uz vz`` is negative
+at (nearly) every sample gives nothing and has no derivative there, so no later fit moves it
+again; a cluster that inherited one from its parent keeps it dead for good
+(docs/decisions/0033-dead-lobes.md). It is restarted from the fit's start on the cluster's own
+samples, and the restart kept when it fits them better.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from reconstruct.brdf_error import ErrorMetric
+from reconstruct.fit import Fit, initial_guess
+from reconstruct.lumitexels import Samples
+
+DEAD_SHARE = 1e-3
+ALIVE_AMPLITUDE = 1e-5
+
+
+def lobe_shares(a: np.ndarray, samples: Samples) -> np.ndarray:
+    """Each lobe's share (K, 3) of each channel's summed reflectance ``f_r cos(theta_i)``
+    over ``samples`` under the parameter vector ``a`` (3 + 9K,); 0 where a channel's
+    reflectance sums to 0."""
+    lobes = (len(a) - 3) // 9
+    zz = samples.cos_i * samples.cos_o
+    xy = samples.cos_io - zz
+    parts = np.empty((lobes, 3))
+    for k in range(lobes):
+        o = 3 + 9 * k
+        base = np.multiply.outer(xy, a[o: o + 3]) + np.multiply.outer(zz, a[o + 3: o + 6])
+        np.maximum(base, 0.0, out=base)
+        with np.errstate(over="ignore"):
+            parts[k] = (base ** a[o + 6: o + 9] * samples.cos_i[:, None]).sum(axis=0)
+    total = a[:3] / np.pi * samples.cos_i.sum() + parts.sum(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(total > 0, parts / total, 0.0)
+
+
+def revival_start(fit: Fit, samples: Samples, metric: ErrorMetric) -> np.ndarray | None:
+    """A start (P,) that replaces every dead lobe of ``fit`` (a share below ``DEAD_SHARE``)
+    with :func:`reconstruct.fit.initial_guess`'s lobe, and its channel's diffuse albedo with
+    the guess's, on ``samples``; None when no lobe is dead or the guess finds no lobe either
+    in a dead one's channel (a channel without a highlight)."""
+    a = fit.params
+    lobes = (len(a) - 3) // 9
+    dead = lobe_shares(a, samples) < DEAD_SHARE
+    if not dead.any():
+        return None
+    guess = initial_guess(samples, metric, lobes)
+    start = a.copy()
+    revived = False
+    for k, c in zip(*np.nonzero(dead), strict=True):
+        o = 3 + 9 * k
+        if guess[o + 3 + c] ** guess[o + 6 + c] <= ALIVE_AMPLITUDE:
+            continue
+        start[[o + c, o + 3 + c, o + 6 + c]] = guess[[o + c, o + 3 + c, o + 6 + c]]
+        start[c] = guess[c]
+        revived = True
+    return start if revived else None

@@ -1,0 +1,78 @@
+"""Dead lobes: found by their share of the reflectance, restarted where the samples show a
+highlight, left alone where they show none."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from reconstruct import cluster as clustering
+from reconstruct.brdf_error import ErrorMetric
+from reconstruct.cluster import ClusterSettings, _fit
+from reconstruct.fit import Fit
+from reconstruct.lafortune import reflectance
+from reconstruct.lobe_revival import DEAD_SHARE, lobe_shares, revival_start
+from tests.test_fit import TRUE, samples_of
+
+METRIC = ErrorMetric()
+GLOSSY = np.r_[TRUE[:3], [-1.0] * 3, [1.0] * 3, TRUE[9:]]  # lobes peaking at 1/sr
+# The green lobe as the angels' clusters inherited it: its base C_xy (u.v - uz vz) + C_z uz vz
+# is negative wherever a sample is not near grazing.
+DEAD_GREEN = GLOSSY.copy()
+DEAD_GREEN[[4, 7, 10]] = -0.67, -2.0, 9.25
+
+
+def test_a_lobes_share_is_its_part_of_the_channels_summed_reflectance() -> None:
+    a = np.r_[TRUE, 0.3, 0.35, 0.4, 0.5, 0.45, 0.4, 3.0, 2.5, 4.0]
+    s, _ = samples_of(a, 3000, 60)
+    total = reflectance(a, s.cos_i, s.cos_o, s.cos_io).sum(axis=0)
+    diffuse = reflectance(np.r_[a[:3], ([0.0] * 6 + [1.0] * 3) * 2], s.cos_i, s.cos_o,
+                          s.cos_io).sum(axis=0)
+    second = reflectance(np.r_[np.zeros(9), [1.0] * 3, a[12:]], s.cos_i, s.cos_o,
+                         s.cos_io).sum(axis=0)
+    shares = lobe_shares(a, s)
+    assert shares.shape == (2, 3)
+    np.testing.assert_allclose(shares[1], second / total, rtol=1e-9)
+    np.testing.assert_allclose(shares.sum(axis=0), 1 - diffuse / total, rtol=1e-9)
+    black = np.r_[np.zeros(3), [0.0] * 3, [0.0] * 3, [5.0] * 3]
+    np.testing.assert_array_equal(lobe_shares(black, s), np.zeros((1, 3)))
+
+
+def test_a_dead_lobe_is_restarted_from_the_samples_start_and_the_rest_kept() -> None:
+    s, _ = samples_of(GLOSSY, 4000, 61, noise_rel=0.02)
+    shares = lobe_shares(DEAD_GREEN, s)
+    assert shares[0, 1] < DEAD_SHARE < shares[0, [0, 2]].min()
+    again = revival_start(Fit(DEAD_GREEN, None, 1.0, 1, 1, True), s, METRIC)
+    assert again is not None
+    np.testing.assert_array_equal(np.delete(again, [1, 4, 7, 10]),
+                                  np.delete(DEAD_GREEN, [1, 4, 7, 10]))
+    assert lobe_shares(again, s)[0, 1] > 0.1
+    assert revival_start(Fit(GLOSSY, None, 1.0, 1, 1, True), s, METRIC) is None
+
+
+def test_a_channel_without_a_highlight_keeps_its_lobe_dead() -> None:
+    matte_green = np.r_[TRUE[:3], [-1.0, 0.0, -1.0], [1.0, 0.0, 1.0], TRUE[9:]]
+    s, _ = samples_of(matte_green, 4000, 62, noise_rel=0.02)
+    assert revival_start(Fit(DEAD_GREEN, None, 1.0, 1, 1, True), s, METRIC) is None
+
+
+@pytest.mark.parametrize("revive", [True, False])
+def test_a_cluster_fit_from_a_parents_dead_lobe_finds_its_materials_lobe(revive, monkeypatch):
+    """Samples seen and lit within 60 degrees of the normal, as a capture's are: without
+    the restart LM leaves the green lobe where it started, for no sample moves it; with it
+    the fit finds the material's green lobe."""
+    if not revive:
+        monkeypatch.setattr(clustering, "revival_start", lambda *a: None)
+    s, _ = samples_of(GLOSSY, 16000, 63, noise_rel=0.02)
+    s = s.take((s.cos_i > 0.5) & (s.cos_o > 0.5))
+    s = dataclasses.replace(s, owner=np.arange(len(s)) // 10)
+    n = s.owner[-1] + 1
+    fit = _fit(s, n, np.arange(n), METRIC, ClusterSettings(clusters=2), DEAD_GREEN)
+    green, truth = lobe_shares(fit.params, s)[0, 1], lobe_shares(GLOSSY, s)[0, 1]
+    if revive:
+        assert green == pytest.approx(truth, rel=0.05)
+        np.testing.assert_allclose(fit.params[[1, 4, 7, 10]], GLOSSY[[1, 4, 7, 10]], rtol=0.1)
+    else:
+        assert green < 0.1 * truth
