@@ -11,7 +11,7 @@ import pytest
 from reconstruct import cluster as clustering
 from reconstruct.brdf_error import ErrorMetric
 from reconstruct.cluster import ClusterSettings, _fit
-from reconstruct.fit import Fit
+from reconstruct.fit import Fit, initial_guess
 from reconstruct.lafortune import reflectance
 from reconstruct.lobe_revival import DEAD_SHARE, lobe_shares, revival_start
 from tests.test_fit import TRUE, samples_of
@@ -48,6 +48,8 @@ def test_a_dead_lobe_is_restarted_from_the_samples_start_and_the_rest_kept() -> 
     assert again is not None
     np.testing.assert_array_equal(np.delete(again, [1, 4, 7, 10]),
                                   np.delete(DEAD_GREEN, [1, 4, 7, 10]))
+    np.testing.assert_array_equal(again[[1, 4, 7, 10]],
+                                  initial_guess(s, METRIC, 1)[[1, 4, 7, 10]])
     assert lobe_shares(again, s)[0, 1] > 0.1
     assert revival_start(Fit(GLOSSY, None, 1.0, 1, 1, True), s, METRIC) is None
 
@@ -76,3 +78,16 @@ def test_a_cluster_fit_from_a_parents_dead_lobe_finds_its_materials_lobe(revive,
         np.testing.assert_allclose(fit.params[[1, 4, 7, 10]], GLOSSY[[1, 4, 7, 10]], rtol=0.1)
     else:
         assert green < 0.1 * truth
+
+
+def test_only_the_dead_lobe_of_a_two_lobe_fit_is_restarted() -> None:
+    second = np.r_[[0.5] * 3, [0.5] * 3, [3.0] * 3]
+    s, _ = samples_of(np.r_[GLOSSY, second], 4000, 64, noise_rel=0.02)
+    fitted = np.r_[GLOSSY, second]
+    fitted[[13, 16, 19]] = -0.67, -2.0, 9.25
+    dead = lobe_shares(fitted, s) < DEAD_SHARE
+    np.testing.assert_array_equal(dead, [[False] * 3, [False, True, False]])
+    again = revival_start(Fit(fitted, None, 1.0, 2, 1, True), s, METRIC)
+    changed = [1, 13, 16, 19]
+    np.testing.assert_array_equal(np.delete(again, changed), np.delete(fitted, changed))
+    np.testing.assert_array_equal(again[changed], initial_guess(s, METRIC, 2)[changed])
