@@ -4,6 +4,8 @@ the progress it reports."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -132,7 +134,8 @@ def test_a_fit_needs_four_thirds_of_its_parameters_in_samples_and_two_lumitexels
     assert two is not None and two.dof == 3 * 16 - 12
     few = s.take(np.r_[np.arange(8), np.arange(8, 15)])
     assert _fit(few, len(lt), np.array([0, 1]), METRIC, settings, None) is None
-    assert _fit(s, len(lt), np.array([3]), METRIC, settings, None) is None  # one lumitexel
+    lone = _patches(np.zeros(3, dtype=np.int64), 30, 53)
+    assert _fit(lone.samples(), 3, np.array([1]), METRIC, settings, None) is None  # one lumitexel
     assert two.covariance is None
     with_cov = _fit(s, len(lt), np.arange(20), METRIC, settings, None, covariance=True)
     assert with_cov.covariance is not None and with_cov.covariance.shape == (12, 12)
@@ -214,3 +217,23 @@ def test_clustering_reports_its_progress_per_cluster() -> None:
                                progress=lambda *t: ticks.append(t))
     assert len(state.fits) == 3
     assert ticks == [("clustering", k, 3) for k in (1, 2, 3)]
+
+
+def test_the_final_refit_draws_its_sample_per_cluster() -> None:
+    """1000 lumitexels, 100 per cluster for two clusters: the refits together use the
+    samples of 200 of them, each lumitexel once."""
+    lt = _patches(np.repeat([0, 1], 500), 10, 57)
+    settings = ClusterSettings(clusters=2)
+    off = [Fit(BRDFS[k] * np.r_[[1.03] * 3, [1.0] * 9], None, 0.0, 1, 0, True) for k in (0, 1)]
+    refit = refit_on_sample(off, lt, METRIC, settings, np.random.default_rng(1), 100)
+    assert sum((f.dof + 12) // 3 for f in refit) == 200 * 10
+
+
+def test_a_lumitexel_of_one_sample_is_assigned() -> None:
+    from reconstruct.cluster import assign_all
+
+    lt = _patches(np.repeat([0, 1], 100), 10, 58)
+    cut = np.r_[lt.offsets[:-1], lt.offsets[-2] + 1]  # the last lumitexel keeps one sample
+    one = dataclasses.replace(lt, offsets=cut)
+    labels, errors, _ = assign_all(np.stack(BRDFS[:2]), one, METRIC)
+    assert labels[-1] == 1 and np.isfinite(errors[-1])

@@ -72,6 +72,7 @@ def test_a_cluster_fit_from_a_parents_dead_lobe_finds_its_materials_lobe(revive,
     s = dataclasses.replace(s, owner=np.arange(len(s)) // 10)
     n = s.owner[-1] + 1
     fit = _fit(s, n, np.arange(n), METRIC, ClusterSettings(clusters=2), DEAD_GREEN)
+    assert fit.covariance is None
     green, truth = lobe_shares(fit.params, s)[0, 1], lobe_shares(GLOSSY, s)[0, 1]
     if revive:
         assert green == pytest.approx(truth, rel=0.05)
@@ -91,3 +92,24 @@ def test_only_the_dead_lobe_of_a_two_lobe_fit_is_restarted() -> None:
     changed = [1, 13, 16, 19]
     np.testing.assert_array_equal(np.delete(again, changed), np.delete(fitted, changed))
     np.testing.assert_array_equal(again[changed], initial_guess(s, METRIC, 2)[changed])
+
+
+@pytest.mark.parametrize("worse", [2.0, 1.0])
+def test_a_restart_that_fits_no_better_is_dropped(worse, monkeypatch) -> None:
+    """The restart replaces the fit only when its chi-square is lower: here it is made
+    twice as high, or as high."""
+    real = clustering.fit_brdf
+    calls = []
+
+    def fit_brdf(*args, **kwargs):
+        fit = real(*args, **kwargs)
+        calls.append(fit)
+        return fit if len(calls) == 1 else dataclasses.replace(fit, chi2=calls[0].chi2 * worse)
+
+    monkeypatch.setattr(clustering, "fit_brdf", fit_brdf)
+    s, _ = samples_of(GLOSSY, 16000, 63, noise_rel=0.02)
+    s = s.take((s.cos_i > 0.5) & (s.cos_o > 0.5))
+    s = dataclasses.replace(s, owner=np.arange(len(s)) // 10)
+    n = s.owner[-1] + 1
+    fit = _fit(s, n, np.arange(n), METRIC, ClusterSettings(clusters=2), DEAD_GREEN)
+    assert len(calls) == 2 and fit is calls[0]
