@@ -14,7 +14,6 @@ from reconstruct.fit import Fit, initial_guess
 from reconstruct.lumitexels import Samples
 
 DEAD_SHARE = 1e-3
-ALIVE_AMPLITUDE = 1e-5
 
 
 def lobe_shares(a: np.ndarray, samples: Samples) -> np.ndarray:
@@ -39,21 +38,20 @@ def lobe_shares(a: np.ndarray, samples: Samples) -> np.ndarray:
 def revival_start(fit: Fit, samples: Samples, metric: ErrorMetric) -> np.ndarray | None:
     """A start (P,) that replaces every dead lobe of ``fit`` (a share below ``DEAD_SHARE``)
     with :func:`reconstruct.fit.initial_guess`'s lobe, and its channel's diffuse albedo with
-    the guess's, on ``samples``; None when no lobe is dead or the guess finds no lobe either
-    in a dead one's channel (a channel without a highlight)."""
+    the guess's, on ``samples``; None when no lobe is dead, or when the guess's lobe is dead
+    too in each dead one's channel (a channel without a highlight)."""
     a = fit.params
     lobes = (len(a) - 3) // 9
     dead = lobe_shares(a, samples) < DEAD_SHARE
     if not dead.any():
         return None
     guess = initial_guess(samples, metric, lobes)
+    dead &= lobe_shares(guess, samples) >= DEAD_SHARE
+    if not dead.any():
+        return None
     start = a.copy()
-    revived = False
     for k, c in zip(*np.nonzero(dead), strict=True):
         o = 3 + 9 * k
-        if guess[o + 3 + c] ** guess[o + 6 + c] <= ALIVE_AMPLITUDE:
-            continue
         start[[o + c, o + 3 + c, o + 6 + c]] = guess[[o + c, o + 3 + c, o + 6 + c]]
         start[c] = guess[c]
-        revived = True
-    return start if revived else None
+    return start

@@ -36,6 +36,12 @@ def test_a_lobes_share_is_its_part_of_the_channels_summed_reflectance() -> None:
     assert shares.shape == (2, 3)
     np.testing.assert_allclose(shares[1], second / total, rtol=1e-9)
     np.testing.assert_allclose(shares.sum(axis=0), 1 - diffuse / total, rtol=1e-9)
+    few = s.take(slice(0, 3))  # a sum of reflectance below 1/sr
+    total = reflectance(a, few.cos_i, few.cos_o, few.cos_io).sum(axis=0)
+    second = reflectance(np.r_[np.zeros(9), [1.0] * 3, a[12:]], few.cos_i, few.cos_o,
+                         few.cos_io).sum(axis=0)
+    assert total.max() < 1
+    np.testing.assert_allclose(lobe_shares(a, few)[1], second / total, rtol=1e-9)
     black = np.r_[np.zeros(3), [0.0] * 3, [0.0] * 3, [5.0] * 3]
     np.testing.assert_array_equal(lobe_shares(black, s), np.zeros((1, 3)))
 
@@ -54,10 +60,22 @@ def test_a_dead_lobe_is_restarted_from_the_samples_start_and_the_rest_kept() -> 
     assert revival_start(Fit(GLOSSY, None, 1.0, 1, 1, True), s, METRIC) is None
 
 
-def test_a_channel_without_a_highlight_keeps_its_lobe_dead() -> None:
-    matte_green = np.r_[TRUE[:3], [-1.0, 0.0, -1.0], [1.0, 0.0, 1.0], TRUE[9:]]
-    s, _ = samples_of(matte_green, 4000, 62, noise_rel=0.02)
-    assert revival_start(Fit(DEAD_GREEN, None, 1.0, 1, 1, True), s, METRIC) is None
+@pytest.mark.parametrize("channel", [0, 1, 2])
+def test_a_channel_without_a_highlight_keeps_its_lobe_dead(channel) -> None:
+    """The samples' BRDF has no lobe in one channel, the fit's lobe there is dead: nothing to
+    restart; with another channel's lobe dead too, that one alone is restarted."""
+    matte = GLOSSY.copy()
+    matte[[3 + channel, 6 + channel]] = 0.0
+    s, _ = samples_of(matte, 4000, 62, noise_rel=0.02)
+    fitted = GLOSSY.copy()
+    fitted[[3 + channel, 6 + channel, 9 + channel]] = -0.67, -2.0, 9.25
+    assert revival_start(Fit(fitted, None, 1.0, 1, 1, True), s, METRIC) is None
+    other = (channel + 1) % 3
+    fitted[[3 + other, 6 + other, 9 + other]] = -0.67, -2.0, 9.25
+    again = revival_start(Fit(fitted, None, 1.0, 1, 1, True), s, METRIC)
+    changed = [other, 3 + other, 6 + other, 9 + other]
+    np.testing.assert_array_equal(np.delete(again, changed), np.delete(fitted, changed))
+    np.testing.assert_array_equal(again[changed], initial_guess(s, METRIC, 1)[changed])
 
 
 @pytest.mark.parametrize("revive", [True, False])
