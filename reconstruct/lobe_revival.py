@@ -1,8 +1,9 @@
 """Dead lobes: a lobe of one channel whose base ``C_xy (u.v - uz vz) + C_z uz vz`` is negative
 at (nearly) every sample gives nothing and has no derivative there, so no later fit moves it
 again; a cluster that inherited one from its parent keeps it dead for good
-(docs/decisions/0033-dead-lobes.md). It is restarted from the fit's start on the cluster's own
-samples, and the restart kept when it fits them better.
+(docs/decisions/0033-dead-lobes.md). Such a lobe starts again from
+:func:`reconstruct.fit.initial_guess` on the cluster's own samples, and the restart is kept
+when it fits them better.
 """
 
 from __future__ import annotations
