@@ -205,6 +205,11 @@ def test_blocks_and_pairs_follow_the_parameter_layout() -> None:
         peak_pairs(np.arange(12), 1), [[3, 9], [6, 9], [4, 10], [7, 10], [5, 11], [8, 11]])
     np.testing.assert_array_equal(peak_pairs(channel_indices(2, 0), 2),
                                   [[1, 3], [2, 3], [4, 6], [5, 6]])
+    np.testing.assert_array_equal(peak_pairs(channel_indices(2, 2), 2),
+                                  [[1, 3], [2, 3], [4, 6], [5, 6]])
+    full = peak_pairs(np.arange(21), 2)
+    np.testing.assert_array_equal(full[6:], [[12, 18], [15, 18], [13, 19], [16, 19],
+                                             [14, 20], [17, 20]])
     assert peak_pairs(np.arange(3), 1).shape == (0, 2)
     lower, upper = bounds(2)
     np.testing.assert_array_equal(lower[:3], 0.0)
@@ -267,3 +272,32 @@ def test_a_parameter_that_moves_no_sample_has_no_covariance() -> None:
     gone = [5, 8, 11]
     assert (cov[gone] == 0).all() and (cov[:, gone] == 0).all()
     assert (np.delete(np.diag(cov), gone) > 0).all()
+
+
+def test_the_fewest_samples_a_fit_takes() -> None:
+    """Four samples give 12 residuals for 12 parameters (one degree of freedom is counted);
+    three cannot determine them."""
+    s, _ = samples_of(TRUE, 4, 20)
+    fit = fit_brdf(s, ErrorMetric(), start=TRUE, max_iterations=2, covariance=False)
+    assert fit.dof == 1
+    with pytest.raises(ValueError, match="3 samples cannot determine 12"):
+        fit_brdf(s.take(slice(0, 3)), ErrorMetric())
+
+
+def test_a_noise_free_fit_from_the_truth_has_no_chi_square() -> None:
+    s, _ = samples_of(TRUE, 500, 21)
+    fit = fit_brdf(s, ErrorMetric(), start=TRUE, covariance=False)
+    assert fit.chi2 < 1e-12
+
+
+def test_a_two_lobe_fit_per_channel_recovers_both_lobes() -> None:
+    """The channel costs' blocks of 1 + 3 * 2 parameters: a glossy lobe and a broad
+    retro-reflective one, from a start 5% off."""
+    truth = np.r_[TRUE[:3], [-1.0] * 3, [1.0] * 3, TRUE[9:], 0.3, 0.35, 0.4, 0.5, 0.45, 0.4,
+                  3.0, 2.5, 4.0]
+    s, _ = samples_of(truth, 6000, 22, noise_rel=0.01)
+    fit = fit_brdf(s, ErrorMetric(sigma_floor_rel=0.0), lobes=2, start=truth * 1.05,
+                   covariance=False)
+    assert fit.converged and fit.dof == 3 * len(s) - 21
+    assert abs(fit.reduced_chi2 - 1) < 5 * np.sqrt(2 / fit.dof)
+    np.testing.assert_allclose(fit.params, truth, rtol=0.03)
