@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from scipy.optimize import nnls
 
+from reconstruct import fit as fitting
 from reconstruct.brdf_error import ErrorMetric
 from reconstruct.fit import (
     EXPONENT_CEILING,
@@ -301,3 +302,33 @@ def test_a_two_lobe_fit_per_channel_recovers_both_lobes() -> None:
     assert fit.converged and fit.dof == 3 * len(s) - 21
     assert abs(fit.reduced_chi2 - 1) < 5 * np.sqrt(2 / fit.dof)
     np.testing.assert_allclose(fit.params, truth, rtol=0.03)
+
+
+def test_the_start_s_pair_matches_nnls_over_many_mixtures() -> None:
+    """Where a coefficient comes out negative, the one-term fit with the lower error wins:
+    70 random mixtures of either sign per channel, each against scipy's NNLS."""
+    rng = np.random.default_rng(23)
+    x1, x2 = rng.uniform(0.1, 1.0, 300), rng.uniform(0.0, 1.0, 300) ** 3
+    for _ in range(70):
+        t = rng.uniform(-1.0, 1.0, (2, 3))
+        y = x1[:, None] * t[0] + x2[:, None] * t[1] + 0.02 * rng.normal(size=(300, 3))
+        w = rng.uniform(0.5, 2.0, (300, 3))
+        coef, _ = _nonneg_pair(x1, x2, y, w)
+        for c in range(3):
+            want, _ = nnls(np.stack([x1, x2], axis=1) * w[:, c, None], y[:, c] * w[:, c])
+            np.testing.assert_allclose(coef[:, c], want, rtol=1e-8, atol=1e-10)
+
+
+def test_a_parameter_at_its_bound_has_no_covariance(monkeypatch) -> None:
+    """The red exponent at a ceiling of 25, the green one 0.5 inside a ceiling of 30.5, the
+    blue one at the floor: the red and blue rows are zero, the green one is not."""
+    a = TRUE.copy()
+    a[11] = EXPONENT_FLOOR
+    s, _ = samples_of(a, 1500, 24, noise_rel=0.02)
+    lower, upper = bounds(1)
+    upper[9], upper[10] = 25.0, 30.5
+
+    monkeypatch.setattr(fitting, "bounds", lambda lobes: (lower, upper))
+    cov = parameter_covariance(s, ErrorMetric(), a, 1)
+    assert (cov[[9, 11]] == 0).all() and (cov[:, [9, 11]] == 0).all()
+    assert (np.delete(np.diag(cov), [9, 11]) > 0).all()
