@@ -158,13 +158,15 @@ def _fit(samples: Samples, n: int, members: np.ndarray, metric: ErrorMetric,
     if len(sub) > settings.max_samples:
         rng = np.random.default_rng(len(sub))
         drawn = sub.take(np.sort(rng.choice(len(sub), settings.max_samples, replace=False)))
-    fit = fit_brdf(drawn, metric, settings.lobes, start=start,
-                   max_iterations=settings.max_iterations, tolerance=1e-8, covariance=False)
+    def run(begin: np.ndarray | None) -> Fit:
+        return fit_brdf(drawn, metric, settings.lobes, start=begin,
+                        max_iterations=settings.max_iterations, tolerance=1e-8,
+                        covariance=False)
+
+    fit = run(start)
     again = revival_start(fit, drawn, metric)
     if again is not None:
-        retry = fit_brdf(drawn, metric, settings.lobes, start=again,
-                         max_iterations=settings.max_iterations, tolerance=1e-8,
-                         covariance=False)
+        retry = run(again)
         log.debug("reconstruct: dead lobe restarted, chi2 %.6g -> %.6g", fit.chi2, retry.chi2)
         if retry.chi2 < fit.chi2:
             fit = retry

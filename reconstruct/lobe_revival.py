@@ -12,6 +12,7 @@ import numpy as np
 
 from reconstruct.brdf_error import ErrorMetric
 from reconstruct.fit import Fit, initial_guess
+from reconstruct.lafortune import Lafortune
 from reconstruct.lumitexels import Samples
 
 DEAD_SHARE = 1e-3
@@ -21,17 +22,11 @@ def lobe_shares(a: np.ndarray, samples: Samples) -> np.ndarray:
     """Each lobe's share (K, 3) of each channel's summed reflectance ``f_r cos(theta_i)``
     over ``samples`` under the parameter vector ``a`` (3 + 9K,); 0 where a channel's
     reflectance sums to 0."""
-    lobes = (len(a) - 3) // 9
-    zz = samples.cos_i * samples.cos_o
-    xy = samples.cos_io - zz
-    parts = np.empty((lobes, 3))
-    for k in range(lobes):
-        o = 3 + 9 * k
-        base = np.multiply.outer(xy, a[o: o + 3]) + np.multiply.outer(zz, a[o + 3: o + 6])
-        np.maximum(base, 0.0, out=base)
-        with np.errstate(over="ignore"):
-            parts[k] = (base ** a[o + 6: o + 9] * samples.cos_i[:, None]).sum(axis=0)
-    total = a[:3] / np.pi * samples.cos_i.sum() + parts.sum(axis=0)
+    brdf = Lafortune.from_vector(a)
+    base = np.maximum(brdf.lobe_bases(samples.cos_i, samples.cos_o, samples.cos_io), 0.0)
+    with np.errstate(over="ignore"):
+        parts = np.einsum("skc,s->kc", base ** brdf.n, samples.cos_i)
+    total = brdf.rho_d / np.pi * samples.cos_i.sum() + parts.sum(axis=0)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(total > 0, parts / total, 0.0)
 
@@ -42,11 +37,10 @@ def revival_start(fit: Fit, samples: Samples, metric: ErrorMetric) -> np.ndarray
     the guess's, on ``samples``; None when no lobe is dead, or when the guess's lobe is dead
     too in each dead one's channel (a channel without a highlight)."""
     a = fit.params
-    lobes = (len(a) - 3) // 9
     dead = lobe_shares(a, samples) < DEAD_SHARE
     if not dead.any():
         return None
-    guess = initial_guess(samples, metric, lobes)
+    guess = initial_guess(samples, metric, len(dead))
     dead &= lobe_shares(guess, samples) >= DEAD_SHARE
     if not dead.any():
         return None

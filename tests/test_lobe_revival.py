@@ -14,6 +14,7 @@ from reconstruct.cluster import ClusterSettings, _fit
 from reconstruct.fit import Fit, initial_guess
 from reconstruct.lafortune import reflectance
 from reconstruct.lobe_revival import DEAD_SHARE, lobe_shares, revival_start
+from reconstruct.lumitexels import Samples
 from tests.test_fit import TRUE, samples_of
 
 METRIC = ErrorMetric()
@@ -22,6 +23,15 @@ GLOSSY = np.r_[TRUE[:3], [-1.0] * 3, [1.0] * 3, TRUE[9:]]  # lobes peaking at 1/
 # is negative wherever a sample is not near grazing.
 DEAD_GREEN = GLOSSY.copy()
 DEAD_GREEN[[4, 7, 10]] = -0.67, -2.0, 9.25
+
+
+def _lit_and_seen_steeply() -> tuple[Samples, int]:
+    """Samples of ``GLOSSY`` lit and seen within 60 degrees of the normal, 10 to a
+    lumitexel, and the lumitexel count."""
+    s, _ = samples_of(GLOSSY, 16000, 63, noise_rel=0.02)
+    s = s.take((s.cos_i > 0.5) & (s.cos_o > 0.5))
+    s = dataclasses.replace(s, owner=np.arange(len(s)) // 10)
+    return s, int(s.owner[-1]) + 1
 
 
 def test_a_lobes_share_is_its_part_of_the_channels_summed_reflectance() -> None:
@@ -85,10 +95,7 @@ def test_a_cluster_fit_from_a_parents_dead_lobe_finds_its_materials_lobe(revive,
     the fit finds the material's green lobe."""
     if not revive:
         monkeypatch.setattr(clustering, "revival_start", lambda *a: None)
-    s, _ = samples_of(GLOSSY, 16000, 63, noise_rel=0.02)
-    s = s.take((s.cos_i > 0.5) & (s.cos_o > 0.5))
-    s = dataclasses.replace(s, owner=np.arange(len(s)) // 10)
-    n = s.owner[-1] + 1
+    s, n = _lit_and_seen_steeply()
     fit = _fit(s, n, np.arange(n), METRIC, ClusterSettings(clusters=2), DEAD_GREEN)
     assert fit.covariance is None
     green, truth = lobe_shares(fit.params, s)[0, 1], lobe_shares(GLOSSY, s)[0, 1]
@@ -125,9 +132,6 @@ def test_a_restart_that_fits_no_better_is_dropped(worse, monkeypatch) -> None:
         return fit if len(calls) == 1 else dataclasses.replace(fit, chi2=calls[0].chi2 * worse)
 
     monkeypatch.setattr(clustering, "fit_brdf", fit_brdf)
-    s, _ = samples_of(GLOSSY, 16000, 63, noise_rel=0.02)
-    s = s.take((s.cos_i > 0.5) & (s.cos_o > 0.5))
-    s = dataclasses.replace(s, owner=np.arange(len(s)) // 10)
-    n = s.owner[-1] + 1
+    s, n = _lit_and_seen_steeply()
     fit = _fit(s, n, np.arange(n), METRIC, ClusterSettings(clusters=2), DEAD_GREEN)
     assert len(calls) == 2 and fit is calls[0]
