@@ -29,6 +29,8 @@ import pyceres
 from rig.errors import LumirigError
 
 MIN_VIEW_POINTS = 6
+# Views closer in angle than this leave the axis direction to the solver's drift.
+MIN_ANGLE_SPREAD_DEG = 1.0
 
 
 def hat(v: np.ndarray) -> np.ndarray:
@@ -289,6 +291,12 @@ def adjust(views: list[PlateView], K: np.ndarray, dist: np.ndarray, angle_sigma_
     if len(views) < 2:
         raise LumirigError(f"calibration: {len(views)} turntable views with at least "
                            f"{MIN_VIEW_POINTS} plate corners; at least 2 needed")
+    angles = np.radians([v.angle_deg for v in views])
+    spread = float(np.degrees(np.abs(np.angle(np.exp(1j * (angles[:, None] - angles)))).max()))
+    if spread < MIN_ANGLE_SPREAD_DEG:
+        raise LumirigError(f"calibration: the {len(views)} turntable views were journaled "
+                           f"within {spread:.1f} deg of each other; the axis needs views at "
+                           f"least {MIN_ANGLE_SPREAD_DEG:g} deg apart (did the turntable turn?)")
     state = initial_state(views, boards, K, dist)
     sigma = {"plate": 1.0, "board": 1.0}
     outliers = 0
