@@ -5,67 +5,28 @@ from __future__ import annotations
 
 import numpy as np
 
-from calibration.lights import (
-    HighlightObservation,
-    _initial_light,
-    calibrate_lights,
-    mirror_points,
+from calibration.lights import HighlightObservation, _initial_light, calibrate_lights
+from tests.light_rig import (
+    DIST,
+    LEDS,
+    NOISE_PX,
+    RADIUS,
+    SPHERES,
+    K,
+    highlights,
+    poses_of,
+    world_camera,
 )
-from calibration.projection import project
-
-K = np.array([[2200.0, 0, 640.0], [0, 2200.0, 480.0], [0, 0, 1]])
-DIST = np.zeros(5)
-RADIUS = 0.0125
-SPHERES = np.array([[0.09, 0.09], [-0.09, -0.09]])
-LEDS = np.array([[0.45, -0.2, 0.25], [0.1, -0.5, 0.45], [-0.35, -0.3, 0.35]])
-NOISE_PX = 0.05
-VIEWS = 12
-
-
-def _cam_from_world() -> np.ndarray:
-    """A camera 0.6 m from the axis, 30 deg above the plate, looking at the origin."""
-    eye = 0.6 * np.array([0.0, -np.cos(np.radians(30)), np.sin(np.radians(30))])
-    forward = -eye / np.linalg.norm(eye)
-    right = np.cross(forward, [0.0, 0.0, 1.0])
-    right /= np.linalg.norm(right)
-    down = np.cross(forward, right)
-    R = np.stack([right, down, forward])
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = R, -R @ eye
-    return T
-
-
-def _poses(cam_from_world: np.ndarray) -> dict[str, np.ndarray]:
-    out = {}
-    for k in range(VIEWS):
-        a = 2 * np.pi * k / VIEWS
-        turn = np.eye(4)
-        turn[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
-        out[f"lights/a{k:03d}"] = cam_from_world @ turn
-    return out
-
-
-def _highlights(poses, cam_from_world, rng, noise_px: float = NOISE_PX
-                ) -> list[HighlightObservation]:
-    obs = []
-    for view, T in poses.items():
-        centres = np.c_[SPHERES, np.full(len(SPHERES), RADIUS)] @ T[:3, :3].T + T[:3, 3]
-        for light, led in enumerate(LEDS):
-            l_cam = cam_from_world[:3, :3] @ led + cam_from_world[:3, 3]
-            p = mirror_points(centres, RADIUS, np.broadcast_to(l_cam, centres.shape))
-            uv = project(p, K, DIST) + rng.normal(0.0, noise_px, (len(p), 2))
-            obs += [HighlightObservation(view, light, u) for u in uv]
-    return obs
 
 
 def test_leds_are_found_where_they_are_with_standard_deviations_matching_their_scatter(
         ) -> None:
-    cam_from_world = _cam_from_world()
-    poses = _poses(cam_from_world)
+    cam_from_world = world_camera()
+    poses = poses_of(cam_from_world)
     rng = np.random.default_rng(7)
     found, stds = [], []
     for _ in range(10):
-        sol = calibrate_lights(_highlights(poses, cam_from_world, rng), poses, cam_from_world,
+        sol = calibrate_lights(highlights(poses, cam_from_world, rng), poses, cam_from_world,
                                K, DIST, RADIUS, len(SPHERES), set())
         found.append([sol.positions_world[light] for light in range(len(LEDS))])
         stds.append([sol.std_m[light] for light in range(len(LEDS))])
@@ -88,13 +49,13 @@ def test_highlights_with_their_own_sigmas_are_weighted_by_them() -> None:
     covered by their standard deviations (z RMS 0.65-1.5; 0.93 measured) and under 0.4 of a
     solve's that takes every highlight alike (2.4 mm against 15 mm), whose common sigma
     (0.33 px) is the noisy half's; with the variances the common sigma is its floor."""
-    cam_from_world = _cam_from_world()
-    poses = _poses(cam_from_world)
+    cam_from_world = world_camera()
+    poses = poses_of(cam_from_world)
     rng = np.random.default_rng(11)
     z, err_weighted, err_alike, common = [], [], [], []
     for _ in range(10):
         obs = []
-        for o in _highlights(poses, cam_from_world, rng):
+        for o in highlights(poses, cam_from_world, rng):
             noisy = rng.random() < 0.5
             extra = rng.normal(0.0, 0.5, 2) if noisy else np.zeros(2)
             variance = np.full(2, 0.5**2 if noisy else NOISE_PX**2)
@@ -123,14 +84,14 @@ def test_pose_errors_shared_by_a_views_highlights_reach_the_led_covariance() -> 
     (0.35 mm against 17 mm)."""
     from calibration.lights import perturbed
 
-    cam_from_world = _cam_from_world()
-    poses = _poses(cam_from_world)
+    cam_from_world = world_camera()
+    poses = poses_of(cam_from_world)
     rng = np.random.default_rng(5)
     std = np.r_[np.full(3, np.radians(0.01)), np.full(3, 2e-4)]
     z_with, err_with, err_without = [], [], []
     for _ in range(10):
         obs = [HighlightObservation(o.view, o.light, o.uv, np.full(2, 0.005**2))
-               for o in _highlights(poses, cam_from_world, rng, noise_px=0.005)]
+               for o in highlights(poses, cam_from_world, rng, noise_px=0.005)]
         drawn = {view: perturbed(T, rng.normal(0.0, std)) for view, T in poses.items()}
         for pose_std, errs in (({view: std for view in poses}, err_with), (None, err_without)):
             sol = calibrate_lights(obs, drawn, cam_from_world, K, DIST, RADIUS, len(SPHERES),
@@ -151,9 +112,9 @@ def test_the_solves_start_is_where_the_mirrored_rays_meet() -> None:
     meet (least squares): for exact highlights that is the LED itself. A ray mirrored the
     wrong way round puts the start half a metre off, and a solve from there takes its
     chances."""
-    cam_from_world = _cam_from_world()
-    poses = _poses(cam_from_world)
-    obs = _highlights(poses, cam_from_world, np.random.default_rng(0), noise_px=0.0)
+    cam_from_world = world_camera()
+    poses = poses_of(cam_from_world)
+    obs = highlights(poses, cam_from_world, np.random.default_rng(0), noise_px=0.0)
     sphere_of = np.tile(np.arange(len(SPHERES)), len(obs) // len(SPHERES))
     for light, led in enumerate(LEDS):
         mine = np.array([o.light == light for o in obs])
