@@ -239,3 +239,44 @@ def test_the_world_frames_sigma_reaches_every_led() -> None:
     for light in range(len(LEDS)):
         assert np.linalg.norm(fixed.std_m[light]) < 5e-4
         assert np.allclose(free.std_m[light] ** 2 - fixed.std_m[light] ** 2, 1e-6, rtol=0.2)
+
+
+def test_highlights_are_weighted_by_their_spots_variance() -> None:
+    """Half the highlights 10x noisier, each with its spot fit's variance: the common sigma
+    left over is near its floor and the LEDs land closer than where every highlight counts
+    alike (whose common sigma is the noisy half's)."""
+    cw = world_camera()
+    poses = poses_of(cw, 8)
+    rng = np.random.default_rng(12)
+    obs, alike = [], []
+    for o in highlights(poses, cw, rng):
+        noisy = rng.random() < 0.5
+        uv = o.uv + (rng.normal(0.0, 0.5, 2) if noisy else 0.0)
+        obs.append(HighlightObservation(o.view, o.light, uv,
+                                        np.full(2, 0.5**2 if noisy else NOISE_PX**2)))
+        alike.append(HighlightObservation(o.view, o.light, uv))
+    weighted, even = _solve(obs, poses, cw), _solve(alike, poses, cw)
+    assert weighted.sigma_px < 0.02 and even.sigma_px > 0.2
+    err = [np.mean([np.linalg.norm(sol.positions_world[light] - led)
+                    for light, led in enumerate(LEDS)]) for sol in (weighted, even)]
+    assert err[0] < 0.5 * err[1], err
+
+
+def test_pose_errors_are_corrected_under_their_sigmas() -> None:
+    """Each view's pose off by a draw of 0.01 deg and 0.2 mm, highlights to 0.005 px: given
+    those sigmas the LEDs land within a fifth of where the poses taken as exact put them,
+    and their standard deviations cover the errors."""
+    cw = world_camera()
+    poses = poses_of(cw, 8)
+    rng = np.random.default_rng(13)
+    std = np.r_[np.full(3, np.radians(0.01)), np.full(3, 2e-4)]
+    obs = [HighlightObservation(o.view, o.light, o.uv, np.full(2, 0.005**2))
+           for o in highlights(poses, cw, rng, noise_px=0.005)]
+    drawn = {view: perturbed(T, rng.normal(0.0, std)) for view, T in poses.items()}
+    corrected = _solve(obs, drawn, cw, pose_std={view: std for view in poses})
+    exact = _solve(obs, drawn, cw)
+    err = [np.array([sol.positions_world[light] - led for light, led in enumerate(LEDS)])
+           for sol in (corrected, exact)]
+    assert np.linalg.norm(err[0], axis=1).mean() < 0.2 * np.linalg.norm(err[1], axis=1).mean()
+    z = err[0] / np.array([corrected.std_m[light] for light in range(len(LEDS))])
+    assert np.abs(z).max() < 4

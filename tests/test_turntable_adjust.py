@@ -14,7 +14,9 @@ from calibration.turntable import (
     BoardCost,
     BoardView,
     PlateView,
+    RigState,
     ViewCost,
+    _camera_centre,
     adjust,
     exp_so3,
     hat,
@@ -166,12 +168,13 @@ def _rotation_angle(A: np.ndarray, B: np.ndarray) -> float:
 
 def test_the_axis_centre_and_angles_are_found_within_sigmas_that_match_their_scatter() -> None:
     """Twelve noise draws of a 24-view rig: the errors of the axis direction, the camera
-    centre on the axis and an angle, in their own standard deviations, scatter as unit
+    centre on the axis, an angle and that view's rotation and camera centre in the object
+    frame, in their own standard deviations, scatter as unit
     Gaussians (their chi-square over the draws within its two-sided 99% range). One angle a
     draw: the angles share the error of their common turn, which only the journal fixes."""
     C = _cam_from_world()
     axis, centre = C[:3, :3][:, 2], -C[:3, :3].T @ C[:3, 3]
-    axis_z2, centre_z, angle_z, rms = [], [], [], []
+    axis_z2, centre_z, angle_z, rms, view_z = [], [], [], [], []
     for seed in range(12):
         rng = np.random.default_rng(100 + seed)
         views, truths, angles = _plate_rig(rng)
@@ -185,6 +188,11 @@ def test_the_axis_centre_and_angles_are_found_within_sigmas_that_match_their_sca
         centre_z.append((sol.camera_centre_axis_m - centre) / sol.camera_centre_axis_std_m)
         k = (5 * seed) % len(views)
         angle_z.append((sol.angles_deg[k] - angles[k]) / sol.angles_std_deg[k])
+        est, T = sol.cam_from_object[k], truths[k]
+        A = est[:3, :3] @ T[:3, :3].T
+        view_z.append(np.r_[np.array([A[2, 1], A[0, 2], A[1, 0]]) / sol.rotation_std_rad[k],
+                            ((-est[:3, :3].T @ est[:3, 3]) - (-T[:3, :3].T @ T[:3, 3]))
+                            / sol.centre_std_m[k]])
         assert np.allclose(sol.camera_centre_axis_std_fixed_camera_m,
                            sol.camera_centre_axis_std_m)
         for T, est in zip(truths, sol.cam_from_object, strict=True):
@@ -201,7 +209,7 @@ def test_the_axis_centre_and_angles_are_found_within_sigmas_that_match_their_sca
     assert np.mean(rms) == pytest.approx(np.sqrt(2) * NOISE_PX, rel=0.05)
     # The axis direction's error has two components, its squared sigma their summed variance.
     for chi2, dof in ((2 * np.sum(axis_z2), 24), (np.sum(np.square(centre_z)), 36),
-                      (np.sum(np.square(angle_z)), 12)):
+                      (np.sum(np.square(angle_z)), 12), (np.sum(np.square(view_z)), 72)):
         assert stats.chi2.ppf(0.005, dof) < chi2 < stats.chi2.ppf(0.995, dof), (dof, chi2)
 
 
@@ -222,7 +230,7 @@ def test_refined_intrinsics_are_recovered_and_their_uncertainty_reaches_the_cent
     truth = np.r_[K[0, 0], K[1, 1], K[0, 2], K[1, 2], DIST]
     z = (sol.intrinsics - truth)[:8] / sol.intrinsics_std[:8]
     assert np.abs(z).max() < 4 and (sol.intrinsics_std[:4] > 0).all()
-    assert sol.intrinsics_std[0] < 5.0
+    assert sol.intrinsics_std[0] < 5.0 and (sol.intrinsics_std[4:8] < 0.2).all()
     assert sol.board_rms_px == pytest.approx(np.sqrt(2) * NOISE_PX, rel=0.1)
     assert sol.points_used == 40 * len(views) + sum(len(b.uv) for b in boards)
     free, fixed = sol.camera_centre_axis_std_m, sol.camera_centre_axis_std_fixed_camera_m
@@ -231,6 +239,54 @@ def test_refined_intrinsics_are_recovered_and_their_uncertainty_reaches_the_cent
         assert np.linalg.norm(est[:3, 3] - T[:3, 3]) < 2e-3
     held = adjust(views, K_start, DIST * 0.8, angle_sigma_deg=ANGLE_SIGMA_DEG, boards=boards)
     assert held.board_rms_px is None and held.rms_px > 2 * sol.rms_px
+
+
+def test_a_board_corner_astray_is_dropped_and_counted() -> None:
+    """A free-board corner 3 px off (20 sigma) is dropped as an outlier, and only it."""
+    rng = np.random.default_rng(8)
+    views, _, _ = _plate_rig(rng, views=12)
+    boards = _boards(rng)
+    b = boards[4]
+    uv = b.uv.copy()
+    uv[10, 1] += 3.0
+    boards[4] = BoardView(b.name, b.obj, uv, b.R0, b.t0)
+    sol = adjust(views, K, DIST, angle_sigma_deg=ANGLE_SIGMA_DEG, boards=boards,
+                 refine_intrinsics=True)
+    assert sol.outliers == 1
+    assert sol.points_used == 40 * len(views) + sum(len(b.uv) for b in boards) - 1
+    assert sol.board_rms_px == pytest.approx(np.sqrt(2) * NOISE_PX, rel=0.1)
+
+
+def test_noise_free_corners_solve_at_the_sigma_floor() -> None:
+    """Exact corners (a rendered target without noise): the pixel sigma stops at its floor
+    of 1e-3 px instead of dividing by zero, and the rig is exact."""
+    rng = np.random.default_rng(9)
+    views, truths, _ = _plate_rig(rng, views=8)
+    exact = [PlateView(v.name, v.angle_deg, v.obj,
+                       project(v.obj @ T[:3, :3].T + T[:3, 3], K, DIST))
+             for v, T in zip(views, truths, strict=True)]
+    sol = adjust(exact, K, DIST, angle_sigma_deg=ANGLE_SIGMA_DEG)
+    assert sol.sigma_px == 1e-3 and sol.outliers == 0 and sol.rms_px < 1e-6
+    for T, est in zip(truths, sol.cam_from_object, strict=True):
+        assert np.abs(est - T).max() < 1e-8
+
+
+def test_the_camera_centres_covariance_is_that_of_centres_drawn_from_its_pose() -> None:
+    """The centre's covariance propagated from a (w_ca, t_ca) covariance against the scatter
+    of 20 000 centres computed from poses drawn from it (within its sampling error)."""
+    C = _cam_from_world()
+    state = RigState(C[:3, :3], np.zeros(3), C[:3, 3].copy(), np.zeros(2), np.zeros(2), [],
+                     np.zeros(9), [], [])
+    rng = np.random.default_rng(10)
+    A = rng.normal(size=(6, 6)) * np.r_[np.full(3, 1e-3), np.full(3, 2e-3)]
+    cov = A @ A.T
+    centre, centre_cov = _camera_centre(state, cov)
+    assert np.allclose(centre, -C[:3, :3].T @ C[:3, 3])
+    draws = rng.multivariate_normal(np.r_[state.w_ca, state.t_ca], cov, 20000)
+    scattered = np.array([-(exp_so3(x[:3]) @ C[:3, :3]).T @ x[3:] for x in draws])
+    empirical = np.cov(scattered.T)
+    assert np.allclose(np.diag(centre_cov), np.diag(empirical), rtol=0.05)
+    assert np.abs(centre_cov - empirical).max() < 0.05 * np.diag(empirical).max()
 
 
 def test_views_with_too_few_corners_are_left_out_and_two_views_are_the_least() -> None:
@@ -243,6 +299,8 @@ def test_views_with_too_few_corners_are_left_out_and_two_views_are_the_least() -
     assert sol.points_used == 6 * 40 + 6
     with pytest.raises(LumirigError, match="1 turntable views with at least 6 plate corners"):
         adjust([views[0], views[2]], K, DIST, angle_sigma_deg=ANGLE_SIGMA_DEG)
+    assert adjust([views[0], views[1]], K, DIST, angle_sigma_deg=ANGLE_SIGMA_DEG).views == [
+        "a0", "a1"]
 
 
 def test_views_all_at_one_angle_are_refused() -> None:
