@@ -181,6 +181,8 @@ def test_the_axis_centre_and_angles_are_found_within_sigmas_that_match_their_sca
         sol = adjust(views, K, DIST, angle_sigma_deg=ANGLE_SIGMA_DEG)
         off = np.arccos(np.clip(sol.axis_direction_cam @ axis, -1, 1))
         axis_z2.append(off**2 / sol.axis_direction_std_rad**2)
+        for T in (sol.cam_from_axis, *sol.cam_from_object):
+            assert T.shape == (4, 4) and np.array_equal(T[3], [0, 0, 0, 1])
         assert np.allclose(sol.cam_from_axis[:3, 2], sol.axis_direction_cam)
         assert np.allclose(sol.cam_from_axis[:3, 3], sol.axis_point_cam)
         # The axis frame's origin is on the axis in the plate's plane: the world origin.
