@@ -17,6 +17,7 @@ from calibration.turntable import (
     RigState,
     ViewCost,
     _camera_centre,
+    _derived_jacobians,
     adjust,
     exp_so3,
     hat,
@@ -73,9 +74,10 @@ def _plate_rig(rng: np.random.Generator, views: int = 24, points: int = 40,
     return out, truths, np.array(angles)
 
 
-def _boards(rng: np.random.Generator, count: int = 12) -> list[BoardView]:
-    """Free-board views with NOISE_PX scatter, tilted up to 35 deg, started from a pose 1 deg
-    and 5 mm off the truth."""
+def _boards(rng: np.random.Generator, count: int = 12,
+            noise_px: float = NOISE_PX) -> list[BoardView]:
+    """Free-board views with ``noise_px`` scatter, tilted up to 35 deg, started from a pose
+    1 deg and 5 mm off the truth."""
     out = []
     for k in range(count):
         R = exp_so3(rng.uniform(-0.6, 0.6, 3) * np.array([1, 1, 0.3]))
@@ -83,7 +85,7 @@ def _boards(rng: np.random.Generator, count: int = 12) -> list[BoardView]:
         uv = project(PLATE @ R.T + t, K, DIST)
         inside = (uv > 5).all(axis=1) & (uv[:, 0] < SIZE[0] - 5) & (uv[:, 1] < SIZE[1] - 5)
         out.append(BoardView(f"b{k}", PLATE[inside],
-                             uv[inside] + rng.normal(0, NOISE_PX, (int(inside.sum()), 2)),
+                             uv[inside] + rng.normal(0, noise_px, (int(inside.sum()), 2)),
                              exp_so3(rng.normal(0, 0.01, 3)) @ R, t + rng.normal(0, 0.005, 3)))
     return out
 
@@ -243,20 +245,22 @@ def test_refined_intrinsics_are_recovered_and_their_uncertainty_reaches_the_cent
     assert held.board_rms_px is None and held.rms_px > 2 * sol.rms_px
 
 
-def test_a_board_corner_astray_is_dropped_and_counted() -> None:
-    """A free-board corner 3 px off (20 sigma) is dropped as an outlier, and only it."""
+@pytest.mark.parametrize("noise_px, off_px", [(NOISE_PX, 3.0), (2.0, 15.0)])
+def test_a_board_corner_astray_is_dropped_and_counted(noise_px: float, off_px: float) -> None:
+    """A free-board corner 20 sigma off (7.5 among corners scattered 2 px: a cut that
+    follows the noise) is dropped as an outlier, and only it."""
     rng = np.random.default_rng(8)
     views, _, _ = _plate_rig(rng, views=12)
-    boards = _boards(rng)
+    boards = _boards(rng, noise_px=noise_px)
     b = boards[4]
     uv = b.uv.copy()
-    uv[10, 1] += 3.0
+    uv[10, 1] += off_px
     boards[4] = BoardView(b.name, b.obj, uv, b.R0, b.t0)
     sol = adjust(views, K, DIST, angle_sigma_deg=ANGLE_SIGMA_DEG, boards=boards,
                  refine_intrinsics=True)
     assert sol.outliers == 1
     assert sol.points_used == 40 * len(views) + sum(len(b.uv) for b in boards) - 1
-    assert sol.board_rms_px == pytest.approx(np.sqrt(2) * NOISE_PX, rel=0.1)
+    assert sol.board_rms_px == pytest.approx(np.sqrt(2) * noise_px, rel=0.1)
 
 
 def test_noise_free_corners_solve_at_the_sigma_floor() -> None:
@@ -315,3 +319,35 @@ def test_views_all_at_one_angle_are_refused() -> None:
                 for v, a in zip(views, angles, strict=True)]
         with pytest.raises(LumirigError, match=r"within 0\.5 deg of each other"):
             adjust(same, K, DIST, angle_sigma_deg=ANGLE_SIGMA_DEG)
+
+
+def test_a_views_rotation_and_centre_jacobians_match_poses_drawn_from_the_rig() -> None:
+    """A view's rotation error (camera frame, rad, as scipy's exact rotation vector) and
+    camera centre (object frame) over 20 000 rig parameters (w_ca, t_ca, tilt, t_ap, theta)
+    drawn from an uneven covariance: their covariance is the one the Jacobians propagate."""
+    from scipy.spatial.transform import Rotation
+
+    C = _cam_from_world()
+    rng = np.random.default_rng(11)
+    state = RigState(C[:3, :3], np.zeros(3), C[:3, 3].copy(), TILT.copy(),
+                     OFFSET.copy(), [np.array([0.7])], np.zeros(9), [], [])
+    base = np.concatenate([state.w_ca, state.t_ca, state.tilt, state.t_ap])
+    J_rot, J_c = _derived_jacobians(state, 0, base)
+    A = rng.normal(size=(11, 11)) * np.r_[1e-3, 3e-3, 2e-3, 1e-3, 2e-3, 4e-3, 3e-3, 1e-3,
+                                          2e-3, 1e-3, 2e-3]
+    cov = A @ A.T
+    x0 = np.r_[base, state.theta[0]]
+    T0 = state.cam_from_object(0)
+
+    def pose(x: np.ndarray) -> np.ndarray:
+        drawn = RigState(C[:3, :3], x[0:3], x[3:6], x[6:8], x[8:10], [x[10:11]],
+                         np.zeros(9), [], [])
+        return drawn.cam_from_object(0)
+
+    draws = [pose(x) for x in rng.multivariate_normal(x0, cov, 20000)]
+    rot = Rotation.from_matrix(np.stack([T[:3, :3] @ T0[:3, :3].T for T in draws])).as_rotvec()
+    centre = np.stack([-T[:3, :3].T @ T[:3, 3] for T in draws])
+    for J, sample in ((J_rot, rot), (J_c, centre)):
+        empirical = np.cov(sample.T)
+        assert np.allclose(np.diag(J @ cov @ J.T), np.diag(empirical), rtol=0.05)
+        assert np.abs(J @ cov @ J.T - empirical).max() < 0.05 * np.diag(empirical).max()
