@@ -41,12 +41,13 @@ def poses_of(cam_from_world: np.ndarray, views: int = VIEWS) -> dict[str, np.nda
     return out
 
 
-def highlights(poses, cam_from_world, rng, noise_px: float = NOISE_PX
-               ) -> list[HighlightObservation]:
-    """Every LED's highlight on every sphere in every view, with ``noise_px`` scatter."""
+def highlights(poses, cam_from_world, rng, noise_px: float = NOISE_PX,
+               spheres: np.ndarray = SPHERES) -> list[HighlightObservation]:
+    """Every LED's highlight on every sphere (``spheres`` (S, 2) centres on the plate, m) in
+    every view, with ``noise_px`` scatter."""
     obs = []
     for view, T in poses.items():
-        centres = np.c_[SPHERES, np.full(len(SPHERES), RADIUS)] @ T[:3, :3].T + T[:3, 3]
+        centres = np.c_[spheres, np.full(len(spheres), RADIUS)] @ T[:3, :3].T + T[:3, 3]
         for light, led in enumerate(LEDS):
             l_cam = cam_from_world[:3, :3] @ led + cam_from_world[:3, 3]
             p = mirror_points(centres, RADIUS, np.broadcast_to(l_cam, centres.shape))

@@ -14,12 +14,14 @@ from calibration.lights import (
     PosePrior,
     _assign,
     _initial_centres,
+    _initial_light,
     _perturbed_many,
     calibrate_lights,
     common_sigma,
     mirror_points,
     perturbed,
 )
+from calibration.projection import project
 from rig.errors import LumirigError
 from tests.light_rig import (
     DIST,
@@ -71,20 +73,24 @@ def test_a_pose_correction_turns_in_the_camera_frame_and_moves_the_centre_in_the
         assert np.allclose(out, perturbed(pose, delta))
 
 
-def _cost_setup(world: bool):
+THREE_SPHERES = np.array([[0.09, 0.09], [-0.09, -0.09], [0.1, -0.08]])
+
+
+def _cost_setup(world: bool, spheres: np.ndarray = SPHERES):
     """A LightCost over LED 1's highlights in 3 views, two of them with pose corrections."""
     cw = world_camera()
     poses = poses_of(cw, 3)
-    obs = [o for o in highlights(poses, cw, np.random.default_rng(1)) if o.light == 1]
-    sphere = np.tile(np.arange(len(SPHERES)), len(obs) // len(SPHERES))
+    obs = [o for o in highlights(poses, cw, np.random.default_rng(1), spheres=spheres)
+           if o.light == 1]
+    sphere = np.tile(np.arange(len(spheres)), len(obs) // len(spheres))
     names = sorted(poses)
     view_of = np.array([{names[0]: 0, names[2]: 1}.get(o.view, -1) for o in obs])
     sigma = np.tile([0.1, 0.2], (len(obs), 1))
     cost = LightCost(np.stack([poses[o.view] for o in obs]), sphere,
-                     np.stack([o.uv for o in obs]), len(SPHERES), RADIUS, cw, K, DIST, sigma,
+                     np.stack([o.uv for o in obs]), len(spheres), RADIUS, cw, K, DIST, sigma,
                      view_of, 2, world)
     rng = np.random.default_rng(2)
-    params = [LEDS[1] + rng.normal(0, 0.01, 3), *(s + rng.normal(0, 0.002, 2) for s in SPHERES),
+    params = [LEDS[1] + rng.normal(0, 0.01, 3), *(s + rng.normal(0, 0.002, 2) for s in spheres),
               *(rng.normal(0, 1e-5, 6) for _ in range(2))]
     if world:
         params.append(rng.normal(0, 1e-5, 6))
@@ -99,17 +105,21 @@ def _evaluate(cost, params: list[np.ndarray]) -> tuple[np.ndarray, list[np.ndarr
     return residuals, [j.reshape(-1, s) for j, s in zip(jacobians, sizes, strict=True)]
 
 
-@pytest.mark.parametrize("world", [False, True])
-def test_the_light_costs_jacobian_matches_finite_differences(world: bool) -> None:
+@pytest.mark.parametrize("world, spheres", [(False, SPHERES), (True, SPHERES),
+                                            (True, THREE_SPHERES)])
+def test_the_light_costs_jacobian_matches_finite_differences(world: bool,
+                                                             spheres: np.ndarray) -> None:
     """Every block: the LED, each sphere's centre, each view's pose correction and the world
     frame's, against central differences of the residuals. The corrections' rotations are
     differentiated at zero (exact to first order in them): they are drawn at 1e-5, the size
-    of a calibrated pose's sigma."""
-    cost, params, _, _ = _cost_setup(world)
+    of a calibrated pose's sigma. A highlight of another sphere or view has a derivative of
+    exactly zero."""
+    cost, params, _, _ = _cost_setup(world, spheres)
+    n = len(spheres)
     res, jac = _evaluate(cost, params)
-    assert len(jac) == len(params) == 5 + world
-    assert np.allclose(res, cost.residuals(params[0], params[1:3], params[3:5],
-                                           params[5] if world else None))
+    assert len(jac) == len(params) == 3 + n + world
+    assert np.allclose(res, cost.residuals(params[0], params[1:1 + n], params[1 + n:3 + n],
+                                           params[3 + n] if world else None))
     for block, J in enumerate(jac):
         numeric = np.zeros_like(J)
         for k in range(len(params[block])):
@@ -122,6 +132,7 @@ def test_the_light_costs_jacobian_matches_finite_differences(world: bool) -> Non
         scale = max(1.0, float(np.abs(numeric).max()))
         assert np.abs(J - numeric).max() < 1e-4 * scale, block
         assert np.abs(numeric).max() > 0, block
+        assert (J[numeric == 0] == 0).all(), block
 
 
 def test_the_light_costs_residuals_are_pixel_errors_in_their_sigmas() -> None:
@@ -147,7 +158,8 @@ def test_a_pose_prior_is_the_correction_in_its_sigmas() -> None:
 
 def test_the_common_sigma_is_what_the_spots_own_variances_leave_unexplained() -> None:
     """Residuals drawn with each spot's variance plus a shared 0.03 px read back 0.03 px
-    (within the sampling error of 40 000 draws); residuals the spots explain give the floor."""
+    (within the sampling error of 40 000 draws); residuals the spots explain give the floor,
+    residuals a little beyond them the sigma that makes up the rest."""
     rng = np.random.default_rng(3)
     var = np.repeat(rng.uniform(0.0, 0.05, (20000, 1)) ** 2, 2, axis=1)
     r = rng.normal(0.0, np.sqrt(var + 0.03**2))
@@ -155,6 +167,10 @@ def test_the_common_sigma_is_what_the_spots_own_variances_leave_unexplained() ->
     assert s == pytest.approx(0.03, rel=0.05)
     assert np.mean(r**2 / (var + s**2)) == pytest.approx(1.0, abs=1e-6)
     assert common_sigma(rng.normal(0.0, 0.5 * np.sqrt(var)), var) == 1e-3
+    # Residuals 1.2x their spots' sigma: between one and two times the spots' variance.
+    r = rng.normal(0.0, 1.2 * np.sqrt(var))
+    s = common_sigma(r, var)
+    assert s > 0.005 and np.mean(r**2 / (var + s**2)) == pytest.approx(1.0, abs=1e-6)
     assert common_sigma(rng.normal(0.0, 0.2, (500, 2)), np.zeros((500, 2))) == pytest.approx(
         0.2, rel=0.1)
 
@@ -173,6 +189,34 @@ def test_the_spheres_start_where_the_highlight_rays_meet_their_plane() -> None:
     assert np.array_equal(sphere_of, np.tile([0, 1], len(obs) // 2))
     astray = HighlightObservation(obs[0].view, 0, obs[0].uv + np.array([200.0, 0.0]))
     assert _assign([astray], poses, K, DIST, SPHERES, RADIUS)[0] == -1
+    # A stray first (a reflection on the object): the spheres are still where most rays meet.
+    strays = [HighlightObservation(obs[0].view, 0, obs[0].uv + np.array([250.0, 120.0])),
+              HighlightObservation(obs[3].view, 1, obs[3].uv + np.array([-180.0, 90.0]))]
+    centres = _initial_centres(strays + obs, poses, K, DIST, RADIUS, 2)
+    assert len(centres) == 2
+    assert np.abs(centres[np.argsort(centres[:, 0])]
+                  - SPHERES[np.argsort(SPHERES[:, 0])]).max() < RADIUS
+
+
+def test_a_highlight_just_past_its_spheres_rim_is_kept_and_starts_its_light_finite() -> None:
+    """A spot on the limb, its centre 1.1 image radii from the sphere's (noise on a grazing
+    highlight): assigned to its sphere, and its ray, which misses the sphere, enters the
+    light's start at the point nearest the sphere rather than as NaN (the solve's outlier
+    cut judges it later)."""
+    cw = world_camera()
+    poses = poses_of(cw, 4)
+    obs = [o for o in highlights(poses, cw, np.random.default_rng(14), 0.0) if o.light == 0]
+    T = poses[obs[0].view]
+    c_cam = T[:3, :3] @ np.r_[SPHERES[0], RADIUS] + T[:3, 3]
+    centre_uv = project(c_cam[None], K, DIST)[0]
+    image_r = K[0, 0] * RADIUS / c_cam[2]
+    out = (obs[0].uv - centre_uv) / np.linalg.norm(obs[0].uv - centre_uv)
+    rim = HighlightObservation(obs[0].view, 0, centre_uv + 1.1 * image_r * out)
+    assert _assign([rim], poses, K, DIST, SPHERES, RADIUS)[0] == 0
+    sphere_of = np.r_[0, np.tile([0, 1], len(obs) // 2)]
+    start = _initial_light([rim, *obs], sphere_of, poses, K, DIST, SPHERES, RADIUS,
+                           np.linalg.inv(cw))
+    assert np.isfinite(start).all()
 
 
 def _solve(obs, poses, cw, heldout=frozenset(), **kw):
@@ -210,17 +254,19 @@ def test_the_solve_reports_its_noise_drops_an_outlier_and_predicts_held_out_view
 
 
 def test_lights_the_views_cannot_place_are_left_out_and_no_highlight_is_an_error() -> None:
-    """An LED with one highlight has no position; highlights of unposed views are ignored;
-    without a highlight in a posed view of the fit the solve says so."""
+    """An LED with one highlight has no position, one with two (one view) has; the LEDs
+    after it are placed too; highlights of unposed views are ignored; without a highlight in
+    a posed view of the fit the solve says so."""
     cw = world_camera()
     poses = poses_of(cw, 6)
-    obs = [o for o in highlights(poses, cw, np.random.default_rng(6)) if o.light != 2]
-    obs.append(HighlightObservation("lights/a000", 2, next(
-        o.uv for o in highlights(poses, cw, np.random.default_rng(6)) if o.light == 2)))
-    obs.append(HighlightObservation("lights/unposed", 0, np.array([640.0, 480.0])))
+    every = highlights(poses, cw, np.random.default_rng(6))
+    obs = [o for o in every if o.light == 2]
+    obs += [o for o in every if o.light == 0][:1] + [o for o in every if o.light == 1][:2]
+    obs.append(HighlightObservation("lights/unposed", 2, np.array([640.0, 480.0])))
     sol = _solve(obs, poses, cw)
-    assert sorted(sol.positions_world) == [0, 1] and sorted(sol.observations) == [0, 1]
-    assert sol.observations[0] == 6 * len(SPHERES)
+    assert sorted(sol.positions_world) == [1, 2] and sorted(sol.observations) == [1, 2]
+    assert sol.observations == {1: 2, 2: 6 * len(SPHERES)}
+    assert np.linalg.norm(sol.positions_world[1] - LEDS[1]) < 0.05
     with pytest.raises(LumirigError, match="no highlight on a chrome sphere"):
         _solve(obs, poses, cw, heldout=set(poses))
 
@@ -263,17 +309,21 @@ def test_highlights_are_weighted_by_their_spots_variance() -> None:
 
 
 def test_pose_errors_are_corrected_under_their_sigmas() -> None:
-    """Each view's pose off by a draw of 0.01 deg and 0.2 mm, highlights to 0.005 px: given
-    those sigmas the LEDs land within a fifth of where the poses taken as exact put them,
-    and their standard deviations cover the errors."""
+    """Each of 6 views' poses off by a draw of 0.01 deg and 0.2 mm, 2 more exact, highlights
+    to 0.005 px: given the 6 sigmas (by names read apart from the highlights'), the LEDs land
+    within a fifth of where the poses taken as exact put them, and their standard deviations
+    cover the errors; the exact views are held where they are."""
     cw = world_camera()
     poses = poses_of(cw, 8)
     rng = np.random.default_rng(13)
     std = np.r_[np.full(3, np.radians(0.01)), np.full(3, 2e-4)]
     obs = [HighlightObservation(o.view, o.light, o.uv, np.full(2, 0.005**2))
            for o in highlights(poses, cw, rng, noise_px=0.005)]
-    drawn = {view: perturbed(T, rng.normal(0.0, std)) for view, T in poses.items()}
-    corrected = _solve(obs, drawn, cw, pose_std={view: std for view in poses})
+    names = sorted(poses)
+    drawn = {view: perturbed(T, rng.normal(0.0, std)) if view in names[1:7] else T
+             for view, T in poses.items()}
+    pose_std = {"".join(list(view)): std for view in names[1:7]}
+    corrected = _solve(obs, drawn, cw, pose_std=pose_std)
     exact = _solve(obs, drawn, cw)
     err = [np.array([sol.positions_world[light] - led for light, led in enumerate(LEDS)])
            for sol in (corrected, exact)]
