@@ -189,6 +189,12 @@ def test_the_spheres_start_where_the_highlight_rays_meet_their_plane() -> None:
     assert np.array_equal(sphere_of, np.tile([0, 1], len(obs) // 2))
     astray = HighlightObservation(obs[0].view, 0, obs[0].uv + np.array([200.0, 0.0]))
     assert _assign([astray], poses, K, DIST, SPHERES, RADIUS)[0] == -1
+    # 1.5 image radii from a sphere's centre: a reflection beside it, not on it.
+    T = poses[obs[0].view]
+    c_cam = T[:3, :3] @ np.r_[SPHERES[0], RADIUS] + T[:3, 3]
+    beside = project(c_cam[None], K, DIST)[0] + np.array([1.5 * K[0, 0] * RADIUS / c_cam[2], 0])
+    assert _assign([HighlightObservation(obs[0].view, 0, beside)], poses, K, DIST, SPHERES,
+                   RADIUS)[0] == -1
     # A stray first (a reflection on the object): the spheres are still where most rays meet.
     strays = [HighlightObservation(obs[0].view, 0, obs[0].uv + np.array([250.0, 120.0])),
               HighlightObservation(obs[3].view, 1, obs[3].uv + np.array([-180.0, 90.0]))]
@@ -233,6 +239,8 @@ def test_the_solve_reports_its_noise_drops_an_outlier_and_predicts_held_out_view
     astray = 7
     obs[astray] = HighlightObservation(obs[astray].view, obs[astray].light,
                                        obs[astray].uv + np.array([3.0, 0.0]))
+    # On no sphere (a reflection on the object): left out before the solve, not an outlier.
+    obs.append(HighlightObservation(obs[0].view, 0, obs[0].uv + np.array([250.0, 120.0])))
     held = {"lights/a003", "lights/a006"}
     sol = _solve(obs, poses, cw, held)
     assert sol.outliers == 1
@@ -240,7 +248,7 @@ def test_the_solve_reports_its_noise_drops_an_outlier_and_predicts_held_out_view
     fitted = [o for o in obs if o.view not in held]
     assert sol.observations == {light: 6 * per_view - (light == obs[astray].light)
                                 for light in range(len(LEDS))}
-    assert len(fitted) - 1 == sum(sol.observations.values())
+    assert len(fitted) - 2 == sum(sol.observations.values())
     for light, led in enumerate(LEDS):
         assert np.linalg.norm(sol.positions_world[light] - led) < 0.002
         assert np.allclose(np.sqrt(np.diag(sol.cov_m2[light])), sol.std_m[light])
@@ -251,6 +259,17 @@ def test_the_solve_reports_its_noise_drops_an_outlier_and_predicts_held_out_view
     assert np.median(sol.heldout_err_px) < 3 * NOISE_PX
     assert np.allclose(sol.sphere_centres[:, 2], RADIUS)
     assert np.abs(sol.sphere_centres[:, :2] - SPHERES).max() < 5e-4
+
+
+def test_the_outlier_cut_follows_the_noise_it_measures() -> None:
+    """Highlights scattered 2 px (unresolved spots), one 15 px off (7.5 sigma): it alone is
+    dropped, and the 2 px are read back."""
+    cw = world_camera()
+    poses = poses_of(cw, 8)
+    obs = highlights(poses, cw, np.random.default_rng(15), noise_px=2.0)
+    obs[5] = HighlightObservation(obs[5].view, obs[5].light, obs[5].uv + np.array([0.0, 15.0]))
+    sol = _solve(obs, poses, cw)
+    assert sol.outliers == 1 and sol.sigma_px == pytest.approx(2.0, rel=0.2)
 
 
 def test_lights_the_views_cannot_place_are_left_out_and_no_highlight_is_an_error() -> None:
