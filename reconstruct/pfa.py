@@ -18,6 +18,11 @@ pairs alone, which read 0.37 for a basis that reaches 1.19.
   grid peak 0.25, 2.06 at its mirror pair. 20 held-out samples came out 14 where the
   noise-free radiance is 0.17.
 (decision 0025)
+
+Nor a lobe beyond the bound fitting holds (:mod:`reconstruct.lobe_peak`, 1e3/sr): the pairs
+stop at 85 deg, and a refit lobe of C_xy 3.2, C_z -518 and exponent 352 peaked at 0.3 there
+and at 1e176/sr at grazing retro pairs, where a held-out rendering's silhouette pixels
+overflowed to inf.
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ from reconstruct.directions import direction_pairs
 from reconstruct.fit import ChannelCost, bounds, channel_indices
 from reconstruct.lafortune import reflectance
 from reconstruct.lafortune_compiled import basis_channel_model, combination
+from reconstruct.lobe_peak import PEAK_BOUND_LOG10, peak_log10
 from reconstruct.lumitexels import Samples
 from reconstruct.projection import project_samples
 
@@ -177,14 +183,16 @@ def _error(basis: np.ndarray, samples: Samples, t: np.ndarray, metric: ErrorMetr
 
 def _refine_within(basis: np.ndarray, samples: Samples, t: np.ndarray, metric: ErrorMetric,
                    ceiling: float) -> np.ndarray | None:
-    """The basis (B, P) refitted with every BRDF whose refit peaks above ``ceiling`` held
-    at its values, the others refitted again around them; None when all would be held."""
+    """The basis (B, P) refitted with every BRDF whose refit peaks above ``ceiling`` over
+    the peak pairs, or whose lobes peak beyond fitting's bound anywhere, held at its values,
+    the others refitted again around them; None when all would be held."""
     held = np.zeros(len(basis), dtype=bool)
     held[0] = True
     while True:
         candidate = refine_basis(basis, samples, t, metric, held=held)
-        grown = np.array([not h and peak_of(a) > ceiling for a, h in zip(candidate, held,
-                                                                          strict=True)])
+        beyond = peak_log10(candidate) > PEAK_BOUND_LOG10
+        grown = np.array([not h and (b or peak_of(a) > ceiling)
+                          for a, h, b in zip(candidate, held, beyond, strict=True)])
         if not grown.any():
             return candidate
         held |= grown

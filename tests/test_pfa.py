@@ -228,3 +228,40 @@ def test_a_basis_of_two_lobe_brdfs_refits_both_lobes() -> None:
     np.testing.assert_array_equal(refined[0], start[0])
     np.testing.assert_allclose(refined[1, [9, 10, 11, 18, 19, 20]],
                                truth[1, [9, 10, 11, 18, 19, 20]], rtol=1e-6)  # 1e-10
+
+
+# A refit the reconstruction of tests/test_reconstruct.py once kept (cluster 3's third basis
+# BRDF under a doubled weight prior): its green lobe is held negative at every pair up to
+# 85 deg but reaches 1e82/sr at 87 deg (retro pair), 3.16^352 near grazing.
+GRAZING = np.array([0.0524, 0.323, 0.658, -0.0330, 3.16, -0.0454, 0.572, -518.0, 0.0326,
+                    1741.0, 352.0, 1.17])
+
+
+def test_a_refit_lobe_beyond_the_fits_bound_at_grazing_is_held(monkeypatch: pytest.MonkeyPatch
+                                                                ) -> None:
+    """Such a refit passes the peak pairs' test (0.23/sr) but not the bound fitting holds
+    lobes to (its peak is 1e956/sr): PFA holds that BRDF at its values and refits the others
+    around it, and the basis it returns renders finite at grazing."""
+    import reconstruct.pfa as pfa_module
+
+    c = np.cos(np.radians(87.0))
+    assert peak_of(GRAZING) < 1.0
+    assert reflectance(GRAZING, np.array([c]), np.array([c]), np.array([1.0]))[0, 1] > 1e80
+    truth = cluster_bases(TRUE[None], 3)[0]
+    s, _ = _combined(truth, 200, 12, 9, noise_rel=0.01)
+    calls = []
+
+    def grazing(basis, samples, t, metric, held=None):
+        calls.append(held.copy())
+        out = refine_basis(basis, samples, t, metric, held=held)
+        if not held[1]:
+            out[1] = GRAZING
+        return out
+
+    monkeypatch.setattr(pfa_module, "refine_basis", grazing)
+    result = pfa(truth, s, 200, METRIC, max_rounds=1)
+    assert [list(h) for h in calls] == [[True, False, False], [True, True, False]]
+    np.testing.assert_array_equal(result.basis[1], truth[1])
+    grid = np.cos(np.radians(np.linspace(0.0, 89.9, 400)))
+    for a in result.basis:
+        assert np.isfinite(reflectance(a, grid, grid, np.ones_like(grid))).all()

@@ -345,11 +345,13 @@ def test_the_gltf_shows_each_point_of_the_mesh_in_its_true_colour(capture: Path,
     assert np.median(error) < 0.1 and np.mean(error < 0.25) > 0.9, np.percentile(error, [50, 90])
 
 
+@pytest.mark.filterwarnings("error::RuntimeWarning")
 def test_a_rerun_redoes_exactly_the_steps_whose_inputs_changed(capture: Path, reconstruction,
                                                                 tmp_path: Path) -> None:
     """The same mesh under another name redoes nothing (its content is the input, not its
     path); a projection setting redoes projection, textures and report, never resampling or
-    clustering."""
+    clustering. (Under the doubled prior PFA once kept a lobe of 1e176/sr at grazing, whose
+    held-out renderings overflowed: no step may overflow.)"""
     out = tmp_path / "again"
     shutil.copytree(reconstruction.lumitexels.parent, out)
     mesh = tmp_path / "same.ply"
