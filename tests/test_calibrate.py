@@ -15,6 +15,7 @@ from reconstruct.camera import rot_z, transform
 from rig.cli.main import main
 from rig.target_config import PlateTarget
 from sim.calibration_errors import calibration_errors
+from tests.ceres_costs import numeric_jacobian
 from tests.rigs import (
     CALIBRATION_SPHERES,
     CALIBRATION_TARGETS,
@@ -57,15 +58,9 @@ def test_plate_view_jacobian_matches_finite_differences() -> None:
               rng.normal(0, 0.005, 2), np.array([0.5])]
     _, jac = cost.evaluate(*params)
     for block, J in enumerate(jac):
-        for k in range(len(params[block])):
-            step = 1e-6 * max(1.0, abs(params[block][k]))
-            hi = [p.copy() for p in params]
-            lo = [p.copy() for p in params]
-            hi[block][k] += step
-            lo[block][k] -= step
-            numeric = (cost.evaluate(*hi)[0] - cost.evaluate(*lo)[0]) / (2 * step)
-            scale = max(1.0, float(np.abs(numeric).max()))
-            assert np.abs(J[:, k] - numeric).max() < 1e-5 * scale, (block, k)
+        numeric = numeric_jacobian(lambda p: cost.evaluate(*p)[0], params, block)
+        scale = np.maximum(1.0, np.abs(numeric).max(axis=0))
+        assert (np.abs(J - numeric).max(axis=0) < 1e-5 * scale).all(), block
 
 
 def test_turntable_adjustment_recovers_synthetic_rig_within_its_uncertainty() -> None:

@@ -23,6 +23,7 @@ from calibration.lights import (
 )
 from calibration.projection import project
 from rig.errors import LumirigError
+from tests.ceres_costs import evaluate, numeric_jacobian
 from tests.light_rig import (
     DIST,
     LEDS,
@@ -97,14 +98,6 @@ def _cost_setup(world: bool, spheres: np.ndarray = SPHERES):
     return cost, params, obs, sigma
 
 
-def _evaluate(cost, params: list[np.ndarray]) -> tuple[np.ndarray, list[np.ndarray]]:
-    residuals = np.zeros(cost.num_residuals())
-    sizes = cost.parameter_block_sizes()
-    jacobians = [np.zeros(cost.num_residuals() * s) for s in sizes]
-    assert cost.Evaluate(params, residuals, jacobians)
-    return residuals, [j.reshape(-1, s) for j, s in zip(jacobians, sizes, strict=True)]
-
-
 @pytest.mark.parametrize("world, spheres", [(False, SPHERES), (True, SPHERES),
                                             (True, THREE_SPHERES)])
 def test_the_light_costs_jacobian_matches_finite_differences(world: bool,
@@ -116,19 +109,12 @@ def test_the_light_costs_jacobian_matches_finite_differences(world: bool,
     exactly zero."""
     cost, params, _, _ = _cost_setup(world, spheres)
     n = len(spheres)
-    res, jac = _evaluate(cost, params)
+    res, jac = evaluate(cost, params)
     assert len(jac) == len(params) == 3 + n + world
     assert np.allclose(res, cost.residuals(params[0], params[1:1 + n], params[1 + n:3 + n],
                                            params[3 + n] if world else None))
     for block, J in enumerate(jac):
-        numeric = np.zeros_like(J)
-        for k in range(len(params[block])):
-            step = 1e-6
-            hi = [p.copy() for p in params]
-            lo = [p.copy() for p in params]
-            hi[block][k] += step
-            lo[block][k] -= step
-            numeric[:, k] = (_evaluate(cost, hi)[0] - _evaluate(cost, lo)[0]) / (2 * step)
+        numeric = numeric_jacobian(lambda p: evaluate(cost, p)[0], params, block)
         scale = max(1.0, float(np.abs(numeric).max()))
         assert np.abs(J - numeric).max() < 1e-4 * scale, block
         assert np.abs(numeric).max() > 0, block
@@ -150,7 +136,7 @@ def test_the_light_costs_residuals_are_pixel_errors_in_their_sigmas() -> None:
 
 def test_a_pose_prior_is_the_correction_in_its_sigmas() -> None:
     prior = PosePrior(np.array([0.1, 0.2, 0.5, 1.0, 2.0, 0.0]))
-    res, (jac,) = _evaluate(prior, [np.array([0.1, 0.1, 0.1, 0.1, 0.1, 0.0])])
+    res, (jac,) = evaluate(prior, [np.array([0.1, 0.1, 0.1, 0.1, 0.1, 0.0])])
     assert np.allclose(res, [1.0, 0.5, 0.2, 0.1, 0.05, 0.0])
     assert np.allclose(np.diag(jac)[:5], [10, 5, 2, 1, 0.5]) and np.isfinite(jac).all()
     assert np.count_nonzero(jac - np.diag(np.diag(jac))) == 0

@@ -25,6 +25,7 @@ from calibration.turntable import (
     rot_z,
 )
 from rig.errors import LumirigError
+from tests.ceres_costs import evaluate, numeric_jacobian
 
 K = np.array([[2200.0, 0, 640.0], [0, 2200.0, 480.0], [0, 0, 1]])
 DIST = np.array([-0.08, 0.04, 0.0005, -0.0003, 0.0])
@@ -90,34 +91,13 @@ def _boards(rng: np.random.Generator, count: int = 12,
     return out
 
 
-def _numeric_jacobian(f, params: list[np.ndarray], block: int) -> np.ndarray:
-    cols = []
-    for k in range(len(params[block])):
-        step = 1e-6 * max(1.0, abs(params[block][k]))
-        hi = [p.copy() for p in params]
-        lo = [p.copy() for p in params]
-        hi[block][k] += step
-        lo[block][k] -= step
-        cols.append((f(hi) - f(lo)) / (2 * step))
-    return np.stack(cols, axis=1)
-
-
-def _evaluate(cost, params: list[np.ndarray]) -> tuple[np.ndarray, list[np.ndarray]]:
-    """Residuals and Jacobian blocks through the pyceres entry point ``Evaluate``."""
-    residuals = np.zeros(cost.num_residuals())
-    sizes = cost.parameter_block_sizes()
-    jacobians = [np.zeros(cost.num_residuals() * s) for s in sizes]
-    assert cost.Evaluate(params, residuals, jacobians)
-    return residuals, [j.reshape(-1, s) for j, s in zip(jacobians, sizes, strict=True)]
-
-
 def test_hat_is_the_cross_product_and_the_left_jacobian_the_derivative_of_exp() -> None:
     rng = np.random.default_rng(1)
     v, x = rng.normal(size=(5, 3)), rng.normal(size=(5, 3))
     assert np.allclose((hat(v) @ x[..., None])[..., 0], np.cross(v, x))
     y = rng.normal(size=3)
     for w in (np.array([0.4, -1.1, 0.7]), np.array([2e-9, -1e-9, 3e-9])):
-        numeric = _numeric_jacobian(lambda p: exp_so3(p[0]) @ y, [w.copy()], 0)
+        numeric = numeric_jacobian(lambda p: exp_so3(p[0]) @ y, [w.copy()], 0)
         analytic = -hat(exp_so3(w) @ y) @ left_jacobian(w)
         assert np.abs(numeric - analytic).max() < 1e-6
 
@@ -129,13 +109,13 @@ def test_a_board_views_residuals_are_in_sigmas_and_its_jacobian_matches_differen
     view = BoardView("b", PLATE, uv + np.array([0.3, 0.0]), R, t)
     intr = np.r_[K[0, 0], K[1, 1], K[0, 2], K[1, 2], DIST]
     cost = BoardCost(view, len(intr), 0.5)
-    res, _ = _evaluate(cost, [intr.copy(), np.zeros(3), t.copy()])
+    res, _ = evaluate(cost, [intr.copy(), np.zeros(3), t.copy()])
     assert np.allclose(res.reshape(-1, 2), [-0.6, 0.0], atol=1e-6)
     params = [intr + rng.normal(0, [5, 5, 2, 2, .01, .01, 1e-4, 1e-4, 1e-3]),
               rng.normal(0, 0.02, 3), t + rng.normal(0, 0.005, 3)]
-    _, jac = _evaluate(cost, params)
+    _, jac = evaluate(cost, params)
     for block, J in enumerate(jac):
-        numeric = _numeric_jacobian(lambda p: _evaluate(cost, p)[0], params, block)
+        numeric = numeric_jacobian(lambda p: evaluate(cost, p)[0], params, block)
         assert np.abs(J - numeric).max() < 1e-5 * max(1.0, np.abs(numeric).max()), block
 
 
@@ -151,7 +131,7 @@ def test_a_plate_views_residuals_are_in_sigmas_through_the_solvers_entry_point()
     cost = ViewCost(view, C[:3, :3], len(intr), 0.5)
     params = [intr, np.zeros(3), C[:3, 3].copy(), np.zeros(2), np.zeros(2),
               np.array([np.radians(30.0)])]
-    res, jac = _evaluate(cost, params)
+    res, jac = evaluate(cost, params)
     assert np.allclose(res.reshape(-1, 2), [-0.6, 0.0], atol=1e-6)
     _, direct = cost.evaluate(*params)
     for a, b in zip(jac, direct, strict=True):
@@ -160,7 +140,7 @@ def test_a_plate_views_residuals_are_in_sigmas_through_the_solvers_entry_point()
 
 def test_the_angle_prior_is_the_angles_difference_in_its_sigmas() -> None:
     prior = AnglePrior(0.5, 0.01)
-    res, (jac,) = _evaluate(prior, [np.array([0.53])])
+    res, (jac,) = evaluate(prior, [np.array([0.53])])
     assert res[0] == pytest.approx(3.0) and jac[0, 0] == pytest.approx(100.0)
 
 
