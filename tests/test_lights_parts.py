@@ -249,9 +249,10 @@ def test_the_solve_reports_its_noise_drops_an_outlier_and_predicts_held_out_view
 
 def test_the_outlier_cut_follows_the_noise_it_measures() -> None:
     """Highlights scattered 2 px (unresolved spots), one 15 px off (7.5 sigma): it alone is
-    dropped, and the 2 px are read back."""
+    dropped, and the 2 px are read back. (16 views: among their 96 highlights' 192
+    coordinates some are beyond 2.5 sigma, where a cut at half the noise's variance falls.)"""
     cw = world_camera()
-    poses = poses_of(cw, 8)
+    poses = poses_of(cw, 16)
     obs = highlights(poses, cw, np.random.default_rng(15), noise_px=2.0)
     obs[5] = HighlightObservation(obs[5].view, obs[5].light, obs[5].uv + np.array([0.0, 15.0]))
     sol = _solve(obs, poses, cw)
