@@ -20,7 +20,7 @@ pairs alone, which read 0.37 for a basis that reaches 1.19.
 (decision 0025)
 
 Nor a lobe beyond the bound fitting holds (:mod:`reconstruct.lobe_peak`, 1e3/sr): the pairs
-stop at 85 deg, and a refit lobe of C_xy 3.2, C_z -518 and exponent 352 peaked at 0.3 there
+stop at 85 deg, and a refit lobe of C_xy 3.2, C_z -518 and exponent 352 peaked at 0.23 there
 and at 1e176/sr at grazing retro pairs, where a held-out rendering's silhouette pixels
 overflowed to inf.
 """

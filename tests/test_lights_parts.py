@@ -216,9 +216,9 @@ def _solve(obs, poses, cw, heldout=frozenset(), **kw):
 
 
 def test_the_solve_reports_its_noise_drops_an_outlier_and_predicts_held_out_views() -> None:
-    """8 views, 2 held out: the LEDs within 2 mm, the highlights' RMS and the common sigma
-    those of their 0.05 px noise, a highlight 3 px off (60 sigma, on its sphere's image)
-    dropped and counted, the held-out views predicted to their noise."""
+    """8 views, 2 held out: the LEDs within four of their sigmas, the highlights' RMS and
+    the common sigma those of their 0.05 px noise, a highlight 3 px off (60 sigma, on its
+    sphere's image) dropped and counted, the held-out views predicted to their noise."""
     cw = world_camera()
     poses = poses_of(cw, 8)
     obs = highlights(poses, cw, np.random.default_rng(5))
@@ -236,15 +236,20 @@ def test_the_solve_reports_its_noise_drops_an_outlier_and_predicts_held_out_view
                                 for light in range(len(LEDS))}
     assert len(fitted) - 2 == sum(sol.observations.values())
     for light, led in enumerate(LEDS):
-        assert np.linalg.norm(sol.positions_world[light] - led) < 0.002
-        assert np.allclose(np.sqrt(np.diag(sol.cov_m2[light])), sol.std_m[light])
         assert (sol.std_m[light] > 0).all()
-    assert sol.rms_px == pytest.approx(np.sqrt(2) * NOISE_PX, rel=0.3)
-    assert sol.sigma_px == pytest.approx(NOISE_PX, rel=0.3)
+        assert np.abs((sol.positions_world[light] - led) / sol.std_m[light]).max() < 4
+        assert np.allclose(np.sqrt(np.diag(sol.cov_m2[light])), sol.std_m[light])
+    # 70 coordinates less 13 parameters (3 LEDs, 2 spheres), within three times the RMS's
+    # sampling error; without spot variances the common sigma is the residuals' per axis.
+    dof = 2 * sum(sol.observations.values()) - 13
+    assert sol.rms_px == pytest.approx(np.sqrt(2) * NOISE_PX * np.sqrt(dof / (dof + 13)),
+                                       rel=3 / np.sqrt(2 * dof))
+    assert sol.sigma_px == pytest.approx(sol.rms_px / np.sqrt(2))
     assert len(sol.heldout_err_px) == 2 * len(LEDS) * per_view
-    assert np.median(sol.heldout_err_px) < 3 * NOISE_PX
+    # A distance's median is 1.18 sigma for the noise alone (1.47 measured, with the fit's).
+    assert np.median(sol.heldout_err_px) < 2 * NOISE_PX
     assert np.allclose(sol.sphere_centres[:, 2], RADIUS)
-    assert np.abs(sol.sphere_centres[:, :2] - SPHERES).max() < 5e-4
+    assert np.abs(sol.sphere_centres[:, :2] - SPHERES).max() < 5e-5  # 6e-6 measured
 
 
 def test_the_outlier_cut_follows_the_noise_it_measures() -> None:
@@ -279,8 +284,9 @@ def test_lights_the_views_cannot_place_are_left_out_and_no_highlight_is_an_error
 
 def test_the_world_frames_sigma_reaches_every_led() -> None:
     """Highlights to 0.005 px, the camera's place in the world given 1 mm of standard
-    deviation per axis: every LED's standard deviation grows by that millimetre per axis
-    (in quadrature); without it it stays at the highlights' few tenths of a millimetre."""
+    deviation per axis: every LED's standard deviation grows by exactly that millimetre per
+    axis in quadrature (the frame's correction is independent of the rest); without it it
+    stays at the highlights' few tenths of a millimetre."""
     cw = world_camera()
     poses = poses_of(cw, 6)
     obs = [HighlightObservation(o.view, o.light, o.uv, np.full(2, 0.005**2))
@@ -290,7 +296,7 @@ def test_the_world_frames_sigma_reaches_every_led() -> None:
     fixed = _solve(obs, poses, cw)
     for light in range(len(LEDS)):
         assert np.linalg.norm(fixed.std_m[light]) < 5e-4
-        assert np.allclose(free.std_m[light] ** 2 - fixed.std_m[light] ** 2, 1e-6, rtol=0.2)
+        assert np.allclose(free.std_m[light] ** 2 - fixed.std_m[light] ** 2, 1e-6, rtol=1e-3)
 
 
 def test_highlights_are_weighted_by_their_spots_variance() -> None:

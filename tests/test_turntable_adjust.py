@@ -168,7 +168,7 @@ def test_the_axis_centre_and_angles_are_found_within_sigmas_that_match_their_sca
         assert np.allclose(sol.cam_from_axis[:3, 2], sol.axis_direction_cam)
         assert np.allclose(sol.cam_from_axis[:3, 3], sol.axis_point_cam)
         # The axis frame's origin is on the axis in the plate's plane: the world origin.
-        assert np.linalg.norm(sol.axis_point_cam - C[:3, 3]) < 1e-3
+        assert np.linalg.norm(sol.axis_point_cam - C[:3, 3]) < 1e-4  # 2e-5 measured
         centre_z.append((sol.camera_centre_axis_m - centre) / sol.camera_centre_axis_std_m)
         k = (5 * seed) % len(views)
         angle_z.append((sol.angles_deg[k] - angles[k]) / sol.angles_std_deg[k])
@@ -179,18 +179,23 @@ def test_the_axis_centre_and_angles_are_found_within_sigmas_that_match_their_sca
                             / sol.centre_std_m[k]])
         assert np.allclose(sol.camera_centre_axis_std_fixed_camera_m,
                            sol.camera_centre_axis_std_m)
-        for T, est in zip(truths, sol.cam_from_object, strict=True):
-            assert _rotation_angle(est[:3, :3], T[:3, :3]) < 1e-3
+        for T, est, std in zip(truths, sol.cam_from_object, sol.rotation_std_rad, strict=True):
+            assert _rotation_angle(est[:3, :3], T[:3, :3]) < 5 * np.linalg.norm(std)
         rms.append(sol.rms_px)
         assert sol.views == [v.name for v in views] and sol.outliers == 0
         assert sol.points_used == 40 * len(views) and sol.board_rms_px is None
         assert np.array_equal(sol.intrinsics_std, np.zeros(9))
         assert np.allclose(sol.intrinsics, np.r_[2200.0, 2200.0, 640.0, 480.0, DIST])
         assert np.allclose(np.sqrt(np.mean(np.square(sol.view_rms_px))), sol.rms_px)
-        assert np.allclose(sol.plate_tilt_rad, TILT, atol=2e-4)
-        assert np.allclose(sol.plate_offset_m, OFFSET, atol=2e-4)
-    # 2-D pixel residuals: RMS of their length is sqrt(2) sigma, less the fitted parameters.
-    assert np.mean(rms) == pytest.approx(np.sqrt(2) * NOISE_PX, rel=0.05)
+        # No sigma is reported for these; measured at most 5e-5 rad and 3e-6 m.
+        assert np.allclose(sol.plate_tilt_rad, TILT, atol=1e-4)
+        assert np.allclose(sol.plate_offset_m, OFFSET, atol=2e-5)
+    # 2-D pixel residuals: RMS of their length is sqrt(2) sigma, less the fitted parameters
+    # (13 of the rig and 24 angles a draw against 1920 residuals); within three times the
+    # RMS's sampling error over the 23 040 residuals.
+    n = 12 * 1920
+    assert np.mean(rms) == pytest.approx(np.sqrt(2) * NOISE_PX * np.sqrt(1 - 37 / 1920),
+                                         rel=3 / np.sqrt(2 * n))
     # The axis direction's error has two components, its squared sigma their summed variance.
     for chi2, dof in ((2 * np.sum(axis_z2), 24), (np.sum(np.square(centre_z)), 36),
                       (np.sum(np.square(angle_z)), 12), (np.sum(np.square(view_z)), 72)):
@@ -214,13 +219,14 @@ def test_refined_intrinsics_are_recovered_and_their_uncertainty_reaches_the_cent
     truth = np.r_[K[0, 0], K[1, 1], K[0, 2], K[1, 2], DIST]
     z = (sol.intrinsics - truth)[:8] / sol.intrinsics_std[:8]
     assert np.abs(z).max() < 4 and (sol.intrinsics_std[:4] > 0).all()
-    assert sol.intrinsics_std[0] < 5.0 and (sol.intrinsics_std[4:8] < 0.2).all()
-    assert sol.board_rms_px == pytest.approx(np.sqrt(2) * NOISE_PX, rel=0.1)
+    assert (sol.intrinsics_std[:4] < 1.0).all() and (sol.intrinsics_std[4:8] < 0.1).all()
+    # About 3000 board residuals: an RMS's sampling error of 1.3%.
+    assert sol.board_rms_px == pytest.approx(np.sqrt(2) * NOISE_PX, rel=0.04)
     assert sol.points_used == 40 * len(views) + sum(len(b.uv) for b in boards)
     free, fixed = sol.camera_centre_axis_std_m, sol.camera_centre_axis_std_fixed_camera_m
     assert (fixed < free).all() and (fixed > 0).all()
     for T, est in zip(truths, sol.cam_from_object, strict=True):
-        assert np.linalg.norm(est[:3, 3] - T[:3, 3]) < 2e-3
+        assert np.linalg.norm(est[:3, 3] - T[:3, 3]) < 5e-4  # 1.3e-4 measured
     held = adjust(views, K_start, DIST * 0.8, angle_sigma_deg=ANGLE_SIGMA_DEG, boards=boards)
     assert held.board_rms_px is None and held.rms_px > 2 * sol.rms_px
 
