@@ -74,8 +74,11 @@ class Camera:
 
 
 def transform(pose: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Apply a 4x4 rigid transform to points (N, 3)."""
-    return points @ pose[:3, :3].T + pose[:3, 3]
+    """Apply a 4x4 rigid transform to points (N, 3) (or one point (3,))."""
+    out = points @ pose[:3, :3].T  # of the dtype the sum would have: matmul promotes alike
+    for k in range(3):  # a (3,) row broadcast over N rows costs 3x these column sums
+        out[..., k] += pose[k, 3]
+    return out
 
 
 def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarray:

@@ -27,8 +27,12 @@ real lens (not modelled).
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 from scipy import ndimage, special
+
+from rig.cores import cores
 
 AIRY_GAUSSIAN = 0.42  # sigma of the Gaussian nearest the Airy core, in units of lambda N
 FIRST_LEVEL_PX = 0.125  # the narrowest defocus blur level above none
@@ -89,17 +93,29 @@ def psf_kernel(sigma: float) -> np.ndarray:
 def blur(image: np.ndarray, sigma: np.ndarray) -> np.ndarray:
     """``image`` (height, width, 3) of pixel-integrated radiance through PSFs of ``sigma``
     (3,) px per channel (:func:`psf_kernel` along rows and columns; energy kept, the border
-    repeats its edge pixels)."""
-    out = np.empty_like(image)
-    for c in range(3):
-        s = float(sigma[c])
-        if s <= 0:
-            out[..., c] = image[..., c]
-            continue
-        k = psf_kernel(s)
-        out[..., c] = ndimage.convolve1d(ndimage.convolve1d(image[..., c], k, axis=0,
-                                                            mode="nearest"),
-                                         k, axis=1, mode="nearest")
+    repeats its edge pixels). Only the rectangle around the image's nonzero pixels is
+    convolved, its channels on this process's cores: beyond the kernels' reach the result is
+    zero, and within it every sum has the same terms in the same order, so the result is
+    the whole frame's to the last bit."""
+    out = np.zeros_like(image)
+    lit = np.any(image != 0, axis=2)
+    rows, cols = np.nonzero(lit.any(axis=1))[0], np.nonzero(lit.any(axis=0))[0]
+    if len(rows) == 0:
+        return out
+    kernels = [psf_kernel(float(s)) if s > 0 else None for s in sigma]
+    reach = max((len(k) // 2 for k in kernels if k is not None), default=0)
+    h, w = image.shape[:2]
+    box = (slice(max(rows[0] - reach, 0), min(rows[-1] + reach + 1, h)),
+           slice(max(cols[0] - reach, 0), min(cols[-1] + reach + 1, w)))
+
+    def channel(c: int) -> None:
+        part = image[(*box, c)]
+        k = kernels[c]
+        out[(*box, c)] = part if k is None else ndimage.convolve1d(
+            ndimage.convolve1d(part, k, axis=0, mode="nearest"), k, axis=1, mode="nearest")
+
+    with ThreadPoolExecutor(max_workers=min(3, cores())) as pool:
+        list(pool.map(channel, range(3)))
     return out
 
 

@@ -10,6 +10,7 @@ Interreflections are not simulated (a dark lab with one LED lit at a time).
 from __future__ import annotations
 
 from collections import OrderedDict
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -21,6 +22,7 @@ from reconstruct.rasterize import Rasterizer
 from reconstruct.raycast import intersect
 from reconstruct.shading import LightGeometry
 from reconstruct.shadow import ShadowMap
+from rig.cores import cores
 from sim.optics import add_point, blur_by_depth
 from sim.scene import Scene, Surface
 
@@ -221,8 +223,8 @@ class SceneRenderer:
         light = self.scene.led_positions[led]
         shadow = self.shadow_map(view, led)
         out = np.zeros((len(view.point), 3), dtype=np.float32)
-        for start in range(0, len(view.point), CHUNK):
-            sl = slice(start, start + CHUNK)
+
+        def chunk(sl: slice) -> None:
             point, normal = view.point[sl], view.normal[sl].astype(np.float64)
             geom = LightGeometry.of(point, normal, self.scene.eye, light)
             lit = geom.irradiance_factor()
@@ -230,6 +232,11 @@ class SceneRenderer:
             vis = np.zeros(len(lit))
             vis[on] = shadow.visibility(point[on], normal[on])
             out[sl] = self._brdf(view, geom, sl) * (lit * vis)[:, None]
+
+        # Every sample's radiance is its own: chunks on the cores give the same numbers.
+        step = min(CHUNK, -(-len(view.point) // cores()) or 1)
+        with ThreadPoolExecutor(max_workers=cores()) as pool:
+            list(pool.map(chunk, [slice(s, s + step) for s in range(0, len(view.point), step)]))
         return out
 
     def _albedo(self, view: View) -> np.ndarray:

@@ -247,3 +247,31 @@ def test_a_highlight_out_of_focus_widens_by_its_depths_defocus() -> None:
     margin = (slice(40, -40), slice(40, -40))
     np.testing.assert_allclose(whole_soft[margin].sum(axis=(0, 1)),
                                whole[margin].sum(axis=(0, 1)), rtol=2e-3)
+
+
+@pytest.mark.parametrize("corner", [(0, 0), (30, 50), (57, 94)])
+def test_the_blur_of_a_patch_is_the_whole_frames_to_the_last_bit(corner) -> None:
+    """Only the rectangle around the nonzero pixels is convolved: at the frame's edge (its
+    border repeats), inside it (zeros around), and with one channel left sharp, the result is
+    the whole frame's separable convolution exactly, zero beyond the kernels' reach."""
+    from scipy import ndimage
+
+    from sim.optics import psf_kernel
+
+    rng = np.random.default_rng(3)
+    image = np.zeros((64, 100, 3))
+    y, x = corner
+    image[y:y + 7, x:x + 6] = rng.uniform(0.0, 1.0, (min(7, 64 - y), min(6, 100 - x), 3))
+    for sigma in (np.array([0.47, 0.41, 2.3]), np.array([0.8, 0.0, 0.36])):
+        want = np.empty_like(image)
+        for c in range(3):
+            if sigma[c] == 0:
+                want[..., c] = image[..., c]
+                continue
+            k = psf_kernel(float(sigma[c]))
+            want[..., c] = ndimage.convolve1d(ndimage.convolve1d(
+                image[..., c], k, axis=0, mode="nearest"), k, axis=1, mode="nearest")
+        got = blur(image, sigma)
+        assert np.array_equal(got, want)
+        assert np.count_nonzero(got) > np.count_nonzero(image)
+    assert not blur(np.zeros((8, 9, 3)), np.ones(3)).any()
