@@ -25,6 +25,7 @@ from calibration.capture_views import (
 )
 from calibration.config import CalibrationConfig
 from calibration.detect import detect_board, detect_tags
+from calibration.highlights import Highlights, find_highlights
 from calibration.intrinsics import ViewPoints, calibrate_intrinsics
 from calibration.plots import residual_plot, view_plot, written_by_lumirig
 from calibration.targets import Target
@@ -84,7 +85,15 @@ def run(config: CalibrationConfig, capture_dir: Path, out: Path | None = None,
     else:
         camera = _intrinsics(capture, tg, config, skipped, tick)
     plate = Target.of("plate", tg.plate)
-    images = [img for part in TURNTABLE_PARTS for img in angle_images(capture, part)]
+    spots: dict[Path, tuple[Highlights, dict[str, Any]]] = {}
+
+    def find_spots(path: Path, channels: dict[str, Any], meta: dict[str, Any]) -> None:
+        spots[path] = (find_highlights(channels["RGB"], channels["saturated"],
+                                       config.lights.highlight_contrast, meta.get("cfa_2x2"),
+                                       sigma=channels.get("sigma")), meta)
+
+    images = [img for part in TURNTABLE_PARTS for img in angle_images(
+        capture, part, find_spots if part == "lights" and tg.spheres is not None else None)]
     if not images:
         raise LumirigError(f"{capture.root}: no HDR views of the lights or object parts under "
                            "hdr/ (run `lumirig hdr` first)")
@@ -102,7 +111,7 @@ def run(config: CalibrationConfig, capture_dir: Path, out: Path | None = None,
                  outlier_sigma=config.solver.outlier_sigma)
     if rig.intrinsics_std.any():
         camera["json"] = _camera_json(camera["json"], rig)
-    lights = _lights(capture, tg, rig, config) if tg.spheres is not None else None
+    lights = _lights(capture, tg, rig, config, spots) if tg.spheres is not None else None
     radiometry = None
     if lights is not None and tg.plate.paper_albedo is not None:
         radiometry = _radiometry(capture, tg, rig, lights["lights"], camera["json"])
@@ -176,13 +185,12 @@ def _intrinsics(capture: CaptureDir, tg, config: CalibrationConfig, skipped: lis
     }
 
 
-def _lights(capture: CaptureDir, tg, rig: RigSolution,
-            config: CalibrationConfig) -> dict[str, Any]:
-    """LED positions from the lights part's highlights; its last angle is held out."""
+def _lights(capture: CaptureDir, tg, rig: RigSolution, config: CalibrationConfig,
+            spots_of: dict[Path, tuple[Highlights, dict[str, Any]]]) -> dict[str, Any]:
+    """LED positions from the lights part's highlights (``spots_of``: each view's, found as
+    it was read, with its metadata); its last angle is held out."""
     from calibration.capture_views import exr_files
-    from calibration.highlights import find_highlights
     from calibration.lights import HighlightObservation, calibrate_lights
-    from rig.exr import read_exr
 
     files = exr_files(capture, "lights")
     if not files:
@@ -193,12 +201,9 @@ def _lights(capture: CaptureDir, tg, rig: RigSolution,
     sigmas = []
     for index, paths in files.items():
         for path in paths:
-            channels_, meta = read_exr(path)
+            found, meta = spots_of[path]
             light = int(path.stem.split("_l")[1])
             channels[light] = sorted(meta.get("led_current_a", {}))
-            found = find_highlights(channels_["RGB"], channels_["saturated"],
-                                    config.lights.highlight_contrast, meta.get("cfa_2x2"),
-                                    sigma=channels_.get("sigma"))
             spots["found"] += len(found.uv)
             spots["clipped"] += int(found.clipped.sum())
             spots["unresolved"] += int(found.unresolved.sum())

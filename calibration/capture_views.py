@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -57,15 +58,21 @@ def exr_files(capture: CaptureDir, part: str) -> dict[int, list[Path]]:
     return dict(out)
 
 
-def angle_images(capture: CaptureDir, part: str) -> list[AngleImage]:
+def angle_images(capture: CaptureDir, part: str,
+                 each: Callable[[Path, dict[str, Any], dict[str, Any]], None] | None = None,
+                 ) -> list[AngleImage]:
     """Per angle index of ``part``, the sum over its lights (radiance is linear in the
-    lights, so this is the view under all of them at once, with fewer shadows)."""
+    lights, so this is the view under all of them at once, with fewer shadows). ``each``
+    (optional) is called with every view's path, channels and metadata as it is read, so
+    that what else a view is needed for takes no second read of a 2048x1536 EXR (0.3 s)."""
     images = []
     for index, files in sorted(exr_files(capture, part).items()):
         total = None
         angle = 0.0
         for path in files:
             channels, meta = read_exr(path)
+            if each is not None:
+                each(path, channels, meta)
             total = channels["RGB"] if total is None else total + channels["RGB"]
             angle = float(meta.get("angle_deg", 0.0))
         assert total is not None

@@ -65,6 +65,19 @@ def white_mosaic(rgb: np.ndarray, cfa_2x2: list[list[int]] | None,
     return mosaic * gains, (sd * gains) ** 2
 
 
+def blob_peaks(image: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per blob of ``mask`` (H, W) (4-connected), its largest value in ``image`` (H, W) and
+    where (row, column): (B,) and (B, 2) int, in the order of the blobs' first pixels; of
+    equal values the first in row order. Reads only the blobs' pixels (scipy's labelled
+    maximum scans the whole image per call, 0.15 s at 2048x1536 for a few pixels)."""
+    labels, _ = ndimage.label(mask)
+    flat = np.flatnonzero(mask)
+    blob, value = labels.ravel()[flat], image.ravel()[flat]
+    order = np.lexsort((-value, blob))
+    first = order[np.r_[True, blob[order][1:] != blob[order][:-1]]] if len(flat) else order
+    return value[first], np.stack(np.divmod(flat[first], image.shape[1]), axis=1)
+
+
 def find_highlights(rgb: np.ndarray, saturated: np.ndarray, contrast: float = 30.0,
                     cfa_2x2: list[list[int]] | None = None, max_blobs: int = 16,
                     sigma: np.ndarray | None = None) -> Highlights:
@@ -77,13 +90,11 @@ def find_highlights(rgb: np.ndarray, saturated: np.ndarray, contrast: float = 30
     if positive.size == 0:
         return Highlights.none()
     level = contrast * float(np.percentile(positive, 99.5))
-    labels, count = ndimage.label(g > level)
-    if count == 0:
+    values, peaks = blob_peaks(g, g > level)
+    if len(values) == 0:
         return Highlights.none()
-    index = np.arange(1, count + 1)
-    values = np.asarray(ndimage.maximum(g, labels, index))
     order = np.argsort(-values)[:max_blobs]
-    peaks = np.array(ndimage.maximum_position(g, labels, index))[order]
+    values, peaks = values[order], peaks[order]
     channel = None if cfa_2x2 is None else _cfa_map(cfa_2x2, g.shape)
     fit = fit_spots(g, variance, saturated <= 0, peaks, channel)
-    return Highlights(fit.uv, fit.cov, values[order], fit.width, fit.clipped, fit.unresolved)
+    return Highlights(fit.uv, fit.cov, values, fit.width, fit.clipped, fit.unresolved)
