@@ -14,9 +14,9 @@ RAW_HEADER_BYTES = 16384
 GPHOTO2_SHOT_BYTES = 30 * 1024**2  # a 20-MP body's lossless raw
 GPHOTO2_PIXELS = 20_000_000
 SIMULATED_PIXELS = 640 * 480  # the scene camera's default
-# A view's EXR: RGB, saturated, sigma and valid_frames in float32 (24 bytes a pixel), ZIP
-# compressed; 14-15 bytes a pixel measured on the quick and full demos' views.
-EXR_BYTES_PER_PX = 16
+# A view's EXR: RGB, saturated, sigma and valid_frames in float32 (24 bytes a pixel), RLE
+# compressed; 18.5 and 20.2 bytes a pixel measured on the full and quick demos' views.
+EXR_BYTES_PER_PX = 21
 DOWNLOAD_S = {"simulated": 0.3, "gphoto2": 1.5}
 RAMP_S = 0.5
 STILL_PARTS = ("intrinsics", "sensor")

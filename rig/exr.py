@@ -1,4 +1,4 @@
-"""OpenEXR files: float channels, lossless ZIP compression, lumirig metadata as JSON."""
+"""OpenEXR files: float channels, lossless RLE compression, lumirig metadata as JSON."""
 
 from __future__ import annotations
 
@@ -20,22 +20,30 @@ LINES_PER_CHUNK = {0: 1, 1: 1, 2: 1, 3: 16, 4: 32, 5: 16, 6: 32, 7: 32, 8: 32, 9
 MAGIC = 20000630
 
 
-def write_exr(path: Path, channels: dict[str, np.ndarray], metadata: dict[str, Any]) -> None:
+def write_exr(path: Path, channels: dict[str, np.ndarray], metadata: dict[str, Any],
+              compression: str = "RLE") -> None:
     """Write float32 channels atomically; ``metadata`` goes into the header as JSON.
 
     ``channels`` maps names to (H, W) or (H, W, 3) arrays (an RGB array under the name
     "RGB" is stored as channels R, G, B). Arrays are made contiguous first: OpenEXR writes
-    strided views scrambled.
+    strided views scrambled. ``compression`` is one of OpenEXR's lossless ones, "RLE"
+    (the default), "ZIP" or "NONE": on a 2048x1536 merged view RLE writes in a third of ZIP's
+    time and reads faster, for files 1.3x larger (decision 0034).
     """
     import OpenEXR
 
+    kinds = {"RLE": OpenEXR.RLE_COMPRESSION, "ZIP": OpenEXR.ZIP_COMPRESSION,
+             "NONE": OpenEXR.NO_COMPRESSION}
+    if compression not in kinds:
+        raise ValueError(f"EXR compression: expected one of {', '.join(kinds)}, "
+                         f"found {compression!r}")
     header = {
-        "compression": OpenEXR.ZIP_COMPRESSION,
+        "compression": kinds[compression],
         "type": OpenEXR.scanlineimage,
         METADATA_KEY: json.dumps(metadata, sort_keys=True),
     }
     data = {name: np.ascontiguousarray(a, dtype=np.float32) for name, a in channels.items()}
-    _pool(cores())  # ZIP compression of a 2048x1536 view: 0.78 s on one thread, 0.60 on two
+    _pool(cores())
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = temp_path(path).with_suffix(".exr")

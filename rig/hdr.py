@@ -19,6 +19,7 @@ error over the square root of the frame count, added to every photosite's ``sigm
 from __future__ import annotations
 
 import logging
+import threading
 from dataclasses import dataclass
 from itertools import pairwise
 from pathlib import Path
@@ -88,6 +89,10 @@ class Merged:
 
 
 MIN_RATIO_PHOTOSITES = 100
+# Views merge two at a time (one decodes, hashes or writes while the other computes), and the
+# compiled kernels, which use every core, run for one view at a time: numba's fallback
+# threading layer (workqueue) must not be entered by two threads at once.
+_KERNELS = threading.Lock()
 
 
 def measured_exposures(frames: list[Frame], noise: NoiseModel,
@@ -178,8 +183,9 @@ def merge_view(capture: CaptureDir, view: ViewKey, records: list[ShotRecord],
     if problems:
         raise CaptureDirError("; ".join(problems))
     frames = [read_raw(capture.root / r.file, r.exposure_s) for r in records]
-    merged = merge(frames, noise, shutter_rel=shutter_rel)
-    rgb = demosaic(merged.rate, merged.cfa)
+    with _KERNELS:
+        merged = merge(frames, noise, shutter_rel=shutter_rel)
+        rgb = demosaic(merged.rate, merged.cfa)
     first = records[0]
     meta = {
         "software": {"lumirig": __version__},
@@ -197,6 +203,7 @@ def merge_view(capture: CaptureDir, view: ViewKey, records: list[ShotRecord],
         "colour_space": "camera RGB (raw, no white balance), bilinear demosaic",
         "cfa_2x2": merged.cfa[:2, :2].tolist(),
         "noise_model": noise_meta,
+        "saturated_fraction": float(merged.saturated.mean()),
     }
     write_exr(out, {"RGB": rgb, "valid_frames": merged.valid.astype(np.float32),
                     "saturated": merged.saturated.astype(np.float32),

@@ -57,13 +57,14 @@ def test_parts_that_keep_the_plate_still_add_no_moves(tmp_path: Path) -> None:
 
 def test_the_disk_estimate_follows_the_cameras_pixels_and_counts_the_hdr_images() -> None:
     """The full-scale demo (2048x1536, ``session/full.toml``) wrote 12.79 GB of raw DNG and
-    27.43 GB of HDR EXR, where the dry run had promised 1280 MiB (a simulated shot counted as
-    640x480, no HDR): the estimate now covers both, by at most 15% more than they took."""
+    35.91 GB of HDR EXR (RLE; 27.43 GB with ZIP), where the dry run had promised 1280 MiB (a
+    simulated shot counted as 640x480, no HDR): the estimate now covers both, by at most 15%
+    more than they took."""
     rig = load_config(CONFIGS / "rig" / "sim.toml", RigConfig)
     plan = load_config(CONFIGS / "session" / "full.toml", PlanConfig)
     shots = plan_shots(plan)
     got = estimate(rig, plan, len(shots), 2048 * 1536)
     assert 1.0 <= got.bytes / 12_785_377_280 <= 1.15
-    assert 1.0 <= got.hdr_bytes / 27_434_056_816 <= 1.15
+    assert 1.0 <= got.hdr_bytes / 35_906_620_677 <= 1.15
     small = estimate(rig, plan, len(shots), 1024 * 768)
     assert small.hdr_bytes == pytest.approx(got.hdr_bytes / 4)

@@ -10,20 +10,30 @@ from rig.errors import LumirigError
 from rig.exr import exr_intact, read_exr, read_exr_meta, read_exr_rows, write_exr
 
 
-@pytest.fixture
-def exr(tmp_path):
+@pytest.fixture(params=["RLE", "ZIP", "NONE"])
+def exr(tmp_path, request):
+    """A written file, in each lossless compression (views merged before 0034 are ZIP)."""
     rng = np.random.default_rng(3)
     channels = {"RGB": rng.random((70, 90, 3)), "sigma": rng.random((70, 90)),
                 "saturated": (rng.random((70, 90)) > 0.9).astype(np.float32)}
     path = tmp_path / "a.exr"
-    write_exr(path, channels, {"cfa_2x2": [[0, 1], [1, 2]]})
+    write_exr(path, channels, {"cfa_2x2": [[0, 1], [1, 2]]}, compression=request.param)
+    back, _ = read_exr(path)
+    for name, array in channels.items():
+        np.testing.assert_array_equal(back[name], array.astype(np.float32))
     return path
+
+
+def test_an_unknown_compression_is_refused(tmp_path) -> None:
+    with pytest.raises(ValueError, match="expected one of RLE, ZIP, NONE, found 'PIZ'"):
+        write_exr(tmp_path / "a.exr", {"x": np.zeros((2, 2))}, {}, compression="PIZ")
+    assert not (tmp_path / "a.exr").exists()
 
 
 @pytest.mark.parametrize("threads", [1, 2])
 def test_a_window_of_rows_matches_the_whole_image(exr, threads: int) -> None:
     whole, meta = read_exr(exr)
-    # 17 to 40 straddles ZIP's 16-row blocks on both sides.
+    # 17 to 40 straddles ZIP's 16-row blocks on both sides (RLE's and NONE's are one row).
     rows, meta_rows = read_exr_rows(exr, ["RGB", "sigma"], 17, 40, threads)
     assert meta_rows == meta == {"cfa_2x2": [[0, 1], [1, 2]]}
     assert set(rows) == {"RGB", "sigma"}

@@ -85,6 +85,7 @@ def test_a_merged_view_holds_the_rates_within_their_sigma_and_says_how_it_was_ma
     np.testing.assert_array_equal(channels["valid_frames"][sure & ~clipped], want[sure & ~clipped])
     np.testing.assert_array_equal(channels["saturated"] > 0, clipped)
     assert (channels["valid_frames"][clipped] == 0).all() and (sigma[clipped] == -1).all()
+    assert meta["saturated_fraction"] == clipped.mean()
     assert meta["raw_sha256"] == [r.sha256 for r in records]
     assert meta["raw_files"] == [r.file for r in records]
     assert meta["exposures_nominal_s"] == list(EXPOSURES)

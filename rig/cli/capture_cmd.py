@@ -6,7 +6,9 @@ import logging
 import math
 import shutil
 import sys
+from collections import deque
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
@@ -26,6 +28,7 @@ if TYPE_CHECKING:  # the session's modules load when a session runs, not for `--
     from rig.plan_config import PlanConfig
 
 EV_TOLERANCE = 1 / 3 + 1e-6
+HDR_VIEWS_IN_FLIGHT = 2
 
 
 def _check_exposures(camera, plan: PlanConfig, plan_file: Path) -> None:
@@ -333,15 +336,27 @@ def _hdr(cap: CaptureDir, capture_dir: Path, force: bool,
     merged = skipped = 0
     failed: list[str] = []
     tick(0, len(complete))
-    for done, (view, records) in enumerate(complete.items(), start=1):
-        try:  # a damaged raw stops its own view, not the others
-            if merge_view(cap, view, records, noise, force, rig_cfg.camera.shutter_rel):
-                merged += 1
-            else:
-                skipped += 1
-        except CaptureDirError as exc:
-            failed.append(str(exc))
-        tick(done, len(complete))
+    # Two views in flight: on a 2-core machine a view's merge left a third of the CPU idle
+    # while it read raw files and wrote its EXR (decision 0034).
+    with ThreadPoolExecutor(max_workers=HDR_VIEWS_IN_FLIGHT) as pool:
+        pending: deque[Future[bool]] = deque()
+        todo = iter(complete.items())
+        done = 0
+        while True:
+            while len(pending) < HDR_VIEWS_IN_FLIGHT and (item := next(todo, None)):
+                pending.append(pool.submit(merge_view, cap, item[0], item[1], noise, force,
+                                           rig_cfg.camera.shutter_rel))
+            if not pending:
+                break
+            try:  # a damaged raw stops its own view, not the others
+                if pending.popleft().result():
+                    merged += 1
+                else:
+                    skipped += 1
+            except CaptureDirError as exc:
+                failed.append(str(exc))
+            done += 1
+            tick(done, len(complete))
     planned = {(s.key.part, s.key.angle, s.key.light) for s in plan_shots(plan)
                if s.key.part != "sensor"}
     begun = {(v.part, v.angle, v.light) for v in brackets if v.part != "sensor"}

@@ -30,7 +30,7 @@ from rig.cli.demo_report import write_demo_report
 from rig.cli.seed_table import seed_table
 from rig.cli.stage_times import StageTimes
 from rig.errors import ConfigError
-from rig.exr import read_exr
+from rig.exr import read_exr, read_exr_meta
 from sim.calibration_errors import calibration_errors, calibration_z_scores
 from sim.material_map import write_material_maps
 from sim.reconstruction_errors import cluster_errors, lumitexel_brdf_errors
@@ -181,8 +181,8 @@ def run_demo(out: Path, scale: Scale, seed: int, configs: Path,
     problems = cap.verify()
     sat = []
     for exr in sorted((capture_dir / "hdr").rglob("*.exr")):
-        channels, _ = read_exr(exr)
-        sat.append(float(channels["saturated"].mean()))
+        fraction = read_exr_meta(exr).get("saturated_fraction")  # a header, not 75 MB of pixels
+        sat.append(float(read_exr(exr)[0]["saturated"].mean() if fraction is None else fraction))
     table = Stages()
     table.add_row("configs", f"{len(files)} valid", "-")
     table.add_row("devices + capture", f"{len(shots)} shots journaled, files verified: "
