@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -64,6 +65,21 @@ def raw_copy(capture: Path, into: Path) -> Path:
     return dest
 
 
+def check_space(capture: Path, at: Path) -> None:
+    """Exit unless ``at`` has room for the copy's HDR images, calibration and reconstruction:
+    the demo's own ``hdr/`` and ``reconstruction/`` sizes again, or where the demo's HDR images
+    are gone, 3 times its raw files (a full-scale view's EXR holds six float channels)."""
+    def size(folder: Path) -> int:
+        return sum(p.stat().st_size for p in folder.rglob("*") if p.is_file())
+
+    hdr = size(capture / "hdr") if (capture / "hdr").is_dir() else int(3 * size(capture / "raw"))
+    rec = size(capture / "reconstruction") if (capture / "reconstruction").is_dir() else 0
+    need, free = 1.1 * (hdr + rec), shutil.disk_usage(at).free
+    if free < need:
+        raise SystemExit(f"bench: {at}: {free / 1e9:.1f} GB free, the reprocessing writes about "
+                         f"{need / 1e9:.1f} GB; free some space first")
+
+
 def decode_all(capture: Path) -> tuple[float, int]:
     """(seconds, frames): every raw file of ``capture`` decoded once, as the merge reads it."""
     from rig.hdr import read_raw
@@ -96,6 +112,7 @@ def main() -> None:
                          "expected 'full' (lumirig demo --scale full)")
     scan = demo / "scan" / "scan.ply"
     lumirig = str(Path(sys.executable).parent / "lumirig")
+    check_space(capture, demo.parent)
     with tempfile.TemporaryDirectory(prefix="lumirig-full-", dir=demo.parent) as tmp:
         copy = raw_copy(capture, Path(tmp))
         base_s, frames = decode_all(copy)
