@@ -107,9 +107,10 @@ def timed(args: list[str]) -> tuple[float, float]:
 def main() -> None:
     demo, capture, _ = demo_folders(__doc__.split("\n")[0])
     metrics = json.loads((demo / "metrics.json").read_text())
-    if metrics.get("scale") != "full":
-        raise SystemExit(f"bench: {demo / 'metrics.json'}: scale is {metrics.get('scale')!r}, "
-                         "expected 'full' (lumirig demo --scale full)")
+    if metrics.get("scale") != "full":  # `make bench DEMO=DIR` hands every demo to every bench
+        print(f"skipped: {demo / 'metrics.json'} is of a {metrics.get('scale')!r} demo; this "
+              "bench reprocesses a `lumirig demo --scale full`")
+        return
     scan = demo / "scan" / "scan.ply"
     lumirig = str(Path(sys.executable).parent / "lumirig")
     check_space(capture, demo.parent)
