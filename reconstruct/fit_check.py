@@ -18,17 +18,48 @@ from typing import Any
 
 import numpy as np
 
+from reconstruct.brdf_error import ErrorMetric
+from reconstruct.cluster import sample_chunks
+from reconstruct.lafortune_compiled import combination
 from reconstruct.lumitexels import Lumitexels
-from reconstruct.relight import predict
 
 FACTOR = 2.0
 MIN_REL = 0.15
 LIGHT = re.compile(r"_l(\d+)")
 
 
-def _rel(d: np.ndarray, v: np.ndarray) -> float:
-    scale = float(np.sqrt((v**2).mean())) if len(v) else 0.0
-    return float(np.sqrt((d**2).mean())) / scale if scale > 0 else float("nan")
+def _ratio(num: np.ndarray | float, den: np.ndarray | float) -> np.ndarray:
+    """``sqrt(num / den)``, NaN where ``den`` is 0."""
+    num, den = np.asarray(num, dtype=np.float64), np.asarray(den, dtype=np.float64)
+    out = np.full(np.broadcast(num, den).shape, np.nan)
+    np.sqrt(num / den, out=out, where=den > 0)
+    return out
+
+
+def view_sums(lumitexels: Lumitexels, labels: np.ndarray, weights: np.ndarray,
+              bases: np.ndarray) -> np.ndarray:
+    """Per HDR view (V,), over the samples whose lumitexel has a BRDF: their count and the
+    sums of the fit's squared residual, of the squared value and of the squared residual in
+    noise sigmas, each over the three channels: (V, 4). The samples go a chunk of
+    lumitexels at a time, so that no per-sample array of all of them is ever held (at 23
+    million samples that was 2.5 GB beside the lumitexels)."""
+    views = max(len(lumitexels.meta.get("hdr_views", [])),
+                int(lumitexels.view.max(initial=-1)) + 1)
+    sums = np.zeros((views, 4))
+    for sel in sample_chunks(lumitexels):
+        s = lumitexels.samples(sel)
+        pred, _ = combination(bases, weights[sel], labels[sel], s, ErrorMetric(),
+                              predictions=True)
+        known = labels[sel][s.owner] >= 0
+        lo = int(lumitexels.offsets[sel[0]])
+        view = lumitexels.view[lo:lo + len(s)][known]
+        value = lumitexels.value[lo:lo + len(s)][known].astype(np.float64)
+        sigma = np.maximum(lumitexels.sigma[lo:lo + len(s)][known].astype(np.float64), 1e-12)
+        d = pred[known] - value
+        for col, w in enumerate((np.ones(len(d)), (d**2).sum(axis=1), (value**2).sum(axis=1),
+                                 ((d / sigma) ** 2).sum(axis=1))):
+            sums[:, col] += np.bincount(view, weights=w, minlength=views)
+    return sums
 
 
 def fit_by_light(lumitexels: Lumitexels, labels: np.ndarray, weights: np.ndarray,
@@ -36,33 +67,30 @@ def fit_by_light(lumitexels: Lumitexels, labels: np.ndarray, weights: np.ndarray
     """Per light (the plan's index, from the HDR view names): samples, relative RMS of the
     fit and RMS of its residual in noise sigmas; the worst light with its worst view, and
     whether it stands out (``misfit``)."""
-    predicted, known = predict(lumitexels, labels, weights, bases)
-    value = lumitexels.value[known].astype(np.float64)
-    sigma = np.maximum(lumitexels.sigma[known].astype(np.float64), 1e-12)
-    view = lumitexels.view[known]
+    sums = view_sums(lumitexels, labels, weights, bases)
     names = list(lumitexels.meta.get("hdr_views", []))
     light_of_view = np.array([int(m.group(1)) if (m := LIGHT.search(n)) else -1
-                              for n in names], dtype=np.int64)
-    light = light_of_view[view] if len(names) else np.full(len(view), -1)
-    d = predicted - value
+                              for n in names] + [-1] * (len(sums) - len(names)),
+                             dtype=np.int64)
+    seen = sums[:, 0] > 0
     per: dict[str, dict[str, float]] = {}
-    for k in np.unique(light):
-        sel = light == k
-        per[str(int(k))] = {"samples": int(sel.sum()), "rms_rel": _rel(d[sel], value[sel]),
-                            "rms_sigma": float(np.sqrt(((d[sel] / sigma[sel]) ** 2).mean()))}
+    for k in np.unique(light_of_view[seen]):
+        n, d2, v2, z2 = sums[seen & (light_of_view == k)].sum(axis=0)
+        per[str(int(k))] = {"samples": int(n), "rms_rel": float(_ratio(d2, v2)),
+                            "rms_sigma": float(np.sqrt(z2 / (3 * n)))}
     if not per:
         return {"per_light": {}, "worst": None, "misfit": False}
     rels = np.array([p["rms_rel"] for p in per.values()])
     worst_light = list(per)[int(np.nanargmax(rels))]
-    sel = light == int(worst_light)
-    views = np.unique(view[sel])
-    by_view = [(_rel(d[sel & (view == v)], value[sel & (view == v)]), int(v)) for v in views]
+    mine = np.flatnonzero(seen & (light_of_view == int(worst_light)))
+    by_view = [(float(r), int(v)) for r, v in zip(_ratio(sums[mine, 1], sums[mine, 2]), mine,
+                                                    strict=True)]
     worst_rel, worst_view = max(by_view)
     median = float(np.nanmedian(rels))
     misfit = bool(per[worst_light]["rms_rel"] > max(MIN_REL, FACTOR * median))
     return {"per_light": per, "median_rms_rel": median, "misfit": misfit,
             "worst": {"light": int(worst_light), "rms_rel": per[worst_light]["rms_rel"],
-                      "view": names[worst_view] if names else str(worst_view),
+                      "view": names[worst_view] if worst_view < len(names) else str(worst_view),
                       "view_rms_rel": worst_rel}}
 
 

@@ -123,6 +123,27 @@ class Lumitexels:
             raise LumirigError(f"{path}: not a lumitexel file ({exc})") from None
         return cls(**arrays, meta=meta)
 
+    @classmethod
+    def read_meta(cls, path: Path) -> dict[str, Any]:
+        """The ``meta`` of a file written by :meth:`save`, with no array read (a full-scale
+        file holds 1.2 GB of samples); errors as :meth:`load`'s."""
+        path = Path(path)
+        try:
+            with np.load(path) as data:
+                meta = json.loads(str(data["meta_json"]))
+                missing = [f.name for f in fields(cls) if f.name != "meta"
+                           and f.name not in data.files]
+        except FileNotFoundError:
+            raise LumirigError(f"{path}: no such lumitexel file") from None
+        except (OSError, ValueError, KeyError) as exc:
+            raise LumirigError(f"{path}: not a lumitexel file ({exc})") from None
+        if meta.get("format_version") != FORMAT_VERSION:
+            raise LumirigError(f"{path}: format_version: expected {FORMAT_VERSION}, "
+                               f"found {meta.get('format_version')!r}")
+        if missing:
+            raise LumirigError(f"{path}: not a lumitexel file (no {', '.join(missing)})")
+        return meta
+
 
 def save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
     """Write arrays to ``path`` atomically; an interrupted write leaves no temporary file."""

@@ -92,11 +92,13 @@ def _guard(path: Path, ours: bool) -> None:
                            "create)")
 
 
-def _old_lumitexels(path: Path) -> Lumitexels | None:
+def _old_lumitexels(path: Path) -> dict[str, Any] | None:
+    """The meta of the lumitexel file at ``path``, None where there is none of ours: only
+    the meta, so that a rerun does not hold the old samples while it resamples."""
     if not path.exists():
         return None
     try:
-        return Lumitexels.load(path)
+        return Lumitexels.read_meta(path)
     except LumirigError:
         return None
 
@@ -151,8 +153,8 @@ def _run(config: ReconstructConfig, capture_dir: Path, mesh_path: Path, out: Pat
     lt_path = out / LUMITEXELS
     old = _old_lumitexels(lt_path)
     _guard(lt_path, old is not None)
-    if old is not None and old.meta.get("stamp") == stamp and not force:
-        lumitexels = old
+    if old is not None and old.get("stamp") == stamp and not force:
+        lumitexels = Lumitexels.load(lt_path)
     else:
         from reconstruct.mesh_check import check_mesh
         from reconstruct.provenance import recorded_paths

@@ -450,6 +450,42 @@ def test_a_light_the_reconstruction_does_not_fit_is_named_with_its_worst_view(
     assert "light 1" in line and "\n" not in line
 
 
+def test_the_fit_by_light_summed_a_chunk_at_a_time_is_the_fit_over_all_samples(
+        reconstruction, monkeypatch) -> None:
+    """Per light and per view, residual sums taken over chunks of 2000 samples (the default
+    is a million) give what the residuals of every sample at once give."""
+    import reconstruct.fit_check as fit_check
+    from reconstruct.relight import predict
+
+    lt = Lumitexels.load(reconstruction.lumitexels)
+    projection = np.load(reconstruction.projection)
+    bases = np.array(json.loads(reconstruction.bases.read_text())["bases"])
+    labels, weights = projection["labels"], projection["weights"]
+    predicted, known = predict(lt, labels, weights, bases)
+    d = predicted - lt.value[known]
+    value, view = lt.value[known].astype(np.float64), lt.view[known]
+    z = d / np.maximum(lt.sigma[known].astype(np.float64), 1e-12)
+    lights = np.array([int(n.split("_l")[1][:2]) for n in lt.meta["hdr_views"]])
+    monkeypatch.setattr("reconstruct.cluster.CHUNK_SAMPLES", 2000)
+    assert len(fit_check.sample_chunks(lt)) > 10
+    got = fit_check.fit_by_light(lt, labels, weights, bases)
+    assert set(got["per_light"]) == {str(k) for k in np.unique(lights[view])}
+    for k, entry in got["per_light"].items():
+        sel = lights[view] == int(k)
+        assert entry["samples"] == sel.sum()
+        assert entry["rms_rel"] == pytest.approx(
+            np.sqrt((d[sel] ** 2).mean() / (value[sel] ** 2).mean()), rel=1e-9)
+        assert entry["rms_sigma"] == pytest.approx(np.sqrt((z[sel] ** 2).mean()), rel=1e-9)
+    worst = got["worst"]
+    mine = lights[view] == worst["light"]
+    per_view = {v: np.sqrt((d[mine & (view == v)] ** 2).mean()
+                           / (value[mine & (view == v)] ** 2).mean())
+                for v in np.unique(view[mine])}
+    best = max(per_view, key=per_view.get)
+    assert worst["view"] == lt.meta["hdr_views"][best]
+    assert worst["view_rms_rel"] == pytest.approx(per_view[best], rel=1e-9)
+
+
 def test_hdr_and_reconstruct_run_with_sim_blocked(capture: Path, reconstruction,
                                                   tmp_path: Path) -> None:
     """The offline commands on a capture, in a process where the simulator cannot be
