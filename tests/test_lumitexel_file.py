@@ -29,17 +29,17 @@ def test_the_metadata_alone_is_the_files_and_a_foreign_file_is_refused(tmp_path)
     assert Lumitexels.read_meta(path)["stamp"] == {"inputs": "x"}
     save_npz(tmp_path / "other.npz", {"meta_json": np.array('{"format_version": 1}'),
                                       "position": np.zeros((1, 3))})
-    with pytest.raises(LumirigError, match="other.npz: not a lumitexel file .no normal, face"):
+    with pytest.raises(LumirigError, match=r"other\.npz: not a lumitexel file \(no normal, face"):
         Lumitexels.read_meta(tmp_path / "other.npz")
     lt = _lumitexels()
     arrays = {k: getattr(lt, k) for k in ("position", "normal", "face", "bary", "best_view",
                                           "offsets", "light_dir", "view_dir", "value",
                                           "sigma", "view")}
     save_npz(tmp_path / "old.npz", {**arrays, "meta_json": np.array('{"format_version": 0}')})
-    with pytest.raises(LumirigError, match="old.npz: format_version: expected .*found 0"):
+    with pytest.raises(LumirigError, match=r"old\.npz: format_version: expected .*found 0"):
         Lumitexels.read_meta(tmp_path / "old.npz")
     (tmp_path / "text.npz").write_text("not a zip\n")
-    with pytest.raises(LumirigError, match="text.npz: not a lumitexel file"):
+    with pytest.raises(LumirigError, match=r"text\.npz: not a lumitexel file"):
         Lumitexels.read_meta(tmp_path / "text.npz")
-    with pytest.raises(LumirigError, match="none.npz: no such lumitexel file"):
+    with pytest.raises(LumirigError, match=r"none\.npz: no such lumitexel file"):
         Lumitexels.read_meta(tmp_path / "none.npz")
