@@ -11,11 +11,12 @@ Prints, per stage: wall time, the child process's peak resident memory, and the 
 against the baseline, named and measured in the same run: decoding every raw frame of the
 capture once with rawpy (the read the HDR merge cannot avoid), in one process. Then the sum of
 HDR, calibration and reconstruction (registration apart, and with it) against issue #26's goals:
-under 10 minutes together, calibration under 3 minutes, peak memory under 4 GB; and the demo's
+under 10 minutes together, calibration under 3 minutes, peak memory under 4 GiB; and the demo's
 own recorded times for the same stages beside them.
 
 Run: .venv/bin/python bench/full_scale.py DEMO_OUT  (DEMO_OUT: a ``lumirig demo --scale full``
-output folder; about 15 minutes on 2 cores)
+output folder; about 12 minutes on 2 cores, and 40 GB of free disk for the copy's
+HDR images)
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ from bench._demo_out import demo_folders  # noqa: E402
 
 GOAL_TOTAL_S = 600.0
 GOAL_CALIBRATION_S = 180.0
-GOAL_PEAK_MB = 4096.0
+GOAL_PEAK_MIB = 4096.0
 COPIED = ("capture.json", "journal.jsonl", "configs", "raw", "log")
 
 
@@ -92,15 +93,18 @@ def decode_all(capture: Path) -> tuple[float, int]:
 
 
 def timed(args: list[str]) -> tuple[float, float]:
-    """(seconds, peak resident MB) of the command ``args`` run to its end; exits on failure."""
-    t0 = time.perf_counter()
-    child = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    _, status, usage = os.wait4(child.pid, 0)
-    took = time.perf_counter() - t0
-    child.returncode = os.waitstatus_to_exitcode(status)
-    err = child.stderr.read().decode(errors="replace") if child.stderr else ""
-    if child.returncode != 0:
-        raise SystemExit(f"bench: {' '.join(args)} exited {child.returncode}:\n{err[-2000:]}")
+    """(seconds, peak resident MiB) of the command ``args`` run to its end; exits on failure.
+    Its stderr goes to a file, which never fills as a pipe would while the bench waits."""
+    with tempfile.TemporaryFile() as err:
+        t0 = time.perf_counter()
+        child = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=err)
+        _, status, usage = os.wait4(child.pid, 0)
+        took = time.perf_counter() - t0
+        child.returncode = os.waitstatus_to_exitcode(status)
+        if child.returncode != 0:
+            err.seek(0)
+            tail = err.read().decode(errors="replace")[-2000:]
+            raise SystemExit(f"bench: {' '.join(args)} exited {child.returncode}:\n{tail}")
     return took, usage.ru_maxrss / 1024.0
 
 
@@ -131,15 +135,15 @@ def main() -> None:
         for name, args in stages.items():
             took[name], peak[name] = timed(args)
             print(f"{name}: {took[name]:.1f} s ({took[name] / base_s:.2f}x the baseline), peak "
-                  f"{peak[name]:.0f} MB")
+                  f"{peak[name]:.0f} MiB")
     recorded = metrics.get("timings_s", {})
     three = took["hdr"] + took["calibrate"] + took["reconstruct"]
     print(f"HDR + calibration + reconstruction: {three:.1f} s ({three / GOAL_TOTAL_S:.2f}x the "
           f"goal of {GOAL_TOTAL_S:.0f} s); with registration {three + took['register']:.1f} s")
     print(f"calibration: {took['calibrate']:.1f} s ({took['calibrate'] / GOAL_CALIBRATION_S:.2f}x "
           f"the goal of {GOAL_CALIBRATION_S:.0f} s)")
-    print(f"peak memory: {max(peak.values()):.0f} MB in {max(peak, key=peak.get)} "
-          f"({max(peak.values()) / GOAL_PEAK_MB:.2f}x the goal of {GOAL_PEAK_MB:.0f} MB)")
+    print(f"peak memory: {max(peak.values()):.0f} MiB in {max(peak, key=peak.get)} "
+          f"({max(peak.values()) / GOAL_PEAK_MIB:.2f}x the goal of {GOAL_PEAK_MIB:.0f} MiB)")
     print("the demo's own run of these stages: " + ", ".join(
         f"{k} {recorded[k]:.1f} s" for k in stages if recorded.get(k) is not None))
 

@@ -42,7 +42,7 @@ def view_sums(lumitexels: Lumitexels, labels: np.ndarray, weights: np.ndarray,
     sums of the fit's squared residual, of the squared value and of the squared residual in
     noise sigmas, each over the three channels: (V, 4). The samples go a chunk of
     lumitexels at a time, so that no per-sample array of all of them is ever held (at 23
-    million samples that was 2.5 GB beside the lumitexels)."""
+    million samples that was 3.0 GB beside the lumitexels)."""
     views = max(len(lumitexels.meta.get("hdr_views", [])),
                 int(lumitexels.view.max(initial=-1)) + 1)
     sums = np.zeros((views, 4))
