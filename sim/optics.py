@@ -98,7 +98,7 @@ def blur(image: np.ndarray, sigma: np.ndarray) -> np.ndarray:
     zero, and within it every sum has the same terms in the same order, so the result is
     the whole frame's to the last bit."""
     out = np.zeros_like(image)
-    lit = np.any(image != 0, axis=2)
+    lit = (image[..., 0] != 0) | (image[..., 1] != 0) | (image[..., 2] != 0)  # 4x any(axis=2)
     rows, cols = np.nonzero(lit.any(axis=1))[0], np.nonzero(lit.any(axis=0))[0]
     if len(rows) == 0:
         return out

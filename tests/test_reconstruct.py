@@ -455,6 +455,7 @@ def test_the_fit_by_light_summed_a_chunk_at_a_time_is_the_fit_over_all_samples(
     """Per light and per view, residual sums taken over chunks of 2000 samples (the default
     is a million) give what the residuals of every sample at once give."""
     import reconstruct.fit_check as fit_check
+    from reconstruct.cluster import sample_chunks
     from reconstruct.relight import predict
 
     lt = Lumitexels.load(reconstruction.lumitexels)
@@ -467,7 +468,7 @@ def test_the_fit_by_light_summed_a_chunk_at_a_time_is_the_fit_over_all_samples(
     z = d / np.maximum(lt.sigma[known].astype(np.float64), 1e-12)
     lights = np.array([int(n.split("_l")[1][:2]) for n in lt.meta["hdr_views"]])
     monkeypatch.setattr("reconstruct.cluster.CHUNK_SAMPLES", 2000)
-    assert len(fit_check.sample_chunks(lt)) > 10
+    assert len(sample_chunks(lt)) > 10
     got = fit_check.fit_by_light(lt, labels, weights, bases)
     assert set(got["per_light"]) == {str(k) for k in np.unique(lights[view])}
     for k, entry in got["per_light"].items():
