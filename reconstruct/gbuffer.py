@@ -188,7 +188,6 @@ def render_gbuffer(
     mesh: WorldMesh,
     cam_from_world: np.ndarray,
     poses: list[np.ndarray],
-    chunk: int = 1 << 20,
 ) -> GBuffer:
     """The G-buffer of one view: which face each sample sees and where exactly it hits it.
 
@@ -201,16 +200,11 @@ def render_gbuffer(
     surface = np.where(id_image >= 0, mesh.component[np.maximum(id_image, 0)], -1)
     edge = _id_edges(surface).ravel()
     world_from_cam = np.linalg.inv(cam_from_world)
-    parts: list[tuple[np.ndarray, ...]] = []
-    for start in range(0, len(rays.texel), chunk):
-        # Where the id image changes within a texel's 3x3 neighbourhood, or the own face
-        # missed, every neighbouring face is tried and the nearest hit wins: the texel's id
-        # was rasterized at its centre, not at the sample, and at an occlusion edge the first
-        # face that the ray happens to pass through may lie behind the one it sees
-        # (reconstruct.gbuffer_kernel).
-        ok, *hits = trace_rays(rays.texel[start: start + chunk],
-                               rays.dirs[start: start + chunk], world_from_cam, ids, width,
-                               height, near_face, edge, mesh.triangles, mesh.component,
-                               mesh.neighbours, mesh.corner_normals)
-        parts.append(((start + np.flatnonzero(ok)).astype(np.int32), *hits))
-    return GBuffer(*(np.concatenate(column) for column in zip(*parts, strict=True)))
+    # Where the id image changes within a texel's 3x3 neighbourhood, or the own face missed,
+    # every neighbouring face is tried and the nearest hit wins: the texel's id was
+    # rasterized at its centre, not at the sample, and at an occlusion edge the first face
+    # that the ray happens to pass through may lie behind the one it sees
+    # (reconstruct.gbuffer_kernel).
+    return GBuffer(*trace_rays(rays.texel, rays.dirs, world_from_cam, ids, width, height,
+                               near_face, edge, mesh.triangles, mesh.component,
+                               mesh.neighbours, mesh.corner_normals))

@@ -50,14 +50,15 @@ def _trace(lo: int, hi: int, texel: np.ndarray, dirs: np.ndarray, rot: np.ndarra
            origin: np.ndarray, ids: np.ndarray, width: int, height: int,
            near_face: np.ndarray, edge: np.ndarray, triangles: np.ndarray,
            component: np.ndarray, neighbours: np.ndarray, corner_normals: np.ndarray,
-           ok: np.ndarray, face: np.ndarray, t: np.ndarray, bary: np.ndarray,
-           point: np.ndarray, normal: np.ndarray) -> None:
-    """Rays ``lo:hi``: into ``ok`` and the hit's fields (see :func:`trace_rays`)."""
+           index: np.ndarray, face: np.ndarray, depth: np.ndarray, bary: np.ndarray,
+           point: np.ndarray, normal: np.ndarray) -> int:
+    """Rays ``lo:hi``: the hits' ray indices and fields (see :func:`trace_rays`) written
+    in ray order from slot ``lo`` on; returns how many."""
     d = np.empty(3)
     cand = np.empty(4)
     seen = np.empty(9, dtype=np.int64)
+    slot_out = lo
     for i in range(lo, hi):
-        ok[i] = False
         tx = texel[i]
         if not near_face[tx]:
             continue
@@ -102,18 +103,21 @@ def _trace(lo: int, hi: int, texel: np.ndarray, dirs: np.ndarray, rot: np.ndarra
                     break
         if not hit:
             continue
-        ok[i], face[i], t[i] = True, f, tt
-        bary[i, 0], bary[i, 1], bary[i, 2] = c0, c1, c2
+        o = slot_out
+        slot_out += 1
+        index[o], face[o], depth[o] = i, f, tt
+        bary[o, 0], bary[o, 1], bary[o, 2] = c0, c1, c2
         norm = 0.0
         for j in range(3):
-            point[i, j] = origin[j] + tt * d[j]
-            cand[j] = (np.float64(bary[i, 0]) * corner_normals[f, 0, j]
-                       + np.float64(bary[i, 1]) * corner_normals[f, 1, j]
-                       + np.float64(bary[i, 2]) * corner_normals[f, 2, j])
+            point[o, j] = origin[j] + tt * d[j]
+            cand[j] = (np.float64(bary[o, 0]) * corner_normals[f, 0, j]
+                       + np.float64(bary[o, 1]) * corner_normals[f, 1, j]
+                       + np.float64(bary[o, 2]) * corner_normals[f, 2, j])
             norm += cand[j] * cand[j]
         norm = np.sqrt(norm)
         for j in range(3):
-            normal[i, j] = cand[j] / norm
+            normal[o, j] = cand[j] / norm
+    return slot_out - lo
 
 
 def trace_rays(texel: np.ndarray, dirs: np.ndarray, world_from_cam: np.ndarray,
@@ -121,23 +125,37 @@ def trace_rays(texel: np.ndarray, dirs: np.ndarray, world_from_cam: np.ndarray,
                edge: np.ndarray, triangles: np.ndarray, component: np.ndarray,
                neighbours: np.ndarray, corner_normals: np.ndarray) -> tuple[np.ndarray, ...]:
     """The hits of rays (n,) through id-image texels ``texel`` (n,) along camera-frame
-    ``dirs`` (n, 3) (z = 1), the camera at ``world_from_cam`` (4, 4): ``ok`` (n,) whether
-    it hits, and for those rays (H of them) ``face`` (H,) int32, ``bary`` (H, 3) float32,
-    ``point`` (H, 3) world metres, ``normal`` (H, 3) float32 unit, interpolated from
-    ``corner_normals`` (F, 3, 3), and ``depth`` (H,) float32 camera z. ``ids`` the flat id
-    image (width * height,), -1 background; ``near_face`` and ``edge`` per texel;
-    ``triangles`` (F, 3, 3) world corners, ``component`` (F,) surface of each face,
-    ``neighbours`` (F, K) faces sharing a vertex, -1 padded."""
+    ``dirs`` (n, 3) (z = 1), the camera at ``world_from_cam`` (4, 4), in ray order: for the
+    rays that hit (H of them) ``index`` (H,) int32 the ray's, ``face`` (H,) int32, ``bary``
+    (H, 3) float32, ``point`` (H, 3) world metres, ``normal`` (H, 3) float32 unit,
+    interpolated from ``corner_normals`` (F, 3, 3), and ``depth`` (H,) float32 camera z.
+    ``ids`` the flat id image (width * height,), -1 background; ``near_face`` and ``edge``
+    per texel; ``triangles`` (F, 3, 3) world corners, ``component`` (F,) surface of each
+    face, ``neighbours`` (F, K) faces sharing a vertex, -1 padded.
+
+    The outputs are slices of buffers of n rows that each core fills with its rays' hits
+    from its first row on, then closed up: only the rows written are ever touched, so a
+    frame's hits are not gathered and concatenated again (the memory it takes is that of
+    the hits, where most rays see nothing).
+    """
     n = len(texel)
-    ok = np.zeros(n, dtype=np.bool_)
+    index = np.empty(n, dtype=np.int32)
     face = np.empty(n, dtype=np.int32)
-    t = np.empty(n)
+    depth = np.empty(n, dtype=np.float32)
     bary = np.empty((n, 3), dtype=np.float32)
     point = np.empty((n, 3))
     normal = np.empty((n, 3), dtype=np.float32)
+    columns = (index, face, bary, point, normal, depth)
     rot = np.ascontiguousarray(world_from_cam[:3, :3], dtype=np.float64)
     origin = np.ascontiguousarray(world_from_cam[:3, 3], dtype=np.float64)
     args = (texel, dirs, rot, origin, ids, width, height, near_face, edge, triangles,
-            component, neighbours, corner_normals, ok, face, t, bary, point, normal)
-    thread_map(lambda r: _trace(r[0], r[1], *args), core_ranges(n, PARALLEL_MIN))
-    return ok, face[ok], bary[ok], point[ok], normal[ok], t[ok].astype(np.float32)
+            component, neighbours, corner_normals, index, face, depth, bary, point, normal)
+    ranges = core_ranges(n, PARALLEL_MIN)
+    counts = thread_map(lambda r: _trace(r[0], r[1], *args), ranges)
+    filled = 0
+    for (lo, _), count in zip(ranges, counts, strict=True):
+        if lo != filled:
+            for column in columns:
+                column[filled: filled + count] = column[lo: lo + count]
+        filled += count
+    return tuple(column[:filled] for column in columns)

@@ -156,13 +156,24 @@ def blur_by_depth(pixel: np.ndarray, values: np.ndarray, defocus_px: np.ndarray,
     image goes through :func:`blur` at its width; energy is kept."""
     levels, lower, upper = blur_levels(defocus_px)
     size = shape[0] * shape[1]
-    out = np.zeros((*shape, 3))
+    split = bool(upper.any())  # else every sample sits wholly on its lower level
+    out: np.ndarray | None = None
     for k, level in enumerate(levels):
-        share = np.where(lower == k, 1.0 - upper, 0.0) + np.where(lower + 1 == k, upper, 0.0)
-        on = np.nonzero(share > 0)[0]
+        if split:
+            share = np.where(lower == k, 1.0 - upper, 0.0) + np.where(lower + 1 == k, upper, 0.0)
+            on = np.nonzero(share > 0)[0]
+            weights = values[on] * share[on, None]
+        else:
+            on = np.nonzero(lower == k)[0]
+            weights = values if len(on) == len(values) else values[on]
         if len(on) == 0:
             continue
-        image = np.stack([np.bincount(pixel[on], weights=values[on, c] * share[on],
-                                      minlength=size) for c in range(3)], axis=1)
-        out += blur(image.reshape(*shape, 3), np.sqrt(np.asarray(psf_sigma) ** 2 + level**2))
-    return out
+        where = pixel if len(on) == len(pixel) else pixel[on]
+        image = np.stack([np.bincount(where, weights=weights[:, c], minlength=size)
+                          for c in range(3)], axis=1)
+        blurred = blur(image.reshape(*shape, 3), np.sqrt(np.asarray(psf_sigma) ** 2 + level**2))
+        if out is None:
+            out = blurred
+        else:
+            out += blurred
+    return np.zeros((*shape, 3)) if out is None else out

@@ -6,10 +6,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from reconstruct.threads import thread_map
 from sim.scene_config import Sensor
 
 # CFA colour of each photosite in a 2x2 tile: R G / G B.
 RGGB = np.array([[0, 1], [1, 2]])
+# Row bands of a frame that draw their noise from their own streams, on the cores. A fixed
+# number, not one per core: the same shot gives the same raw file on any machine.
+NOISE_BANDS = 4
 
 
 @dataclass(frozen=True)
@@ -35,24 +39,55 @@ class SensorModel:
     def mean_electrons(self, radiance: np.ndarray, exposure_s: float) -> np.ndarray:
         """Expected electrons (height, width) per photosite for radiance (height, width, 3)."""
         h, w = radiance.shape[:2]
-        ch = self.channel_map(h, w)
-        q = np.asarray(self.config.quantum_colour)[ch]
-        mosaic = np.take_along_axis(radiance, ch[..., None], axis=2)[..., 0]
-        return mosaic * q * self.config.electrons_per_radiance_s * exposure_s
+        out = np.empty((h, w))
+        q = self.config.quantum_colour
+        for dy in (0, 1):
+            for dx in (0, 1):
+                c = RGGB[dy, dx]
+                site = np.multiply(radiance[dy::2, dx::2, c], q[c], dtype=np.float64)
+                site *= self.config.electrons_per_radiance_s
+                site *= exposure_s
+                out[dy::2, dx::2] = site
+        return out
 
     def expose(
         self, radiance: np.ndarray, exposure_s: float, iso: int, rng: np.random.Generator | None
     ) -> np.ndarray:
-        """Raw mosaic (height, width) uint16 in DN; ``rng`` None gives the noise-free mean."""
-        c = self.config
+        """Raw mosaic (height, width) uint16 in DN; ``rng`` None gives the noise-free mean.
+
+        Shot and read noise come from :data:`NOISE_BANDS` row bands, each with its own
+        generator seeded from ``rng``, so that the bands run on the cores."""
         electrons = self.mean_electrons(radiance, exposure_s)
-        if rng is not None:
-            electrons = rng.poisson(np.minimum(electrons, 1e9)).astype(np.float64)
-        electrons = np.minimum(electrons, c.full_well_e)
-        if rng is not None and c.read_noise_e > 0:
-            electrons = electrons + rng.normal(0.0, c.read_noise_e, electrons.shape)
-        dn = np.rint(c.black_level + electrons * self.gain(iso))
-        return np.clip(dn, 0, self.white_level).astype(np.uint16)
+        out = np.empty(electrons.shape, dtype=np.uint16)
+        if rng is None:
+            self._digitise(electrons, iso, None, out)
+            return out
+        seeds = rng.integers(0, 2**63, NOISE_BANDS)
+        cuts = np.linspace(0, len(electrons), NOISE_BANDS + 1).astype(int)
+
+        def band(k: int) -> None:
+            rows = slice(cuts[k], cuts[k + 1])
+            self._digitise(electrons[rows], iso, np.random.default_rng(seeds[k]), out[rows])
+
+        thread_map(band, range(NOISE_BANDS))
+        return out
+
+    def _digitise(self, electrons: np.ndarray, iso: int, rng: np.random.Generator | None,
+                  out: np.ndarray) -> None:
+        """Expected ``electrons`` (rows, width) to DN in ``out`` (rows, width) uint16: shot
+        noise, the full well, read noise, gain, black level and the ADC's range."""
+        c = self.config
+        if rng is None:
+            e = np.minimum(electrons, c.full_well_e)
+        else:
+            e = rng.poisson(np.minimum(electrons, 1e9)).astype(np.float64)
+            np.minimum(e, c.full_well_e, out=e)
+            if c.read_noise_e > 0:
+                e += rng.normal(0.0, c.read_noise_e, e.shape)
+        e *= self.gain(iso)
+        e += c.black_level
+        np.rint(e, out=e)
+        np.clip(e, 0, self.white_level, out=out, casting="unsafe")
 
     def actual_exposure(self, nominal_s: float, rng: np.random.Generator | None) -> float:
         """The exposure a shot really gets: the nominal one with the shutter's random error."""

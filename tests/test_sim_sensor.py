@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import numpy as np
@@ -87,3 +88,28 @@ def test_actual_exposure_differs_slightly_from_nominal() -> None:
     actual = np.array([sensor.actual_exposure(0.01, rng) for _ in range(2000)])
     assert np.all(actual != 0.01)
     assert abs(actual.std() / 0.01 - 0.002) < 0.0003
+
+
+def test_a_shot_draws_the_same_noise_on_one_core_as_on_several(monkeypatch) -> None:
+    """The noise bands run on the cores, but how many there are does not change the file."""
+    sensor = SensorModel(Sensor(read_noise_e=3.0))
+    radiance = np.full((96, 64, 3), 2e-3)
+    several = sensor.expose(radiance, 0.01, 100, np.random.default_rng(3))
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")
+    one = sensor.expose(radiance, 0.01, 100, np.random.default_rng(3))
+    assert np.array_equal(one, several)
+
+
+def test_the_noise_bands_are_independent() -> None:
+    """Each row band has its own stream: a flat patch's noise in one band is uncorrelated
+    with the next band's (a shared seed would repeat it, correlation 1)."""
+    sensor = SensorModel(Sensor(read_noise_e=3.0))
+    bands = 4
+    radiance = np.full((bands * 50, 200, 3), 2e-3)
+    dn = sensor.expose(radiance, 0.01, 100, np.random.default_rng(5)).astype(np.float64)
+    green = dn[:, 1::2][0::2]  # the G sites of the even rows: one expected value
+    parts = np.split(green - green.mean(), bands)
+    n = parts[0].size
+    for a, b in itertools.pairwise(parts):
+        r = np.corrcoef(a.ravel(), b.ravel())[0, 1]
+        assert abs(r) < 4 / np.sqrt(n)
