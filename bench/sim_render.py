@@ -2,7 +2,7 @@
 
 Prints, per resolution: G-buffer time per angle, shading time per LED (first use of an LED at
 an angle), sensor + DNG time per exposure, a cached-G-buffer shot (shading + sensor + DNG) and
-peak resident memory, each against the goals of issue #3. Baseline (named, same run): one
+peak resident memory, each against the goals of issues #3 and #26. Baseline (named, same run): one
 pyrender lit colour frame of the same scene at the same size (uint8, no HDR, no shadows), the
 cheapest thing pyrender itself can draw. Each resolution runs in its own process so that peak
 memory is its own.
@@ -23,7 +23,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # bench/reconstruct.py would shadow the reconstruct package
 SIZES = [(640, 480, 1100.0), (2048, 1536, 3520.0)]
-GOALS = {"cached_shot_640": 0.1, "gbuffer_2048": 0.5, "peak_gb_2048": 2.0}
+GOALS = {"cached_shot_640": 0.1, "gbuffer_2048": 0.5, "peak_gb_2048": 2.0,
+         "lit_frame_2048": 1.0}
 
 
 def measure(width: int, height: int, focal: float) -> dict:
@@ -113,7 +114,11 @@ def main() -> None:
     print(f"  cached-G-buffer shot at 640x480 < {GOALS['cached_shot_640']} s: "
           f"{small['cached_shot_s']:.3f} s (first use of an LED; a further exposure of the "
           f"same view and LED costs {small['sensor_dng_s']:.3f} s)")
-    print(f"  G-buffer at 2048x1536 < {GOALS['gbuffer_2048']} s: {big['gbuffer_s']:.3f} s")
+    print(f"  G-buffer at 2048x1536 < {GOALS['gbuffer_2048']} s: {big['gbuffer_s']:.3f} s "
+          "(issue #26: with the shading samples drawn from it)")
+    print(f"  lit frame at 2048x1536 < {GOALS['lit_frame_2048']} s (issue #26): "
+          f"{big['cached_shot_s']:.3f} s (an LED's first shot at a view; a further exposure "
+          f"{big['sensor_dng_s']:.3f} s)")
     print(f"  peak memory at 2048x1536 < {GOALS['peak_gb_2048']} GB: {big['peak_gb']:.2f} GB")
 
 

@@ -36,8 +36,11 @@ def intersect(
     q = cross(s, e1)
     b2 = np.einsum("ij,ij->i", dirs, q) / safe
     t = np.einsum("ij,ij->i", e2, q) / safe
-    bary = np.stack([1.0 - b1 - b2, b1, b2], axis=1)
-    ok = (np.abs(det) > 1e-300) & (bary.min(axis=1) >= -EDGE_TOLERANCE) & (t > 0)
+    b0 = 1.0 - b1 - b2
+    bary = np.stack([b0, b1, b2], axis=1)
+    # The smallest weight from the columns: numpy reduces a length-3 axis slowly.
+    ok = (np.abs(det) > 1e-300) & (np.minimum(np.minimum(b0, b1), b2) >= -EDGE_TOLERANCE) \
+        & (t > 0)
     return t, bary, ok
 
 

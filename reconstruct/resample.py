@@ -444,16 +444,28 @@ def resample(mesh: trimesh.Trimesh, inputs: Inputs, config: LumitexelConfig,
     }
 
     def gather(images: list[dict[str, np.ndarray]], role: str) -> Lumitexels:
-        # Field by field, each image's part let go as it is copied: the samples are the
-        # largest thing resampling holds, and every copy of all of them at once is one more.
+        # Field by field, each image's part put straight into its rows and let go: the
+        # samples are the largest thing resampling holds, and every copy of all of them at
+        # once (a concatenation before the sort) is one more.
         lumitexel = np.concatenate([p.pop("lumitexel") for p in images])
         order = np.argsort(lumitexel, kind="stable")
         counts = np.bincount(lumitexel, minlength=len(position))
         del lumitexel
         offsets = np.zeros(len(position) + 1, dtype=np.int64)
         np.cumsum(counts, out=offsets[1:])
-        fields = {k: np.concatenate([p.pop(k) for p in images])[order]
-                  for k in ("light_dir", "view_dir", "value", "sigma", "view")}
+        row = np.empty(len(order), dtype=np.int32 if len(order) < 2**31 else np.int64)
+        row[order] = np.arange(len(order), dtype=row.dtype)
+        del order
+        fields = {}
+        for k in ("light_dir", "view_dir", "value", "sigma", "view"):
+            first = images[0][k]
+            out = np.empty((len(row), *first.shape[1:]), dtype=first.dtype)
+            start = 0
+            for p in images:
+                part = p.pop(k)
+                out[row[start: start + len(part)]] = part
+                start += len(part)
+            fields[k] = out
         return Lumitexels(
             position=position, normal=chosen["normal"], face=chosen["face"],
             bary=chosen["bary"], best_view=chosen["best_view"], offsets=offsets,

@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from reconstruct.rows import row_norms
+
 
 @dataclass(frozen=True)
 class LightGeometry:
@@ -29,10 +31,10 @@ class LightGeometry:
     ) -> LightGeometry:
         """Geometry of samples at ``point`` (S, 3) with unit ``normal`` (S, 3)."""
         to_light = light - point
-        dist = np.linalg.norm(to_light, axis=1)
+        dist = row_norms(to_light)
         to_light /= dist[:, None]
         to_eye = eye - point
-        to_eye /= np.linalg.norm(to_eye, axis=1, keepdims=True)
+        to_eye /= row_norms(to_eye)[:, None]
         return cls(
             cos_i=np.einsum("ij,ij->i", normal, to_light),
             cos_o=np.einsum("ij,ij->i", normal, to_eye),

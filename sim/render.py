@@ -227,11 +227,10 @@ class SceneRenderer:
         def chunk(sl: slice) -> None:
             point, normal = view.point[sl], view.normal[sl].astype(np.float64)
             geom = LightGeometry.of(point, normal, self.scene.eye, light)
-            lit = geom.irradiance_factor()
-            on = np.nonzero(lit > 0)[0]
-            vis = np.zeros(len(lit))
-            vis[on] = shadow.visibility(point[on], normal[on])
-            out[sl] = self._brdf(view, geom, sl) * (lit * vis)[:, None]
+            # Unlit samples get a visibility too (cheaper than gathering the lit ones): times
+            # their factor of 0 it adds nothing.
+            lit = geom.irradiance_factor() * shadow.visibility(point, normal)
+            out[sl] = self._brdf(view, geom, sl) * lit[:, None]
 
         # Every sample's radiance is its own: chunks on the cores give the same numbers.
         step = min(CHUNK, -(-len(view.point) // cores()) or 1)
