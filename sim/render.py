@@ -11,15 +11,17 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
 from reconstruct.camera import transform
 from reconstruct.gbuffer import GBuffer, SampleRays, WorldMesh, render_gbuffer
+from reconstruct.ggx import Ggx
 from reconstruct.lafortune import Lafortune
 from reconstruct.rasterize import Rasterizer
 from reconstruct.raycast import intersect
+from reconstruct.rows import row_norms
 from reconstruct.shading import LightGeometry
 from reconstruct.shadow import ShadowMap
 from rig.cores import cores
@@ -47,7 +49,8 @@ class View:
     and the mirrors), computed once per view, ``defocus_px`` (N,) the standard deviation of
     each sample's defocus blur (None: all in focus). ``shadows`` are the shadow maps of the
     LEDs used so far, ``unit_images`` their pixel radiance images (height, width, 3) for a
-    radiant intensity of 1 W/sr.
+    radiant intensity of 1 W/sr, ``materials`` the object samples' BRDF parameters once an
+    LED has lit them: per material, its samples' indices (ascending) and their parameters.
     """
 
     angle_deg: float
@@ -62,6 +65,12 @@ class View:
     defocus_px: np.ndarray | None = None
     shadows: dict[int, ShadowMap] = field(default_factory=dict)
     unit_images: dict[int, np.ndarray] = field(default_factory=dict)
+    materials: list[tuple[np.ndarray, Lafortune | Ggx]] | None = None
+
+
+def _rows(params: Lafortune | Ggx, lo: int, hi: int) -> Lafortune | Ggx:
+    """The parameters of samples ``lo`` to ``hi`` of per-sample ``params``."""
+    return type(params)(**{f.name: getattr(params, f.name)[lo:hi] for f in fields(params)})
 
 
 class SceneRenderer:
@@ -160,7 +169,7 @@ class SceneRenderer:
         centre_pix, centre_face = cand_pix[ok], cand_face[ok]
         centre_point = world_from_cam[:3, 3] + t[ok, None] * dirs[ok]
         n = np.einsum("sk,skj->sj", bary[ok], mesh.corner_normals[centre_face])
-        centre_normal = (n / np.linalg.norm(n, axis=1, keepdims=True)).astype(np.float32)
+        centre_normal = (n / row_norms(n)[:, None]).astype(np.float32)
         covered = np.zeros(self.scene.camera.width * self.scene.camera.height, bool)
         covered[centre_pix] = True
         rest = ~covered[pix]
@@ -203,16 +212,27 @@ class SceneRenderer:
             out[board] = self.scene.board.albedo(local[board, :2])
         return out
 
+    def _materials(self, view: View) -> list[tuple[np.ndarray, Lafortune | Ggx]]:
+        """The object samples' BRDF parameters, per material (cached with the view: they do
+        not depend on the light)."""
+        if view.materials is None:
+            field_ = self.scene.field
+            obj = np.nonzero(view.label == Surface.OBJECT)[0]
+            point = view.obj_point[obj].astype(np.float64)
+            region = field_.region(point)
+            view.materials = [(obj[region == m], field_.params(m, point[region == m]))
+                              for m in range(len(field_.materials))]
+        return view.materials
+
     def _brdf(self, view: View, geom: LightGeometry, sl: slice) -> np.ndarray:
         """BRDF values of the shading samples ``sl``; 0 on the mirrors (handled separately)."""
-        label = view.label[sl]
         out = np.repeat((view.print_albedo[sl] / np.pi)[:, None].astype(np.float64), 3, axis=1)
-        obj = np.nonzero(label == Surface.OBJECT)[0]
-        if len(obj):
-            out[obj] = self.scene.field.brdf(
-                view.obj_point[sl][obj].astype(np.float64), geom.cos_i[obj], geom.cos_o[obj],
-                geom.cos_io[obj],
-            )
+        for idx, params in self._materials(view):
+            lo, hi = np.searchsorted(idx, [sl.start, sl.stop])
+            if hi > lo:
+                at = idx[lo:hi] - sl.start
+                out[at] = _rows(params, lo, hi).eval(geom.cos_i[at], geom.cos_o[at],
+                                                     geom.cos_io[at])
         return out
 
     def sample_radiance(self, angle_deg: float, led: int,
@@ -222,6 +242,7 @@ class SceneRenderer:
         view = self.view(angle_deg, board_pose)
         light = self.scene.led_positions[led]
         shadow = self.shadow_map(view, led)
+        self._materials(view)  # before the chunks share it
         out = np.zeros((len(view.point), 3), dtype=np.float32)
 
         def chunk(sl: slice) -> None:
