@@ -159,3 +159,28 @@ def trace_rays(texel: np.ndarray, dirs: np.ndarray, world_from_cam: np.ndarray,
                 column[filled: filled + count] = column[lo: lo + count]
         filled += count
     return tuple(column[:filled] for column in columns)
+
+
+@numba.njit(cache=True, nogil=True)
+def _hit_range(lo: int, hi: int, origin: np.ndarray, dirs: np.ndarray, triangles: np.ndarray,
+               faces: np.ndarray, t: np.ndarray, bary: np.ndarray, ok: np.ndarray) -> None:
+    cand = np.empty(4)
+    for i in range(lo, hi):
+        ok[i] = _hit(origin, dirs[i], triangles, faces[i], cand)
+        t[i], bary[i, 0], bary[i, 1], bary[i, 2] = cand[0], cand[1], cand[2], cand[3]
+
+
+def hit_faces(origin: np.ndarray, dirs: np.ndarray, triangles: np.ndarray,
+              faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`reconstruct.raycast.intersect` compiled and on the cores, to the bit: rays
+    from ``origin`` (3,) along ``dirs`` (S, 3) against one face each, ``faces`` (S,) of
+    ``triangles`` (F, 3, 3). Returns ``t`` (S,), barycentric weights (S, 3) and the mask
+    (S,) of rays that pass inside their face (t > 0)."""
+    n = len(faces)
+    t, bary, ok = np.empty(n), np.empty((n, 3)), np.empty(n, dtype=np.bool_)
+    args = (np.ascontiguousarray(origin, dtype=np.float64),
+            np.ascontiguousarray(dirs, dtype=np.float64),
+            np.ascontiguousarray(triangles, dtype=np.float64),
+            np.ascontiguousarray(faces, dtype=np.int64), t, bary, ok)
+    thread_map(lambda r: _hit_range(r[0], r[1], *args), core_ranges(n, PARALLEL_MIN))
+    return t, bary, ok

@@ -16,6 +16,12 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
+def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise dot product (N,) of (N, 3) arrays, summed in x, y, z order as the compiled
+    ray tests sum it (``np.einsum`` adds x and z first, so its last bit can differ)."""
+    return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
+
+
 def intersect(
     origin: np.ndarray, dirs: np.ndarray, triangles: np.ndarray, faces: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -29,13 +35,13 @@ def intersect(
     e1 = tri[:, 1] - tri[:, 0]
     e2 = tri[:, 2] - tri[:, 0]
     p = cross(dirs, e2)
-    det = np.einsum("ij,ij->i", e1, p)
+    det = dot(e1, p)
     safe = np.where(np.abs(det) < 1e-300, 1e-300, det)
     s = origin - tri[:, 0]
-    b1 = np.einsum("ij,ij->i", s, p) / safe
+    b1 = dot(s, p) / safe
     q = cross(s, e1)
-    b2 = np.einsum("ij,ij->i", dirs, q) / safe
-    t = np.einsum("ij,ij->i", e2, q) / safe
+    b2 = dot(dirs, q) / safe
+    t = dot(e2, q) / safe
     b0 = 1.0 - b1 - b2
     bary = np.stack([b0, b1, b2], axis=1)
     # The smallest weight from the columns: numpy reduces a length-3 axis slowly.

@@ -1,8 +1,9 @@
 """Point-light shading geometry, compiled: one pass per sample, no temporaries.
 
-Term for term the numpy form it replaced (differences, the norm as ``x*x + y*y + z*z``,
-the directions divided by their lengths, dot products summed in x, y, z order), so its
-cosines are that form's to the bit.
+The terms of the numpy form it replaced (differences, the norm as ``x*x + y*y + z*z``, the
+directions divided by their lengths), its dot products summed in x, y, z order where
+``np.einsum`` adds x and z first: a cosine can differ from that form's in its last bit (the
+float32 radiance of the full-scale and bird scenes came out the same to the bit).
 """
 
 from __future__ import annotations

@@ -17,10 +17,10 @@ import numpy as np
 
 from reconstruct.camera import transform
 from reconstruct.gbuffer import GBuffer, SampleRays, WorldMesh, render_gbuffer
+from reconstruct.gbuffer_kernel import hit_faces
 from reconstruct.ggx import Ggx
 from reconstruct.lafortune import Lafortune
 from reconstruct.rasterize import Rasterizer
-from reconstruct.raycast import intersect
 from reconstruct.rows import row_norms
 from reconstruct.shading import LightGeometry
 from reconstruct.shadow import ShadowMap
@@ -165,7 +165,7 @@ class SceneRenderer:
         cand_pix, cand_face = group_pix[smooth], face[starts[smooth]]
         world_from_cam = np.linalg.inv(self.scene.cam_from_world)
         dirs = self._centre_dirs()[cand_pix].astype(np.float64) @ world_from_cam[:3, :3].T
-        t, bary, ok = intersect(world_from_cam[:3, 3], dirs, mesh.triangles, cand_face)
+        t, bary, ok = hit_faces(world_from_cam[:3, 3], dirs, mesh.triangles, cand_face)
         centre_pix, centre_face = cand_pix[ok], cand_face[ok]
         centre_point = world_from_cam[:3, 3] + t[ok, None] * dirs[ok]
         n = np.einsum("sk,skj->sj", bary[ok], mesh.corner_normals[centre_face])

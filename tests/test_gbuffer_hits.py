@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from reconstruct.gbuffer import SampleRays, render_gbuffer
+from reconstruct.gbuffer_kernel import hit_faces
 from reconstruct.raycast import intersect
 from tests.test_gbuffer_crop import _scene
 
@@ -50,3 +51,23 @@ def test_each_hit_is_the_nearest_face_along_its_ray_and_no_hit_is_missed() -> No
     np.testing.assert_allclose(gb.depth[at], t[seen], rtol=1.2e-7)
     np.testing.assert_allclose(gb.point[at], origin + t[seen, None] * dirs[seen], atol=1e-14)
     np.testing.assert_allclose(np.linalg.norm(gb.normal[at], axis=1), 1.0, atol=1e-6)
+
+
+def test_the_compiled_ray_test_is_the_vectorized_one_to_the_bit() -> None:
+    rng = np.random.default_rng(11)
+    triangles = rng.normal(size=(500, 3, 3))
+    triangles[7, 2] = triangles[7, 0] + 2.0 * (triangles[7, 1] - triangles[7, 0])  # degenerate
+    origin = np.array([0.1, -0.2, 3.0])
+    faces = rng.integers(0, len(triangles), 300_000).astype(np.int32)
+    faces[:100] = 7
+    weights = rng.uniform(-0.3, 1.0, (len(faces), 3))  # aimed inside, beside and at edges
+    weights /= weights.sum(axis=1, keepdims=True)
+    dirs = np.einsum("sk,skj->sj", weights, triangles[faces]) - origin
+    dirs[::7] *= -1.0  # behind the origin
+    dirs[:5] = [0.0, 0.0, 0.0]
+    want = intersect(origin, dirs, triangles, faces)
+    got = hit_faces(origin, dirs, triangles, faces)
+    assert 0.05 < want[2].mean() < 0.95
+    for a, b in zip(got, want, strict=True):
+        assert a.shape == b.shape and a.dtype == b.dtype
+        assert np.array_equal(a, b, equal_nan=True)
