@@ -56,18 +56,20 @@ class SensorModel:
         """Raw mosaic (height, width) uint16 in DN; ``rng`` None gives the noise-free mean.
 
         Shot and read noise come from :data:`NOISE_BANDS` row bands, each with its own
-        generator seeded from ``rng``, so that the bands run on the cores."""
-        electrons = self.mean_electrons(radiance, exposure_s)
-        out = np.empty(electrons.shape, dtype=np.uint16)
-        if rng is None:
-            self._digitise(electrons, iso, None, out)
-            return out
-        seeds = rng.integers(0, 2**63, NOISE_BANDS)
-        cuts = np.linspace(0, len(electrons), NOISE_BANDS + 1).astype(int)
+        generator seeded from ``rng``, so that the bands run on the cores; each band turns
+        its own rows into electrons (bands of whole 2x2 tiles, so that the mosaic's phase
+        is the frame's)."""
+        h = radiance.shape[0]
+        out = np.empty(radiance.shape[:2], dtype=np.uint16)
+        seeds = None if rng is None else rng.integers(0, 2**63, NOISE_BANDS)
+        cuts = 2 * np.linspace(0, (h + 1) // 2, NOISE_BANDS + 1).astype(int)
+        cuts[-1] = h
 
         def band(k: int) -> None:
             rows = slice(cuts[k], cuts[k + 1])
-            self._digitise(electrons[rows], iso, np.random.default_rng(seeds[k]), out[rows])
+            electrons = self.mean_electrons(radiance[rows], exposure_s)
+            self._digitise(electrons, iso,
+                           None if seeds is None else np.random.default_rng(seeds[k]), out[rows])
 
         thread_map(band, range(NOISE_BANDS))
         return out
