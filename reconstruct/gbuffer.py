@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from reconstruct.camera import Camera, transform
-from reconstruct.gbuffer_kernel import trace_rays
+from reconstruct.gbuffer_kernel import id_maps, trace_rays
 from reconstruct.rasterize import Part, Rasterizer
 from reconstruct.raycast import vertex_neighbours
 
@@ -160,28 +160,6 @@ def _components(neighbours: np.ndarray) -> np.ndarray:
     return connected_components(graph, directed=False)[1]
 
 
-def _dilate(mask: np.ndarray) -> np.ndarray:
-    """3x3 dilation of a boolean image."""
-    out = mask.copy()
-    out[1:] |= mask[:-1]
-    out[:-1] |= mask[1:]
-    grown = out.copy()
-    grown[:, 1:] |= out[:, :-1]
-    grown[:, :-1] |= out[:, 1:]
-    return grown
-
-
-def _id_edges(ids: np.ndarray) -> np.ndarray:
-    """Texels whose 3x3 neighbourhood holds more than one value of ``ids`` (H, W): with
-    surface ids, the occlusion edges (background included)."""
-    lo, hi = ids.copy(), ids.copy()
-    for axis in (0, 1):
-        for shift in (1, -1):
-            lo = np.minimum(lo, np.roll(lo, shift, axis=axis))
-            hi = np.maximum(hi, np.roll(hi, shift, axis=axis))
-    return lo != hi
-
-
 def render_gbuffer(
     rays: SampleRays,
     rasterizer: Rasterizer,
@@ -194,11 +172,8 @@ def render_gbuffer(
     ``mesh`` must hold the parts moved by the same world-from-part ``poses``.
     """
     width, height = rays.id_size
-    id_image = rasterizer.face_ids(rays.id_K, cam_from_world, width, height, poses)
-    ids = id_image.ravel()
-    near_face = _dilate(id_image >= 0).ravel()
-    surface = np.where(id_image >= 0, mesh.component[np.maximum(id_image, 0)], -1)
-    edge = _id_edges(surface).ravel()
+    colours = rasterizer.id_colours(rays.id_K, cam_from_world, width, height, poses)
+    ids, near_face, edge = id_maps(colours, mesh.component)
     world_from_cam = np.linalg.inv(cam_from_world)
     # Where the id image changes within a texel's 3x3 neighbourhood, or the own face missed,
     # every neighbouring face is tried and the nearest hit wins: the texel's id was

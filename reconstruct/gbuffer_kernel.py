@@ -184,3 +184,66 @@ def hit_faces(origin: np.ndarray, dirs: np.ndarray, triangles: np.ndarray,
             np.ascontiguousarray(faces, dtype=np.int64), t, bary, ok)
     thread_map(lambda r: _hit_range(r[0], r[1], *args), core_ranges(n, PARALLEL_MIN))
     return t, bary, ok
+
+
+@numba.njit(cache=True, nogil=True)
+def _decode_rows(lo: int, hi: int, rgb: np.ndarray, component: np.ndarray, ids: np.ndarray,
+                 surface: np.ndarray) -> None:
+    w = rgb.shape[1]
+    for r in range(lo, hi):
+        for c in range(w):
+            f = ((np.int64(rgb[r, c, 0]) << 16) | (np.int64(rgb[r, c, 1]) << 8)
+                 | np.int64(rgb[r, c, 2])) - 1
+            ids[r * w + c] = f
+            surface[r, c] = component[f] if f >= 0 else -1
+
+
+@numba.njit(cache=True, nogil=True)
+def _neighbourhood_rows(lo: int, hi: int, surface: np.ndarray, near: np.ndarray,
+                        edge: np.ndarray) -> None:
+    h, w = surface.shape
+    rows = np.empty(3, dtype=np.int64)
+    cols = np.empty(3, dtype=np.int64)
+    row_in = np.empty(3, dtype=np.bool_)
+    col_in = np.empty(3, dtype=np.bool_)
+    for r in range(lo, hi):
+        # The edge test wraps around the borders, as the rolled images it replaced did; the
+        # face mask's dilation does not.
+        rows[0], rows[1], rows[2] = (r - 1) % h, r, (r + 1) % h
+        row_in[0], row_in[1], row_in[2] = r > 0, True, r < h - 1
+        for c in range(w):
+            cols[0] = c - 1 if c > 0 else w - 1
+            cols[1] = c
+            cols[2] = c + 1 if c < w - 1 else 0
+            col_in[0], col_in[1], col_in[2] = c > 0, True, c < w - 1
+            s = surface[r, c]
+            lit = False
+            differs = False
+            for i in range(3):
+                for j in range(3):
+                    v = surface[rows[i], cols[j]]
+                    differs |= v != s
+                    lit |= v >= 0 and row_in[i] and col_in[j]
+            near[r * w + c] = lit
+            edge[r * w + c] = differs
+
+
+def id_maps(rgb: np.ndarray, component: np.ndarray) -> tuple[np.ndarray, np.ndarray,
+                                                               np.ndarray]:
+    """The id image's maps for :func:`trace_rays`, in two passes on the cores: from the
+    encoded ids ``rgb`` (H, W, 3) uint8 (:func:`reconstruct.rasterize.encode_ids`) and each
+    face's surface ``component`` (F,), the flat face ids (H*W,) int64 (-1: background),
+    ``near_face`` (H*W,) bool (a face within the texel's 3x3 neighbourhood) and ``edge``
+    (H*W,) bool (the neighbourhood sees more than one surface, background included; it
+    wraps around the image's borders)."""
+    h, w = rgb.shape[:2]
+    ids = np.empty(h * w, dtype=np.int64)
+    surface = np.empty((h, w), dtype=np.int64)
+    near = np.empty(h * w, dtype=np.bool_)
+    edge = np.empty(h * w, dtype=np.bool_)
+    rgb = np.ascontiguousarray(rgb)
+    component = np.ascontiguousarray(component, dtype=np.int64)
+    ranges = core_ranges(h, 64)
+    thread_map(lambda r: _decode_rows(r[0], r[1], rgb, component, ids, surface), ranges)
+    thread_map(lambda r: _neighbourhood_rows(r[0], r[1], surface, near, edge), ranges)
+    return ids, near, edge

@@ -161,11 +161,19 @@ class Rasterizer:
         ``K`` is a pinhole (undistorted) OpenCV matrix, ``cam_from_world`` 4x4, ``poses`` the
         world-from-part transform of each part (identity if None).
         """
+        return decode_ids(self.id_colours(K, cam_from_world, width, height, poses, znear, zfar))
+
+    def id_colours(
+        self, K: np.ndarray, cam_from_world: np.ndarray, width: int, height: int,
+        poses: list[np.ndarray] | None = None, znear: float = 0.01, zfar: float = 100.0,
+    ) -> np.ndarray:
+        """:meth:`face_ids` before decoding: the (H, W, 3) uint8 image of encoded ids
+        (:func:`encode_ids`), for a caller that decodes it on its own pass."""
         with _GL_LOCK:
             self._setup(K, cam_from_world, width, height, poses, znear, zfar)
             flags = self._pr.RenderFlags.FLAT | self._pr.RenderFlags.SKIP_CULL_FACES
             color, _ = _render(self.scene, width, height, flags)
-        return decode_ids(color)
+        return color
 
     def depth(
         self, K: np.ndarray, cam_from_world: np.ndarray, width: int, height: int,
