@@ -24,7 +24,11 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # bench/reconstruct.py would shadow the reconstruct package
 SIZES = [(640, 480, 1100.0), (2048, 1536, 3520.0)]
 GOALS = {"cached_shot_640": 0.1, "gbuffer_2048": 0.5, "peak_gb_2048": 2.0,
-         "lit_frame_2048": 1.0}
+         "lit_frame_2048": 1.0, "capture_s": 600.0}
+# The full-scale demo's camera work (configs/session/full.toml, metered): views (16 board
+# poses and 24 angles in each of three parts), unit images (an LED's first use at a view),
+# triggers (2032 shots and 384 metering frames).
+CAPTURE_COUNTS = {"views": 88, "unit_images": 624, "triggers": 2416}
 
 
 def measure(width: int, height: int, focal: float) -> dict:
@@ -120,6 +124,12 @@ def main() -> None:
           f"{big['cached_shot_s']:.3f} s (an LED's first shot at a view; a further exposure "
           f"{big['sensor_dng_s']:.3f} s)")
     print(f"  peak memory at 2048x1536 < {GOALS['peak_gb_2048']} GB: {big['peak_gb']:.2f} GB")
+    n = CAPTURE_COUNTS
+    camera = (n["views"] * big["gbuffer_s"] + n["unit_images"] * big["shading_per_led_s"]
+              + n["triggers"] * big["sensor_dng_s"])
+    print(f"  the full-scale capture's camera work ({n['views']} views, {n['unit_images']} unit "
+          f"images, {n['triggers']} triggers) at these rates: {camera:.0f} s (issue #26: the "
+          f"capture under {GOALS['capture_s']:.0f} s; the rig and its journal come on top)")
 
 
 if __name__ == "__main__":
