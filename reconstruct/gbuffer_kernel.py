@@ -53,11 +53,11 @@ def _trace(lo: int, hi: int, texel: np.ndarray, dirs: np.ndarray, rot: np.ndarra
            index: np.ndarray, face: np.ndarray, depth: np.ndarray, bary: np.ndarray,
            point: np.ndarray, normal: np.ndarray) -> int:
     """Rays ``lo:hi``: the hits' ray indices and fields (see :func:`trace_rays`) written
-    in ray order from slot ``lo`` on; returns how many."""
+    in ray order from slot 0 on; returns how many."""
     d = np.empty(3)
     cand = np.empty(4)
     seen = np.empty(9, dtype=np.int64)
-    slot_out = lo
+    slot_out = 0
     for i in range(lo, hi):
         tx = texel[i]
         if not near_face[tx]:
@@ -117,7 +117,7 @@ def _trace(lo: int, hi: int, texel: np.ndarray, dirs: np.ndarray, rot: np.ndarra
         norm = np.sqrt(norm)
         for j in range(3):
             normal[o, j] = cand[j] / norm
-    return slot_out - lo
+    return slot_out
 
 
 def trace_rays(texel: np.ndarray, dirs: np.ndarray, world_from_cam: np.ndarray,
@@ -133,32 +133,28 @@ def trace_rays(texel: np.ndarray, dirs: np.ndarray, world_from_cam: np.ndarray,
     per texel; ``triangles`` (F, 3, 3) world corners, ``component`` (F,) surface of each
     face, ``neighbours`` (F, K) faces sharing a vertex, -1 padded.
 
-    The outputs are slices of buffers of n rows that each core fills with its rays' hits
-    from its first row on, then closed up: only the rows written are ever touched, so a
-    frame's hits are not gathered and concatenated again (the memory it takes is that of
-    the hits, where most rays see nothing).
+    Each core fills buffers of its own rays' length with its hits, which are then copied
+    into outputs of the hits' length and the buffers let go: nothing beyond the hits stays
+    resident while the G-buffer is used (most rays see nothing), and the hits are not
+    gathered from per-ray arrays.
     """
-    n = len(texel)
-    index = np.empty(n, dtype=np.int32)
-    face = np.empty(n, dtype=np.int32)
-    depth = np.empty(n, dtype=np.float32)
-    bary = np.empty((n, 3), dtype=np.float32)
-    point = np.empty((n, 3))
-    normal = np.empty((n, 3), dtype=np.float32)
-    columns = (index, face, bary, point, normal, depth)
     rot = np.ascontiguousarray(world_from_cam[:3, :3], dtype=np.float64)
     origin = np.ascontiguousarray(world_from_cam[:3, 3], dtype=np.float64)
     args = (texel, dirs, rot, origin, ids, width, height, near_face, edge, triangles,
-            component, neighbours, corner_normals, index, face, depth, bary, point, normal)
-    ranges = core_ranges(n, PARALLEL_MIN)
-    counts = thread_map(lambda r: _trace(r[0], r[1], *args), ranges)
-    filled = 0
-    for (lo, _), count in zip(ranges, counts, strict=True):
-        if lo != filled:
-            for column in columns:
-                column[filled: filled + count] = column[lo: lo + count]
-        filled += count
-    return tuple(column[:filled] for column in columns)
+            component, neighbours, corner_normals)
+
+    def run(r: tuple[int, int]) -> tuple[np.ndarray, ...]:
+        m = r[1] - r[0]
+        index, face = np.empty(m, dtype=np.int32), np.empty(m, dtype=np.int32)
+        depth, bary = np.empty(m, dtype=np.float32), np.empty((m, 3), dtype=np.float32)
+        point, normal = np.empty((m, 3)), np.empty((m, 3), dtype=np.float32)
+        count = _trace(r[0], r[1], *args, index, face, depth, bary, point, normal)
+        return tuple(c[:count] for c in (index, face, bary, point, normal, depth))
+
+    pieces = thread_map(run, core_ranges(len(texel), PARALLEL_MIN))
+    if len(pieces) == 1:
+        return pieces[0]
+    return tuple(np.concatenate(columns) for columns in zip(*pieces, strict=True))
 
 
 @numba.njit(cache=True, nogil=True)
@@ -192,8 +188,8 @@ def _decode_rows(lo: int, hi: int, rgb: np.ndarray, component: np.ndarray, ids: 
     w = rgb.shape[1]
     for r in range(lo, hi):
         for c in range(w):
-            f = ((np.int64(rgb[r, c, 0]) << 16) | (np.int64(rgb[r, c, 1]) << 8)
-                 | np.int64(rgb[r, c, 2])) - 1
+            f = ((np.int32(rgb[r, c, 0]) << 16) | (np.int32(rgb[r, c, 1]) << 8)
+                 | np.int32(rgb[r, c, 2])) - 1
             ids[r * w + c] = f
             surface[r, c] = component[f] if f >= 0 else -1
 
@@ -232,17 +228,18 @@ def id_maps(rgb: np.ndarray, component: np.ndarray) -> tuple[np.ndarray, np.ndar
                                                                np.ndarray]:
     """The id image's maps for :func:`trace_rays`, in two passes on the cores: from the
     encoded ids ``rgb`` (H, W, 3) uint8 (:func:`reconstruct.rasterize.encode_ids`) and each
-    face's surface ``component`` (F,), the flat face ids (H*W,) int64 (-1: background),
+    face's surface ``component`` (F,), the flat face ids (H*W,) int32 (-1: background; the
+    encoding holds 24 bits),
     ``near_face`` (H*W,) bool (a face within the texel's 3x3 neighbourhood) and ``edge``
     (H*W,) bool (the neighbourhood sees more than one surface, background included; it
     wraps around the image's borders)."""
     h, w = rgb.shape[:2]
-    ids = np.empty(h * w, dtype=np.int64)
-    surface = np.empty((h, w), dtype=np.int64)
+    ids = np.empty(h * w, dtype=np.int32)
+    surface = np.empty((h, w), dtype=np.int32)
     near = np.empty(h * w, dtype=np.bool_)
     edge = np.empty(h * w, dtype=np.bool_)
     rgb = np.ascontiguousarray(rgb)
-    component = np.ascontiguousarray(component, dtype=np.int64)
+    component = np.ascontiguousarray(component, dtype=np.int32)
     ranges = core_ranges(h, 64)
     thread_map(lambda r: _decode_rows(r[0], r[1], rgb, component, ids, surface), ranges)
     thread_map(lambda r: _neighbourhood_rows(r[0], r[1], surface, near, edge), ranges)

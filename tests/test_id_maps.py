@@ -41,7 +41,7 @@ def test_the_compiled_maps_are_the_numpy_ones() -> None:
     component = rng.integers(0, 4, faces)
     got_ids, near, edge = id_maps(rgb, component)
     surface = np.where(ids >= 0, component[np.maximum(ids, 0)], -1)
-    assert np.array_equal(got_ids, ids.ravel()) and got_ids.dtype == np.int64
+    assert np.array_equal(got_ids, ids.ravel()) and got_ids.dtype == np.int32
     assert np.array_equal(near, _dilate(ids >= 0).ravel())
     assert np.array_equal(edge, _edges(surface).ravel())
     assert 0.05 < edge.mean() < 0.9 and 0.05 < near.mean() < 0.95
