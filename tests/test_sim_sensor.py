@@ -12,7 +12,7 @@ import rawpy
 from sim.dng import read_exposure, write_dng
 from sim.render import SceneRenderer
 from sim.scene_config import Sensor
-from sim.sensor import SensorModel
+from sim.sensor import NOISE_BANDS, SensorModel
 from tests.scenes import scene
 
 
@@ -104,7 +104,7 @@ def test_the_noise_bands_are_independent() -> None:
     """Each row band has its own stream: a flat patch's noise in one band is uncorrelated
     with the next band's (a shared seed would repeat it, correlation 1)."""
     sensor = SensorModel(Sensor(read_noise_e=3.0))
-    bands = 4
+    bands = NOISE_BANDS
     radiance = np.full((bands * 50, 200, 3), 2e-3)
     dn = sensor.expose(radiance, 0.01, 100, np.random.default_rng(5)).astype(np.float64)
     green = dn[:, 1::2][0::2]  # the G sites of the even rows: one expected value
