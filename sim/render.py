@@ -262,13 +262,7 @@ class SceneRenderer:
     def _albedo(self, view: View) -> np.ndarray:
         """Diffuse albedo (N, 3) of every sample: what a uniform ambient radiance reflects."""
         out = np.repeat(view.print_albedo[:, None].astype(np.float64), 3, axis=1)
-        field = self.scene.field
-        obj_point = view.obj_point.astype(np.float64)
-        obj = np.nonzero(view.label == Surface.OBJECT)[0]
-        region = field.region(obj_point[obj])
-        for m in range(len(field.materials)):
-            idx = obj[region == m]
-            params = field.params(m, obj_point[idx])
+        for idx, params in self._materials(view):
             out[idx] = params.rho_d if isinstance(params, Lafortune) else params.diffuse
         return out
 
