@@ -26,6 +26,7 @@ from reconstruct.shading import LightGeometry
 from reconstruct.shadow import ShadowMap
 from rig.cores import cores
 from sim.optics import add_point, blur_by_depth
+from sim.radiance_sum import RadianceSum
 from sim.scene import Scene, Surface
 
 CACHED_VIEWS = 2
@@ -289,17 +290,23 @@ class SceneRenderer:
                  board_pose: int | None = None) -> np.ndarray:
         """Pixel radiance image (height, width, 3) in W/(sr m^2), linear camera RGB, lit by
         LEDs ``{index (0-based): current A}``; each pixel is the mean over its supersamples."""
+        return self.radiance_sum(angle_deg, currents, board_pose).image()
+
+    def radiance_sum(self, angle_deg: float, currents: dict[int, float],
+                     board_pose: int | None = None) -> RadianceSum:
+        """:meth:`radiance` as the sum of the lit LEDs' unit images times their intensities
+        and the ambient term, not yet added up."""
         cam = self.scene.camera
-        image = np.zeros((cam.height, cam.width, 3))
+        terms: list[tuple[float, np.ndarray]] = []
         for led, current in currents.items():
             if current > 0:
-                image += self.scene.led_intensity(current) * self.unit_image(
-                    angle_deg, led, board_pose)
+                terms.append((self.scene.led_intensity(current),
+                              self.unit_image(angle_deg, led, board_pose)))
         ambient = self.scene.config.render.ambient
         if ambient > 0:
             view = self.view(angle_deg, board_pose)
-            image += ambient * self._image(view, self._albedo(view))
-        return image
+            terms.append((ambient, self._image(view, self._albedo(view))))
+        return RadianceSum(tuple(terms), (cam.height, cam.width))
 
     def _add_highlights(self, image: np.ndarray, view: View, led: int) -> None:
         """Add each chrome sphere's mirror image of LED ``led`` at 1 W/sr: the emitter

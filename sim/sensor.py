@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from reconstruct.threads import thread_map
+from sim.radiance_sum import RadianceSum
 from sim.scene_config import Sensor
 
 # CFA colour of each photosite in a 2x2 tile: R G / G B.
@@ -36,38 +37,44 @@ class SensorModel:
         """CFA channel index (height, width) of every photosite (0 R, 1 G, 2 B)."""
         return np.tile(RGGB, (height // 2 + 1, width // 2 + 1))[:height, :width]
 
-    def mean_electrons(self, radiance: np.ndarray, exposure_s: float) -> np.ndarray:
-        """Expected electrons (height, width) per photosite for radiance (height, width, 3)."""
-        h, w = radiance.shape[:2]
-        out = np.empty((h, w))
+    def mean_electrons(self, radiance: np.ndarray | RadianceSum,
+                       exposure_s: float) -> np.ndarray:
+        """Expected electrons (height, width) per photosite for radiance (height, width, 3),
+        given as an image or as a sum of images."""
+        rad = radiance if isinstance(radiance, RadianceSum) else RadianceSum.of(radiance)
+        out = np.empty(rad.shape)
         q = self.config.quantum_colour
         for dy in (0, 1):
             for dx in (0, 1):
                 c = RGGB[dy, dx]
-                site = np.multiply(radiance[dy::2, dx::2, c], q[c], dtype=np.float64)
+                site = rad.sites(dy, dx, c)
+                site *= q[c]
                 site *= self.config.electrons_per_radiance_s
                 site *= exposure_s
                 out[dy::2, dx::2] = site
         return out
 
     def expose(
-        self, radiance: np.ndarray, exposure_s: float, iso: int, rng: np.random.Generator | None
+        self, radiance: np.ndarray | RadianceSum, exposure_s: float, iso: int,
+        rng: np.random.Generator | None,
     ) -> np.ndarray:
-        """Raw mosaic (height, width) uint16 in DN; ``rng`` None gives the noise-free mean.
+        """Raw mosaic (height, width) uint16 in DN of radiance (height, width, 3), an image or
+        a sum of images; ``rng`` None gives the noise-free mean.
 
         Shot and read noise come from :data:`NOISE_BANDS` row bands, each with its own
         generator seeded from ``rng``, so that the bands run on the cores; each band turns
         its own rows into electrons (bands of whole 2x2 tiles, so that the mosaic's phase
         is the frame's)."""
-        h = radiance.shape[0]
-        out = np.empty(radiance.shape[:2], dtype=np.uint16)
+        rad = radiance if isinstance(radiance, RadianceSum) else RadianceSum.of(radiance)
+        h = rad.shape[0]
+        out = np.empty(rad.shape, dtype=np.uint16)
         seeds = None if rng is None else rng.integers(0, 2**63, NOISE_BANDS)
         cuts = 2 * np.linspace(0, (h + 1) // 2, NOISE_BANDS + 1).astype(int)
         cuts[-1] = h
 
         def band(k: int) -> None:
             rows = slice(cuts[k], cuts[k + 1])
-            electrons = self.mean_electrons(radiance[rows], exposure_s)
+            electrons = self.mean_electrons(rad.rows(rows), exposure_s)
             self._digitise(electrons, iso,
                            None if seeds is None else np.random.default_rng(seeds[k]), out[rows])
 

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from sim.dng import write_dng
+from sim.radiance_sum import RadianceSum
 from sim.render import SceneRenderer
 from sim.sensor import SensorModel
 
@@ -17,11 +18,12 @@ CAMERA_MODEL = "lumirig simulated camera"
 @dataclass(frozen=True)
 class Shot:
     """What a simulated capture produced: the raw file, the exposure actually used (s), the
-    noise-free radiance image (H, W, 3) in W/(sr m^2) and the raw mosaic (H, W) in DN."""
+    noise-free radiance in W/(sr m^2) (``radiance.image()`` gives it as (H, W, 3)) and the
+    raw mosaic (H, W) in DN."""
 
     path: Path
     exposure_s: float
-    radiance: np.ndarray
+    radiance: RadianceSum
     mosaic: np.ndarray
 
 
@@ -34,7 +36,7 @@ def take_shot(
     ``out`` whose ExposureTime is the nominal ``exposure_s``, as a camera writes it; ``rng``
     None: noise-free."""
     sensor = SensorModel(renderer.scene.config.sensor)
-    radiance = renderer.radiance(angle_deg, currents, board_pose)
+    radiance = renderer.radiance_sum(angle_deg, currents, board_pose)
     actual = sensor.actual_exposure(exposure_s, rng)
     mosaic = sensor.expose(radiance, actual, iso, rng)
     write_dng(out, mosaic, black_level=sensor.config.black_level, white_level=sensor.white_level,

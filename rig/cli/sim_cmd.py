@@ -74,7 +74,7 @@ def render(
             "angle_deg": angle, "led": led, "current_a": current,
             "units": "W/(sr m^2)", "colour_space": "linear camera RGB",
         }
-        write_exr(radiance, {"RGB": shot.radiance}, meta)
+        write_exr(radiance, {"RGB": shot.radiance.image()}, meta)
         console.print(f"wrote {radiance} (noise-free radiance)")
 
 
