@@ -71,3 +71,24 @@ def test_the_compiled_ray_test_is_the_vectorized_one_to_the_bit() -> None:
     for a, b in zip(got, want, strict=True):
         assert a.shape == b.shape and a.dtype == b.dtype
         assert np.array_equal(a, b, equal_nan=True)
+
+
+def test_a_ray_at_a_faces_edge_hits_it_and_one_just_beside_it_misses() -> None:
+    """The edge tolerance lets a ray through an edge or a corner hit (rounding puts its
+    weight a hair below 0), a ray 1e-5 outside miss; a face seen from behind, a degenerate
+    face and a ray of no direction never hit."""
+    tri = np.array([[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
+                    [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]]])  # one degenerate
+    origin = np.array([0.2, 0.3, 2.0])
+    on_edge = np.array([[0.5, 0.0, 0.0], [0.0, 0.5, 0.0], [0.5, 0.5, 0.0], [0.0, 0.0, 0.0]])
+    beside = on_edge + np.array([[0.0, -1e-5, 0.0], [-1e-5, 0.0, 0.0], [1e-5, 1e-5, 0.0],
+                                 [-1e-5, -1e-5, 0.0]])
+    dirs = np.concatenate([on_edge, beside]) - origin
+    first = np.zeros(len(dirs), dtype=np.int64)
+    for test in (intersect, hit_faces):
+        t, _, ok = test(origin, dirs, tri, first)
+        assert ok.tolist() == [True] * 4 + [False] * 4
+        np.testing.assert_allclose(origin + t[:4, None] * dirs[:4], on_edge, atol=1e-12)
+        assert not test(origin, -dirs[:4], tri, first[:4])[2].any()
+        assert not test(origin, dirs[:4], tri, first[:4] + 1)[2].any()
+        assert not test(origin, np.zeros((2, 3)), tri, first[:2])[2].any()
