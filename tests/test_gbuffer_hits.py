@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+import trimesh
 
 from reconstruct.gbuffer import SampleRays, render_gbuffer
 from reconstruct.gbuffer_kernel import hit_faces
-from reconstruct.raycast import intersect
+from reconstruct.raycast import intersect, vertex_neighbours
 from tests.test_gbuffer_crop import _scene
 
 
@@ -92,3 +93,18 @@ def test_a_ray_at_a_faces_edge_hits_it_and_one_just_beside_it_misses() -> None:
         assert not test(origin, -dirs[:4], tri, first[:4])[2].any()
         assert not test(origin, dirs[:4], tri, first[:4] + 1)[2].any()
         assert not test(origin, np.zeros((2, 3)), tri, first[:2])[2].any()
+
+
+def test_each_faces_neighbours_are_the_faces_sharing_a_vertex_with_it() -> None:
+    """Against brute force on a closed mesh whose vertices have 5 or 6 faces: each row lists
+    every other face that shares a vertex, once, then -1 to the table's width."""
+    mesh = trimesh.creation.icosphere(subdivisions=2)
+    faces = np.asarray(mesh.faces)
+    table = vertex_neighbours(faces, width=24)
+    assert table.shape == (len(faces), 24)
+    for f, row in enumerate(table):
+        want = {g for g in range(len(faces)) if g != f and set(faces[g]) & set(faces[f])}
+        listed = row[row >= 0]
+        assert len(listed) == len(set(listed.tolist())) == len(want)
+        assert set(listed.tolist()) == want
+        assert np.all(row[len(listed):] == -1)
