@@ -229,10 +229,9 @@ def id_maps(rgb: np.ndarray, component: np.ndarray) -> tuple[np.ndarray, np.ndar
     """The id image's maps for :func:`trace_rays`, in two passes on the cores: from the
     encoded ids ``rgb`` (H, W, 3) uint8 (:func:`reconstruct.rasterize.encode_ids`) and each
     face's surface ``component`` (F,), the flat face ids (H*W,) int32 (-1: background; the
-    encoding holds 24 bits),
-    ``near_face`` (H*W,) bool (a face within the texel's 3x3 neighbourhood) and ``edge``
-    (H*W,) bool (the neighbourhood sees more than one surface, background included; it
-    wraps around the image's borders)."""
+    encoding holds 24 bits), ``near_face`` (H*W,) bool (a face within the texel's 3x3
+    neighbourhood) and ``edge`` (H*W,) bool (the neighbourhood sees more than one surface,
+    background included; it wraps around the image's borders)."""
     h, w = rgb.shape[:2]
     ids = np.empty(h * w, dtype=np.int32)
     surface = np.empty((h, w), dtype=np.int32)
