@@ -111,22 +111,29 @@ def rig_mirror_angles(truth: dict, positions: np.ndarray, normals: np.ndarray) -
     return best
 
 
-def figures(labels: np.ndarray, region: np.ndarray, decided: np.ndarray) -> str:
-    """One line: index, wrong share, decided share, wrong among decided and undecided."""
+def assignment_figures(labels: np.ndarray, region: np.ndarray, decided: np.ndarray
+                       ) -> dict[str, float]:
+    """Clusters ``labels`` (n,) mapped to materials by majority against the true ``region``
+    (n,): the index, the wrong share, the share ``decided`` (n,) and the wrong share among the
+    decided and the undecided (NaN where there are none)."""
     table = np.zeros((labels.max() + 1, region.max() + 1), dtype=np.int64)
     np.add.at(table, (labels, region), 1)
     material = table.argmax(axis=1)[labels]
     wrong = material != region
 
-    def share(x: np.ndarray) -> str:
-        return f"{x.mean():7.1%}" if len(x) else "      -"
+    def share(x: np.ndarray) -> float:
+        return float(x.mean()) if len(x) else float("nan")
 
-    return (f"{adjusted_rand_index(material, region):7.4f} {share(wrong)} {share(decided)} "
-            f"{share(wrong[decided])} {share(wrong[~decided])}")
+    return {"index": adjusted_rand_index(material, region), "wrong": share(wrong),
+            "decided": share(decided), "wrong_decided": share(wrong[decided]),
+            "wrong_undecided": share(wrong[~decided])}
 
 
-def main() -> None:
-    demo, capture, rec = demo_folders(__doc__.splitlines()[0])
+def oracle(capture: Path) -> dict:
+    """The figures of the module docstring for the reconstructed ``capture``: ``pipeline``
+    and ``oracle`` (:func:`assignment_figures`), and per material ``materials`` (family,
+    share of the lumitexels, share with a mirror sample in this plan and in any plan)."""
+    rec = capture / "reconstruction"
     truth = json.loads((capture / "truth" / "truth.json").read_text())
     field = material_field(truth)
     doc = json.loads((rec / "clusters.json").read_text())
@@ -140,24 +147,39 @@ def main() -> None:
     from reconstruct.cluster import assign_all
 
     pipeline = assign_all(params, lumitexels, metric)[2]
-    oracle = assign(truth_sums(lumitexels, has, field, region_all, metric),
-                    lumitexels.counts[has], lumitexels.position[has])
-    print(f"{demo}: {len(has)} lumitexels with samples, {len(field.materials)} materials, "
-          f"{len(params)} clusters")
-    print(f"{'assignment':30s} {'index':>7s} {'wrong':>7s} {'decided':>7s} "
-          f"{'w|dec':>7s} {'w|undec':>7s}")
-    print(f"{'pipeline (its clusters)':30s} {figures(labels, region, pipeline.decided)}")
-    print(f"{'oracle (the true materials)':30s} {figures(oracle.labels, region, oracle.decided)}")
+    truth_assigned = assign(truth_sums(lumitexels, has, field, region_all, metric),
+                            lumitexels.counts[has], lumitexels.position[has])
     seen = mirror_angles(lumitexels)[has]
     normals = true_normals(capture, truth, lumitexels.position[has])
     possible = rig_mirror_angles(truth, lumitexels.position[has], normals)
+    return {"lumitexels": len(has), "clusters": len(params),
+            "pipeline": assignment_figures(labels, region, pipeline.decided),
+            "oracle": assignment_figures(truth_assigned.labels, region,
+                                         truth_assigned.decided),
+            "materials": [{"family": material.family, "share": float((region == m).mean()),
+                           "mirror_this_plan": float((seen[region == m] < MIRROR_DEG).mean()),
+                           "mirror_any_plan": float((possible[region == m] < MIRROR_DEG).mean())}
+                          for m, material in enumerate(field.materials)]}
+
+
+def main() -> None:
+    demo, capture, _ = demo_folders(__doc__.splitlines()[0])
+    result = oracle(capture)
+    print(f"{demo}: {result['lumitexels']} lumitexels with samples, "
+          f"{len(result['materials'])} materials, {result['clusters']} clusters")
+    print(f"{'assignment':30s} {'index':>7s} {'wrong':>7s} {'decided':>7s} "
+          f"{'w|dec':>7s} {'w|undec':>7s}")
+    for key, label in (("pipeline", "pipeline (its clusters)"),
+                       ("oracle", "oracle (the true materials)")):
+        f = result[key]
+        print(f"{label:30s} {f['index']:7.4f} {f['wrong']:7.1%} {f['decided']:7.1%} "
+              f"{f['wrong_decided']:7.1%} {f['wrong_undecided']:7.1%}")
     print(f"lumitexels with a sample within {MIRROR_DEG:.0f} deg of the mirror direction "
           "(this plan / any plan on this rig)")
-    for m, material in enumerate(field.materials):
-        own = region == m
-        shot, any_plan = (seen[own] < MIRROR_DEG).mean(), (possible[own] < MIRROR_DEG).mean()
-        print(f"  material {m} ({material.family}, {own.mean():5.1%} of the lumitexels): "
-              f"{shot:6.1%} / {any_plan:6.1%}")
+    for m, material in enumerate(result["materials"]):
+        print(f"  material {m} ({material['family']}, {material['share']:5.1%} of the "
+              f"lumitexels): {material['mirror_this_plan']:6.1%} / "
+              f"{material['mirror_any_plan']:6.1%}")
 
 
 if __name__ == "__main__":

@@ -6,10 +6,13 @@ prints for each: the seed's row and lumirig's (T, V, L, R, C, B, 1-/C-/P-/F-RMS)
 ratios C/1 and P/C of both (the seed's RMS values are in its images' units, lumirig's in 1/sr:
 the ratios compare, the values do not); the truth columns (adjusted Rand index, each
 material's BRDF error and its lumitexels' median, held-out relighting against the noise
-floor); each stage's time and peak memory; and the acceptance of issue 24 line by line.
+floor); each stage's time and peak memory; the acceptance of issue 24 line by line; and the
+same assignment handed the truth's own materials (``bench/assignment_oracle.py``, decision
+0036), the index no clustering can pass with these samples (its seconds are not counted in
+the runs' total; ``--no-oracle`` leaves it out).
 
 Run: .venv/bin/python bench/seed_table.py [--out /tmp/seed_table] [--scenes bird angels bust]
-     [--seeds 0 1]
+     [--seeds 0 1] [--no-oracle]
 """
 
 from __future__ import annotations
@@ -24,6 +27,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from assignment_oracle import oracle  # noqa: E402
 
 from rig.cli.seed_table import HEADER, SEED_ROWS, table_rows  # noqa: E402
 
@@ -74,6 +79,8 @@ def main() -> None:
     parser.add_argument("--scenes", nargs="+", default=list(SEED_ROWS),
                         choices=list(SEED_ROWS))
     parser.add_argument("--seeds", nargs="+", type=int, default=[0])
+    parser.add_argument("--no-oracle", action="store_true",
+                        help="leave out the assignment given the true materials")
     args = parser.parse_args()
     total = 0.0
     for scene in args.scenes:
@@ -100,6 +107,13 @@ def main() -> None:
                 for s in STAGES))
             for line, holds, figure in acceptance(metrics):
                 print(f"  [{'ok' if holds else 'NO'}] {line}: {figure}")
+            if not args.no_oracle:
+                start = time.monotonic()
+                limit = oracle(args.out / f"{scene}_seed{seed}" / "capture")
+                print(f"  assignment given the true materials: index "
+                      f"{limit['oracle']['index']:.4f}, the pipeline's "
+                      f"{limit['pipeline']['index']:.4f} "
+                      f"({time.monotonic() - start:.0f} s, not counted)")
     print(f"\nall runs: {total:.0f} s wall in this run (a resumed run counts only its checks)")
 
 
