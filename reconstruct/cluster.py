@@ -138,16 +138,16 @@ class ClusterSettings:
     max_rounds: int = 20
     settled: float = 0.0
     max_iterations: int = 50
-    max_samples: int = 200_000
+    max_samples: int = 50_000
 
 
 def _fit(samples: Samples, n: int, members: np.ndarray, metric: ErrorMetric,
          settings: ClusterSettings, start: np.ndarray | None,
          covariance: bool = False) -> Fit | None:
     """The BRDF of the lumitexels ``members`` (None when their samples are too few). LM runs
-    on at most ``settings.max_samples`` of their samples, drawn at random (a million samples
-    pin a dozen parameters no better than a few hundred thousand, at five times the cost);
-    the covariance comes from all of them. A lobe the fit leaves dead is restarted
+    on at most ``settings.max_samples`` of their samples, drawn at random (a dozen
+    parameters are pinned by tens of thousands; more cost time, not accuracy: decision
+    0037); the covariance comes from all of them. A lobe the fit leaves dead is restarted
     (:mod:`reconstruct.lobe_revival`)."""
     mask = np.zeros(n, dtype=bool)
     mask[members] = True

@@ -40,7 +40,7 @@ class Fitting(StrictModel):
     lobes: int = Field(1, ge=1, le=3, description="Lafortune lobes per BRDF")
     max_iterations: int = Field(50, ge=1, le=10000, description="LM iterations per fit")
     max_samples: int = Field(
-        200_000, ge=1000, le=1_000_000_000,
+        50_000, ge=1000, le=1_000_000_000,
         description="samples one LM fit of a cluster uses at most (drawn at random from its "
                     "lumitexels'; assignment and covariance use all of them)")
     intensity_weight: float = Field(
@@ -77,7 +77,7 @@ class Clustering(StrictModel):
     max_split_iterations: int = Field(
         20, ge=1, le=1000, description="assignment and refit rounds per split")
     settled_fraction: float = Field(
-        1e-3, ge=0, le=0.1,
+        5e-3, ge=0, le=0.1,
         description="assignment and refit stop once at most this fraction of the lumitexels "
                     "changes cluster in a round (0: none may; a few on a boundary between "
                     "two near-equal fits can swap back and forth for every round allowed)")
