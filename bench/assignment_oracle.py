@@ -8,8 +8,9 @@ with samples:
   (``reconstruct.assignment``) and the wrong share among decided and undecided ones;
 - the oracle: :func:`reconstruct.assignment.assign` run on sums taken under the truth's
   materials themselves (each one's parameters averaged over its lumitexels: one BRDF per
-  material, as a cluster has, but the true one), with the same figures. What the oracle gets
-  wrong no clustering can get right from these samples;
+  material, as a cluster has, but the true one), with the same figures: the index these
+  samples allow under this rule (a clustering lands a little above or below it, as the
+  neighbour vote follows whichever lumitexels its clusters decided);
 - per material, the share of lumitexels with a sample within ``MIRROR_DEG`` of the mirror
   direction (where a lobe shows, and so where two materials that differ only in their lobe
   can be told apart), and the most any plan could give on this rig: every LED at every

@@ -8,8 +8,8 @@ the ratios compare, the values do not); the truth columns (adjusted Rand index, 
 material's BRDF error and its lumitexels' median, held-out relighting against the noise
 floor); each stage's time and peak memory; the acceptance of issue 24 line by line; and the
 same assignment handed the truth's own materials (``bench/assignment_oracle.py``, decision
-0036), the index no clustering can pass with these samples (its seconds are not counted in
-the runs' total; ``--no-oracle`` leaves it out).
+0036), the index these samples allow under the pipeline's assignment rule (its seconds are
+not counted in the runs' total; ``--no-oracle`` leaves it out).
 
 Run: .venv/bin/python bench/seed_table.py [--out /tmp/seed_table] [--scenes bird angels bust]
      [--seeds 0 1] [--no-oracle]

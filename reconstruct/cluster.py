@@ -145,10 +145,10 @@ def _fit(samples: Samples, n: int, members: np.ndarray, metric: ErrorMetric,
          settings: ClusterSettings, start: np.ndarray | None,
          covariance: bool = False) -> Fit | None:
     """The BRDF of the lumitexels ``members`` (None when their samples are too few). LM runs
-    on at most ``settings.max_samples`` of their samples, drawn at random (a dozen
-    parameters are pinned by tens of thousands; more cost time, not accuracy: decision
-    0037); the covariance comes from all of them. A lobe the fit leaves dead is restarted
-    (:mod:`reconstruct.lobe_revival`)."""
+    on at most ``settings.max_samples`` of their samples, drawn at random (tens of
+    thousands pin a dozen parameters; four times as many gained 0.7% of C-RMS on the full
+    scale, at several times the time: decision 0037); the covariance comes from all of them.
+    A lobe the fit leaves dead is restarted (:mod:`reconstruct.lobe_revival`)."""
     mask = np.zeros(n, dtype=bool)
     mask[members] = True
     sub = samples.take(mask[samples.owner])
