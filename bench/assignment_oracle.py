@@ -36,6 +36,7 @@ from heldout_oracle import true_normals
 
 from reconstruct.assignment import LevelSums, assign
 from reconstruct.brdf_error import ErrorMetric
+from reconstruct.cluster import assign_all
 from reconstruct.lumitexels import Lumitexels
 from sim.reconstruction_errors import adjusted_rand_index
 from sim.truth import material_field
@@ -143,18 +144,15 @@ def oracle(capture: Path) -> dict:
     has = np.nonzero(lumitexels.counts > 0)[0]
     region_all = field.region(lumitexels.position)
     region = region_all[has]
-    labels = np.load(rec / "assignment.npz")["labels"][has]
     params = np.array([c["params"] for c in doc["clusters"]])
-    from reconstruct.cluster import assign_all
-
-    pipeline = assign_all(params, lumitexels, metric)[2]
+    pipeline = assign_all(params, lumitexels, metric)[2]  # assignment.npz lacks "decided"
     truth_assigned = assign(truth_sums(lumitexels, has, field, region_all, metric),
                             lumitexels.counts[has], lumitexels.position[has])
     seen = mirror_angles(lumitexels)[has]
     normals = true_normals(capture, truth, lumitexels.position[has])
     possible = rig_mirror_angles(truth, lumitexels.position[has], normals)
     return {"lumitexels": len(has), "clusters": len(params),
-            "pipeline": assignment_figures(labels, region, pipeline.decided),
+            "pipeline": assignment_figures(pipeline.labels, region, pipeline.decided),
             "oracle": assignment_figures(truth_assigned.labels, region,
                                          truth_assigned.decided),
             "materials": [{"family": material.family, "share": float((region == m).mean()),

@@ -22,9 +22,11 @@ class RadianceSum:
     shape: tuple[int, int]
 
     @classmethod
-    def of(cls, image: np.ndarray) -> RadianceSum:
-        """One radiance image (H, W, 3) as a sum of one term."""
-        return cls(((1.0, image),), image.shape[:2])
+    def of(cls, radiance: np.ndarray | RadianceSum) -> RadianceSum:
+        """A radiance image (H, W, 3) as a sum of one term; a sum as it is."""
+        if isinstance(radiance, RadianceSum):
+            return radiance
+        return cls(((1.0, radiance),), radiance.shape[:2])
 
     def rows(self, rows: slice) -> RadianceSum:
         """The sum over rows ``rows`` of every term."""

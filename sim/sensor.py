@@ -41,7 +41,7 @@ class SensorModel:
                        exposure_s: float) -> np.ndarray:
         """Expected electrons (height, width) per photosite for radiance (height, width, 3),
         given as an image or as a sum of images."""
-        rad = radiance if isinstance(radiance, RadianceSum) else RadianceSum.of(radiance)
+        rad = RadianceSum.of(radiance)
         out = np.empty(rad.shape)
         q = self.config.quantum_colour
         for dy in (0, 1):
@@ -65,7 +65,7 @@ class SensorModel:
         generator seeded from ``rng``, so that the bands run on the cores; each band turns
         its own rows into electrons (bands of whole 2x2 tiles, so that the mosaic's phase
         is the frame's)."""
-        rad = radiance if isinstance(radiance, RadianceSum) else RadianceSum.of(radiance)
+        rad = RadianceSum.of(radiance)
         h = rad.shape[0]
         out = np.empty(rad.shape, dtype=np.uint16)
         seeds = None if rng is None else rng.integers(0, 2**63, NOISE_BANDS)
